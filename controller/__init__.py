@@ -1,0 +1,1 @@
+"""Compliant handover controller with the ISO/TS 15066 safety layer."""

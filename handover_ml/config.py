@@ -1,0 +1,124 @@
+"""Typed configuration: one source of truth for every parameter.
+
+Configs are frozen pydantic models loaded from YAML; unknown keys, wrong types and
+impossible values are rejected before any work starts. Every artifact a parameter
+shapes records the config section that produced it (`model_dump()`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from handover_ml.errors import ConfigError
+
+
+class StrictModel(BaseModel):
+    """Frozen, unknown keys rejected."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LabelRule(StrictModel):
+    """Which readings are labelled "open the gripper" (1).
+
+    The published rule (dataset README, paper Sec. V): the last `open_len` readings up
+    to and including the release reading are 1, all others 0; every reading of a
+    disturbance episode is 0. 100 readings = 200 ms at 500 Hz.
+    """
+
+    open_len: int = Field(100, ge=1, description="readings labelled 1 up to the release")
+
+
+class WindowConfig(StrictModel):
+    """Sliding windows over an episode (paper Sec. V: 500 readings, stride 10)."""
+
+    sequence_length: int = Field(500, ge=1, description="readings per window")
+    stride: int = Field(10, ge=1, description="readings between window starts")
+
+
+class IngestConfig(StrictModel):
+    """How raw logs become the episode store."""
+
+    rate_hz: float = Field(500.0, gt=0, description="uniform output rate of the store")
+    max_gap_ms: float = Field(20.0, gt=0, description="largest gap accepted inside an episode")
+    time_source: Literal["header", "receive"] = "header"
+    wrench_topic: str | None = None
+    joint_topic: str | None = None
+    release_topic: str | None = None
+    object: str | None = Field(None, description="object name for inputs without a table")
+    label: LabelRule = LabelRule()
+    window: WindowConfig = WindowConfig()
+
+    @model_validator(mode="after")
+    def _label_fits_window(self) -> IngestConfig:
+        if self.label.open_len > self.window.sequence_length:
+            raise ValueError(
+                f"label.open_len ({self.label.open_len}) exceeds "
+                f"window.sequence_length ({self.window.sequence_length})"
+            )
+        return self
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def _format_validation(err: ValidationError) -> str:
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "<root>"
+        parts.append(f"{loc}: {e['msg']}")
+    return "; ".join(parts)
+
+
+def parse_config(model: type[M], data: Any, source: str = "<config>") -> M:
+    """Validate a mapping against `model`; raise ConfigError naming `source`."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(f"{source}: {_format_validation(err)}") from None
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML mapping; raise ConfigError on a missing or malformed file."""
+    try:
+        text = Path(path).read_text()
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read config ({err.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML ({err})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data
+
+
+def load_section(model: type[M], path: Path | None, section: str | None = None) -> M:
+    """Load `model` from a YAML file, optionally from one top-level section of it."""
+    if path is None:
+        return model()
+    data = read_yaml(path)
+    source = str(path)
+    if section is not None:
+        data = data.get(section, {})
+        source = f"{path} [{section}]"
+    return parse_config(model, data, source)
+
+
+def with_overrides(cfg: M, **overrides: Any) -> M:
+    """Return `cfg` with the non-None `overrides` applied and re-validated."""
+    changes = {k: v for k, v in overrides.items() if v is not None}
+    if not changes:
+        return cfg
+    merged = cfg.model_dump() | changes
+    return parse_config(type(cfg), merged, "command-line options")

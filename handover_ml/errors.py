@@ -1,0 +1,33 @@
+"""The project's exception types.
+
+Every error a user can cause (a bad file, a bad config, a foreign artifact) is one of
+these, carries a one-line message naming the input, and is turned into an exit status
+by the CLI without a traceback.
+"""
+
+from __future__ import annotations
+
+
+class HandoverMLError(Exception):
+    """Base class of every error the project raises on purpose."""
+
+
+class ConfigError(HandoverMLError):
+    """A configuration file or value is missing, unknown, of the wrong type or impossible."""
+
+
+class InputError(HandoverMLError):
+    """An input recording (CSV folder, bag, MCAP) cannot be read or is invalid."""
+
+    def __init__(self, source: str, reason: str) -> None:
+        self.source = source
+        self.reason = reason
+        super().__init__(f"{source}: {reason}")
+
+
+class StoreError(HandoverMLError):
+    """An episode store is missing, incomplete or does not follow the schema."""
+
+
+class ArtifactError(HandoverMLError):
+    """A model artifact is malformed, foreign or incompatible."""

@@ -1,0 +1,1 @@
+"""MuJoCo simulator of robot-to-human handovers."""
