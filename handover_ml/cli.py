@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 
 import typer
 
+from handover_ml.config import with_overrides
 from handover_ml.errors import HandoverMLError
 
 log = logging.getLogger("handover_ml")
@@ -62,5 +63,59 @@ def main(
 
 
 
-if __name__ == "__main__":  # `python -m handover_ml.cli` (torchrun uses this)
-    app()
+
+@app.command()
+@handle_errors
+def ingest(
+    sources: list[Path] = typer.Argument(
+        ..., help="Test folders of the published CSV layout (or their root folder), ROS 1 "
+        ".bag files, ROS 2 bag folders (sqlite3 or mcap) and bare .mcap files, in any mix."
+    ),
+    out: Path = typer.Option(..., "--out", help="Episode store folder to write (replaced "
+                             "atomically; left untouched on any error)."),
+    config: Path | None = typer.Option(None, "--config", help="YAML file; its `ingest` "
+                                       "and `window` sections are used."),
+    rate: float | None = typer.Option(None, "--rate", help="Output rate in Hz [500]."),
+    max_gap_ms: float | None = typer.Option(None, "--max-gap-ms", help="Largest gap "
+                                            "between readings inside an episode [20]."),
+    time_source: str | None = typer.Option(None, "--time-source", help="header|receive: "
+                                           "stamps from message headers or bag receive "
+                                           "time [header where the type has one]."),
+    wrench_topic: str | None = typer.Option(None, "--wrench-topic", help="WrenchStamped "
+                                            "or Wrench topic [the only one in the bag]."),
+    joint_topic: str | None = typer.Option(None, "--joint-topic", help="JointState topic "
+                                           "for joint velocities [the only one, if any]."),
+    release_topic: str | None = typer.Option(None, "--release-topic", help="std_msgs/Bool "
+                                             "topic; each rising edge ends a handover "
+                                             "[none: the end of the bag is the release]."),
+    open_len: int | None = typer.Option(None, "--open-len", help="Readings labelled 1 up "
+                                        "to the release [100 = 200 ms at 500 Hz]."),
+    object_name: str | None = typer.Option(None, "--object", help="Object name for inputs "
+                                           "without an episodes.csv table."),
+    disturbance: bool = typer.Option(False, "--disturbance", help="Mark every input as a "
+                                     "disturbance episode (all labels 0)."),
+    skip_invalid: bool = typer.Option(False, "--skip-invalid", help="Skip defective inputs "
+                                      "(each is listed with its reason) instead of failing."),
+) -> None:
+    """Read handover logs into the episode store (samples/episodes parquet + meta.json)."""
+    from handover_ml.config import IngestConfig, LabelRule, WindowConfig, load_section
+    from handover_ml.ingest import ingest as run_ingest
+    from handover_ml.store import write_store
+
+    cfg = load_section(IngestConfig, config, "ingest")
+    window = load_section(WindowConfig, config, "window")
+    label = cfg.label if open_len is None else LabelRule(open_len=open_len)
+    cfg = with_overrides(
+        cfg, rate_hz=rate, max_gap_ms=max_gap_ms, time_source=time_source,
+        wrench_topic=wrench_topic, joint_topic=joint_topic, release_topic=release_topic,
+        object=object_name, disturbance=disturbance or None, label=label.model_dump(),
+    )
+    result = run_ingest(sources, cfg, window, skip_invalid=skip_invalid, progress=True)
+    write_store(result.store, out)
+    c = result.store.meta["counts"]
+    log.info(
+        "wrote %s: %d episodes (%d handover, %d disturbance), %d readings, %d positive",
+        out, c["episodes"], c["handover"], c["disturbance"], c["readings"], c["positive"],
+    )
+    for s in result.skipped:
+        typer.echo(f"skipped {s.source}: {s.reason}", err=True)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from handover_ml.errors import ConfigError
 
@@ -50,17 +50,8 @@ class IngestConfig(StrictModel):
     joint_topic: str | None = None
     release_topic: str | None = None
     object: str | None = Field(None, description="object name for inputs without a table")
+    disturbance: bool = Field(False, description="mark every input as a disturbance episode")
     label: LabelRule = LabelRule()
-    window: WindowConfig = WindowConfig()
-
-    @model_validator(mode="after")
-    def _label_fits_window(self) -> IngestConfig:
-        if self.label.open_len > self.window.sequence_length:
-            raise ValueError(
-                f"label.open_len ({self.label.open_len}) exceeds "
-                f"window.sequence_length ({self.window.sequence_length})"
-            )
-        return self
 
 
 M = TypeVar("M", bound=BaseModel)
