@@ -316,8 +316,11 @@ def read_store(path: Path) -> EpisodeStore:
     except (OSError, ValueError, pa.ArrowException) as err:
         raise StoreError(f"{path}: unreadable store ({err})") from None
     missing = [c for c in EPISODE_COLUMNS if c not in episodes.columns]
-    missing += [c for c in ("episode_id", "sample", "t", *WRENCH_CHANNELS, "label")
-                if c not in samples.columns]
+    missing += [
+        c
+        for c in ("episode_id", "sample", "t", *WRENCH_CHANNELS, "label")
+        if c not in samples.columns
+    ]
     if missing:
         raise StoreError(f"{path}: store lacks columns {', '.join(missing)}")
     if int(episodes["n_samples"].sum()) != len(samples):

@@ -52,9 +52,7 @@ class WindowIndex:
         return self.subset(np.isin(self.episode, episodes))
 
 
-def build_window_index(
-    offsets: np.ndarray, labels: np.ndarray, cfg: WindowConfig
-) -> WindowIndex:
+def build_window_index(offsets: np.ndarray, labels: np.ndarray, cfg: WindowConfig) -> WindowIndex:
     """Index every window of every episode; `offsets` has len(episodes) + 1 entries."""
     offsets = np.asarray(offsets, dtype=np.int64)
     lengths = np.diff(offsets)
@@ -118,11 +116,9 @@ def train_val_split(
     for k in sorted(set(kinds_arr)):
         pos = np.flatnonzero(kinds_arr == k)
         pos = pos[rng.permutation(len(pos))]
+        # At least one episode of each kind on both sides; a lone episode trains.
         n_val = int(round(val_fraction * len(pos)))
-        if len(pos) >= 2:
-            n_val = min(max(n_val, 1), len(pos) - 1)
-        else:
-            n_val = 0  # a single episode of a kind stays in training
+        n_val = min(max(n_val, 1), len(pos) - 1) if len(pos) >= 2 else 0
         val.append(pos[:n_val])
         train.append(pos[n_val:])
     return np.sort(np.concatenate(train)), np.sort(np.concatenate(val))

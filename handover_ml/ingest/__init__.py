@@ -50,6 +50,7 @@ class InputItem:
     episode_id: str
     disturbance: bool
     object: str | None
+    table: Path | None  # the episodes.csv the object name came from
 
 
 @dataclass(frozen=True)
@@ -121,19 +122,23 @@ def _natural_key(name: str) -> tuple:
 
 def _item(path: Path, rel: Path, root: Path, table: dict[str, str]) -> InputItem:
     fmt = "csv" if path.is_dir() and is_test_folder(path) else "bag"
+    obj = table.get(path.name)
     return InputItem(
         path=path,
         fmt=fmt,
         episode_id=rel.as_posix(),
         disturbance=_under_disturbances(rel),
-        object=table.get(path.name),
+        object=obj,
+        table=root / "episodes.csv" if obj is not None else None,
     )
 
 
 def _fingerprints(item: InputItem) -> dict[str, str]:
-    files = sorted(p for p in item.path.iterdir() if p.is_file()) if item.path.is_dir() else [
-        item.path
-    ]
+    files = (
+        sorted(p for p in item.path.iterdir() if p.is_file()) if item.path.is_dir() else [item.path]
+    )
+    if item.table is not None:
+        files.append(item.table)
     return {str(p): file_fingerprint(p) for p in files}
 
 
@@ -147,19 +152,34 @@ def _csv_episode(item: InputItem, cfg: IngestConfig, min_samples: int) -> list[E
         joints = None if joints is None else interpolate(t, joints, grid)
     disturbance = item.disturbance or cfg.disturbance
     return [
-        _episode(item, item.episode_id, str(item.path), wrench, joints, CSV_RATE_HZ,
-                 disturbance, cfg, min_samples)
+        _episode(
+            item,
+            item.episode_id,
+            str(item.path),
+            wrench,
+            joints,
+            CSV_RATE_HZ,
+            disturbance,
+            cfg,
+            min_samples,
+        )
     ]
 
 
-def _episode(item: InputItem, episode_id: str, source: str, wrench: np.ndarray,
-             joints: np.ndarray | None, input_rate_hz: float, disturbance: bool,
-             cfg: IngestConfig, min_samples: int) -> Episode:
+def _episode(
+    item: InputItem,
+    episode_id: str,
+    source: str,
+    wrench: np.ndarray,
+    joints: np.ndarray | None,
+    input_rate_hz: float,
+    disturbance: bool,
+    cfg: IngestConfig,
+    min_samples: int,
+) -> Episode:
     n = len(wrench)
     if n < min_samples:
-        raise InputError(
-            source, f"episode has {n} readings, fewer than one window ({min_samples})"
-        )
+        raise InputError(source, f"episode has {n} readings, fewer than one window ({min_samples})")
     return Episode(
         episode_id=episode_id,
         source=source,
@@ -176,7 +196,7 @@ def _episode(item: InputItem, episode_id: str, source: str, wrench: np.ndarray,
 def _bag_episodes(item: InputItem, cfg: IngestConfig, min_samples: int) -> list[Episode]:
     streams = read_bag(item.path, cfg)
     src = str(item.path)
-    t0 = streams.t_origin_s
+    t0 = 0.0  # stream times are relative to the bag's first wrench stamp
     w = clean_stamps(streams.wrench, src, t0)
     j = None if streams.joints is None else clean_stamps(streams.joints, src, t0)
     disturbance = item.disturbance or cfg.disturbance
@@ -191,14 +211,24 @@ def _bag_episodes(item: InputItem, cfg: IngestConfig, min_samples: int) -> list[
         joints = None if j is None else _joints_on(j, grid, cfg, src, t0)
         ep_id = f"{item.episode_id}#{k}"
         episodes.append(
-            _episode(item, ep_id, f"{src}#{k}", wrench, joints, measured_rate_hz(t),
-                     disturbance, cfg, min_samples)
+            _episode(
+                item,
+                ep_id,
+                f"{src}#{k}",
+                wrench,
+                joints,
+                measured_rate_hz(t),
+                disturbance,
+                cfg,
+                min_samples,
+            )
         )
     return episodes
 
 
-def _segments(t: np.ndarray, streams: BagStreams, disturbance: bool, src: str,
-              t0: float) -> list[np.ndarray]:
+def _segments(
+    t: np.ndarray, streams: BagStreams, disturbance: bool, src: str, t0: float
+) -> list[np.ndarray]:
     """Reading masks of each handover: after the previous release, up to the next."""
     if streams.release_s is None or disturbance:
         return [np.ones(len(t), dtype=bool)]
@@ -213,8 +243,9 @@ def _segments(t: np.ndarray, streams: BagStreams, disturbance: bool, src: str,
         masks.append(mask)
     trailing = int((t > edges[-1]).sum())
     if trailing:
-        log.info("%s: %d readings after the last release are not a handover: dropped",
-                 src, trailing)
+        log.info(
+            "%s: %d readings after the last release are not a handover: dropped", src, trailing
+        )
     return masks
 
 
@@ -224,8 +255,9 @@ def _joints_on(j, grid: np.ndarray, cfg: IngestConfig, src: str, t0: float) -> n
     t = j.t_s[keep]
     if len(t) == 0 or t[0] > grid[0] + tol or t[-1] < grid[-1] - tol:
         raise InputError(
-            src, f"{j.topic}: joint states do not cover t={grid[0] - t0:.4f}–"
-            f"{grid[-1] - t0:.4f} s within --max-gap-ms {cfg.max_gap_ms:g}"
+            src,
+            f"{j.topic}: joint states do not cover t={grid[0] - t0:.4f}–"
+            f"{grid[-1] - t0:.4f} s within --max-gap-ms {cfg.max_gap_ms:g}",
         )
     check_gaps(t, cfg.max_gap_ms, src, j.topic, t0)
     return interpolate(t, j.values[keep], grid)
@@ -258,8 +290,8 @@ def ingest(
                 for e in new:
                     if e.episode_id in seen:
                         raise InputError(
-                            e.source, f"episode id {e.episode_id!r} already read from "
-                            f"{seen[e.episode_id]}"
+                            e.source,
+                            f"episode id {e.episode_id!r} already read from {seen[e.episode_id]}",
                         )
                 fingerprints.update(_fingerprints(item))
             except InputError as err:

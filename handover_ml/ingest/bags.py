@@ -38,7 +38,7 @@ class BagStreams:
     wrench: Stream
     joints: Stream | None
     release_s: np.ndarray | None  # rising edges of the release topic; None: no topic
-    t_origin_s: float  # first wrench stamp, for messages relative to the bag's start
+    t_origin_ns: int  # first wrench stamp; every t_s above is relative to it
 
 
 def is_ros2_bag_folder(path: Path) -> bool:
@@ -76,13 +76,9 @@ class _AnyReaderSource(_Source):
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
-        self._reader = AnyReader(
-            [self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)
-        )
+        self._reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         self._reader.open()
-        self.topics = {
-            c.topic: _normalize_type(c.msgtype) for c in self._reader.connections
-        }
+        self.topics = {c.topic: _normalize_type(c.msgtype) for c in self._reader.connections}
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -99,7 +95,7 @@ class _McapSource(_Source):
 
     def __enter__(self) -> _McapSource:
         from mcap.reader import make_reader
-        from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
         self._file = open(self.path, "rb")  # noqa: SIM115 - closed in __exit__
         self._reader = make_reader(self._file)
@@ -138,12 +134,24 @@ def open_source(path: Path) -> _Source:
     return _AnyReaderSource(path)
 
 
-def _stamp_s(header: Any) -> float:
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
+def _stamp_ns(header: Any) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def _pick_topic(topics: dict[str, str], wanted: str | None, types: tuple[str, ...],
-                what: str, option: str, src: str, required: bool) -> str | None:
+def _relative_s(stamps_ns: list[int], origin_ns: int) -> np.ndarray:
+    # Integer nanoseconds first: epoch seconds in float64 lose ~0.2 µs.
+    return (np.asarray(stamps_ns, dtype=np.int64) - origin_ns) * 1e-9
+
+
+def _pick_topic(
+    topics: dict[str, str],
+    wanted: str | None,
+    types: tuple[str, ...],
+    what: str,
+    option: str,
+    src: str,
+    required: bool,
+) -> str | None:
     if wanted is not None:
         if wanted not in topics:
             raise InputError(
@@ -162,9 +170,10 @@ def _pick_topic(topics: dict[str, str], wanted: str | None, types: tuple[str, ..
             raise InputError(src, f"no {what} topic ({' or '.join(types)}) in the bag")
         return None
     if required:
-        raise InputError(src, f"several {what} topics ({', '.join(found)}); choose one with {option}")
-    log.info("%s: several %s topics (%s); pass %s to use one", src, what, ", ".join(found),
-             option)
+        raise InputError(
+            src, f"several {what} topics ({', '.join(found)}); choose one with {option}"
+        )
+    log.info("%s: several %s topics (%s); pass %s to use one", src, what, ", ".join(found), option)
     return None
 
 
@@ -182,8 +191,9 @@ def read_bag(path: Path, cfg: IngestConfig) -> BagStreams:
 
 def _read(bag: _Source, cfg: IngestConfig, src: str) -> BagStreams:
     topics = bag.topics
-    w_topic = _pick_topic(topics, cfg.wrench_topic, WRENCH_TYPES, "wrench", "--wrench-topic",
-                          src, required=True)
+    w_topic = _pick_topic(
+        topics, cfg.wrench_topic, WRENCH_TYPES, "wrench", "--wrench-topic", src, required=True
+    )
     assert w_topic is not None
     stamped = topics[w_topic] == WRENCH_STAMPED
     use_header = stamped and cfg.time_source == "header"
@@ -192,35 +202,42 @@ def _read(bag: _Source, cfg: IngestConfig, src: str) -> BagStreams:
     t, vals = [], []
     for recv_ns, msg in bag.messages(w_topic):
         w = msg.wrench if stamped else msg
-        t.append(_stamp_s(msg.header) if use_header else recv_ns * 1e-9)
+        t.append(_stamp_ns(msg.header) if use_header else recv_ns)
         vals.append((w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
     if not t:
         raise InputError(src, f"topic {w_topic} has no messages")
-    wrench = Stream(np.array(t), np.array(vals, dtype=np.float64), w_topic,
-                    "header" if use_header else "receive")
+    origin = int(t[0])
+    wrench = Stream(
+        _relative_s(t, origin),
+        np.array(vals, dtype=np.float64),
+        w_topic,
+        "header" if use_header else "receive",
+    )
     joints = None
-    j_topic = _pick_topic(topics, cfg.joint_topic, (JOINT_STATE,), "joint state",
-                          "--joint-topic", src, required=False)
+    j_topic = _pick_topic(
+        topics, cfg.joint_topic, (JOINT_STATE,), "joint state", "--joint-topic", src, required=False
+    )
     if j_topic is not None:
-        joints = _read_joints(bag, j_topic, cfg.time_source == "header", src)
+        joints = _read_joints(bag, j_topic, cfg.time_source == "header", src, origin)
     release = None
     if cfg.release_topic is not None:
-        r_topic = _pick_topic(topics, cfg.release_topic, (BOOL,), "release",
-                              "--release-topic", src, required=True)
+        r_topic = _pick_topic(
+            topics, cfg.release_topic, (BOOL,), "release", "--release-topic", src, required=True
+        )
         assert r_topic is not None
         edges, prev = [], False
         for recv_ns, msg in bag.messages(r_topic):
             now = bool(msg.data)
             if now and not prev:
-                edges.append(recv_ns * 1e-9)
+                edges.append(recv_ns)
             prev = now
-        release = np.array(edges)
+        release = _relative_s(edges, origin)
         if release.size == 0:
             raise InputError(src, f"release topic {r_topic} has no rising edge to true")
-    return BagStreams(wrench, joints, release, float(wrench.t_s[0]))
+    return BagStreams(wrench, joints, release, origin)
 
 
-def _read_joints(bag: _Source, topic: str, header: bool, src: str) -> Stream | None:
+def _read_joints(bag: _Source, topic: str, header: bool, src: str, origin_ns: int) -> Stream | None:
     t, vals = [], []
     order: list[int] | None = None
     for recv_ns, msg in bag.messages(topic):
@@ -229,12 +246,14 @@ def _read_joints(bag: _Source, topic: str, header: bool, src: str) -> Stream | N
             continue
         if order is None:
             order = _joint_order(list(msg.name), vel.size, topic, src)
-        t.append(_stamp_s(msg.header) if header else recv_ns * 1e-9)
+        t.append(_stamp_ns(msg.header) if header else recv_ns)
         vals.append(vel[order])
     if not t:
         log.info("%s: %s carries no velocities; no joint columns", src, topic)
         return None
-    return Stream(np.array(t), np.array(vals), topic, "header" if header else "receive")
+    return Stream(
+        _relative_s(t, origin_ns), np.array(vals), topic, "header" if header else "receive"
+    )
 
 
 def _joint_order(names: list[str], n: int, topic: str, src: str) -> list[int]:

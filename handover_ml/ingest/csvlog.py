@@ -57,7 +57,7 @@ def find_file(folder: Path, stem: str) -> Path | None:
 
 
 def is_test_folder(folder: Path) -> bool:
-    return folder.is_dir() and find_file(folder, FT_STEM) is not None
+    return folder.is_dir() and any((folder / n).is_file() for n in (FT_STEM, f"{FT_STEM}.gz"))
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -90,8 +90,8 @@ def read_table(path: Path, expected: tuple[str, ...] | None, n_columns: int) -> 
         if not detail:
             detail.append("columns out of order")
         raise InputError(
-            str(path), f"header {','.join(header)}: {'; '.join(detail)} (expected "
-            f"{','.join(expected)})"
+            str(path),
+            f"header {','.join(header)}: {'; '.join(detail)} (expected {','.join(expected)})",
         )
     if len(header) != n_columns:
         raise InputError(str(path), f"{len(header)} columns, expected {n_columns}")
@@ -159,6 +159,4 @@ def read_object_table(root: Path) -> dict[str, str]:
         raise InputError(str(table), f"unreadable object table ({_short(err)})") from None
     if not {"folder", "object"} <= set(frame.columns):
         return {}
-    return {
-        Path(f).name: o for f, o in zip(frame["folder"], frame["object"], strict=True) if o
-    }
+    return {Path(f).name: o for f, o in zip(frame["folder"], frame["object"], strict=True) if o}

@@ -1,10 +1,10 @@
 """Timestamped streams → the store's uniform grid.
 
 Readings are resampled by linear interpolation (per channel, `numpy.interp`) onto
-t_k = t_first + k / rate_hz for every t_k ≤ t_last, t_first and t_last being the
-episode's first and last reading. Identical stamps are dropped (the first reading is
-kept), stamps going backwards and gaps above `max_gap_ms` are errors naming the time
-and the option that would accept them.
+t_k = t_first + k / rate_hz, k = 0 .. round((t_last - t_first) · rate_hz), where
+t_first and t_last are the episode's first and last reading. Identical stamps are
+dropped (the first reading is kept); stamps going backwards and gaps above
+`max_gap_ms` are errors naming the time and the option that would accept them.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def check_gaps(
         return
     dt = np.diff(t_s)
     k = int(np.argmax(dt))
-    gap_ms = float(dt[k] * 1e3)
+    gap_ms = round(float(dt[k]) * 1e6) / 1e3  # to the µs: float seconds carry ~1e-16 noise
     if gap_ms > max_gap_ms:
         raise InputError(
             source,
@@ -75,8 +75,13 @@ def check_gaps(
 
 
 def uniform_grid(t_first_s: float, t_last_s: float, rate_hz: float) -> np.ndarray:
-    """t_first + k / rate for every grid point not after t_last (1 ns tolerance)."""
-    n = int(math.floor((t_last_s - t_first_s) * rate_hz + 1e-6)) + 1
+    """t_first + k / rate, k = 0 .. round((t_last - t_first) * rate).
+
+    Rounding, not flooring, keeps the reading count of a jittered log equal to the
+    nominal one; a last grid point up to half a period past the last reading takes
+    that reading's value (`numpy.interp` holds the end values).
+    """
+    n = int(round((t_last_s - t_first_s) * rate_hz)) + 1
     return t_first_s + np.arange(n) / rate_hz
 
 
