@@ -119,3 +119,21 @@ def ingest(
     )
     for s in result.skipped:
         typer.echo(f"skipped {s.source}: {s.reason}", err=True)
+
+
+@app.command()
+@handle_errors
+def info(
+    store_dir: Path = typer.Argument(..., help="Episode store folder."),
+    config: Path | None = typer.Option(None, "--config", help="YAML file; its `window` "
+                                       "section sets the windows counted."),
+) -> None:
+    """Summarize an episode store: episodes, objects, readings, labels and windows (JSON)."""
+    import json
+
+    from handover_ml.config import WindowConfig, load_section
+    from handover_ml.store import read_store
+    from handover_ml.summary import summarize
+
+    window = load_section(WindowConfig, config, "window")
+    typer.echo(json.dumps(summarize(read_store(store_dir), window), indent=2))

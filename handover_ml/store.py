@@ -210,7 +210,10 @@ def build_store(
     wrench = np.concatenate([e.wrench for e in episodes]).astype(np.float32, copy=False)
     sample = np.concatenate([np.arange(k, dtype=np.int64) for k in n])
     cols: dict[str, Any] = {
-        "episode_id": pd.Categorical(np.repeat(ids, n), categories=ids),
+        # Codes, not 1.3 M repeated strings (those alone cost ~270 MB).
+        "episode_id": pd.Categorical.from_codes(
+            np.repeat(np.arange(len(ids), dtype=np.int32), n), categories=ids
+        ),
         "sample": sample,
         "t": sample / rate_hz,
     }

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from rich.progress import Progress
 
 from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.errors import ConfigError, InputError
@@ -34,6 +33,7 @@ from handover_ml.ingest.resample import (
     measured_rate_hz,
     uniform_grid,
 )
+from handover_ml.progress import progress_bar
 from handover_ml.store import Episode, EpisodeStore, build_store, file_fingerprint
 
 log = logging.getLogger(__name__)
@@ -281,8 +281,8 @@ def ingest(
     skipped: list[Skipped] = []
     fingerprints: dict[str, str] = {}
     seen: dict[str, str] = {}
-    with Progress(disable=not progress, transient=True) as bar:
-        task = bar.add_task("ingest", total=len(items))
+    with progress_bar(progress) as bar:
+        task = bar.add_task("ingest", total=len(items), status="")
         for item in items:
             try:
                 reader = _csv_episode if item.fmt == "csv" else _bag_episodes
