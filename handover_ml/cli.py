@@ -123,6 +123,21 @@ def ingest(
 
 @app.command()
 @handle_errors
+def merge(
+    stores: list[Path] = typer.Argument(..., help="Episode stores to merge, e.g. the "
+                                        "shards of `simulate --shard i/n`."),
+    out: Path = typer.Option(..., "--out", help="Merged store folder (written atomically)."),
+) -> None:
+    """Merge episode stores with the same rate and label rule into one."""
+    from handover_ml.store import concat_stores, read_store, write_store
+
+    merged = concat_stores([read_store(s) for s in stores], [str(s) for s in stores])
+    write_store(merged, out)
+    log.info("wrote %s: %d episodes from %d stores", out, len(merged.episodes), len(stores))
+
+
+@app.command()
+@handle_errors
 def info(
     store_dir: Path = typer.Argument(..., help="Episode store folder."),
     config: Path | None = typer.Option(None, "--config", help="YAML file; its `window` "

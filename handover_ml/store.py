@@ -330,3 +330,56 @@ def read_store(path: Path) -> EpisodeStore:
         raise StoreError(f"{path}: episode lengths do not add up to the sample count")
     episodes["release_index"] = episodes["release_index"].astype("Int64")
     return EpisodeStore(samples=samples, episodes=episodes, meta=meta)
+
+
+def concat_stores(stores: Sequence[EpisodeStore], names: Sequence[str]) -> EpisodeStore:
+    """One store holding every episode of `stores` (e.g. simulation shards), in order.
+
+    The stores must share rate and label rule; episode ids must be unique across them.
+    `names` (one per store, e.g. its folder) are recorded in the metadata.
+    """
+    if not stores:
+        raise StoreError("nothing to merge")
+    first = stores[0]
+    for s, name in zip(stores[1:], names[1:], strict=True):
+        for key in ("rate_hz", "label_rule"):
+            if s.meta.get(key) != first.meta.get(key):
+                raise StoreError(
+                    f"{name}: {key} {s.meta.get(key)} differs from {names[0]}'s "
+                    f"{first.meta.get(key)}"
+                )
+    ids = [str(e) for s in stores for e in s.episodes["episode_id"]]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise StoreError(f"episode ids repeat across the stores: {', '.join(dup[:5])}")
+    samples = pd.concat(
+        [s.samples.assign(episode_id=s.samples["episode_id"].astype(str)) for s in stores],
+        ignore_index=True,
+    )
+    samples["episode_id"] = pd.Categorical(samples["episode_id"], categories=ids)
+    episodes = pd.concat([s.episodes for s in stores], ignore_index=True)
+    episodes["release_index"] = episodes["release_index"].astype("Int64")
+    labels = samples["label"].to_numpy()
+    inputs: dict[str, str] = {}
+    for s in stores:
+        inputs.update(s.meta.get("inputs", {}))
+    meta = {
+        **{k: v for k, v in first.meta.items() if k not in ("inputs", "counts")},
+        "producer": "handover-ml merge",
+        "version": __version__,
+        "merged_from": [
+            {"store": n, "producer": s.meta.get("producer"), "episodes": len(s.episodes)}
+            for s, n in zip(stores, names, strict=True)
+        ],
+        "counts": {
+            "episodes": len(episodes),
+            "handover": int((episodes["kind"] == "handover").sum()),
+            "disturbance": int((episodes["kind"] == "disturbance").sum()),
+            "readings": len(samples),
+            "positive": int(labels.sum()),
+        },
+        "inputs": dict(sorted(inputs.items())),
+    }
+    if any(JOINT_CHANNELS[0] in s.samples.columns for s in stores):
+        meta["channels"] = list(WRENCH_CHANNELS) + list(JOINT_CHANNELS)
+    return EpisodeStore(samples=samples, episodes=episodes, meta=meta)

@@ -37,3 +37,27 @@ def test_info_cli(real_store, tmp_path) -> None:
     assert out["episodes"] == 4 and out["disturbance"] == 1
     res = CliRunner().invoke(app, ["info", str(tmp_path / "nope")])
     assert res.exit_code == 2 and "not an episode store (missing samples.parquet)" in res.output
+
+
+def test_merge_shards_equals_whole(real_store, tmp_path) -> None:
+    ids = list(real_store.episodes["episode_id"][:5])
+    whole = real_store.select(ids)
+    write_store(real_store.select(ids[:2]), tmp_path / "a")
+    write_store(real_store.select(ids[2:]), tmp_path / "b")
+    res = CliRunner().invoke(
+        app, ["merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "m")]
+    )
+    assert res.exit_code == 0, res.output
+    from handover_ml.store import read_store
+
+    m = read_store(tmp_path / "m")
+    assert list(m.episodes["episode_id"]) == ids
+    assert (m.wrench() == whole.wrench()).all() and (m.labels() == whole.labels()).all()
+    assert m.meta["counts"]["episodes"] == 5
+    assert m.meta["counts"]["positive"] == int(whole.labels().sum())
+    # The same episode twice is refused.
+    res = CliRunner().invoke(
+        app, ["merge", str(tmp_path / "a"), str(tmp_path / "a"), "--out", str(tmp_path / "m2")]
+    )
+    assert res.exit_code == 2 and "episode ids repeat" in res.output
+    assert not (tmp_path / "m2").exists()
