@@ -1,0 +1,116 @@
+# handover-ml simulate: the MuJoCo handover simulator (sim_generator.config.SimConfig).
+# Units are in the key names; ranges are [low, high], drawn uniformly per episode.
+# Unknown keys and impossible values are rejected before any work starts.
+# Documentation: docs/simulator.md. The whole file is saved into every store's meta.json.
+sim:
+  physics:
+    control_rate_hz: 500.0
+    substeps: 1
+    integrator: implicitfast
+    impratio: 10.0
+    friction_cone: elliptic
+  arm:
+    armature_kg_m2: [1.5, 1.5, 1.5, 0.4, 0.4, 0.4]
+    servo_kp_nm_per_rad: [50000.0, 50000.0, 30000.0, 10000.0, 10000.0, 10000.0]
+    servo_kv_nms_per_rad: [1500.0, 1500.0, 900.0, 200.0, 200.0, 200.0]
+    joint_damping_nms_per_rad: 2.0
+    handover_q_rad: [0.0, -1.9, 1.9, -1.5708, -1.5708, 0.0]
+    pose_jitter_rad: 0.15
+    wrist_rotations_deg: [0.0, 90.0, 180.0]
+    moving_fraction: 0.25
+    move_duration_s_range: [1.0, 2.5]
+    move_amplitude_rad: 0.25
+  gripper:
+    grip_force_n_range: [40.0, 100.0]
+    finger_mass_kg: 0.08
+    finger_speed_m_s: 0.15
+    pad_friction: 1.0
+    pad_depth_m: 0.14
+  objects:
+    catalogue:
+      pliers:
+        mass_kg: 0.27
+        grip_size_m: [0.05, 0.018, 0.03]
+        body_size_m: [0.12, 0.03, 0.015]
+        body_offset_m: 0.085
+        mass_fraction_body: 0.55
+        source: 180 mm combination pliers, catalogue mass 0.25-0.30 kg
+      screwdriver:
+        mass_kg: 0.35
+        grip_size_m: [0.1, 0.032, 0.032]
+        body_size_m: [0.2, 0.008, 0.008]
+        body_offset_m: 0.15
+        mass_fraction_body: 0.3
+        source: long screwdriver, 300 mm overall, catalogue mass 0.3-0.4 kg
+      scissors:
+        mass_kg: 0.12
+        grip_size_m: [0.06, 0.014, 0.03]
+        body_size_m: [0.11, 0.02, 0.006]
+        body_offset_m: 0.085
+        mass_fraction_body: 0.4
+        source: office scissors 210 mm, catalogue mass 0.1-0.15 kg
+      box:
+        mass_kg: 0.15
+        grip_size_m: [0.08, 0.045, 0.03]
+        body_size_m: [0.04, 0.045, 0.03]
+        body_offset_m: 0.06
+        mass_fraction_body: 0.25
+        source: small ABS enclosure with a UART board, 0.1-0.2 kg
+      wrench:
+        mass_kg: 0.18
+        grip_size_m: [0.05, 0.018, 0.007]
+        body_size_m: [0.13, 0.02, 0.006]
+        body_offset_m: 0.09
+        mass_fraction_body: 0.6
+        source: 13 mm combination wrench, 170 mm, catalogue mass 0.15-0.2 kg
+    mass_scale_range: [0.8, 1.2]
+    size_scale_range: [0.9, 1.1]
+  person:
+    reach_start_s_range: [3.0, 6.5]
+    reach_duration_s_range: [0.8, 1.5]
+    reach_error_m: 0.05
+    fumble_duration_s_range: [0.2, 2.0]
+    bumps_range: [0, 3]
+    bump_force_n_range: [2.0, 10.0]
+    bump_duration_s_range: [0.03, 0.15]
+    close_duration_s: 0.05
+    transfer_duration_s_range: [0.3, 0.7]
+    pull_delay_s_range: [0.0, 0.3]
+    pull_rate_n_per_s_range: [15.0, 50.0]
+    pull_force_max_n_range: [18.0, 30.0]
+    release_pull_force_n_range: [6.0, 14.0]
+    pull_deviation_deg: 30.0
+    pull_up_fraction_range: [-0.2, 0.4]
+    hand_stiffness_n_per_m: 400.0
+    hand_damping_ns_per_m: 15.0
+    hand_rot_bandwidth_hz: 4.0
+    retract_speed_m_s: 0.3
+    release_force_decay_s: 0.03
+    no_grasp_fraction: 0.08
+    no_grasp_linger_s_range: [1.0, 3.0]
+    grasp_radius_m: 0.12
+    tracking_loss_fraction: 0.0
+    tracking_loss_s_range: [0.1, 0.5]
+  impacts:
+    handover_probability: 0.5
+    per_handover_range: [1, 2]
+    per_disturbance_range: [2, 6]
+    duration_s_range: [0.05, 0.4]
+    force_n_range: [5.0, 40.0]
+    on_object_fraction: 0.6
+    lead_s: 1.5
+  sensor:
+    noise_std: [0.116, 0.122, 0.102, 0.005, 0.004, 0.006]
+    noise_ar1: [0.38, 0.32, 0.51, 0.51, 0.52, 0.87]
+    bandwidth_hz: 100.0
+    tare: true
+    bias_std: [0.5, 0.5, 1.5, 0.05, 0.05, 0.1]
+    drift_rate_std_per_s: [0.15, 0.15, 0.08, 0.004, 0.004, 0.004]
+    random_walk_std_per_sqrt_s: [0.05, 0.05, 0.05, 0.002, 0.002, 0.002]
+  episodes:
+    disturbance_fraction: 0.1
+    disturbance_duration_s_range: [8.0, 14.0]
+    tail_s: 0.0
+    max_duration_s: 30.0
+  label:
+    open_len: 100

@@ -1,0 +1,380 @@
+"""The simulator's configuration (`configs/sim.yaml`): one typed, frozen model.
+
+Every number that shapes a simulated episode lives here, with its unit in its name and
+its source in its description; `generate_store` saves `model_dump()` into the store's
+`meta.json`. Ranges are `[low, high]` pairs sampled uniformly per episode by
+`sim_generator.scenario.sample_scenario`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, field_validator, model_validator
+
+from handover_ml.config import LabelRule, StrictModel, load_section, read_yaml
+from handover_ml.errors import ConfigError
+
+Range = tuple[float, float]
+
+
+def _check_range(name: str, r: Range) -> Range:
+    lo, hi = r
+    if not lo <= hi:
+        raise ValueError(f"{name}: low {lo} exceeds high {hi}")
+    return r
+
+
+class RangeModel(StrictModel):
+    """A model whose `*_range` / `range_*` fields must be ordered pairs."""
+
+    @model_validator(mode="after")
+    def _ordered_ranges(self) -> RangeModel:
+        for name in type(self).model_fields:
+            value = getattr(self, name)
+            if name.endswith("_range") or "_range_" in name:
+                _check_range(name, value)
+        return self
+
+
+class PhysicsConfig(StrictModel):
+    """MuJoCo integration: one control period is `substeps` physics steps."""
+
+    control_rate_hz: float = Field(
+        500.0, gt=0, description="controller and FT sensor rate (UR RTDE, paper: 500 Hz)"
+    )
+    # One 2 ms physics step per control period is stable for this model (coupled
+    # fingers, servo bandwidth well below 1/dt) and halves the cost against 1 ms.
+    substeps: int = Field(1, ge=1, le=20, description="physics steps per control period")
+    integrator: str = Field("implicitfast", description="MuJoCo integrator")
+    impratio: float = Field(10.0, ge=1, description="friction/normal impedance ratio")
+    friction_cone: str = Field("elliptic", description="pyramidal or elliptic")
+
+    @field_validator("integrator")
+    @classmethod
+    def _integrator(cls, v: str) -> str:
+        if v not in ("Euler", "implicit", "implicitfast", "RK4"):
+            raise ValueError(f"unknown integrator {v!r}")
+        return v
+
+    @field_validator("friction_cone")
+    @classmethod
+    def _cone(cls, v: str) -> str:
+        if v not in ("pyramidal", "elliptic"):
+            raise ValueError(f"unknown friction cone {v!r}")
+        return v
+
+    @property
+    def control_dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+    @property
+    def timestep_s(self) -> float:
+        return self.control_dt_s / self.substeps
+
+
+class ArmConfig(RangeModel):
+    """Joint servos tracking the velocity command and the handover pose."""
+
+    # Reflected rotor inertia: not published by Universal Robots; estimated as rotor
+    # inertia x (gear ratio 101)^2 of harmonic-drive joints of this size.
+    armature_kg_m2: tuple[float, float, float, float, float, float] = (
+        1.5,
+        1.5,
+        1.5,
+        0.4,
+        0.4,
+        0.4,
+    )
+    servo_kp_nm_per_rad: tuple[float, float, float, float, float, float] = (
+        5.0e4,
+        5.0e4,
+        3.0e4,
+        1.0e4,
+        1.0e4,
+        1.0e4,
+    )
+    servo_kv_nms_per_rad: tuple[float, float, float, float, float, float] = (
+        1.5e3,
+        1.5e3,
+        9.0e2,
+        2.0e2,
+        2.0e2,
+        2.0e2,
+    )
+    joint_damping_nms_per_rad: float = Field(2.0, ge=0)
+    # Handover pose: tool flange pointing down, the gripper's closing axis along the
+    # flange y axis and the object sticking out along flange +x, towards the person.
+    handover_q_rad: tuple[float, float, float, float, float, float] = (
+        0.0,
+        -1.9,
+        1.9,
+        -1.5708,
+        -1.5708,
+        0.0,
+    )
+    pose_jitter_rad: float = Field(0.15, ge=0, description="uniform ± per joint 1..5")
+    # The recordings had the gripper at 0°, 90° and 180° about the tool axis.
+    wrist_rotations_deg: tuple[float, ...] = (0.0, 90.0, 180.0)
+    moving_fraction: float = Field(
+        0.25, ge=0, le=1, description="handovers that start while the arm still moves"
+    )
+    move_duration_s_range: Range = (1.0, 2.5)
+    move_amplitude_rad: float = Field(0.25, ge=0, description="max joint offset of the start")
+
+
+class GripperConfig(RangeModel):
+    """A two-finger parallel gripper with the Robotiq 2F-85's mass, stroke and force."""
+
+    grip_force_n_range: Range = (40.0, 100.0)
+    finger_mass_kg: float = Field(0.08, gt=0)
+    finger_speed_m_s: float = Field(0.15, gt=0, description="2F-85 datasheet: 20-150 mm/s")
+    pad_friction: float = Field(1.0, gt=0, description="rubber pads on tools")
+    pad_depth_m: float = Field(0.14, gt=0, description="flange to pad centre along z")
+
+
+class ObjectSpec(StrictModel):
+    """A tool as primitive boxes: a grip part between the pads and a part outside."""
+
+    mass_kg: float = Field(gt=0)
+    grip_size_m: tuple[float, float, float]  # full x (along the object), y (width), z
+    body_size_m: tuple[float, float, float]  # the part sticking out towards the person
+    # Where the outer part's centre sits along +x from the grip centre.
+    body_offset_m: float
+    mass_fraction_body: float = Field(0.7, ge=0, le=1)
+    source: str = ""
+
+
+def _default_objects() -> dict[str, ObjectSpec]:
+    # Masses of common retail tools of the kinds recorded (pliers 180 mm, a long
+    # screwdriver, office scissors, a small ABS electronics box, a 13 mm combination
+    # wrench): manufacturers' catalogue masses rounded; shapes as two boxes.
+    return {
+        "pliers": ObjectSpec(
+            mass_kg=0.27,
+            grip_size_m=(0.05, 0.018, 0.03),
+            body_size_m=(0.12, 0.03, 0.015),
+            body_offset_m=0.085,
+            mass_fraction_body=0.55,
+            source="180 mm combination pliers, catalogue mass 0.25-0.30 kg",
+        ),
+        "screwdriver": ObjectSpec(
+            mass_kg=0.35,
+            grip_size_m=(0.10, 0.032, 0.032),
+            body_size_m=(0.20, 0.008, 0.008),
+            body_offset_m=0.15,
+            mass_fraction_body=0.3,
+            source="long screwdriver, 300 mm overall, catalogue mass 0.3-0.4 kg",
+        ),
+        "scissors": ObjectSpec(
+            mass_kg=0.12,
+            grip_size_m=(0.06, 0.014, 0.03),
+            body_size_m=(0.11, 0.02, 0.006),
+            body_offset_m=0.085,
+            mass_fraction_body=0.4,
+            source="office scissors 210 mm, catalogue mass 0.1-0.15 kg",
+        ),
+        "box": ObjectSpec(
+            mass_kg=0.15,
+            grip_size_m=(0.08, 0.045, 0.03),
+            body_size_m=(0.04, 0.045, 0.03),
+            body_offset_m=0.06,
+            mass_fraction_body=0.25,
+            source="small ABS enclosure with a UART board, 0.1-0.2 kg",
+        ),
+        "wrench": ObjectSpec(
+            mass_kg=0.18,
+            grip_size_m=(0.05, 0.018, 0.007),
+            body_size_m=(0.13, 0.02, 0.006),
+            body_offset_m=0.09,
+            mass_fraction_body=0.6,
+            source="13 mm combination wrench, 170 mm, catalogue mass 0.15-0.2 kg",
+        ),
+    }
+
+
+class ObjectConfig(RangeModel):
+    catalogue: dict[str, ObjectSpec] = Field(default_factory=_default_objects)
+    mass_scale_range: Range = (0.8, 1.2)
+    size_scale_range: Range = (0.9, 1.1)
+
+    @field_validator("catalogue")
+    @classmethod
+    def _non_empty(cls, v: dict[str, ObjectSpec]) -> dict[str, ObjectSpec]:
+        if not v:
+            raise ValueError("at least one object is needed")
+        return v
+
+
+class PersonConfig(RangeModel):
+    """The receiver: reaches blindly, fumbles, grasps, takes the load, pulls.
+
+    Object-transfer time 300-700 ms: human-human handover studies (Chan et al., HRI
+    2012); pull force at release matched to the force change at the key press of the
+    real recordings (about 6-14 N, `scripts/sim_sensor_vs_real.py`).
+    """
+
+    reach_start_s_range: Range = (3.0, 6.5)
+    reach_duration_s_range: Range = (0.8, 1.5)
+    reach_error_m: float = Field(0.05, ge=0, description="blind reach error, per axis ±")
+    fumble_duration_s_range: Range = (0.2, 2.0)
+    bumps_range: tuple[int, int] = (0, 3)
+    bump_force_n_range: Range = (2.0, 10.0)
+    bump_duration_s_range: Range = (0.03, 0.15)
+    close_duration_s: float = Field(0.05, gt=0, description="hand closing on the object")
+    transfer_duration_s_range: Range = (0.3, 0.7)
+    pull_delay_s_range: Range = (0.0, 0.3)
+    pull_rate_n_per_s_range: Range = (15.0, 50.0)
+    pull_force_max_n_range: Range = (18.0, 30.0)
+    release_pull_force_n_range: Range = (6.0, 14.0)
+    pull_deviation_deg: float = Field(30.0, ge=0, le=90)
+    pull_up_fraction_range: Range = (-0.2, 0.4)
+    hand_stiffness_n_per_m: float = Field(400.0, gt=0)
+    hand_damping_ns_per_m: float = Field(15.0, ge=0)
+    # The hand's grip on the object's orientation after the release, as a bandwidth
+    # (critically damped) because tools' inertias span two decades.
+    hand_rot_bandwidth_hz: float = Field(4.0, gt=0)
+    retract_speed_m_s: float = Field(0.3, ge=0)
+    release_force_decay_s: float = Field(0.03, gt=0)
+    no_grasp_fraction: float = Field(0.08, ge=0, le=1, description="hand never closes")
+    no_grasp_linger_s_range: Range = (1.0, 3.0)
+    grasp_radius_m: float = Field(0.12, gt=0, description="object this close: fumbling starts")
+    tracking_loss_fraction: float = Field(0.0, ge=0, le=1, description="episodes losing the hand")
+    tracking_loss_s_range: Range = (0.1, 0.5)
+
+    @model_validator(mode="after")
+    def _pull_fits(self) -> PersonConfig:
+        if self.release_pull_force_n_range[1] > self.pull_force_max_n_range[0]:
+            raise ValueError(
+                "release_pull_force_n_range must end below pull_force_max_n_range's start"
+            )
+        if not 0 <= self.bumps_range[0] <= self.bumps_range[1]:
+            raise ValueError("bumps_range must be 0 <= low <= high")
+        return self
+
+
+class ImpactConfig(RangeModel):
+    """Short force pulses on the object or the gripper (half-sine)."""
+
+    handover_probability: float = Field(0.5, ge=0, le=1)
+    per_handover_range: tuple[int, int] = (1, 2)
+    per_disturbance_range: tuple[int, int] = (2, 6)
+    duration_s_range: Range = (0.05, 0.4)
+    force_n_range: Range = (5.0, 40.0)
+    on_object_fraction: float = Field(0.6, ge=0, le=1, description="else on the gripper")
+    lead_s: float = Field(1.5, ge=0, description="earliest impact before the hand arrives")
+
+
+class SensorConfig(StrictModel):
+    """The wrist FT sensor: first-order bandwidth, coloured noise, bias and drift.
+
+    Defaults measured on still segments of the published recordings by
+    `scripts/sim_sensor_vs_real.py` (per-channel standard deviation and lag-1
+    autocorrelation of the first 0.8 s of every handover; slope of the slow drift).
+    """
+
+    noise_std: tuple[float, float, float, float, float, float] = (
+        0.116,
+        0.122,
+        0.102,
+        0.005,
+        0.004,
+        0.006,
+    )
+    # AR(1) coefficient of the noise and of the sensor's first-order low-pass.
+    noise_ar1: tuple[float, float, float, float, float, float] = (
+        0.38,
+        0.32,
+        0.51,
+        0.51,
+        0.52,
+        0.87,
+    )
+    bandwidth_hz: float = Field(100.0, gt=0, description="first-order low-pass of the signal")
+    tare: bool = Field(True, description="zero the sensor at the first reading (zero_ftsensor)")
+    bias_std: tuple[float, float, float, float, float, float] = (
+        0.5,
+        0.5,
+        1.5,
+        0.05,
+        0.05,
+        0.1,
+    )
+    drift_rate_std_per_s: tuple[float, float, float, float, float, float] = (
+        0.15,
+        0.15,
+        0.08,
+        0.004,
+        0.004,
+        0.004,
+    )
+    random_walk_std_per_sqrt_s: tuple[float, float, float, float, float, float] = (
+        0.05,
+        0.05,
+        0.05,
+        0.002,
+        0.002,
+        0.002,
+    )
+
+    @field_validator("noise_ar1")
+    @classmethod
+    def _ar1(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if not all(0 <= a < 1 for a in v):
+            raise ValueError("noise_ar1 values must be in [0, 1)")
+        return v
+
+    @field_validator("noise_std", "bias_std", "drift_rate_std_per_s", "random_walk_std_per_sqrt_s")
+    @classmethod
+    def _non_negative(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if any(x < 0 for x in v):
+            raise ValueError("standard deviations must be >= 0")
+        return v
+
+
+class EpisodeMixConfig(StrictModel):
+    disturbance_fraction: float = Field(0.1, ge=0, le=1, description="impacts only")
+    disturbance_duration_s_range: Range = (8.0, 14.0)
+    tail_s: float = Field(0.0, ge=0, description="readings kept after the release")
+    max_duration_s: float = Field(30.0, gt=0)
+
+
+class SimConfig(StrictModel):
+    """`configs/sim.yaml`: everything `handover-ml simulate` needs."""
+
+    physics: PhysicsConfig = PhysicsConfig()
+    arm: ArmConfig = ArmConfig()
+    gripper: GripperConfig = GripperConfig()
+    objects: ObjectConfig = ObjectConfig()
+    person: PersonConfig = PersonConfig()
+    impacts: ImpactConfig = ImpactConfig()
+    sensor: SensorConfig = SensorConfig()
+    episodes: EpisodeMixConfig = EpisodeMixConfig()
+    label: LabelRule = LabelRule()
+
+    @model_validator(mode="after")
+    def _rate(self) -> SimConfig:
+        if self.sensor.bandwidth_hz >= self.physics.control_rate_hz / 2:
+            raise ValueError("sensor.bandwidth_hz must be below the Nyquist rate")
+        return self
+
+
+def load_sim_config(path: Path | None) -> SimConfig:
+    """Load `SimConfig` from a YAML file: its `sim` section, or the whole file if it has
+    none (every key is then a `SimConfig` key; unknown ones are rejected)."""
+    if path is None:
+        return SimConfig()
+    data = read_yaml(path)
+    return load_section(SimConfig, path, "sim" if "sim" in data else None)
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """`"i/n"` -> (i, n) with 0 <= i < n."""
+    parts = text.split("/")
+    try:
+        i, n = (int(p) for p in parts)
+    except ValueError:
+        raise ConfigError(f"--shard {text!r}: expected i/n, e.g. 0/4") from None
+    if n < 1 or not 0 <= i < n:
+        raise ConfigError(f"--shard {text!r}: expected i/n with 0 <= i < n")
+    return i, n

@@ -1,0 +1,230 @@
+"""Simulated episodes into the episode store: the stage behind `handover-ml simulate`.
+
+Episode `i` of a run seeded `S` is `simulate_episode(cfg, S, i)`: a pure function of
+(config, S, i) (see `sim_generator.scenario`), so a store is the same whatever the
+number of worker processes, and shard `k/n` (episodes `k*N//n .. (k+1)*N//n - 1`)
+holds exactly those episodes of the full run: `handover-ml merge` of the n shards
+equals the unsharded store, episode for episode and reading for reading.
+
+The generator drives the robot through `HandoverWorld` as a controller would: it holds
+still at the handover pose, or, for "moving" scenarios, follows a quintic joint
+trajectory that ends while the hand fumbles, and opens the gripper right after the
+ideal release (the episode's last reading, as in the real recordings: the gripper
+opened at their last row).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from handover_ml.config import ConfigError
+from handover_ml.progress import progress_bar
+from handover_ml.store import Episode, EpisodeStore, build_store
+from sim_generator.config import SimConfig
+from sim_generator.scenario import Scenario, sample_scenario
+from sim_generator.world import HandoverWorld, SimulationError
+
+log = logging.getLogger(__name__)
+
+PRODUCER = "handover-ml simulate"
+RELEASE_DEFINITION = (
+    "release_index = floor(t_release_ideal_s * rate_hz): the last reading at or before "
+    "the instant the person's pull, started once the hand holds the object's full "
+    "weight, reaches release_pull_force_n; the gripper opens right after it."
+)
+NAN = float("nan")
+
+
+def episode_id(seed: int, index: int) -> str:
+    return f"sim-s{seed}-{index:06d}"
+
+
+def _quintic_velocity(t: float, t0: float, duration: float, dq: np.ndarray) -> np.ndarray | None:
+    """Joint velocity of a rest-to-rest quintic (10τ³ - 15τ⁴ + 6τ⁵) from t0, or None."""
+    if duration <= 0 or t < t0 or t >= t0 + duration:
+        return None
+    x = (t - t0) / duration
+    return dq * (30 * x * x * (1 - x) * (1 - x) / duration)
+
+
+def _time(v: float | None) -> float:
+    return NAN if v is None else float(v)
+
+
+def run_episode(
+    cfg: SimConfig, scenario: Scenario
+) -> tuple[np.ndarray, np.ndarray, int | None, HandoverWorld]:
+    """Drive one scenario: (physical wrench (n, 6), joint velocity (n, 6), release, world)."""
+    world = HandoverWorld(cfg, scenario)
+    d = world.data
+    rate = cfg.physics.control_rate_hz
+    n_max = int(math.ceil(cfg.episodes.max_duration_s * rate)) + 1
+    tail = int(round(cfg.episodes.tail_s * rate))
+    raw = np.empty((n_max, 6))
+    qd = np.empty((n_max, 6))
+    sensordata, qvel = d.sensordata, d.qvel
+    raw[0] = sensordata[:6]
+    qd[0] = qvel[:6]
+    dq = np.array(scenario.q_handover_rad) - np.array(scenario.q_start_rad)
+    moving = scenario.moving
+    move_end = scenario.move_start_s + scenario.move_duration_s
+    if scenario.kind == "handover":
+        stop = n_max
+    else:
+        stop = min(n_max, int(round(scenario.duration_s * rate)) + 1)
+    release: int | None = None
+    still_sent = False
+    k = 0
+    truth = world.truth
+    dt = world.dt_s
+    while k + 1 < stop:
+        cmd = None  # keep the last command (zero from the reset: hold still)
+        if moving and not still_sent:
+            t = k * dt
+            if t >= move_end:
+                cmd = np.zeros(6)
+                still_sent = True
+            else:
+                cmd = _quintic_velocity(t, scenario.move_start_s, scenario.move_duration_s, dq)
+        world.advance(cmd, release is not None and k >= release)
+        k += 1
+        raw[k] = sensordata[:6]
+        qd[k] = qvel[:6]
+        if release is None and truth.release_ideal_s is not None:
+            release = int(math.floor(truth.release_ideal_s * rate + 1e-9))
+            stop = min(stop, release + tail + 1)
+    n = k + 1
+    if scenario.kind == "handover" and release is None:
+        raise SimulationError(
+            f"episode {episode_id(scenario.seed, scenario.index)}: no release within "
+            f"episodes.max_duration_s = {cfg.episodes.max_duration_s} s (phase "
+            f"{world.phase}); lengthen it or shorten the person's timings"
+        )
+    # MuJoCo's sensor reads what the parent (link 6) exerts on the tool; the store
+    # holds what the tool exerts on the flange.
+    return -raw[:n], qd[:n], release, world
+
+
+def simulate_episode(cfg: SimConfig, seed: int, index: int) -> Episode:
+    """Episode `index` of the run seeded `seed`, through the sensor model."""
+    scenario = sample_scenario(cfg, seed, index)
+    raw, qd, release, world = run_episode(cfg, scenario)
+    wrench = world.sensor.apply(raw).astype(np.float32)
+    tr = world.truth
+    sc = scenario
+    extra: dict[str, Any] = {
+        "scenario": sc.kind,
+        "seed": int(seed),
+        "episode_index": int(index),
+        "object_mass_kg": float(sc.obj.mass_kg),
+        "grip_force_n": float(sc.grip_force_n),
+        "moving": bool(sc.moving),
+        "n_impacts": len(sc.impacts),
+        "n_bumps": len(sc.bumps) if tr.arrival_s is not None else 0,
+        "first_impact_s": _time(world.impact_times_s[0] if world.impact_times_s else None),
+        "t_arrival_s": _time(tr.arrival_s),
+        "t_first_contact_s": _time(tr.first_contact_s),
+        "t_grasp_s": _time(tr.grasp_s),
+        "t_load_taken_s": _time(tr.load_taken_s),
+        "t_pull_s": _time(tr.pull_s),
+        "t_release_ideal_s": _time(tr.release_ideal_s),
+        "release_pull_force_n": float(sc.release_pull_force_n) if release is not None else NAN,
+        "transfer_duration_s": float(sc.transfer_duration_s) if tr.grasp_s is not None else NAN,
+    }
+    return Episode(
+        episode_id=episode_id(seed, index),
+        source=f"sim_generator seed={seed} index={index}",
+        kind="handover" if sc.kind == "handover" else "disturbance",
+        wrench=wrench,
+        rate_hz=cfg.physics.control_rate_hz,
+        input_rate_hz=cfg.physics.control_rate_hz,
+        release_index=release,
+        object=sc.obj.name,
+        joint_velocity=qd.astype(np.float32),
+        extra=extra,
+    )
+
+
+def _worker(args: tuple[dict[str, Any], int, int]) -> Episode:
+    cfg_dump, seed, index = args
+    return simulate_episode(SimConfig.model_validate(cfg_dump), seed, index)
+
+
+def shard_indices(n_episodes: int, shard: tuple[int, int]) -> range:
+    """Episode indices of shard `i` of `n` (contiguous blocks, in order)."""
+    i, n = shard
+    if n < 1 or not 0 <= i < n:
+        raise ConfigError(f"--shard {i}/{n}: expected i/n with 0 <= i < n")
+    if n_episodes < 1:
+        raise ConfigError(f"--episodes {n_episodes}: expected at least 1")
+    return range(i * n_episodes // n, (i + 1) * n_episodes // n)
+
+
+def iter_episodes(cfg: SimConfig, seed: int, indices: range, workers: int) -> Iterator[Episode]:
+    """Episodes of `indices` in order, computed by `workers` processes (1: in-process)."""
+    if workers <= 1 or len(indices) <= 1:
+        for i in indices:
+            yield simulate_episode(cfg, seed, i)
+        return
+    dump = cfg.model_dump()
+    # One task per episode: ~0.1-0.5 s each, so scheduling costs nothing; map keeps
+    # the order, so the store does not depend on which worker finishes first.
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        yield from pool.map(_worker, [(dump, seed, i) for i in indices], chunksize=1)
+
+
+def generate_store(
+    cfg: SimConfig,
+    n_episodes: int,
+    seed: int,
+    shard: tuple[int, int] = (0, 1),
+    workers: int = 1,
+    progress: bool = True,
+) -> EpisodeStore:
+    """Simulate shard `shard` of an `n_episodes` run seeded `seed` into a store."""
+    if workers < 1:
+        raise ConfigError(f"--workers {workers}: expected at least 1")
+    if seed < 0:
+        raise ConfigError(f"--seed {seed}: expected a non-negative integer")
+    indices = shard_indices(n_episodes, shard)
+    if len(indices) == 0:
+        raise ConfigError(
+            f"--shard {shard[0]}/{shard[1]} of {n_episodes} episodes holds no episode"
+        )
+    workers = min(workers, os.cpu_count() or 1, len(indices))
+    episodes: list[Episode] = []
+    with progress_bar(progress) as bar:
+        task = bar.add_task("simulate", total=len(indices), status="")
+        for e in iter_episodes(cfg, seed, indices, workers):
+            episodes.append(e)
+            bar.update(task, advance=1, status=e.episode_id)
+    log.info(
+        "simulated %d episodes (%d handovers, %d readings) with %d workers",
+        len(episodes),
+        sum(e.kind == "handover" for e in episodes),
+        sum(e.n_samples for e in episodes),
+        workers,
+    )
+    return build_store(
+        episodes,
+        cfg.label,
+        cfg.physics.control_rate_hz,
+        producer=PRODUCER,
+        inputs={},
+        extra_meta={
+            "sim": cfg.model_dump(),
+            "seed": int(seed),
+            "episodes_total": int(n_episodes),
+            "shard": [int(shard[0]), int(shard[1])],
+            "mujoco_version": mujoco.__version__,
+            "release_definition": RELEASE_DEFINITION,
+        },
+    )

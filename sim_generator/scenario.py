@@ -1,0 +1,274 @@
+"""Scenarios: everything random about one episode, drawn from (seed, episode index).
+
+`sample_scenario(cfg, seed, index)` is the only source of randomness of an episode
+(the sensor noise draws from its own stream, `Scenario.sensor_seed`), so an episode is
+a pure function of (config, seed, index): the same whatever the number of workers or
+the sharding, and the closed-loop world (`HandoverWorld`) meets the same person and
+impacts as the episode generator for the same (seed, index).
+
+Kinds: ``handover`` (the person reaches, fumbles, grasps, takes the load, pulls),
+``no_grasp`` (the person reaches and fumbles but never closes the hand) and
+``disturbance`` (nobody takes the object; impacts only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from sim_generator.config import SimConfig
+from sim_generator.model import ObjectGeometry
+
+ScenarioKind = Literal["handover", "no_grasp", "disturbance"]
+Mode = Literal["episode", "closed_loop"]
+
+Vec3 = tuple[float, float, float]
+Vec6 = tuple[float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """A half-sine force pulse: peak `force_n` along unit `direction`.
+
+    `direction` is in the world frame for impacts and in the object's frame for the
+    bumps of the fumbling hand (they push the object away from the person).
+
+    `start_s` is absolute for disturbance impacts and relative to the hand's arrival
+    (the start of fumbling) for impacts and bumps of a handover.
+    """
+
+    start_s: float
+    duration_s: float
+    force_n: float
+    direction: Vec3
+    target: Literal["object", "gripper"]
+    # Point of application in the target body's frame (m): an off-centre hit also
+    # produces a torque at the sensor.
+    offset_m: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    seed: int
+    index: int
+    kind: ScenarioKind
+    mode: Mode
+    obj: ObjectGeometry
+    grip_force_n: float
+    q_handover_rad: Vec6
+    q_start_rad: Vec6
+    move_start_s: float  # episode mode: when the arm starts its last approach (moving)
+    move_duration_s: float  # 0: the arm holds still at the handover pose
+    # The person (absolute times in s, forces in N).
+    reach_start_s: float
+    reach_duration_s: float
+    reach_error_m: Vec3
+    fumble_duration_s: float
+    transfer_duration_s: float
+    pull_delay_s: float
+    pull_rate_n_per_s: float
+    pull_force_max_n: float
+    release_pull_force_n: float
+    # Pull direction in the object's frame at the handover (x: along the object, out of
+    # the gripper, towards the person).
+    pull_direction_obj: Vec3
+    no_grasp_linger_s: float
+    tracking_lost_s: tuple[float, float] | None  # relative to the reach start
+    bumps: tuple[Pulse, ...]
+    impacts: tuple[Pulse, ...]
+    duration_s: float  # disturbance and no-grasp episodes: how long to record
+    sensor_seed: int
+
+    @property
+    def moving(self) -> bool:
+        return self.move_duration_s > 0
+
+
+def episode_rng(seed: int, index: int, stream: int = 0) -> np.random.Generator:
+    """The generator of episode `index` under `seed` (independent of everything else)."""
+    return np.random.default_rng(np.random.SeedSequence([seed, index, stream]))
+
+
+def _u(rng: np.random.Generator, r: tuple[float, float]) -> float:
+    return float(rng.uniform(r[0], r[1]))
+
+
+def _unit(rng: np.random.Generator) -> Vec3:
+    v = rng.normal(size=3)
+    v /= np.linalg.norm(v)
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _pulse(
+    rng: np.random.Generator,
+    start_s: float,
+    duration: tuple[float, float],
+    force: tuple[float, float],
+    target: Literal["object", "gripper"],
+    direction: Vec3 | None = None,
+    spread_m: float = 0.03,
+) -> Pulse:
+    off = rng.uniform(-spread_m, spread_m, size=3)
+    return Pulse(
+        start_s=float(start_s),
+        duration_s=_u(rng, duration),
+        force_n=_u(rng, force),
+        direction=direction if direction is not None else _unit(rng),
+        target=target,
+        offset_m=(float(off[0]), float(off[1]), float(off[2])),
+    )
+
+
+def sample_scenario(cfg: SimConfig, seed: int, index: int, mode: Mode = "episode") -> Scenario:
+    """Draw episode `index` of the run seeded `seed`.
+
+    `mode="closed_loop"` starts the arm away from the handover pose (the controller
+    brings the object to the hand), and the person reaches early and waits for it;
+    everything else is drawn the same way.
+    """
+    rng = episode_rng(seed, index)
+    mix = cfg.episodes
+    person = cfg.person
+    u = rng.uniform()
+    kind: ScenarioKind
+    if u < mix.disturbance_fraction:
+        kind = "disturbance"
+    elif u < mix.disturbance_fraction + (1 - mix.disturbance_fraction) * person.no_grasp_fraction:
+        kind = "no_grasp"
+    else:
+        kind = "handover"
+
+    names = sorted(cfg.objects.catalogue)
+    name = names[int(rng.integers(len(names)))]
+    spec = cfg.objects.catalogue[name]
+    ms = _u(rng, cfg.objects.mass_scale_range)
+    ss = _u(rng, cfg.objects.size_scale_range)
+    obj = ObjectGeometry(
+        name=name,
+        mass_kg=spec.mass_kg * ms,
+        grip_size_m=tuple(s * ss for s in spec.grip_size_m),  # type: ignore[arg-type]
+        body_size_m=tuple(s * ss for s in spec.body_size_m),  # type: ignore[arg-type]
+        body_offset_m=spec.body_offset_m * ss,
+        mass_fraction_body=spec.mass_fraction_body,
+    )
+    grip_force = _u(rng, cfg.gripper.grip_force_n_range)
+
+    arm = cfg.arm
+    q_h = np.array(arm.handover_q_rad, dtype=float)
+    q_h[:5] += rng.uniform(-arm.pose_jitter_rad, arm.pose_jitter_rad, size=5)
+    rots = arm.wrist_rotations_deg
+    q_h[5] += np.deg2rad(rots[int(rng.integers(len(rots)))])
+
+    moving = kind != "disturbance" and rng.uniform() < arm.moving_fraction
+    offset = rng.uniform(-1.0, 1.0, size=6) * arm.move_amplitude_rad
+    offset[5] = 0.0
+    move_duration = _u(rng, arm.move_duration_s_range)
+
+    reach_start = _u(rng, person.reach_start_s_range)
+    reach_duration = _u(rng, person.reach_duration_s_range)
+    err = rng.uniform(-person.reach_error_m, person.reach_error_m, size=3)
+    fumble = _u(rng, person.fumble_duration_s_range)
+    transfer = _u(rng, person.transfer_duration_s_range)
+    pull_delay = _u(rng, person.pull_delay_s_range)
+    pull_rate = _u(rng, person.pull_rate_n_per_s_range)
+    pull_max = _u(rng, person.pull_force_max_n_range)
+    release_force = _u(rng, person.release_pull_force_n_range)
+    yaw = np.deg2rad(rng.uniform(-person.pull_deviation_deg, person.pull_deviation_deg))
+    up = _u(rng, person.pull_up_fraction_range)
+    d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    # Object frame z is the tool axis (down at the handover pose): "up" is -z.
+    d = d + np.array([0.0, 0.0, -up])
+    d /= np.linalg.norm(d)
+    linger = _u(rng, person.no_grasp_linger_s_range)
+    lost = None
+    if rng.uniform() < person.tracking_loss_fraction:
+        lost_start = float(rng.uniform(0.0, reach_duration + fumble))
+        lost = (lost_start, lost_start + _u(rng, person.tracking_loss_s_range))
+
+    # Bumps of the fumbling hand, on the object, pushing roughly away from the person.
+    n_bumps = int(rng.integers(person.bumps_range[0], person.bumps_range[1] + 1))
+    bumps = []
+    for _ in range(n_bumps if kind != "disturbance" else 0):
+        push = -d + 0.5 * np.array(_unit(rng))
+        push /= np.linalg.norm(push)
+        bumps.append(
+            _pulse(
+                rng,
+                rng.uniform(0.0, fumble),
+                person.bump_duration_s_range,
+                person.bump_force_n_range,
+                "object",
+                direction=(float(push[0]), float(push[1]), float(push[2])),
+            )
+        )
+    bumps.sort(key=lambda p: p.start_s)
+
+    imp = cfg.impacts
+    impacts = []
+    duration = _u(rng, mix.disturbance_duration_s_range)
+    if kind == "disturbance":
+        n = int(rng.integers(imp.per_disturbance_range[0], imp.per_disturbance_range[1] + 1))
+        # Spread over the recording, never overlapping, half a second from the ends.
+        slots = np.sort(rng.uniform(0.5, duration - 0.9, size=n))
+        for t in slots:
+            target = "object" if rng.uniform() < imp.on_object_fraction else "gripper"
+            impacts.append(_pulse(rng, t, imp.duration_s_range, imp.force_n_range, target))
+    elif rng.uniform() < imp.handover_probability:
+        n = int(rng.integers(imp.per_handover_range[0], imp.per_handover_range[1] + 1))
+        for _ in range(n):
+            # Relative to the hand's arrival; before the grasp, while fumbling.
+            t = rng.uniform(-imp.lead_s, fumble)
+            target = "object" if rng.uniform() < imp.on_object_fraction else "gripper"
+            impacts.append(_pulse(rng, t, imp.duration_s_range, imp.force_n_range, target))
+    impacts.sort(key=lambda p: p.start_s)
+
+    if mode == "closed_loop":
+        q_start = q_h + offset * 2.0
+        reach_start = min(reach_start, 1.0)
+        move_start = 0.0
+        move_duration_out = 0.0
+    elif moving:
+        q_start = q_h + offset
+        # The arm still moves when the hand arrives: its motion ends while fumbling.
+        arrive = reach_start + reach_duration
+        move_end = arrive + rng.uniform(0.0, fumble)
+        move_start = max(0.2, move_end - move_duration)
+        move_duration_out = move_end - move_start
+    else:
+        q_start = q_h
+        move_start = 0.0
+        move_duration_out = 0.0
+
+    if kind == "no_grasp":
+        duration = reach_start + reach_duration + fumble + reach_duration + linger
+
+    return Scenario(
+        seed=int(seed),
+        index=int(index),
+        kind=kind,
+        mode=mode,
+        obj=obj,
+        grip_force_n=grip_force,
+        q_handover_rad=tuple(float(x) for x in q_h),  # type: ignore[arg-type]
+        q_start_rad=tuple(float(x) for x in q_start),  # type: ignore[arg-type]
+        move_start_s=float(move_start),
+        move_duration_s=float(move_duration_out),
+        reach_start_s=reach_start,
+        reach_duration_s=reach_duration,
+        reach_error_m=(float(err[0]), float(err[1]), float(err[2])),
+        fumble_duration_s=fumble,
+        transfer_duration_s=transfer,
+        pull_delay_s=pull_delay,
+        pull_rate_n_per_s=pull_rate,
+        pull_force_max_n=pull_max,
+        release_pull_force_n=release_force,
+        pull_direction_obj=(float(d[0]), float(d[1]), float(d[2])),
+        no_grasp_linger_s=linger,
+        tracking_lost_s=lost,
+        bumps=tuple(bumps),
+        impacts=tuple(impacts),
+        duration_s=float(duration),
+        sensor_seed=int(np.random.SeedSequence([seed, index, 1]).generate_state(1)[0]),
+    )

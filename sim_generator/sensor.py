@@ -1,0 +1,110 @@
+"""The wrist FT sensor model: bandwidth, coloured noise, tare, bias and slow drift.
+
+For reading k (t_k = k / rate) of the physical wrench w_k (MuJoCo, flange frame):
+
+    y_k   = a y_{k-1} + (1 - a) w_k,        y_0 = w_0,   a = exp(-2π f_bw / rate)
+    n_k   = ρ n_{k-1} + σ sqrt(1 - ρ²) e_k,  n_0 = σ e_0   (AR(1): std σ, lag-1 corr ρ)
+    r_k   = r_{k-1} + s_rw sqrt(1 / rate) g_k,  r_0 = 0     (random walk)
+    out_k = y_k - tare + b + c t_k + r_k + n_k
+
+per channel, with `tare = y_0` when `SensorConfig.tare` (the controller zeroes the
+sensor with the object in the gripper, as ur_rtde's zeroFtSensor) and per-episode
+bias b ~ N(0, bias_std) and drift rate c ~ N(0, drift_rate_std_per_s). e, g are
+standard normal, drawn in fixed blocks of `BLOCK` readings from the episode's own
+generator, so streaming (`step`, one reading at a time, used by `HandoverWorld`) and
+batch (`apply`, used by the episode generator) give the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import lfilter
+
+from sim_generator.config import SensorConfig
+
+BLOCK = 4096
+
+
+class SensorModel:
+    """Stateful sensor of one episode; `reset()` restarts its random stream."""
+
+    def __init__(self, cfg: SensorConfig, rate_hz: float, seed: int) -> None:
+        self.cfg = cfg
+        self.rate_hz = float(rate_hz)
+        self.seed = int(seed)
+        self.a = float(np.exp(-2 * np.pi * cfg.bandwidth_hz / self.rate_hz))
+        self.rho = np.array(cfg.noise_ar1, dtype=np.float64)
+        self.sigma = np.array(cfg.noise_std, dtype=np.float64)
+        self.innov = self.sigma * np.sqrt(1 - self.rho**2)
+        self.rw_step = np.array(cfg.random_walk_std_per_sqrt_s) * np.sqrt(1 / self.rate_hz)
+        self.reset()
+
+    def reset(self) -> None:
+        rng = np.random.default_rng(self.seed)
+        self._rng = rng
+        self.bias = rng.normal(size=6) * np.array(self.cfg.bias_std)
+        self.drift_per_s = rng.normal(size=6) * np.array(self.cfg.drift_rate_std_per_s)
+        self._blocks: list[np.ndarray] = []
+        self.k = 0
+        self._y = np.zeros(6)
+        self._n = np.zeros(6)
+        self._r = np.zeros(6)
+        self._tare = np.zeros(6)
+
+    def _draws(self, k0: int, k1: int) -> np.ndarray:
+        """Standard normals (k1 - k0, 12) of readings k0..k1-1: noise 0:6, walk 6:12."""
+        while len(self._blocks) * BLOCK < k1:
+            self._blocks.append(self._rng.standard_normal((BLOCK, 12)))
+        b0, b1 = k0 // BLOCK, (k1 - 1) // BLOCK
+        block = self._blocks[b0] if b0 == b1 else np.concatenate(self._blocks[b0 : b1 + 1])
+        off = k0 - b0 * BLOCK
+        return block[off : off + (k1 - k0)]
+
+    def step(self, wrench: np.ndarray) -> np.ndarray:
+        """The reading of one physical wrench (6,) -> (6,) float64."""
+        k = self.k
+        b, off = divmod(k, BLOCK)
+        if b >= len(self._blocks):
+            self._draws(k, k + 1)
+        z = self._blocks[b][off]
+        if k == 0:
+            self._y = wrench.astype(np.float64).copy()
+            self._n = self.sigma * z[:6]
+            self._r = np.zeros(6)
+            self._tare = self._y.copy() if self.cfg.tare else np.zeros(6)
+        else:
+            self._y = self.a * self._y + (1 - self.a) * wrench
+            self._n = self.rho * self._n + self.innov * z[:6]
+            self._r = self._r + self.rw_step * z[6:]
+        self.k = k + 1
+        t = k / self.rate_hz
+        return self._y - self._tare + self.bias + self.drift_per_s * t + self._r + self._n
+
+    def apply(self, wrench: np.ndarray) -> np.ndarray:
+        """Readings of a whole episode from its first reading: (n, 6) -> (n, 6) float64."""
+        if self.k != 0:
+            self.reset()
+        w = np.asarray(wrench, dtype=np.float64)
+        n = w.shape[0]
+        if n == 0:
+            return np.zeros((0, 6))
+        z = self._draws(0, n)
+        a = self.a
+        # y_0 = w_0, then the first-order recurrence: lfilter with that initial state.
+        y = np.empty_like(w)
+        y[0] = w[0]
+        if n > 1:
+            y[1:] = lfilter([1 - a], [1, -a], w[1:], axis=0, zi=(a * w[0])[None, :])[0]
+        noise = np.empty((n, 6))
+        for j in range(6):
+            x = self.innov[j] * z[:, j]
+            x[0] = self.sigma[j] * z[0, j]
+            noise[:, j] = lfilter([1.0], [1.0, -self.rho[j]], x)
+        walk = np.cumsum(self.rw_step * z[:, 6:], axis=0)
+        walk -= self.rw_step * z[0, 6:]  # r_0 = 0
+        t = np.arange(n)[:, None] / self.rate_hz
+        tare = y[0] if self.cfg.tare else np.zeros(6)
+        self.k = n
+        self._y, self._n, self._r = y[-1].copy(), noise[-1].copy(), walk[-1].copy()
+        self._tare = np.array(tare, dtype=np.float64)
+        return y - tare + self.bias + self.drift_per_s * t + walk + noise

@@ -1,0 +1,565 @@
+"""The closed-loop handover world: `HandoverWorld`, stepped at 500 Hz.
+
+API (stable; the controller of `controller/` and the episode generator both use it)::
+
+    from sim_generator.config import SimConfig
+    from sim_generator.scenario import sample_scenario
+    from sim_generator.world import HandoverWorld
+
+    cfg = SimConfig()                                   # or load_sim_config(path)
+    sc = sample_scenario(cfg, seed=1, index=0, mode="closed_loop")
+    world = HandoverWorld(cfg, sc)
+    obs = world.reset()                                 # reading at t = 0
+    while ...:
+        obs = world.step(qdot_cmd, gripper_open)        # advances 2 ms (1/control_rate)
+
+- `step(qdot_cmd, gripper_open)`: `qdot_cmd` (6,) joint velocities in rad/s (as
+  ur_rtde speedJ; clipped to the UR10e speed limits), `gripper_open` True commands the
+  fingers open (False: closed, squeezing with the scenario's grip force). NaN/inf or a
+  wrong shape raises `SimulationError`.
+- `Observation` (frozen): `t_s`; `q`, `qdot` (6,) rad, rad/s; `wrench` (6,) FT
+  reading through the sensor model (fx fy fz N, tx ty tz N·m, flange frame = DH frame
+  6, the load the tool exerts on the flange: at rest +z carries the tool's weight when
+  the flange points down); `wrench_true` (6,) the same without the sensor model;
+  `hand_pos_m` (3,) tracked hand (world), `hand_tracked`; `object_in_hand` (the
+  person holds it), `object_dropped` (fell with nobody holding it, sticky);
+  `hand_force_n` (|force of the person's hand on the object|), `impact_force_n`
+  (|impact force| acting now), `person_pulling_s` (time the person has been pulling
+  while the gripper still holds); `phase` (the person's phase, `Phase`);
+  `gripper_opening_m` (distance between the pads).
+- `link_points_m()` -> (k, 3) world positions of `LINK_POINTS` (bodies of the arm and
+  the tool, MuJoCo xpos, for the safety layer); `point_jacobian(name)` -> (3, 6)
+  translational Jacobian of that body's origin w.r.t. the arm joints.
+- `model`, `data`: the MuJoCo model and data. Site ``flange`` is DH frame 6 (tool
+  flange); world = DH frame 0 (`mj_jacSite` on it matches the DH Jacobian).
+
+Ground truth (`world.truth`, `GroundTruth`): times in s of the hand's arrival,
+first contact, grasp, load fully taken, pull start and the ideal release, once they
+happen. The ideal release is the instant at which the person's pull, starting once
+the hand holds the full load, reaches the scenario's `release_pull_force_n`: the
+moment the paper's load-transfer curve calls for a release (the load on the giver has
+reached zero and the receiver pulls slightly, Sec. V), with the pull force at that
+instant matched to the force change at the key press in the real recordings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from controller.robot import ROBOTIQ_2F85, UR10E
+from handover_ml.errors import HandoverMLError
+from sim_generator.config import SimConfig
+from sim_generator.model import build_model
+from sim_generator.scenario import Pulse, Scenario
+from sim_generator.sensor import SensorModel
+
+Phase = Literal[
+    "absent",  # disturbance episodes: nobody reaches
+    "idle",  # before the reach
+    "reaching",
+    "waiting",  # the hand is out, the object not yet within reach
+    "fumbling",  # searching the object blindly (bumps)
+    "transfer",  # the hand closed, taking the load over
+    "loaded",  # the hand holds the full load, before the pull
+    "pulling",
+    "holding",  # the gripper opened and the person holds the object
+    "missed",  # the gripper opened before the hand closed on the object
+    "withdrawing",  # no-grasp: the hand goes back without the object
+    "gone",
+]
+HELD_PHASES = frozenset({"transfer", "loaded", "pulling", "holding"})
+LINK_POINTS: tuple[str, ...] = ("link3", "link4", "link5", "link6", "tool", "object")
+SETTLE_S = 0.3  # warm-up with the object in the closed gripper before t = 0
+DROP_HEIGHT_M = 0.10
+GRAVITY_M_S2 = 9.81
+
+
+class SimulationError(HandoverMLError):
+    """A bad command to the simulated world (wrong shape, NaN) or a broken scenario."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    t_s: float
+    q: np.ndarray
+    qdot: np.ndarray
+    wrench: np.ndarray
+    wrench_true: np.ndarray
+    hand_pos_m: np.ndarray
+    hand_tracked: bool
+    object_in_hand: bool
+    object_dropped: bool
+    hand_force_n: float
+    impact_force_n: float
+    person_pulling_s: float
+    phase: Phase
+    gripper_opening_m: float
+
+
+@dataclass
+class GroundTruth:
+    """Event times (s) of one episode; None until (unless) they happen."""
+
+    arrival_s: float | None = None
+    first_contact_s: float | None = None
+    grasp_s: float | None = None
+    load_taken_s: float | None = None
+    pull_s: float | None = None
+    release_ideal_s: float | None = None
+    gripper_open_s: float | None = None
+    dropped_s: float | None = None
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~30 µs per call on small arrays)."""
+    return np.array(
+        (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    )
+
+
+def _smoothstep(x: float) -> float:
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _min_jerk(x: float) -> float:
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+
+
+def _half_sine(p: Pulse, t_rel: float) -> float:
+    if t_rel < 0.0 or t_rel >= p.duration_s:
+        return 0.0
+    return p.force_n * float(np.sin(np.pi * t_rel / p.duration_s))
+
+
+class HandoverWorld:
+    """One scenario's world: the UR10e, the gripper, the object, the person, impacts."""
+
+    def __init__(self, cfg: SimConfig, scenario: Scenario) -> None:
+        self.cfg = cfg
+        self.scenario = scenario
+        self.model = build_model(cfg, scenario.obj)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.dt_s = cfg.physics.control_dt_s
+        self.substeps = cfg.physics.substeps
+        self._qd_max = np.array(UR10E.qd_max_rad_s)
+        self._obj_body = m.body("object").id
+        self._tool_body = m.body("tool").id
+        self._hand_mocap = int(m.body_mocapid[m.body("hand").id])
+        self._obj_qpos = int(m.joint("object").qposadr[0])
+        self._obj_dof = int(m.joint("object").dofadr[0])
+        self._pad_site = m.site("pad_centre").id
+        self._handle_site = m.site("object_handle").id
+        self._fingers = np.array(
+            [m.joint("finger_left").qposadr[0], m.joint("finger_right").qposadr[0]]
+        )
+        self._finger_act = m.actuator("finger_left").id
+        self._point_ids = np.array([m.body(n).id for n in LINK_POINTS])
+        self._half_stroke = ROBOTIQ_2F85.stroke_m / 2
+        # The scenario's grip force and a finger speed as the 2F-85's.
+        f = scenario.grip_force_n
+        for a in (self._finger_act, self._finger_act + 1):
+            m.actuator_forcerange[a] = (-f, f)
+            m.actuator_biasprm[a, 2] = -f / cfg.gripper.finger_speed_m_s
+        self._g_up = np.array([0.0, 0.0, scenario.obj.mass_kg * GRAVITY_M_S2])
+        self.sensor = SensorModel(cfg.sensor, cfg.physics.control_rate_hz, scenario.sensor_seed)
+        self.reset()
+
+    # ---------------------------------------------------------------- set-up
+    def _place(self, q: np.ndarray) -> None:
+        """Arm at `q`, object between the pads, fingers closed on it."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:6] = q
+        d.act[:6] = q
+        mujoco.mj_kinematics(m, d)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[self._pad_site])
+        a = self._obj_qpos
+        d.qpos[a : a + 3] = d.site_xpos[self._pad_site]
+        d.qpos[a + 3 : a + 7] = quat
+        # Pads 0.2 mm into the grip faces: both sides in contact from the first step.
+        d.qpos[self._fingers] = self.scenario.obj.grip_size_m[1] / 2 - 2e-4
+        d.ctrl[12:14] = 0.0
+        mujoco.mj_forward(m, d)
+
+    def _handover_geometry(self) -> None:
+        """Hand target and the person's frame, from the object at the handover pose."""
+        sc = self.scenario
+        self._place(np.array(sc.q_handover_rad))
+        r_obj = self.data.site_xmat[self._pad_site].reshape(3, 3).copy()
+        handle = self.data.site_xpos[self._handle_site].copy()
+        self.hand_target_m = handle + np.array(sc.reach_error_m)
+        pull = r_obj @ np.array(sc.pull_direction_obj)
+        self.pull_dir_world = pull / np.linalg.norm(pull)
+        away = np.array([pull[0], pull[1], 0.0])
+        away = away / max(np.linalg.norm(away), 1e-9)
+        self._away = away
+        self.hand_rest_m = self.hand_target_m + 0.4 * away - np.array([0.0, 0.0, 0.3])
+
+    def reset(self) -> Observation:
+        """Back to t = 0: the arm at the scenario's start pose, holding the object."""
+        sc = self.scenario
+        m, d = self.model, self.data
+        self._handover_geometry()
+        self._place(np.array(sc.q_start_rad))
+        # Settle the grasp (not recorded): contacts reach equilibrium before t = 0.
+        for _ in range(round(SETTLE_S / self.dt_s)):
+            mujoco.mj_step(m, d, self.substeps)
+        d.time = 0.0
+        self.t_s = 0.0
+        self.k = 0
+        self.truth = GroundTruth()
+        self.phase: Phase = "absent" if sc.kind == "disturbance" else "idle"
+        self._gripper_open = False
+        self._qdot_cmd = np.zeros(6)
+        d.ctrl[:12] = 0.0
+        self._hand_pos = self.hand_rest_m.copy()
+        self._hand_force = np.zeros(3)
+        self._hand_force_n = 0.0
+        self._impact_force_n = 0.0
+        self._xfrc_set = False
+        self._load = 0.0  # fraction of the object's weight the hand carries
+        self._pull_n = 0.0
+        self._capacity = 0.0
+        self._t_open_s = 0.0
+        self._anchor0 = np.zeros(3)
+        self._quat_open = np.array([1.0, 0.0, 0.0, 0.0])
+        self._z_open = 0.0
+        self._dropped = False
+        self._withdraw_from = self.hand_rest_m.copy()
+        self._t_phase = 0.0
+        # Absolute impact times: handover impacts are relative to the scheduled arrival.
+        base = 0.0 if sc.kind == "disturbance" else sc.reach_start_s + sc.reach_duration_s
+        self._impacts = [(base + p.start_s, p) for p in sc.impacts]
+        self._bump_times: list[tuple[float, Pulse]] = []
+        self._next_impact_s = min((t for t, _ in self._impacts), default=np.inf)
+        d.mocap_pos[self._hand_mocap] = self._hand_pos
+        self._quiet_until_s = -1.0
+        self.sensor.reset()
+        return self._observe()
+
+    @property
+    def wrench_true(self) -> np.ndarray:
+        """The physical FT reading now (flange frame, the tool's load on the flange)."""
+        return -self.data.sensordata[:6]
+
+    # ---------------------------------------------------------------- stepping
+    def step(self, qdot_cmd: np.ndarray, gripper_open: bool) -> Observation:
+        """Advance one control period with this command; the reading at its end."""
+        qdot = np.asarray(qdot_cmd, dtype=np.float64)
+        if qdot.shape != (6,):
+            raise SimulationError(f"qdot_cmd: expected shape (6,), got {qdot.shape}")
+        if not np.isfinite(qdot).all():
+            raise SimulationError(f"qdot_cmd: not finite at t = {self.t_s:.3f} s: {qdot}")
+        self.advance(np.clip(qdot, -self._qd_max, self._qd_max), bool(gripper_open))
+        return self._observe()
+
+    def advance(self, qdot_cmd: np.ndarray | None, gripper_open: bool) -> None:
+        """`step` without validation or an observation (`None`: keep the last command).
+
+        The episode generator drives the world through this and reads `wrench_true`
+        (the physical reading at the end of the period); the sensor model is applied
+        to the whole episode at once (`SensorModel.apply`, same numbers as `step`).
+        """
+        d = self.data
+        if qdot_cmd is not None:
+            d.ctrl[0:6] = qdot_cmd
+            d.ctrl[6:12] = qdot_cmd
+        if gripper_open != self._gripper_open:
+            self._set_gripper(gripper_open)
+        self._person_and_impacts()
+        mujoco.mj_step(self.model, d, self.substeps)
+        self.k += 1
+        self.t_s = self.k * self.dt_s
+        if self._gripper_open and not self._dropped:
+            self._update_dropped()
+
+    def _set_gripper(self, open_: bool) -> None:
+        d = self.data
+        self._gripper_open = open_
+        d.ctrl[12:14] = self._half_stroke if open_ else 0.0
+        if open_ and self.truth.gripper_open_s is None:
+            self.truth.gripper_open_s = self.t_s
+            self._t_open_s = self.t_s
+            self._z_open = float(d.xipos[self._obj_body, 2])
+            self._record("gripper_open")
+            if self.phase in ("transfer", "loaded", "pulling"):
+                self._capacity = self._load
+                self._anchor0 = d.site_xpos[self._handle_site].copy()
+                self._quat_open = d.xquat[self._obj_body].copy()
+                self._enter("holding")
+            elif self.phase not in ("absent", "withdrawing", "gone"):
+                self._enter("missed")
+
+    def _record(self, what: str) -> None:
+        self.truth.events.append((self.t_s, what))
+
+    def _enter(self, phase: Phase) -> None:
+        self.phase = phase
+        self._t_phase = self.t_s
+        self._record(phase)
+
+    # ---------------------------------------------------------------- the person
+    def _person_and_impacts(self) -> None:
+        """Phase transitions at time t and the forces of the coming period."""
+        t = self.t_s
+        if t < self._quiet_until_s:
+            return  # nothing moves or pushes until then (most of an episode)
+        sc, d = self.scenario, self.data
+        force = None  # (3,) on the object at the handle, or None
+        phase = self.phase
+        if phase == "idle":
+            if t >= sc.reach_start_s:
+                self._enter("reaching")
+        elif phase == "reaching":
+            x = (t - sc.reach_start_s) / sc.reach_duration_s
+            self._hand_pos = self.hand_rest_m + _min_jerk(x) * (
+                self.hand_target_m - self.hand_rest_m
+            )
+            if x >= 1.0:
+                self._enter("waiting")
+        if self.phase == "waiting":
+            handle = d.site_xpos[self._handle_site]
+            if np.linalg.norm(handle - self.hand_target_m) <= self.cfg.person.grasp_radius_m:
+                self.truth.arrival_s = t
+                self._bump_times = [(t + b.start_s, b) for b in sc.bumps]
+                if sc.bumps:
+                    self.truth.first_contact_s = self._bump_times[0][0]
+                self._enter("fumbling")
+        phase = self.phase
+        if phase == "fumbling":
+            handle = d.site_xpos[self._handle_site]
+            x = min(1.0, (t - self._t_phase) / sc.fumble_duration_s)
+            self._hand_pos = self.hand_target_m + x * (handle - self.hand_target_m)
+            bump = np.zeros(3)
+            for tb, b in self._bump_times:
+                f = _half_sine(b, t - tb)
+                if f > 0.0:
+                    r = d.xmat[self._obj_body].reshape(3, 3)
+                    bump += f * (r @ np.array(b.direction))
+            if bump.any():
+                force = bump
+            if x >= 1.0:
+                if sc.kind == "no_grasp":
+                    self._withdraw_from = self._hand_pos.copy()
+                    self._enter("withdrawing")
+                else:
+                    self.truth.grasp_s = t
+                    if self.truth.first_contact_s is None:
+                        self.truth.first_contact_s = t
+                    self._enter("transfer")
+        elif phase == "withdrawing":
+            x = (t - self._t_phase) / sc.reach_duration_s
+            self._hand_pos = self._withdraw_from + _min_jerk(x) * (
+                self.hand_rest_m - self._withdraw_from
+            )
+            if x >= 1.0:
+                self._enter("gone")
+        if self.phase in ("transfer", "loaded", "pulling"):
+            force = self._grasp_force(t)
+        elif self.phase == "holding":
+            force = self._holding_force(t)
+        if self.phase in ("transfer", "loaded", "pulling", "holding"):
+            self._hand_pos = d.site_xpos[self._handle_site].copy()
+
+        # Impacts (half-sine pulses) on the object or the gripper.
+        impact_obj = impact_tool = None
+        self._impact_force_n = 0.0
+        if t >= self._next_impact_s:
+            for ti, p in self._impacts:
+                f = _half_sine(p, t - ti)
+                if f > 0.0:
+                    self._impact_force_n += f
+                    v = f * np.array(p.direction)
+                    if p.target == "object":
+                        impact_obj = v if impact_obj is None else impact_obj + v
+                    else:
+                        impact_tool = v if impact_tool is None else impact_tool + v
+            if impact_obj is None and impact_tool is None:
+                # Between pulses: nothing to do until the next one starts.
+                self._next_impact_s = min((ti for ti, _ in self._impacts if ti > t), default=np.inf)
+
+        self._hand_force_n = 0.0 if force is None else float(np.linalg.norm(force))
+        if self.phase == "holding":
+            force = None  # applied by _holding_force (with its torque)
+        if force is None and impact_obj is None and impact_tool is None:
+            if self.phase == "holding":
+                self._apply(None, None, None)
+            elif self._xfrc_set:
+                d.xfrc_applied[self._obj_body] = 0.0
+                d.xfrc_applied[self._tool_body] = 0.0
+                self._xfrc_set = False
+        else:
+            self._apply(force, impact_obj, impact_tool)
+        d.mocap_pos[self._hand_mocap] = self._hand_pos
+        if not self._xfrc_set:
+            # Idle until the next scheduled event: skip the person's update till then.
+            if self.phase in ("absent", "gone", "missed"):
+                self._quiet_until_s = self._next_impact_s
+            elif self.phase == "idle":
+                self._quiet_until_s = min(self._next_impact_s, sc.reach_start_s)
+
+    def _apply(
+        self, hand: np.ndarray | None, imp_obj: np.ndarray | None, imp_tool: np.ndarray | None
+    ) -> None:
+        d = self.data
+        xf = np.zeros(6)
+        if self.phase == "holding":
+            xf[:] = self._holding_wrench
+        com = d.xipos[self._obj_body]
+        if hand is not None:
+            arm = d.site_xpos[self._handle_site] - com
+            xf[:3] += hand
+            xf[3:] += _cross(arm, hand)
+        if imp_obj is not None:
+            arm = d.xmat[self._obj_body].reshape(3, 3) @ self._impact_offset("object")
+            xf[:3] += imp_obj
+            xf[3:] += _cross(arm, imp_obj)
+        d.xfrc_applied[self._obj_body] = xf
+        tf = np.zeros(6)
+        if imp_tool is not None:
+            r = d.xmat[self._tool_body].reshape(3, 3)
+            arm = (
+                d.xpos[self._tool_body]
+                + r @ self._impact_offset("gripper")
+                - d.xipos[self._tool_body]
+            )
+            arm = arm + r @ np.array([0.0, 0.0, 0.08])  # hits land on the gripper body
+            tf[:3] = imp_tool
+            tf[3:] = _cross(arm, imp_tool)
+        d.xfrc_applied[self._tool_body] = tf
+        self._xfrc_set = True
+
+    def _impact_offset(self, target: str) -> np.ndarray:
+        for ti, p in self._impacts:
+            if p.target == target and 0.0 <= self.t_s - ti < p.duration_s:
+                return np.array(p.offset_m)
+        return np.zeros(3)
+
+    def _grasp_force(self, t: float) -> np.ndarray:
+        """The hand closed on the object: it takes the weight over, then pulls."""
+        sc, tr = self.scenario, self.truth
+        assert tr.grasp_s is not None
+        self._load = _smoothstep((t - tr.grasp_s) / sc.transfer_duration_s)
+        if self.phase == "transfer" and self._load >= 1.0:
+            tr.load_taken_s = t
+            self._enter("loaded")
+        if self.phase == "loaded" and t - self._t_phase >= sc.pull_delay_s:
+            tr.pull_s = t
+            tr.release_ideal_s = t + sc.release_pull_force_n / sc.pull_rate_n_per_s
+            self._enter("pulling")
+        self._pull_n = 0.0
+        if self.phase == "pulling":
+            assert tr.pull_s is not None
+            self._pull_n = min(sc.pull_rate_n_per_s * (t - tr.pull_s), sc.pull_force_max_n)
+        return self._load * self._g_up + self._pull_n * self.pull_dir_world
+
+    def _holding_force(self, t: float) -> np.ndarray:
+        """After the release: the hand holds the object (a soft grip) and retracts.
+
+        Its grip is as strong as the share of the load it had taken when the gripper
+        opened (`_capacity`): a release early in the transfer can still drop it.
+        """
+        cfg, d = self.cfg.person, self.data
+        c = self._capacity
+        since = t - self._t_open_s
+        anchor = self._anchor0 + self._away * cfg.retract_speed_m_s * min(since, 1.0)
+        v_anchor = self._away * cfg.retract_speed_m_s if since < 1.0 else np.zeros(3)
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self._handle_site, vel, 0)
+        pos = d.site_xpos[self._handle_site]
+        pull = self._pull_n * np.exp(-since / cfg.release_force_decay_s)
+        f = (
+            c
+            * (
+                cfg.hand_stiffness_n_per_m * (anchor - pos)
+                + cfg.hand_damping_ns_per_m * (v_anchor - vel[3:])
+                + self._g_up
+            )
+            + pull * self.pull_dir_world
+        )
+        err = np.zeros(3)
+        mujoco.mju_subQuat(err, self._quat_open, d.xquat[self._obj_body])
+        r = d.xmat[self._obj_body].reshape(3, 3)
+        w = 2 * np.pi * cfg.hand_rot_bandwidth_hz
+        i_min = float(self.model.body_inertia[self._obj_body].min())
+        torque = c * i_min * (w * w * (r @ err) - 2 * w * vel[:3])
+        arm = pos - d.xipos[self._obj_body]
+        self._holding_wrench = np.concatenate([f, torque + _cross(arm, f)])
+        # Dropped: fell more than DROP_HEIGHT_M below where the gripper let it go.
+        return f
+
+    # ---------------------------------------------------------------- reading
+    def _update_dropped(self) -> None:
+        if self._dropped or not self._gripper_open:
+            return
+        z = float(self.data.xipos[self._obj_body, 2])
+        if z < self._z_open - DROP_HEIGHT_M:
+            self._dropped = True
+            self.truth.dropped_s = self.t_s
+            self._record("dropped")
+
+    def _observe(self) -> Observation:
+        d = self.data
+        sc = self.scenario
+        wt = -d.sensordata[:6]
+        tracked = True
+        if sc.tracking_lost_s is not None:
+            rel = self.t_s - sc.reach_start_s
+            tracked = not (sc.tracking_lost_s[0] <= rel < sc.tracking_lost_s[1])
+        pulling = 0.0
+        if self.phase == "pulling" and self.truth.pull_s is not None:
+            pulling = self.t_s - self.truth.pull_s
+        return Observation(
+            t_s=self.t_s,
+            q=d.qpos[:6].copy(),
+            qdot=d.qvel[:6].copy(),
+            wrench=self.sensor.step(wt),
+            wrench_true=wt,
+            hand_pos_m=self._hand_pos.copy(),
+            hand_tracked=tracked,
+            object_in_hand=self.phase in HELD_PHASES and not self._dropped,
+            object_dropped=self._dropped,
+            hand_force_n=self._hand_force_n,
+            impact_force_n=self._impact_force_n,
+            person_pulling_s=pulling,
+            phase=self.phase,
+            gripper_opening_m=float(2 * d.qpos[self._fingers[0]]),
+        )
+
+    @property
+    def impact_times_s(self) -> list[float]:
+        """Absolute start times (s) of the scenario's impacts."""
+        return [t for t, _ in self._impacts]
+
+    # ---------------------------------------------------------------- geometry
+    def link_points_m(self) -> np.ndarray:
+        """World positions (k, 3) of the bodies in `LINK_POINTS` (for the safety layer)."""
+        return self.data.xpos[self._point_ids].copy()
+
+    def point_jacobian(self, name: str) -> np.ndarray:
+        """(3, 6) translational Jacobian of body `name`'s origin w.r.t. the arm joints."""
+        if name not in LINK_POINTS:
+            raise SimulationError(f"unknown link point {name!r}; known: {LINK_POINTS}")
+        jacp = np.zeros((3, self.model.nv))
+        mujoco.mj_jacBody(self.model, self.data, jacp, None, self.model.body(name).id)
+        return jacp[:, :6].copy()
+
+    def object_distance_m(self) -> float:
+        """Distance between the object's grip centre and the pad centre."""
+        d = self.data
+        return float(np.linalg.norm(d.xpos[self._obj_body] - d.site_xpos[self._pad_site]))
