@@ -1,0 +1,49 @@
+# Handover controller (controller/config.py: ControllerConfig). Unknown keys are rejected.
+# Defaults shown; the published values where the paper gives one.
+controller:
+  rate_hz: 500.0              # control period T_r = 2 ms (paper, UR RTDE)
+  mode: compliant             # compliant (admittance, paper) | stiff (joint PD, the comparison)
+  kinematics:
+    tcp_m: [0.0, 0.0, 0.17]   # tool point (object between the fingers), flange frame
+    dls_eps: 0.04             # smallest singular value left undamped
+    dls_lambda_max: 0.08      # damping at a singularity
+  limits:
+    qdd_max_rad_s2: [3.0, 3.0, 3.0, 3.0, 3.0, 3.0]
+    qd_fraction: 0.9          # share of the UR10e joint speed limits the LP allows
+  trajectory:
+    plan_speed_fraction: 0.35 # nominal peak joint speed of the quintic
+    plan_accel_fraction: 0.5
+    min_duration_s: 0.5
+    n_knots: 50               # cubic-spline samples of the quintic
+    replan_distance_m: 0.02   # hand displacement that triggers a new plan
+  admittance:                 # paper Sec. III
+    mass: [4.0, 4.0, 4.0, 0.1, 0.1, 0.1]
+    damping: [20.0, 20.0, 20.0, 1.0, 1.0, 1.0]
+    stiffness: [20.0, 20.0, 20.0, 1.0, 1.0, 1.0]
+    dead_zone_force_n: 4.0
+    dead_zone_torque_nm: 1.0
+  stiff:
+    kp_per_s: 10.0
+    kd: 0.0
+  safety:                     # ISO/TS 15066
+    max_decel_m_s2: 2.5
+    reaction_time_s: 0.1
+    intrusion_m: 0.0
+    human_uncertainty_m: 0.03
+    robot_uncertainty_m: 0.01
+    body_region: hands_and_fingers
+    contact: quasi_static
+    contact_area_cm2: null
+    hand_radius_m: 0.05
+    hand_speed_filter_s: 0.02
+    iso_tolerance_m_s: 0.0
+  sequence:
+    home_q_rad: [0.0, -1.9, 1.9, -1.57, -1.57, 0.0]
+    handover_offset_m: [0.0, 0.0, 0.0]
+    retreat_q_rad: null
+    arrive_tolerance_m: 0.03
+    release_radius_m: 0.15
+    ft_max_age_s: 0.010
+    tracking_max_age_s: 0.1
+    open_duration_s: 0.3
+    payload_mass_kg: 0.3

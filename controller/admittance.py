@@ -1,0 +1,115 @@
+"""Cartesian admittance control (paper eq. 5-6, Algorithm 1) and FT preprocessing.
+
+    x_ddot_adm = M^-1 ( D (x_dot_des - x_dot) + K (x_des - x) - F_ext ) + x_ddot_des
+    x_dot_adm  = x_dot + x_ddot_adm * T_r          (Euler, "integrate" in Algorithm 1)
+    q_dot_adm  = J^-1(q) x_dot_adm                  (damped least squares near singularities)
+
+x = (position of the tool point, orientation); the orientation part of x_des - x is the
+quaternion error of `controller.kinematics.quaternion_error`. F_ext is the wrench as
+the wrist sensor reports it (sensor convention: the wrench the flange side exerts on
+the tool, so a payload at rest reads -m g; MuJoCo's force/torque sensors on a site of
+the tool body report exactly this), rotated into the
+base frame and referred to the tool point, gravity of the payload removed, through a
+dead zone. With that convention a person pushing the tool along +x gives F_ext_x < 0
+and the admittance yields along +x, as the paper's minus sign requires.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.kinematics import cross3, quaternion_error, rotation_to_quaternion
+
+GRAVITY_M_S2 = np.array((0.0, 0.0, -9.80665))  # standard gravity, base z up
+
+
+def dead_zone(wrench: np.ndarray, force_n: float, torque_nm: float) -> np.ndarray:
+    """Continuous dead zone on the force and torque vectors.
+
+    Each 3-vector v becomes v * max(0, 1 - band/|v|): zero inside the band, shifted by
+    the band outside it, so the admittance sees no step when a force crosses the band
+    (a per-axis hard threshold would inject a 4 N step into the dynamics).
+    """
+    out = np.array(wrench, dtype=float)
+    for sl, band in ((slice(0, 3), force_n), (slice(3, 6), torque_nm)):
+        mag = float(np.linalg.norm(out[sl]))
+        out[sl] *= max(0.0, 1.0 - band / mag) if mag > 0.0 else 0.0
+    return out
+
+
+@dataclass(frozen=True)
+class Payload:
+    """Gravity of what hangs below the sensor: mass and centre of mass (sensor frame),
+    and the sensor offset left after removing it at the tare pose."""
+
+    mass_kg: float
+    com_m: np.ndarray
+    bias: np.ndarray
+
+    @classmethod
+    def tare(cls, wrench_sensor: np.ndarray, rot_sensor: np.ndarray) -> Payload:
+        """Identify the payload from one reading taken at rest.
+
+        At rest the sensor reads the payload's weight: f0 = -R^T m g (sensor convention)
+        and tau0 = c x f0, so m = |f0|/|g| and c is the minimum-norm solution
+        c = (f0 x tau0)/|f0|^2 (the component of c along f0 is not observable from one
+        pose). The residual (zero at the tare pose by construction) is kept as bias.
+        """
+        w = np.asarray(wrench_sensor, dtype=float)
+        f0, tau0 = w[:3], w[3:]
+        f_norm2 = float(f0 @ f0)
+        mass = float(np.sqrt(f_norm2) / np.linalg.norm(GRAVITY_M_S2))
+        com = cross3(f0, tau0) / f_norm2 if f_norm2 > 0.0 else np.zeros(3)
+        p = cls(mass, com, np.zeros(6))
+        return cls(mass, com, w - p.gravity_wrench(rot_sensor))
+
+    def gravity_wrench(self, rot_sensor: np.ndarray) -> np.ndarray:
+        """The payload's weight as the sensor reads it (sensor frame) at orientation R."""
+        f = -(rot_sensor.T @ (self.mass_kg * GRAVITY_M_S2))
+        return np.concatenate((f, cross3(self.com_m, f)))
+
+    def contact_wrench(self, wrench_sensor: np.ndarray, rot_sensor: np.ndarray) -> np.ndarray:
+        """Sensor reading minus payload gravity and bias (sensor frame)."""
+        return np.asarray(wrench_sensor, dtype=float) - self.gravity_wrench(rot_sensor) - self.bias
+
+
+def sensor_to_base(wrench_sensor: np.ndarray, rot_sensor: np.ndarray, tcp_m: np.ndarray):
+    """Rotate a sensor-frame wrench into the base frame and refer its moment to the tool
+    point at `tcp_m` (sensor frame): tau_tcp = tau - r x f."""
+    f = rot_sensor @ wrench_sensor[:3]
+    tau = rot_sensor @ (wrench_sensor[3:] - cross3(tcp_m, wrench_sensor[:3]))
+    return np.concatenate((f, tau))
+
+
+@dataclass(frozen=True)
+class AdmittanceGains:
+    """Diagonals of M, D, K (translation in kg, N·s/m, N/m; rotation in kg·m², N·m·s, N·m)."""
+
+    mass: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+
+
+def admittance_acceleration(
+    gains: AdmittanceGains,
+    pose: np.ndarray,
+    pose_des: np.ndarray,
+    xdot: np.ndarray,
+    xdot_des: np.ndarray,
+    xddot_des: np.ndarray,
+    f_ext: np.ndarray,
+) -> np.ndarray:
+    """Paper eq. 5: x_ddot_adm = M^-1 (D (x_dot_des - x_dot) + K (x_des - x) - F_ext) + x_ddot_des.
+
+    `pose`, `pose_des` are 4x4 tool poses; velocities are twists [v; w] (base frame);
+    F_ext in the sensor convention, base frame, moment about the tool point.
+    """
+    err = np.empty(6)
+    err[:3] = pose_des[:3, 3] - pose[:3, 3]
+    err[3:] = quaternion_error(
+        rotation_to_quaternion(pose_des[:3, :3]), rotation_to_quaternion(pose[:3, :3])
+    )
+    force = gains.damping * (xdot_des - xdot) + gains.stiffness * err - f_ext
+    return force / gains.mass + xddot_des

@@ -1,0 +1,189 @@
+"""Typed configuration of the handover controller (`configs/controller.yaml`).
+
+One source of truth per parameter; every default is the published value where the paper
+gives one (admittance M, D, K and the FT dead zone: paper Sec. III and the published
+controller's parameters), a datasheet value (joint limits come from
+`controller.robot.UR10E`, not from here), or an ISO/TS 15066 quantity with its clause.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from handover_ml.config import StrictModel, load_section, read_yaml
+
+Vec3 = tuple[float, float, float]
+Vec6 = tuple[float, float, float, float, float, float]
+
+
+class KinematicsConfig(StrictModel):
+    """Damped least squares (Chiaverini 1997) and the tool point."""
+
+    tcp_m: Vec3 = Field(
+        (0.0, 0.0, 0.17),
+        description="tool point (object held between the fingers) in the flange frame",
+    )
+    dls_eps: float = Field(0.04, gt=0, description="smallest singular value left undamped")
+    dls_lambda_max: float = Field(0.08, gt=0, description="damping at a singularity")
+
+
+class LimitsConfig(StrictModel):
+    """Joint acceleration limits and the share of the joint speed limits the planner uses.
+
+    The speed limits themselves are the UR10e's (`controller.robot.UR10E`). UR's manual
+    gives no joint acceleration limit; 3 rad/s² keeps a 2 ms step under 0.006 rad/s.
+    """
+
+    qdd_max_rad_s2: Vec6 = (3.0, 3.0, 3.0, 3.0, 3.0, 3.0)
+    qd_fraction: float = Field(
+        0.9, gt=0, le=1, description="share of the joint speed limit the LP allows"
+    )
+
+
+class TrajectoryConfig(StrictModel):
+    """Quintic planning and path-velocity decomposition."""
+
+    plan_speed_fraction: float = Field(
+        0.35, gt=0, le=1, description="nominal peak joint speed, share of the limit"
+    )
+    plan_accel_fraction: float = Field(
+        0.5, gt=0, le=1, description="nominal peak joint acceleration, share of the limit"
+    )
+    min_duration_s: float = Field(0.5, gt=0)
+    n_knots: int = Field(50, ge=4, description="samples of the quintic for the cubic spline")
+    replan_distance_m: float = Field(
+        0.02, gt=0, description="hand displacement that triggers a new plan"
+    )
+
+
+class AdmittanceConfig(StrictModel):
+    """Paper eq. 5: published M, D, K; FT dead zone 4 N / 1 N·m."""
+
+    mass: Vec6 = (4.0, 4.0, 4.0, 0.1, 0.1, 0.1)
+    damping: Vec6 = (20.0, 20.0, 20.0, 1.0, 1.0, 1.0)
+    stiffness: Vec6 = (20.0, 20.0, 20.0, 1.0, 1.0, 1.0)
+    dead_zone_force_n: float = Field(4.0, ge=0)
+    dead_zone_torque_nm: float = Field(1.0, ge=0)
+
+    @field_validator("mass")
+    @classmethod
+    def _positive_mass(cls, v: Vec6) -> Vec6:
+        if min(v) <= 0:
+            raise ValueError("every admittance mass must be positive")
+        return v
+
+
+class StiffConfig(StrictModel):
+    """The paper's comparison: joint-space PD without compliance,
+    u = q_dot_des + Kp (q_des - q) + Kd (q_dot_des - q_dot)."""
+
+    kp_per_s: float = Field(10.0, gt=0)
+    kd: float = Field(0.0, ge=0)
+
+
+class RobotPointConfig(StrictModel):
+    """A point of the arm checked against the person: frame (1..6) and offset in it."""
+
+    link: int = Field(ge=1, le=6)
+    offset_m: Vec3 = (0.0, 0.0, 0.0)
+    radius_m: float = Field(0.06, ge=0, description="link radius around the point")
+
+
+class SafetyConfig(StrictModel):
+    """ISO/TS 15066 SSM (clause 5.5.4) and PFL (Annex A) parameters."""
+
+    max_decel_m_s2: float = Field(2.5, gt=0, description="a_max, robot braking deceleration")
+    reaction_time_s: float = Field(
+        0.1, ge=0, description="T_r: tracking latency plus the robot's reaction"
+    )
+    intrusion_m: float = Field(0.0, ge=0, description="C: the hand is tracked, not detected")
+    human_uncertainty_m: float = Field(0.03, ge=0, description="Z_d: hand tracking error")
+    robot_uncertainty_m: float = Field(0.01, ge=0, description="Z_r")
+    body_region: str = Field("hands_and_fingers", description="ISO/TS 15066 Table A.2 region")
+    contact: Literal["quasi_static", "transient"] = "quasi_static"
+    contact_area_cm2: float | None = Field(None, gt=0)
+    hand_radius_m: float = Field(0.05, ge=0)
+    hand_speed_filter_s: float = Field(0.02, gt=0, description="time constant, hand speed")
+    points: tuple[RobotPointConfig, ...] = (
+        RobotPointConfig(link=2, offset_m=(0.0, 0.0, 0.0), radius_m=0.07),
+        RobotPointConfig(link=3, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
+        RobotPointConfig(link=4, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
+        RobotPointConfig(link=5, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
+        RobotPointConfig(link=6, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
+        RobotPointConfig(link=6, offset_m=(0.0, 0.0, 0.17), radius_m=0.0),
+    )
+    iso_tolerance_m_s: float = Field(
+        0.0, ge=0, description="excess over v_max counted as a violation in replay"
+    )
+
+    @field_validator("body_region")
+    @classmethod
+    def _known_region(cls, v: str) -> str:
+        from controller.safety import ISO_TS_15066_BODY_REGIONS
+
+        if v not in ISO_TS_15066_BODY_REGIONS:
+            raise ValueError(
+                f"unknown body region {v!r}; one of {sorted(ISO_TS_15066_BODY_REGIONS)}"
+            )
+        return v
+
+
+class SequenceConfig(StrictModel):
+    """The handover sequence and its watchdogs."""
+
+    home_q_rad: Vec6 = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)
+    handover_offset_m: Vec3 = Field(
+        (0.0, 0.0, 0.0), description="tool point target relative to the tracked hand"
+    )
+    retreat_q_rad: Vec6 | None = Field(None, description="default: home_q_rad")
+    arrive_tolerance_m: float = Field(0.03, gt=0, description="tool point to target: arrived")
+    release_radius_m: float = Field(
+        0.15, gt=0, description="releases are honoured only this close to the hand"
+    )
+    ft_max_age_s: float = Field(0.010, gt=0, description="FT watchdog: older data stops the arm")
+    tracking_max_age_s: float = Field(0.1, gt=0, description="hand-tracking watchdog")
+    open_duration_s: float = Field(
+        0.3, ge=0, description="time the arm holds still after opening, before retreat"
+    )
+    payload_mass_kg: float = Field(
+        0.3, ge=0, description="m_L beyond the gripper, for ISO eq. A.6 (object estimate)"
+    )
+
+
+class ControllerConfig(StrictModel):
+    """The whole controller: `configs/controller.yaml`."""
+
+    rate_hz: float = Field(500.0, gt=0, description="control rate (T_r = 1/rate_hz)")
+    mode: Literal["compliant", "stiff"] = "compliant"
+    kinematics: KinematicsConfig = KinematicsConfig()
+    limits: LimitsConfig = LimitsConfig()
+    trajectory: TrajectoryConfig = TrajectoryConfig()
+    admittance: AdmittanceConfig = AdmittanceConfig()
+    stiff: StiffConfig = StiffConfig()
+    safety: SafetyConfig = SafetyConfig()
+    sequence: SequenceConfig = SequenceConfig()
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @model_validator(mode="after")
+    def _ft_watchdog_vs_period(self) -> ControllerConfig:
+        if self.sequence.ft_max_age_s < self.dt_s:
+            raise ValueError(
+                f"sequence.ft_max_age_s ({self.sequence.ft_max_age_s}) is shorter than one "
+                f"control period ({self.dt_s})"
+            )
+        return self
+
+
+def load_controller_config(path: Path | None) -> ControllerConfig:
+    """`ControllerConfig` from a YAML file: its `controller` section, or the whole file."""
+    if path is None:
+        return ControllerConfig()
+    data = read_yaml(path)
+    section = "controller" if "controller" in data else None
+    return load_section(ControllerConfig, path, section)

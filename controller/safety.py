@@ -1,0 +1,349 @@
+"""ISO/TS 15066 safety layer: SSM and PFL speed limits and the velocity scaling alpha.
+
+Paper Sec. II and IV (eq. 2, 3, 4 and the LP of eq. 7). For every robot point i facing
+the person the speed towards the person is bounded by v_max_i = max(v_SSM, v_PFL), and
+the admittance command q_dot_adm is scaled by the largest alpha in [0, 1] that keeps all
+of those bounds, the joint speed limits and the joint acceleration limits.
+
+Speed and separation monitoring (ISO/TS 15066 clause 5.5.4, eq. 1-2 of the TS, with the
+stopping distance of a constant deceleration a_max): the protective separation distance
+
+    S_p = v_h T_r + v_h v_r / a_max + v_r T_r + v_r^2 / (2 a_max) + C + Z_d + Z_r
+
+set equal to the measured separation and solved for v_r gives
+
+    v_SSM = sqrt(v_h^2 + (a_max T_r)^2 - 2 a_max (C + Z_d + Z_r - S_p)) - a_max T_r - v_h
+
+This is the paper's eq. 2 with the signs as its derivation requires: the printed
+version (+2 a_max K, + a_max T_r) would allow a larger speed the closer the person
+is. Where the square root's argument is negative or the result below zero, v_SSM = 0.
+
+Power and force limiting (ISO/TS 15066 Annex A.3, paper eq. 3):
+v_PFL = F_max / sqrt(mu k), mu = (1/m_R + 1/m_H)^-1 the reduced mass (the paper prints
+its inverse), m_H and k from Table A.3, F_max from Table A.2 (quasi-static, or transient
+= quasi-static times the table's multiplier), and the robot's effective mass by the TS's
+own approximation (A.3.3, eq. A.6): m_R = M/2 + m_L, M the moving mass of the arm,
+m_L the payload (gripper and object).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class BodyRegion:
+    """One body region of ISO/TS 15066 Annex A.
+
+    Table A.2: quasi-static maximum permissible force (N) and the transient multiplier
+    (None: transient contact not permitted, the skull, forehead and face); the smallest
+    quasi-static permissible pressure of the region's locations (N/cm²). Table A.3:
+    effective mass m_H (kg) and effective spring constant k (N/mm).
+    """
+
+    name: str
+    force_quasi_static_n: float
+    transient_multiplier: float | None
+    pressure_quasi_static_n_per_cm2: float
+    effective_mass_kg: float
+    spring_constant_n_per_mm: float
+
+
+ISO_TS_15066_SOURCE = "ISO/TS 15066:2016, Annex A, Tables A.2 (limits) and A.3 (masses, springs)"
+
+# ISO/TS 15066:2016 Table A.2 (force per region; pressure: the lowest of the region's
+# locations) and Table A.3 (effective mass, spring constant).
+ISO_TS_15066_BODY_REGIONS: dict[str, BodyRegion] = {
+    r.name: r
+    for r in (
+        BodyRegion("skull_and_forehead", 130.0, None, 110.0, 4.4, 150.0),
+        BodyRegion("face", 65.0, None, 110.0, 4.4, 75.0),
+        BodyRegion("neck", 150.0, 2.0, 140.0, 1.2, 50.0),
+        BodyRegion("back_and_shoulders", 210.0, 2.0, 160.0, 40.0, 35.0),
+        BodyRegion("chest", 140.0, 2.0, 120.0, 40.0, 25.0),
+        BodyRegion("abdomen", 110.0, 2.0, 140.0, 40.0, 10.0),
+        BodyRegion("pelvis", 180.0, 2.0, 210.0, 40.0, 25.0),
+        BodyRegion("upper_arms_and_elbows", 150.0, 2.0, 190.0, 3.0, 30.0),
+        BodyRegion("lower_arms_and_wrists", 160.0, 2.0, 180.0, 2.0, 40.0),
+        BodyRegion("hands_and_fingers", 140.0, 2.0, 190.0, 0.6, 75.0),
+        BodyRegion("thighs_and_knees", 220.0, 2.0, 220.0, 75.0, 50.0),
+        BodyRegion("lower_legs", 130.0, 2.0, 210.0, 75.0, 60.0),
+    )
+}
+
+ContactKind = Literal["quasi_static", "transient"]
+
+
+def ssm_speed_limit(
+    separation_m: float | np.ndarray,
+    human_speed_m_s: float | np.ndarray,
+    max_decel_m_s2: float,
+    reaction_time_s: float,
+    intrusion_m: float,
+    human_uncertainty_m: float,
+    robot_uncertainty_m: float,
+) -> float | np.ndarray:
+    """Largest robot speed towards the person (m/s) that SSM allows at this separation.
+
+    Works on scalars and, element-wise, on arrays of separations and human speeds.
+    A person moving away (negative speed towards the robot) is taken as standing still.
+    """
+    a, tr = max_decel_m_s2, reaction_time_s
+    vh = np.maximum(np.asarray(human_speed_m_s, dtype=float), 0.0)
+    margin = intrusion_m + human_uncertainty_m + robot_uncertainty_m
+    arg = vh**2 + (a * tr) ** 2 - 2.0 * a * (margin - np.asarray(separation_m, dtype=float))
+    v = np.maximum(np.sqrt(np.maximum(arg, 0.0)) - a * tr - vh, 0.0)
+    v = np.where(arg > 0.0, v, 0.0)
+    return float(v) if v.ndim == 0 else v
+
+
+def robot_effective_mass(moving_mass_kg: float, payload_kg: float) -> float:
+    """ISO/TS 15066 eq. A.6: m_R = M/2 + m_L."""
+    return 0.5 * moving_mass_kg + payload_kg
+
+
+def pfl_speed_limit(
+    region: BodyRegion,
+    robot_mass_kg: float,
+    contact: ContactKind,
+    contact_area_cm2: float | None = None,
+) -> float:
+    """Largest speed (m/s) at which a contact with `region` stays within its limits.
+
+    v = F_max / sqrt(mu k) (paper eq. 3, ISO/TS 15066 eq. A.5 with E = F^2/(2k)); with a
+    contact area the force is also capped by pressure times area (p A).
+    """
+    force = region.force_quasi_static_n
+    pressure = region.pressure_quasi_static_n_per_cm2
+    if contact == "transient":
+        if region.transient_multiplier is None:
+            return 0.0  # ISO/TS 15066 Table A.2: no transient contact with the head
+        force *= region.transient_multiplier
+        pressure *= region.transient_multiplier
+    if contact_area_cm2 is not None:
+        force = min(force, pressure * contact_area_cm2)
+    mu = 1.0 / (1.0 / robot_mass_kg + 1.0 / region.effective_mass_kg)
+    k_n_per_m = region.spring_constant_n_per_mm * 1000.0
+    return float(force / np.sqrt(mu * k_n_per_m))
+
+
+@dataclass(frozen=True)
+class ScalingResult:
+    """alpha and whether every constraint of the LP holds at it."""
+
+    alpha: float
+    feasible: bool
+
+
+def velocity_scaling_detail(
+    jr_qdot_adm: np.ndarray,
+    v_max: np.ndarray,
+    qdot_adm: np.ndarray,
+    qdot: np.ndarray,
+    qdot_max: np.ndarray,
+    qddot_max: np.ndarray,
+    dt: float,
+) -> ScalingResult:
+    """Closed-form solution of the paper's LP (eq. 7) in the one variable alpha.
+
+        max alpha  s.t.  jr_qdot_adm[i] alpha <= v_max[i]                      (ISO, all i)
+                         -qdot_max <= qdot_adm alpha <= qdot_max                (joint speed)
+                         -qddot_max <= (qdot_adm alpha - qdot)/dt <= qddot_max  (joint accel.)
+                         0 <= alpha <= 1
+
+    Each constraint is an interval of alpha; the optimum is the upper end of their
+    intersection. The ISO and speed constraints always admit alpha = 0 (v_max >= 0,
+    qdot_max > 0): they form the hard interval [0, h].
+
+    When the acceleration constraints cannot all be met inside [0, h] (the robot moves
+    faster than it can brake within one period, or the person came closer than the
+    current speed allows), the ISO and speed limits win: alpha minimises the worst
+    normalised acceleration excess max_j (|qdot_adm_j alpha - qdot_j| - A_j)/A_j,
+    A_j = qddot_max_j dt, over [0, h] (the largest such alpha on ties), and the result is
+    flagged infeasible. Joints with qdot_adm_j = 0 do not depend on alpha and are left out
+    of that choice. Any non-finite input gives alpha = 0 (stop), infeasible.
+    """
+    # Plain-Python loops over a handful of floats: ~10x faster than numpy calls here.
+    a = np.asarray(jr_qdot_adm, dtype=float).ravel().tolist()
+    v = np.asarray(v_max, dtype=float).ravel().tolist()
+    b = np.asarray(qdot_adm, dtype=float).ravel().tolist()
+    qd = np.asarray(qdot, dtype=float).ravel().tolist()
+    n = len(b)
+    vmax_j = np.broadcast_to(np.asarray(qdot_max, dtype=float), (n,)).tolist()
+    acc = (np.broadcast_to(np.asarray(qddot_max, dtype=float), (n,)) * dt).tolist()
+    if not math.isfinite(math.fsum(a) + math.fsum(v) + math.fsum(b) + math.fsum(qd)) or not (
+        math.isfinite(math.fsum(vmax_j) + math.fsum(acc))
+    ):
+        return ScalingResult(0.0, False)  # a NaN or inf anywhere: stop
+    if len(a) != len(v) or len(qd) != n:
+        raise ValueError("jr_qdot_adm and v_max, qdot_adm and qdot must have equal lengths")
+    if min(v, default=0.0) < 0.0 or min(vmax_j) <= 0.0 or min(acc) <= 0.0:
+        raise ValueError("v_max must be >= 0, qdot_max, qddot_max and dt > 0")
+
+    # Hard interval [0, h]: ISO bounds with a_i > 0 and joint speed bounds.
+    h = 1.0
+    for a_i, v_i in zip(a, v, strict=True):
+        if a_i > 0.0 and v_i < h * a_i:
+            h = v_i / a_i
+    # Acceleration interval [lo, hi] from the joints with b_j != 0.
+    lo, hi = -math.inf, math.inf
+    alone_ok = True
+    for b_j, q_j, vm_j, a_j in zip(b, qd, vmax_j, acc, strict=True):
+        if b_j == 0.0:
+            alone_ok = alone_ok and abs(q_j) <= a_j
+            continue
+        if vm_j < h * abs(b_j):
+            h = vm_j / abs(b_j)
+        e1, e2 = (q_j - a_j) / b_j, (q_j + a_j) / b_j
+        if e1 > e2:
+            e1, e2 = e2, e1
+        lo = max(lo, e1)
+        hi = min(hi, e2)
+    h = max(h, 0.0)
+    top = min(h, hi)
+    if max(lo, 0.0) <= top:
+        return ScalingResult(top, alone_ok)
+    nz = np.asarray(b) != 0.0
+    alpha = _least_acceleration_excess(
+        np.asarray(b)[nz], np.asarray(qd)[nz], np.asarray(acc)[nz], h
+    )
+    return ScalingResult(alpha, False)
+
+
+def _least_acceleration_excess(b: np.ndarray, qd: np.ndarray, acc: np.ndarray, h: float) -> float:
+    """argmax-alpha of min over [0, h] of g(alpha) = max_j (|b_j alpha - qd_j| - A_j)/A_j.
+
+    g is the maximum of 2n lines, convex and piecewise linear: its minimum over the
+    interval lies at an end or where two lines cross, so the candidates are checked
+    exhaustively (at most 2 + (2n)(2n-1)/2 of them, 68 for six joints).
+    """
+    if b.size == 0:
+        return h
+    slope = np.concatenate((b / acc, -b / acc))
+    icpt = np.concatenate((-qd / acc - 1.0, qd / acc - 1.0))
+    i, j = np.triu_indices(slope.size, k=1)
+    ds = slope[i] - slope[j]
+    ok = ds != 0.0
+    cross = (icpt[j][ok] - icpt[i][ok]) / ds[ok]
+    cand = np.concatenate(([0.0, h], cross[(cross > 0.0) & (cross < h)]))
+    g = np.max(slope[None, :] * cand[:, None] + icpt[None, :], axis=1)
+    best = np.min(g)
+    tie = g <= best + 1e-12 * max(1.0, abs(best))
+    return float(np.max(cand[tie]))
+
+
+def velocity_scaling(
+    jr_qdot_adm: np.ndarray,
+    v_max: np.ndarray,
+    qdot_adm: np.ndarray,
+    qdot: np.ndarray,
+    qdot_max: np.ndarray,
+    qddot_max: np.ndarray,
+    dt: float,
+) -> float:
+    """The safety scaling alpha (see `velocity_scaling_detail` for the rules)."""
+    return velocity_scaling_detail(
+        jr_qdot_adm, v_max, qdot_adm, qdot, qdot_max, qddot_max, dt
+    ).alpha
+
+
+def velocity_scaling_linprog(
+    jr_qdot_adm: np.ndarray,
+    v_max: np.ndarray,
+    qdot_adm: np.ndarray,
+    qdot: np.ndarray,
+    qdot_max: np.ndarray,
+    qddot_max: np.ndarray,
+    dt: float,
+) -> float | None:
+    """The same LP through `scipy.optimize.linprog` (HiGHS), as the published code did at
+    every tick: the reference for the tests and the benchmark. None when infeasible."""
+    from scipy.optimize import linprog
+
+    b = np.asarray(qdot_adm, dtype=float)
+    n = b.size
+    qmax = np.broadcast_to(np.asarray(qdot_max, dtype=float), (n,))
+    acc = np.broadcast_to(np.asarray(qddot_max, dtype=float), (n,)) * dt
+    qd = np.asarray(qdot, dtype=float)
+    a_ub = np.concatenate((np.asarray(jr_qdot_adm, dtype=float), b, -b, b, -b))[:, None]
+    b_ub = np.concatenate((np.asarray(v_max, dtype=float), qmax, qmax, qd + acc, acc - qd))
+    res = linprog(c=[-1.0], A_ub=a_ub, b_ub=b_ub, bounds=[(0.0, 1.0)], method="highs")
+    return float(res.x[0]) if res.status == 0 else None
+
+
+@dataclass(frozen=True)
+class HumanPoint:
+    """A tracked point of the person: position, velocity (base frame) and body region."""
+
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    radius_m: float
+    region: BodyRegion
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Parameters of the SSM and PFL limits (see `controller.config.SafetyConfig`)."""
+
+    max_decel_m_s2: float
+    reaction_time_s: float
+    intrusion_m: float
+    human_uncertainty_m: float
+    robot_uncertainty_m: float
+    contact: ContactKind
+    contact_area_cm2: float | None
+    robot_mass_kg: float  # m_R of eq. A.6
+
+
+@dataclass(frozen=True)
+class PointLimits:
+    """Per robot point: unit direction to the person (rows), the separation, v_max."""
+
+    directions: np.ndarray  # (m, 3); zero row: in contact, speed bounded in every direction
+    separation_m: np.ndarray  # (m,)
+    v_max_m_s: np.ndarray  # (m,)
+
+
+def point_limits(
+    points_m: np.ndarray, radii_m: np.ndarray, humans: list[HumanPoint], p: SafetyParams
+) -> PointLimits:
+    """For each robot point: the governing human point, its direction and
+    v_max = max(SSM, PFL) (paper eq. 4); with several human points the smallest v_max."""
+    m = points_m.shape[0]
+    dirs = np.zeros((m, 3))
+    sep = np.full(m, np.inf)
+    vmax = np.full(m, np.inf)
+    for hp in humans:
+        pfl = pfl_speed_limit(hp.region, p.robot_mass_kg, p.contact, p.contact_area_cm2)
+        delta = hp.position_m[None, :] - points_m
+        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        s_i = np.maximum(dist - radii_m - hp.radius_m, 0.0)
+        safe = dist > 1e-9
+        n_i = np.zeros_like(delta)
+        n_i[safe] = delta[safe] / dist[safe, None]
+        v_h = -(n_i @ hp.velocity_m_s)  # the person's speed towards each robot point
+        ssm = ssm_speed_limit(
+            s_i,
+            v_h,
+            p.max_decel_m_s2,
+            p.reaction_time_s,
+            p.intrusion_m,
+            p.human_uncertainty_m,
+            p.robot_uncertainty_m,
+        )
+        lim = np.maximum(ssm, pfl)
+        better = lim < vmax
+        vmax[better], sep[better], dirs[better] = lim[better], s_i[better], n_i[better]
+    return PointLimits(dirs, sep, vmax)
+
+
+def speeds_towards(directions: np.ndarray, point_vel_m_s: np.ndarray) -> np.ndarray:
+    """Speed of each point towards the person: n_i . v_i, or |v_i| where n_i = 0 (contact)."""
+    proj = np.einsum("ij,ij->i", directions, point_vel_m_s)
+    contact = ~np.any(directions, axis=1)
+    proj[contact] = np.linalg.norm(point_vel_m_s[contact], axis=1)
+    return proj

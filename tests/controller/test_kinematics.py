@@ -1,0 +1,134 @@
+"""Kinematics: known poses, Jacobians against finite differences, DLS, quaternions, IK."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from controller.kinematics import (
+    Kinematics,
+    cross3,
+    dls_solve,
+    ik_pose,
+    quaternion_error,
+    rotation_to_quaternion,
+)
+from controller.robot import UR10E
+
+KIN = Kinematics(UR10E)
+joint_angles = arrays(np.float64, 6, elements=st.floats(-np.pi, np.pi))
+
+
+def test_zero_pose_is_the_published_stretched_arm():
+    # q = 0 (UR DH page): x = a2 + a3, y = -(d4 + d6), z = d1 - d5; the rotation is the
+    # product of the Rot_x(alpha_i): Rot_x(pi/2), flange z along base -y.
+    t = KIN.fk(np.zeros(6))
+    np.testing.assert_allclose(t[:3, 3], [-1.18425, -0.2907, 0.06085], atol=1e-12)
+    np.testing.assert_allclose(t[:3, :3], [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-12)
+
+
+def test_shoulder_up_pose():
+    # q2 = -pi/2 points both arm links straight up (z = d1 - a2 - a3); q4 = -pi/2 turns
+    # the wrist so that d5 points up as well; y = -(d4 + d6) as at q = 0.
+    t = KIN.fk(np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]))
+    np.testing.assert_allclose(t[:3, 3], [0.0, -0.2907, 0.1807 + 1.18425 + 0.11985], atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(joint_angles)
+def test_jacobian_matches_finite_differences(q):
+    h = 1e-6
+    jac = KIN.jacobian(q)
+    t0 = KIN.fk(q)
+    for i in range(6):
+        dq = np.zeros(6)
+        dq[i] = h
+        tp, tm = KIN.fk(q + dq), KIN.fk(q - dq)
+        np.testing.assert_allclose((tp[:3, 3] - tm[:3, 3]) / (2 * h), jac[:3, i], atol=1e-7)
+        skew = (tp[:3, :3] - tm[:3, :3]) / (2 * h) @ t0[:3, :3].T
+        w = np.array([skew[2, 1], skew[0, 2], skew[1, 0]])
+        np.testing.assert_allclose(w, jac[3:, i], atol=1e-7)
+
+
+@settings(max_examples=30, deadline=None)
+@given(joint_angles, arrays(np.float64, 3, elements=st.floats(-0.3, 0.3)))
+def test_point_jacobians_agree_with_single_point_jacobian(q, offset):
+    fr = KIN.frames(q)
+    links = np.array([1, 2, 3, 4, 5, 6, 6])
+    offs = np.tile(offset, (7, 1))
+    p, jv = KIN.point_jacobians(fr, links, offs)
+    for i, link in enumerate(links):
+        jac = KIN.jacobian_from_frames(fr, int(link), offset)
+        np.testing.assert_allclose(jv[i], jac[:3], atol=1e-12)
+        np.testing.assert_allclose(p[i], fr[link][:3, :3] @ offset + fr[link][:3, 3], atol=1e-12)
+        assert not np.any(jac[:, link:])  # joints beyond the link do not move it
+
+
+def test_cross3_equals_numpy_cross():
+    rng = np.random.default_rng(0)
+    u, v = rng.normal(size=(5, 4, 3)), rng.normal(size=(4, 3))
+    np.testing.assert_allclose(cross3(u, v), np.cross(u, v), atol=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(joint_angles, arrays(np.float64, 6, elements=st.floats(-1, 1)))
+def test_dls_is_finite_and_exact_away_from_singularities(q, xdot):
+    jac = KIN.jacobian(q)
+    qdot = dls_solve(jac, xdot, eps=0.04, lambda_max=0.08)
+    assert np.all(np.isfinite(qdot))
+    if np.linalg.svd(jac, compute_uv=False)[-1] >= 0.04:
+        np.testing.assert_allclose(qdot, np.linalg.solve(jac, xdot), atol=1e-9)
+
+
+def test_dls_at_exact_singularities_is_finite_and_bounded():
+    xdot = np.array([0.1, -0.2, 0.05, 0.3, 0.1, -0.1])
+    for q in (np.zeros(6), np.array([0.0, -1.0, 1.0, 0.0, 0.0, 0.0])):  # stretched; wrist
+        jac = KIN.jacobian(q)
+        assert np.linalg.svd(jac, compute_uv=False)[-1] < 1e-9
+        qdot = dls_solve(jac, xdot, eps=0.04, lambda_max=0.08)
+        assert np.all(np.isfinite(qdot))
+        # |q_dot| <= |x_dot| / (2 lambda_max): the damped gain sigma/(sigma^2+lambda^2) peak
+        assert np.linalg.norm(qdot) <= np.linalg.norm(xdot) / (2 * 0.08) + 1e-9
+    assert np.all(dls_solve(np.zeros((6, 6)), xdot, 0.04, 0.08) == 0.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(arrays(np.float64, 4, elements=st.floats(-1, 1)).filter(lambda v: np.linalg.norm(v) > 0.1))
+def test_quaternion_round_trip(v):
+    quat = v / np.linalg.norm(v)
+    rot = Rotation.from_quat(quat[[1, 2, 3, 0]]).as_matrix()
+    got = rotation_to_quaternion(rot)
+    expected = quat if quat[0] >= 0 else -quat
+    if abs(expected[0]) < 1e-9:  # w = 0: q and -q are the same rotation, both valid
+        expected = expected * np.sign(np.dot(expected, got))
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+def test_quaternion_error_values():
+    q = rotation_to_quaternion(np.eye(3))
+    np.testing.assert_array_equal(quaternion_error(q, q), np.zeros(3))
+    # Desired = current rotated by 0.2 rad about base z: error = sin(0.1) z.
+    rot = Rotation.from_rotvec([0, 0, 0.2]).as_matrix()
+    e = quaternion_error(rotation_to_quaternion(rot), q)
+    np.testing.assert_allclose(e, [0, 0, np.sin(0.1)], atol=1e-12)
+    # The sign of the quaternion does not matter (short way round).
+    e2 = quaternion_error(-rotation_to_quaternion(rot), q)
+    np.testing.assert_allclose(e2, e, atol=1e-12)
+
+
+@settings(max_examples=20, deadline=None)
+@given(arrays(np.float64, 6, elements=st.floats(-0.3, 0.3)))
+def test_ik_recovers_a_nearby_pose(dq):
+    q_seed = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
+    tcp = np.array([0.0, 0.0, 0.17])
+    fr = KIN.frames(q_seed + dq)
+    target = fr[-1].copy()
+    target[:3, 3] = target[:3, :3] @ tcp + target[:3, 3]
+    q, ok = ik_pose(KIN, target, q_seed, tcp)
+    assert ok
+    t = KIN.fk(q)
+    np.testing.assert_allclose(t[:3, :3] @ tcp + t[:3, 3], target[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(t[:3, :3], target[:3, :3], atol=1e-5)

@@ -1,0 +1,189 @@
+"""The handover sequence on an ideal velocity-controlled arm (q <- q + u T_r)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.config import ControllerConfig
+from controller.sequence import ControllerInput, HandoverController, Phase
+from handover_ml.config import parse_config
+from handover_ml.errors import ConfigError
+
+DT = 0.002
+
+
+class ScriptedDetector:
+    """Says "open" from reading `open_at` on (counting pushes since reset)."""
+
+    def __init__(self, open_at: int) -> None:
+        self.open_at = open_at
+        self.probability = 0.0
+        self.n = 0
+
+    def reset(self) -> None:
+        self.n = 0
+
+    def push(self, wrench: np.ndarray) -> bool:
+        assert wrench.shape == (6,)
+        self.n += 1
+        self.probability = float(self.n >= self.open_at)
+        return self.n >= self.open_at
+
+
+def _tcp(ctrl: HandoverController, q: np.ndarray) -> np.ndarray:
+    t = ctrl.kin.fk(q)
+    return t[:3, :3] @ ctrl.tcp_m + t[:3, 3]
+
+
+def run(ctrl, hand_of_t, ticks, wrench_of_t=None, ft_age_of_t=None, track_of_t=None):
+    """Closed loop on an ideal arm; returns the outputs and the joint trajectory."""
+    q = np.asarray(ctrl.cfg.sequence.home_q_rad, dtype=float)
+    qd = np.zeros(6)
+    outs, qs = [], []
+    for k in range(ticks):
+        t = k * DT
+        w = np.zeros(6) if wrench_of_t is None else wrench_of_t(t, q)
+        ft_t = t - (0.0 if ft_age_of_t is None else ft_age_of_t(t))
+        tracked = True if track_of_t is None else track_of_t(t)
+        out = ctrl.step(
+            ControllerInput(t, q.copy(), qd.copy(), w, ft_t, hand_of_t(t) if tracked else None, t)
+        )
+        qd = out.qdot_cmd
+        q = q + qd * DT
+        outs.append(out)
+        qs.append(q)
+    return outs, np.array(qs)
+
+
+def _hand_near_home(ctrl, dx=(0.15, 0.25, 0.05)):
+    return _tcp(ctrl, np.asarray(ctrl.cfg.sequence.home_q_rad)) + np.asarray(dx)
+
+
+@pytest.mark.parametrize("mode", ["compliant", "stiff"])
+def test_full_sequence_reaches_releases_and_retreats(mode):
+    cfg = parse_config(ControllerConfig, {"mode": mode})
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=2500))
+    hand = _hand_near_home(ctrl)
+    outs, qs = run(ctrl, lambda t: hand, 4500)
+    phases = [o.phase for o in outs]
+    first = {p: phases.index(p) for p in set(phases)}
+    assert first[Phase.APPROACH] == 0
+    assert first[Phase.APPROACH] < first[Phase.CONTACT] < first[Phase.OPENING]
+    assert first[Phase.OPENING] == 2499  # the 2500th reading opens, near the hand
+    assert first[Phase.RETREAT] < first[Phase.DONE]
+    assert np.linalg.norm(_tcp(ctrl, qs[first[Phase.OPENING]]) - hand) < 0.005
+    assert not any(o.gripper_open for o in outs[: first[Phase.OPENING]])
+    assert all(o.gripper_open for o in outs[first[Phase.OPENING] :])
+    np.testing.assert_allclose(qs[-1], ctrl.cfg.sequence.home_q_rad, atol=1e-3)
+    # ISO: the commanded speed towards the person never exceeds the limit.
+    for o in outs:
+        if o.v_max_m_s.size:
+            assert np.all(o.v_cmd_toward_m_s <= o.v_max_m_s + 1e-9)
+    # Joint speed limits hold.
+    speeds = np.abs(np.diff(qs, axis=0)) / DT
+    assert np.all(speeds <= ctrl.qd_max + 1e-9)
+
+
+def test_release_far_from_the_hand_is_not_honoured():
+    cfg = ControllerConfig()
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=1))  # "open" at every reading
+    hand = _hand_near_home(ctrl, dx=(0.25, 0.35, 0.1))
+    outs, qs = run(ctrl, lambda t: hand, 3000)
+    opened = next(k for k, o in enumerate(outs) if o.gripper_open)
+    assert opened > 0
+    assert outs[opened - 1].tcp_to_hand_m > cfg.sequence.release_radius_m
+    assert np.linalg.norm(_tcp(ctrl, qs[opened - 1]) - hand) <= cfg.sequence.release_radius_m + 1e-3
+
+
+def test_stale_ft_data_stops_the_arm_and_never_opens():
+    cfg = ControllerConfig()
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=1))
+    hand = _hand_near_home(ctrl)
+    # FT readings 12 ms old from t = 0.5 s on: older than the 10 ms watchdog.
+    outs, qs = run(ctrl, lambda t: hand, 1500, ft_age_of_t=lambda t: 0.012 if t >= 0.5 else 0.0)
+    late = outs[260:]
+    assert all(o.watchdog == "ft_stale" for o in late)
+    assert all(np.all(o.qdot_cmd == 0.0) for o in late)
+    assert not any(o.gripper_open for o in outs)
+
+
+def test_tracking_lost_stops_then_resumes():
+    cfg = ControllerConfig()
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=10**9))
+    hand = _hand_near_home(ctrl)
+    outs, qs = run(ctrl, lambda t: hand, 3500, track_of_t=lambda t: not 0.6 <= t < 1.0)
+    lost = outs[301:500]
+    assert all(o.watchdog == "tracking_lost" and not np.any(o.qdot_cmd) for o in lost)
+    np.testing.assert_array_equal(qs[301], qs[499])
+    assert outs[-1].phase is Phase.CONTACT  # resumed and arrived
+    assert np.linalg.norm(_tcp(ctrl, qs[-1]) - hand) < 0.005
+
+
+def test_nan_latches_a_fault():
+    cfg = ControllerConfig()
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=1))
+    hand = _hand_near_home(ctrl)
+
+    def wrench(t, q):
+        return np.full(6, np.nan) if 0.3 <= t < 0.31 else np.zeros(6)
+
+    outs, _ = run(ctrl, lambda t: hand, 600, wrench_of_t=wrench)
+    assert all(o.phase is Phase.FAULT and not np.any(o.qdot_cmd) for o in outs[150:])
+    assert not any(o.gripper_open for o in outs)
+
+
+def test_replans_when_the_hand_moves():
+    cfg = ControllerConfig()
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=10**9))
+    h0 = _hand_near_home(ctrl)
+    h1 = h0 + np.array([-0.1, 0.05, 0.05])
+    outs, qs = run(ctrl, lambda t: h0 if t < 0.8 else h1, 4000)
+    assert np.linalg.norm(_tcp(ctrl, qs[-1]) - h1) < 0.005
+    # No jump in the command at the re-plan (acceleration limits hold every tick).
+    acc = np.abs(np.diff(np.array([o.qdot_cmd for o in outs]), axis=0)) / DT
+    assert np.max(acc) <= max(cfg.limits.qdd_max_rad_s2) + 1e-6
+
+
+def _push_run(mode):
+    cfg = parse_config(ControllerConfig, {"mode": mode})
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=10**9))
+    hand = _hand_near_home(ctrl)
+
+    def wrench(t, q):  # from 3 s on a person pushes the tool with 10 N along base +y
+        if t < 3.0:
+            return np.zeros(6)
+        rot = ctrl.kin.fk(q)[:3, :3]
+        f_sensor = rot.T @ np.array([0.0, -10.0, 0.0])  # sensor convention: reaction
+        return np.concatenate((f_sensor, np.cross(ctrl.tcp_m, f_sensor)))
+
+    outs, qs = run(ctrl, lambda t: hand, 4500, wrench_of_t=wrench)
+    return _tcp(ctrl, qs[1499]), _tcp(ctrl, qs[-1])
+
+
+def test_compliant_yields_to_a_push_and_stiff_does_not():
+    before, after = _push_run("compliant")
+    # 10 N less the 4 N dead zone over K = 20 N/m: 0.3 m in steady state; after 3 s of
+    # the 4 kg, 20 N s/m admittance most of it, along +y.
+    d = after - before
+    assert d[1] > 0.2 and abs(d[0]) < 0.05
+    before, after = _push_run("stiff")
+    assert np.linalg.norm(after - before) < 1e-3
+
+
+def test_config_rejects_unknown_keys_and_bad_values():
+    with pytest.raises(ConfigError, match="unknown_key"):
+        parse_config(ControllerConfig, {"unknown_key": 1})
+    with pytest.raises(ConfigError, match="body region"):
+        parse_config(ControllerConfig, {"safety": {"body_region": "elbow"}})
+    with pytest.raises(ConfigError, match="mass"):
+        parse_config(ControllerConfig, {"admittance": {"mass": [0, 1, 1, 1, 1, 1]}})
+    with pytest.raises(ConfigError, match="ft_max_age_s"):
+        parse_config(ControllerConfig, {"sequence": {"ft_max_age_s": 0.001}})
+
+
+def test_shipped_config_equals_the_defaults(request):
+    from controller.config import load_controller_config
+
+    path = request.config.rootpath / "configs" / "controller.yaml"
+    assert load_controller_config(path) == ControllerConfig()
