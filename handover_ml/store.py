@@ -125,7 +125,9 @@ class EpisodeStore:
 
     @property
     def label_rule(self) -> LabelRule:
-        return LabelRule.model_validate(self.meta["label_rule"])
+        """The rule the labels were made with (meta also records the rule's name)."""
+        raw = {k: v for k, v in self.meta["label_rule"].items() if k != "name"}
+        return LabelRule.model_validate(raw)
 
     def wrench(self) -> np.ndarray:
         """All readings as one (N, 6) float32 array (no copy when already contiguous)."""
