@@ -391,7 +391,9 @@ class HandoverWorld:
                         impact_tool = v if impact_tool is None else impact_tool + v
             if impact_obj is None and impact_tool is None:
                 # Between pulses: nothing to do until the next one starts.
-                self._next_impact_s = min((ti for ti, _ in self._impacts if ti > t), default=np.inf)
+                self._next_impact_s = min(
+                    (ti for ti, p in self._impacts if ti + p.duration_s > t), default=np.inf
+                )
 
         self._hand_force_n = 0.0 if force is None else float(np.linalg.norm(force))
         if self.phase == "holding":

@@ -1,0 +1,63 @@
+"""The FT sensor model: streaming equals batch, and its statistics are the configured ones."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim_generator.config import SensorConfig
+from sim_generator.sensor import BLOCK, SensorModel
+
+
+def signal(n: int) -> np.ndarray:
+    t = np.arange(n)[:, None] / 500.0
+    return np.sin(2 * np.pi * np.array([0.5, 1, 2, 3, 5, 8]) * t) * np.array([5, 4, 3, 1, 1, 1])
+
+
+def test_streaming_equals_batch() -> None:
+    w = signal(2 * BLOCK + 123)  # crosses two draw blocks
+    a = SensorModel(SensorConfig(), 500.0, seed=7)
+    b = SensorModel(SensorConfig(), 500.0, seed=7)
+    batch = a.apply(w)
+    stream = np.array([b.step(x) for x in w])
+    np.testing.assert_allclose(stream, batch, rtol=0, atol=1e-12)
+
+
+def test_noise_has_the_configured_std_and_autocorrelation() -> None:
+    cfg = SensorConfig(
+        bias_std=(0,) * 6, drift_rate_std_per_s=(0,) * 6, random_walk_std_per_sqrt_s=(0,) * 6
+    )
+    out = SensorModel(cfg, 500.0, seed=1).apply(np.zeros((200_000, 6)))
+    np.testing.assert_allclose(out.std(axis=0), cfg.noise_std, rtol=0.02)
+    x = out - out.mean(axis=0)
+    rho = (x[1:] * x[:-1]).mean(axis=0) / x.var(axis=0)
+    np.testing.assert_allclose(rho, cfg.noise_ar1, atol=0.01)
+
+
+def test_tare_bias_and_bandwidth() -> None:
+    cfg = SensorConfig(
+        noise_std=(0,) * 6,
+        random_walk_std_per_sqrt_s=(0,) * 6,
+        drift_rate_std_per_s=(0,) * 6,
+        bandwidth_hz=20.0,
+    )
+    model = SensorModel(cfg, 500.0, seed=3)
+    w = np.zeros((1000, 6))
+    w[:, 2] = 11.0
+    w[500:, 0] = 1.0  # a step on fx at reading 500
+    out = model.apply(w)
+    # Tared: the first reading is the bias alone, the constant 11 N is gone.
+    np.testing.assert_allclose(out[0], model.bias, atol=1e-12)
+    np.testing.assert_allclose(out[:, 2], model.bias[2], atol=1e-9)
+    # First-order low-pass of 20 Hz: the step response is 1 - a^(k - 499) from reading
+    # 500 on, a = exp(-2π 20 / 500), i.e. 1 - exp(-t / τ) sampled at the readings.
+    a = np.exp(-2 * np.pi * 20.0 / 500.0)
+    k = np.arange(500, 1000)
+    np.testing.assert_allclose(out[k, 0] - model.bias[0], 1 - a ** (k - 499), atol=1e-12)
+    np.testing.assert_allclose(out[:500, 0], model.bias[0], atol=1e-12)
+
+
+def test_each_seed_its_own_bias_and_noise() -> None:
+    a = SensorModel(SensorConfig(), 500.0, seed=1)
+    b = SensorModel(SensorConfig(), 500.0, seed=2)
+    assert not np.allclose(a.bias, b.bias)
+    assert not np.allclose(a.apply(np.zeros((10, 6))), b.apply(np.zeros((10, 6))))

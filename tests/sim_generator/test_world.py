@@ -1,0 +1,200 @@
+"""Physics checks of the closed-loop world (`HandoverWorld`)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.robot import ROBOTIQ_2F85
+from sim_generator.config import SimConfig
+from sim_generator.model import ObjectGeometry
+from sim_generator.scenario import Pulse, Scenario, sample_scenario
+from sim_generator.world import GRAVITY_M_S2, HandoverWorld, SimulationError
+
+
+def quiet(sc: Scenario, **changes: object) -> Scenario:
+    """`sc` without impacts or bumps, holding still, with `changes`."""
+    base = dict(impacts=(), bumps=(), q_start_rad=sc.q_handover_rad, move_duration_s=0.0)
+    return replace(sc, **{**base, **changes})
+
+
+def handover(cfg: SimConfig, **changes: object) -> Scenario:
+    sc = sample_scenario(cfg, seed=3, index=0)
+    return quiet(sc, kind="handover", **changes)
+
+
+def run_until(world: HandoverWorld, t_s: float, gripper_open: bool = False) -> list:
+    obs = []
+    while world.t_s < t_s - 1e-9:
+        obs.append(world.step(np.zeros(6), gripper_open))
+    return obs
+
+
+@pytest.mark.parametrize("name", sorted(SimConfig().objects.catalogue))
+def test_at_rest_the_sensor_reads_gripper_plus_object_weight(
+    fast_cfg: SimConfig, name: str
+) -> None:
+    spec = fast_cfg.objects.catalogue[name]
+    obj = ObjectGeometry(
+        name,
+        spec.mass_kg,
+        spec.grip_size_m,
+        spec.body_size_m,
+        spec.body_offset_m,
+        spec.mass_fraction_body,
+    )
+    world = HandoverWorld(fast_cfg, handover(fast_cfg, obj=obj, reach_start_s=100.0))
+    obs = run_until(world, 1.0)[-1]
+    weight_n = (ROBOTIQ_2F85.mass_kg + spec.mass_kg) * GRAVITY_M_S2
+    f = obs.wrench_true[:3]
+    assert np.linalg.norm(f) == pytest.approx(weight_n, rel=0.02)
+    # ... pointing down in the world, i.e. along the flange's image of -z_world.
+    r = world.data.site_xmat[world.model.site("flange").id].reshape(3, 3)
+    down_in_flange = r.T @ np.array([0.0, 0.0, -1.0])
+    assert f @ down_in_flange / np.linalg.norm(f) > 0.999
+
+
+def test_hand_takes_the_load_then_the_pull_raises_the_force(fast_cfg: SimConfig) -> None:
+    sc = handover(fast_cfg, release_pull_force_n=8.0, pull_rate_n_per_s=20.0)
+    world = HandoverWorld(fast_cfg, sc)
+    f0 = world.reset().wrench_true[:3].copy()
+    obs = run_until(world, 4.0)
+    tr = world.truth
+    assert tr.grasp_s is not None and tr.load_taken_s is not None and tr.pull_s is not None
+    assert tr.load_taken_s - tr.grasp_s == pytest.approx(sc.transfer_duration_s, abs=0.0021)
+    at = {round(o.t_s, 3): o for o in obs}
+    weight_n = sc.obj.mass_kg * GRAVITY_M_S2
+    # Load taken: the sensor has lost the object's weight (and nothing else yet).
+    loaded = at[round(tr.pull_s - 0.002, 3)].wrench_true[:3]
+    assert np.linalg.norm(loaded - f0) == pytest.approx(weight_n, rel=0.05)
+    # Pulling for 0.5 s at 20 N/s: the measured force has moved by ~10 N along the pull.
+    pulled = at[round(tr.pull_s + 0.5, 3)]
+    r = world.data.site_xmat[world.model.site("flange").id].reshape(3, 3)
+    along = (pulled.wrench_true[:3] - loaded) @ (r.T @ world.pull_dir_world)
+    assert along == pytest.approx(10.0, rel=0.05)
+    assert pulled.phase == "pulling" and pulled.person_pulling_s == pytest.approx(0.5, abs=0.003)
+    assert pulled.hand_force_n > 10.0
+    assert tr.release_ideal_s == pytest.approx(tr.pull_s + 8.0 / 20.0)
+
+
+def test_release_after_the_pull_hands_the_object_over(fast_cfg: SimConfig) -> None:
+    world = HandoverWorld(fast_cfg, handover(fast_cfg))
+    run_until(world, 6.0)
+    assert world.truth.release_ideal_s is not None
+    world2 = HandoverWorld(fast_cfg, handover(fast_cfg))
+    while world2.truth.release_ideal_s is None or world2.t_s < world2.truth.release_ideal_s:
+        obs = world2.step(np.zeros(6), False)
+    z0 = world2.data.xipos[world2.model.body("object").id, 2]
+    last = run_until(world2, world2.t_s + 1.0, gripper_open=True)[-1]
+    assert last.phase == "holding" and last.object_in_hand and not last.object_dropped
+    assert last.gripper_opening_m > 0.08
+    # The hand holds it near where it was let go (it retracts sideways, not down).
+    assert abs(world2.data.xipos[world2.model.body("object").id, 2] - z0) < 0.05
+    # The sensor reads the gripper alone.
+    gripper_n = ROBOTIQ_2F85.mass_kg * GRAVITY_M_S2
+    assert np.linalg.norm(last.wrench_true[:3]) == pytest.approx(gripper_n, rel=0.02)
+    assert obs.object_in_hand
+
+
+def test_opening_without_a_grasp_drops_the_object(fast_cfg: SimConfig) -> None:
+    world = HandoverWorld(fast_cfg, handover(fast_cfg, reach_start_s=100.0))
+    run_until(world, 0.1)
+    obj = world.model.body("object").id
+    z0 = world.data.xipos[obj, 2]
+    obs = run_until(world, 0.8, gripper_open=True)
+    last = obs[-1]
+    assert last.object_dropped and not last.object_in_hand
+    assert world.data.xipos[obj, 2] < z0 - 0.3
+    assert world.truth.dropped_s is not None and world.truth.dropped_s < 0.4
+    gripper_n = ROBOTIQ_2F85.mass_kg * GRAVITY_M_S2
+    assert np.linalg.norm(last.wrench_true[:3]) == pytest.approx(gripper_n, rel=0.02)
+    assert last.phase == "missed"  # the hand can no longer get it
+
+
+def test_opening_during_fumbling_is_a_miss(fast_cfg: SimConfig) -> None:
+    sc = handover(fast_cfg, fumble_duration_s=1.0)
+    world = HandoverWorld(fast_cfg, sc)
+    while world.phase != "fumbling":
+        world.step(np.zeros(6), False)
+    last = run_until(world, world.t_s + 0.6, gripper_open=True)[-1]
+    assert last.phase == "missed" and last.object_dropped
+
+
+@pytest.mark.parametrize("target", ["object", "gripper"])
+def test_an_impact_shows_in_the_signal(fast_cfg: SimConfig, target: str) -> None:
+    pulse = Pulse(0.5, 0.1, 20.0, (0.0, 0.0, 1.0), target)  # world up
+    sc = replace(
+        sample_scenario(fast_cfg, 3, 0),
+        kind="disturbance",
+        impacts=(pulse,),
+        bumps=(),
+        q_start_rad=sample_scenario(fast_cfg, 3, 0).q_handover_rad,
+        move_duration_s=0.0,
+    )
+    world = HandoverWorld(fast_cfg, sc)
+    f0 = world.reset().wrench_true[:3].copy()
+    obs = run_until(world, 1.0)
+    dev = np.array([np.linalg.norm(o.wrench_true[:3] - f0) for o in obs])
+    t = np.array([o.t_s for o in obs])
+    assert dev[t < 0.5].max() < 0.05
+    assert dev[(t > 0.5) & (t < 0.6)].max() == pytest.approx(20.0, rel=0.1)
+    assert dev[t > 0.9].max() < 0.5
+    peak = obs[int(np.argmax(dev))]
+    assert peak.impact_force_n > 15.0 and peak.phase == "absent"
+
+
+def test_joints_track_the_velocity_command(fast_cfg: SimConfig) -> None:
+    world = HandoverWorld(fast_cfg, handover(fast_cfg, reach_start_s=100.0))
+    q0 = world.reset().q.copy()
+    cmd = np.array([0.2, -0.1, 0.15, 0.3, -0.3, 0.5])
+    for _ in range(250):
+        obs = world.step(cmd, False)
+    np.testing.assert_allclose(obs.qdot, cmd, atol=0.01 * np.abs(cmd).max())
+    np.testing.assert_allclose(obs.q - q0, cmd * 0.5, atol=0.01 * 0.5 * np.abs(cmd).max())
+    # Commands beyond the UR10e's speed limits are clipped to them.
+    for _ in range(250):
+        obs = world.step(np.array([10.0, 0, 0, 0, 0, 0]), False)
+    assert obs.qdot[0] == pytest.approx(np.deg2rad(120), rel=0.02)
+
+
+def test_bad_commands_are_rejected(fast_cfg: SimConfig) -> None:
+    world = HandoverWorld(fast_cfg, handover(fast_cfg))
+    with pytest.raises(SimulationError, match="not finite"):
+        world.step(np.array([0, 0, np.nan, 0, 0, 0]), False)
+    with pytest.raises(SimulationError, match="shape"):
+        world.step(np.zeros(7), False)
+    with pytest.raises(SimulationError, match="unknown link point"):
+        world.point_jacobian("elbow")
+
+
+def test_link_points_and_their_jacobians(fast_cfg: SimConfig) -> None:
+    world = HandoverWorld(fast_cfg, handover(fast_cfg))
+    m, d = world.model, world.data
+    pts = world.link_points_m()
+    assert pts.shape == (6, 3)
+    np.testing.assert_array_equal(pts[4], d.xpos[m.body("tool").id])
+    jac = world.point_jacobian("tool")
+    q = d.qpos[:6].copy()
+    eps = 1e-6
+    import mujoco
+
+    num = []
+    for j in range(6):
+        d.qpos[:6] = q + eps * np.eye(6)[j]
+        mujoco.mj_kinematics(m, d)
+        plus = d.xpos[m.body("tool").id].copy()
+        d.qpos[:6] = q - eps * np.eye(6)[j]
+        mujoco.mj_kinematics(m, d)
+        num.append((plus - d.xpos[m.body("tool").id]) / (2 * eps))
+    np.testing.assert_allclose(jac, np.stack(num, axis=1), atol=1e-7)
+
+
+def test_reset_replays_the_episode_exactly(fast_cfg: SimConfig) -> None:
+    sc = sample_scenario(fast_cfg, 5, 2)
+    world = HandoverWorld(fast_cfg, sc)
+    a = [world.step(np.zeros(6), False).wrench for _ in range(600)]
+    world.reset()
+    b = [world.step(np.zeros(6), False).wrench for _ in range(600)]
+    np.testing.assert_array_equal(np.array(a), np.array(b))
