@@ -56,46 +56,65 @@ def main(
 ) -> None:
     """Configure logging for every command."""
     level = logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
-                        stream=sys.stderr, force=True)
-
-
-
-
+    logging.basicConfig(
+        level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True
+    )
 
 
 @app.command()
 @handle_errors
 def ingest(
     sources: list[Path] = typer.Argument(
-        ..., help="Test folders of the published CSV layout (or their root folder), ROS 1 "
-        ".bag files, ROS 2 bag folders (sqlite3 or mcap) and bare .mcap files, in any mix."
+        ...,
+        help="Test folders of the published CSV layout (or their root folder), ROS 1 "
+        ".bag files, ROS 2 bag folders (sqlite3 or mcap) and bare .mcap files, in any mix.",
     ),
-    out: Path = typer.Option(..., "--out", help="Episode store folder to write (replaced "
-                             "atomically; left untouched on any error)."),
-    config: Path | None = typer.Option(None, "--config", help="YAML file; its `ingest` "
-                                       "and `window` sections are used."),
+    out: Path = typer.Option(
+        ...,
+        "--out",
+        help="Episode store folder to write (replaced atomically; left untouched on any error).",
+    ),
+    config: Path | None = typer.Option(
+        None, "--config", help="YAML file; its `ingest` and `window` sections are used."
+    ),
     rate: float | None = typer.Option(None, "--rate", help="Output rate in Hz [500]."),
-    max_gap_ms: float | None = typer.Option(None, "--max-gap-ms", help="Largest gap "
-                                            "between readings inside an episode [20]."),
-    time_source: str | None = typer.Option(None, "--time-source", help="header|receive: "
-                                           "stamps from message headers or bag receive "
-                                           "time [header where the type has one]."),
-    wrench_topic: str | None = typer.Option(None, "--wrench-topic", help="WrenchStamped "
-                                            "or Wrench topic [the only one in the bag]."),
-    joint_topic: str | None = typer.Option(None, "--joint-topic", help="JointState topic "
-                                           "for joint velocities [the only one, if any]."),
-    release_topic: str | None = typer.Option(None, "--release-topic", help="std_msgs/Bool "
-                                             "topic; each rising edge ends a handover "
-                                             "[none: the end of the bag is the release]."),
-    open_len: int | None = typer.Option(None, "--open-len", help="Readings labelled 1 up "
-                                        "to the release [100 = 200 ms at 500 Hz]."),
-    object_name: str | None = typer.Option(None, "--object", help="Object name for inputs "
-                                           "without an episodes.csv table."),
-    disturbance: bool = typer.Option(False, "--disturbance", help="Mark every input as a "
-                                     "disturbance episode (all labels 0)."),
-    skip_invalid: bool = typer.Option(False, "--skip-invalid", help="Skip defective inputs "
-                                      "(each is listed with its reason) instead of failing."),
+    max_gap_ms: float | None = typer.Option(
+        None, "--max-gap-ms", help="Largest gap between readings inside an episode [20]."
+    ),
+    time_source: str | None = typer.Option(
+        None,
+        "--time-source",
+        help="header|receive: "
+        "stamps from message headers or bag receive "
+        "time [header where the type has one].",
+    ),
+    wrench_topic: str | None = typer.Option(
+        None, "--wrench-topic", help="WrenchStamped or Wrench topic [the only one in the bag]."
+    ),
+    joint_topic: str | None = typer.Option(
+        None, "--joint-topic", help="JointState topic for joint velocities [the only one, if any]."
+    ),
+    release_topic: str | None = typer.Option(
+        None,
+        "--release-topic",
+        help="std_msgs/Bool "
+        "topic; each rising edge ends a handover "
+        "[none: the end of the bag is the release].",
+    ),
+    open_len: int | None = typer.Option(
+        None, "--open-len", help="Readings labelled 1 up to the release [100 = 200 ms at 500 Hz]."
+    ),
+    object_name: str | None = typer.Option(
+        None, "--object", help="Object name for inputs without an episodes.csv table."
+    ),
+    disturbance: bool = typer.Option(
+        False, "--disturbance", help="Mark every input as a disturbance episode (all labels 0)."
+    ),
+    skip_invalid: bool = typer.Option(
+        False,
+        "--skip-invalid",
+        help="Skip defective inputs (each is listed with its reason) instead of failing.",
+    ),
 ) -> None:
     """Read handover logs into the episode store (samples/episodes parquet + meta.json)."""
     from handover_ml.config import IngestConfig, LabelRule, WindowConfig, load_section
@@ -106,16 +125,28 @@ def ingest(
     window = load_section(WindowConfig, config, "window")
     label = cfg.label if open_len is None else LabelRule(open_len=open_len)
     cfg = with_overrides(
-        cfg, rate_hz=rate, max_gap_ms=max_gap_ms, time_source=time_source,
-        wrench_topic=wrench_topic, joint_topic=joint_topic, release_topic=release_topic,
-        object=object_name, disturbance=disturbance or None, label=label.model_dump(),
+        cfg,
+        rate_hz=rate,
+        max_gap_ms=max_gap_ms,
+        time_source=time_source,
+        wrench_topic=wrench_topic,
+        joint_topic=joint_topic,
+        release_topic=release_topic,
+        object=object_name,
+        disturbance=disturbance or None,
+        label=label.model_dump(),
     )
     result = run_ingest(sources, cfg, window, skip_invalid=skip_invalid, progress=True)
     write_store(result.store, out)
     c = result.store.meta["counts"]
     log.info(
         "wrote %s: %d episodes (%d handover, %d disturbance), %d readings, %d positive",
-        out, c["episodes"], c["handover"], c["disturbance"], c["readings"], c["positive"],
+        out,
+        c["episodes"],
+        c["handover"],
+        c["disturbance"],
+        c["readings"],
+        c["positive"],
     )
     for s in result.skipped:
         typer.echo(f"skipped {s.source}: {s.reason}", err=True)
@@ -124,8 +155,9 @@ def ingest(
 @app.command()
 @handle_errors
 def merge(
-    stores: list[Path] = typer.Argument(..., help="Episode stores to merge, e.g. the "
-                                        "shards of `simulate --shard i/n`."),
+    stores: list[Path] = typer.Argument(
+        ..., help="Episode stores to merge, e.g. the shards of `simulate --shard i/n`."
+    ),
     out: Path = typer.Option(..., "--out", help="Merged store folder (written atomically)."),
 ) -> None:
     """Merge episode stores with the same rate and label rule into one."""
@@ -136,12 +168,66 @@ def merge(
     log.info("wrote %s: %d episodes from %d stores", out, len(merged.episodes), len(stores))
 
 
+def _named_paths(values: list[str] | None, option: str) -> dict[str, Path]:
+    """`NAME=PATH` (or bare `PATH`, named after its folder) → {name: path}."""
+    from handover_ml.errors import ConfigError
+
+    out: dict[str, Path] = {}
+    for v in values or []:
+        name, sep, path = v.partition("=")
+        if not sep:
+            name, path = Path(v).name, v
+        if not name or not path:
+            raise ConfigError(f"{option} {v!r}: expected NAME=PATH")
+        out[name] = Path(path)
+    return out
+
+
+@app.command()
+@handle_errors
+def report(
+    out: Path = typer.Option(..., "--out", help="HTML file to write."),
+    store: list[str] = typer.Option(
+        None, "--store", help="NAME=STORE, repeatable: dataset summary rows."
+    ),
+    train: list[str] = typer.Option(
+        None, "--train", help="NAME=ARTIFACT, repeatable: training metrics and curves."
+    ),
+    eval_dir: list[str] = typer.Option(
+        None,
+        "--eval",
+        help="NAME=DIR of `handover-ml eval`, repeatable: detector comparison and load curves.",
+    ),
+    replay: list[str] = typer.Option(
+        None,
+        "--replay",
+        help="NAME=DIR of `handover-ml replay`, repeatable: closed-loop outcomes, ISO check.",
+    ),
+    title: str = typer.Option("handover-ml study report", "--title", help="Page title."),
+) -> None:
+    """Write the self-contained HTML study report (plots embedded)."""
+    from handover_ml.report import ReportInputs, build_report
+
+    inputs = ReportInputs(
+        stores=_named_paths(store, "--store"),
+        train=_named_paths(train, "--train"),
+        evals=_named_paths(eval_dir, "--eval"),
+        replays=_named_paths(replay, "--replay"),
+        title=title,
+    )
+    page = build_report(inputs)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(page)
+    log.info("wrote %s (%.0f kB)", out, len(page) / 1e3)
+
+
 @app.command()
 @handle_errors
 def info(
     store_dir: Path = typer.Argument(..., help="Episode store folder."),
-    config: Path | None = typer.Option(None, "--config", help="YAML file; its `window` "
-                                       "section sets the windows counted."),
+    config: Path | None = typer.Option(
+        None, "--config", help="YAML file; its `window` section sets the windows counted."
+    ),
 ) -> None:
     """Summarize an episode store: episodes, objects, readings, labels and windows (JSON)."""
     import json
@@ -154,18 +240,118 @@ def info(
     typer.echo(json.dumps(summarize(read_store(store_dir), window), indent=2))
 
 
+@app.command("train")
+@handle_errors
+def train_cmd(
+    data: Path = typer.Option(..., "--data", help="Episode store to train on."),
+    config: Path = typer.Option(
+        ...,
+        "--config",
+        help="Training config YAML, e.g. configs/cpu.yaml (default detector), configs/paper.yaml.",
+    ),
+    out: Path = typer.Option(..., "--out", help="Artifact folder to write (atomically)."),
+    seed: int = typer.Option(0, "--seed", help="Seeds the split, sampling, augmentation."),
+    section: str | None = typer.Option(
+        None,
+        "--section",
+        help="Top-level key of the YAML that holds the training config (params files).",
+    ),
+) -> None:
+    """Train a release detector: artifact, train_metrics.json, training_curve.png in OUT."""
+    from handover_ml.config import load_section
+    from handover_ml.store import read_store
+    from handover_ml.train import TrainConfig, train, write_training
+
+    cfg = load_section(TrainConfig, config, section)  # config errors before any work
+    store = read_store(data)
+    result = train(store, cfg, seed=seed, progress=sys.stderr.isatty())
+    write_training(result, out)
+    log.info("wrote %s: %s, threshold %.4f", out, cfg.name, result.spec.threshold)
+
+
+@app.command("eval")
+@handle_errors
+def eval_cmd(
+    detector: list[str] = typer.Option(
+        ...,
+        "--detector",
+        help="Artifact folder or built-in name (fz-threshold, force-threshold); repeatable.",
+    ),
+    data: Path = typer.Option(..., "--data", help="Episode store to evaluate on."),
+    out: Path = typer.Option(..., "--out", help="Folder for metrics.json, events.csv, plots."),
+    inject_impacts: Path | None = typer.Option(
+        None,
+        "--inject-impacts",
+        help="Episode store "
+        "whose disturbance episodes give the impacts "
+        "added, one per handover, before the pull.",
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seeds the impact choice and placement."),
+    early_tol: int = typer.Option(
+        250,
+        "--early-tol",
+        min=0,
+        help="Readings a release may precede the label window and still be on time.",
+    ),
+    include_training: bool = typer.Option(
+        False, "--include-training", help="Also score episodes the detector was trained on."
+    ),
+) -> None:
+    """Evaluate detectors on a store: window metrics, release events, plots."""
+    from handover_ml.augment import ImpactConfig, store_impacts
+    from handover_ml.detector import Detector
+    from handover_ml.evaluate import evaluate, write_evaluation
+    from handover_ml.store import read_store
+
+    dets = [Detector.load(d) for d in detector]
+    store = read_store(data)
+    impacts = None
+    if inject_impacts is not None:
+        impacts = store_impacts(read_store(inject_impacts), ImpactConfig())
+    result = evaluate(
+        dets,
+        store,
+        impacts=impacts,
+        seed=seed,
+        early_tol=early_tol,
+        exclude_training=not include_training,
+        progress=sys.stderr.isatty(),
+    )
+    write_evaluation(result, out)
+    for name, dm in result.metrics["detectors"].items():
+        for cond in ("clean", "impacts"):
+            if cond in dm:
+                s = dm[cond]["events"]
+                log.info(
+                    "%s [%s]: on time %d/%d, premature %d, missed %d, false releases %d",
+                    name,
+                    cond,
+                    s["on_time"],
+                    s["handover_episodes"],
+                    s["premature"],
+                    s["missed"],
+                    s["false_release"],
+                )
+
+
 @app.command()
 @handle_errors
 def simulate(
     episodes: int = typer.Option(..., "--episodes", help="Episodes in the whole run."),
     seed: int = typer.Option(..., "--seed", help="Run seed; episode i is seeded by (seed, i)."),
     out: Path = typer.Option(..., "--out", help="Episode store folder to write (atomically)."),
-    workers: int = typer.Option(1, "--workers", help="Worker processes (the store does not "
-                                "depend on it)."),
-    shard: str = typer.Option("0/1", "--shard", help="i/n: simulate only block i of n of the "
-                              "run's episodes; `handover-ml merge` joins the shards."),
-    config: Path | None = typer.Option(None, "--config", help="YAML file (configs/sim.yaml); "
-                                       "its `sim` section, or the whole file."),
+    workers: int = typer.Option(
+        1, "--workers", help="Worker processes (the store does not depend on it)."
+    ),
+    shard: str = typer.Option(
+        "0/1",
+        "--shard",
+        help="i/n: simulate only block i of n of the "
+        "run's episodes; `handover-ml merge` joins the shards.",
+    ),
+    config: Path | None = typer.Option(
+        None, "--config", help="YAML file (configs/sim.yaml); its `sim` section, or the whole file."
+    ),
 ) -> None:
     """Simulate handovers in MuJoCo (UR10e, gripper, FT sensor, a person, impacts)."""
     from handover_ml.store import write_store
@@ -176,5 +362,11 @@ def simulate(
     store = generate_store(cfg, episodes, seed, parse_shard(shard), workers, progress=True)
     write_store(store, out)
     c = store.meta["counts"]
-    log.info("wrote %s: %d episodes (%d handover, %d disturbance), %d readings",
-             out, c["episodes"], c["handover"], c["disturbance"], c["readings"])
+    log.info(
+        "wrote %s: %d episodes (%d handover, %d disturbance), %d readings",
+        out,
+        c["episodes"],
+        c["handover"],
+        c["disturbance"],
+        c["readings"],
+    )

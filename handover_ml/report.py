@@ -1,0 +1,250 @@
+"""The study report: one self-contained HTML page (plots embedded as base64 PNG).
+
+`build_report(inputs)` reads what the pipeline stages wrote (episode stores, training
+artifacts, evaluation and replay folders) and lays out: the dataset summary, training
+curves, the detector comparison (window and event level, clean and with impacts),
+example load curves with release marks, the closed-loop outcomes beside the paper's
+(2/60 failures for the compliant controller with the LSTM, 16/60 for PD + force
+threshold; Ferrari et al., Sec. VI-B) and the ISO/TS 15066 check.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from handover_ml import __version__
+from handover_ml.config import WindowConfig
+from handover_ml.errors import StoreError
+from handover_ml.store import read_store
+from handover_ml.summary import summarize
+
+# Ferrari, Pupa, Secchi, Sec. VI-B ("Handover Fails"): failures out of 60 handovers.
+PAPER_FAILURES = {"compliant + LSTM (paper)": (2, 60), "PD + force threshold (paper)": (16, 60)}
+
+EVENT_COLUMNS = (
+    ("on_time_rate", "on time"),
+    ("premature_rate", "premature"),
+    ("missed_rate", "missed"),
+    ("false_release", "false releases"),
+    ("latency_ms_median", "latency median (ms)"),
+)
+WINDOW_COLUMNS = (
+    ("accuracy", "accuracy"),
+    ("precision", "precision"),
+    ("recall", "recall"),
+    ("f1", "F1"),
+    ("roc_auc", "ROC-AUC"),
+)
+
+
+@dataclass(frozen=True)
+class ReportInputs:
+    """Named folders written by the pipeline stages."""
+
+    stores: Mapping[str, Path] = field(default_factory=dict)
+    train: Mapping[str, Path] = field(default_factory=dict)
+    evals: Mapping[str, Path] = field(default_factory=dict)
+    replays: Mapping[str, Path] = field(default_factory=dict)
+    title: str = "handover-ml study report"
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise StoreError(f"{path}: cannot read report input ({err})") from None
+
+
+def _img(path: Path, alt: str) -> str:
+    data = base64.b64encode(Path(path).read_bytes()).decode()
+    return (
+        f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{html.escape(alt)}</figcaption></figure>"
+    )
+
+
+def _fmt(v: Any, pct: bool = False) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{100 * v:.1f}%" if pct else f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+    return html.escape(str(v))
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _dataset_section(stores: Mapping[str, Path]) -> str:
+    rows = []
+    for name, path in stores.items():
+        store = read_store(path)
+        s = summarize(store, WindowConfig())
+        objects = ", ".join(f"{o} {n}" for o, n in s["objects"].items())
+        rows.append(
+            [
+                html.escape(name),
+                str(s["episodes"]),
+                str(s["handover"]),
+                str(s["disturbance"]),
+                html.escape(objects),
+                f"{s['readings']:,}",
+                f"{s['positive_readings']:,}",
+                f"{s['duration_s']['total']:.0f}",
+                html.escape(str(store.meta.get("producer", ""))),
+            ]
+        )
+    table = _table(
+        [
+            "store",
+            "episodes",
+            "handover",
+            "disturbance",
+            "objects",
+            "readings",
+            "positive readings",
+            "duration (s)",
+            "producer",
+        ],
+        rows,
+    )
+    return f"<h2>Dataset</h2>{table}"
+
+
+def _train_section(train: Mapping[str, Path]) -> str:
+    parts = ["<h2>Training</h2>"]
+    for name, path in train.items():
+        path = Path(path)
+        metrics_file = path / "train_metrics.json"
+        m = _read_json(metrics_file) if metrics_file.is_file() else {}
+        flat = {k: v for k, v in m.items() if isinstance(v, int | float | str)}
+        parts.append(f"<h3>{html.escape(name)}</h3>")
+        if flat:
+            parts.append(
+                _table(["metric", "value"], [[html.escape(k), _fmt(v)] for k, v in flat.items()])
+            )
+        for png in sorted(path.glob("*.png")):
+            parts.append(_img(png, f"{name}: {png.stem.replace('_', ' ')}"))
+    return "".join(parts)
+
+
+def _eval_section(evals: Mapping[str, Path]) -> str:
+    parts = [
+        "<h2>Detector comparison</h2>",
+        "<p>Event level: every episode streamed through <code>Detector.push</code> "
+        "from its first reading; <em>on time</em> = released no earlier than "
+        "<code>early_tol</code> readings before the label window. Window level: "
+        "windows of episodes not used for training.</p>",
+    ]
+    for run, path in evals.items():
+        m = _read_json(Path(path) / "metrics.json")
+        ev_rows, win_rows = [], []
+        for det, dm in m.get("detectors", {}).items():
+            for cond, cm in dm.items():
+                if not isinstance(cm, dict) or "events" not in cm:
+                    continue
+                e, w = cm["events"], cm.get("windows", {})
+                ev_rows.append(
+                    [
+                        html.escape(det),
+                        html.escape(cond),
+                        str(e.get("handover_episodes", "")),
+                        *[_fmt(e.get(k), pct=k.endswith("_rate")) for k, _ in EVENT_COLUMNS],
+                    ]
+                )
+                win_rows.append(
+                    [
+                        html.escape(det),
+                        html.escape(cond),
+                        str(w.get("windows", "")),
+                        *[_fmt(w.get(k)) for k, _ in WINDOW_COLUMNS],
+                    ]
+                )
+        parts.append(f"<h3>{html.escape(run)} (early_tol {m.get('early_tol')} readings)</h3>")
+        parts.append(
+            _table(["detector", "condition", "handovers", *[h for _, h in EVENT_COLUMNS]], ev_rows)
+        )
+        parts.append(
+            _table(["detector", "condition", "windows", *[h for _, h in WINDOW_COLUMNS]], win_rows)
+        )
+        for png in sorted(Path(path).glob("*.png")):
+            parts.append(_img(png, f"{run}: {png.stem.replace('_', ' ')}"))
+    return "".join(parts)
+
+
+def _replay_section(replays: Mapping[str, Path]) -> str:
+    rows, iso_rows, figs = [], [], []
+    for run, path in replays.items():
+        s = _read_json(Path(path) / "summary.json")
+        n = int(s["episodes"])
+        failures = int(s["drop"]) + int(s["failed_release"])
+        rows.append(
+            [
+                html.escape(run),
+                str(n),
+                str(s["success"]),
+                str(s["drop"]),
+                str(s["failed_release"]),
+                f"{failures}/{n}",
+                _fmt(float(s.get("realtime_factor", 0.0))),
+            ]
+        )
+        iso_rows.append(
+            [
+                html.escape(run),
+                str(s["iso_violations"]),
+                "pass" if int(s["iso_violations"]) == 0 else "FAIL",
+            ]
+        )
+        figs += [
+            _img(p, f"{run}: {p.stem.replace('_', ' ')}") for p in sorted(Path(path).glob("*.png"))
+        ]
+    for name, (f, n) in PAPER_FAILURES.items():
+        rows.append([html.escape(name), str(n), str(n - f), "–", "–", f"{f}/{n}", "–"])
+    table = _table(
+        ["run", "episodes", "success", "drop", "failed release", "failures", "real-time factor"],
+        rows,
+    )
+    iso = _table(["run", "speed-limit violations", "ISO/TS 15066 check"], iso_rows)
+    return (
+        f"<h2>Closed loop</h2>{table}<h2>ISO/TS 15066 check</h2>"
+        f"<p>Largest robot speed toward the person against the SSM/PFL limit at that "
+        f"instant, every control tick; any excess is a violation.</p>{iso}" + "".join(figs)
+    )
+
+
+STYLE = """
+body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.8em 0;font-size:.9em}
+th,td{border:1px solid #ccc;padding:.25em .6em;text-align:right}
+th{background:#f3f3f3} td:first-child,td:nth-child(2){text-align:left}
+img{max-width:100%} figure{margin:1em 0} figcaption{font-size:.8em;color:#666}
+"""
+
+
+def build_report(inputs: ReportInputs) -> str:
+    """The report as one HTML string."""
+    sections = []
+    if inputs.stores:
+        sections.append(_dataset_section(inputs.stores))
+    if inputs.train:
+        sections.append(_train_section(inputs.train))
+    if inputs.evals:
+        sections.append(_eval_section(inputs.evals))
+    if inputs.replays:
+        sections.append(_replay_section(inputs.replays))
+    if not sections:
+        raise StoreError("nothing to report: give at least one store, artifact, eval or replay")
+    return (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(inputs.title)}"
+        f"</title><style>{STYLE}</style></head><body><h1>{html.escape(inputs.title)}</h1>"
+        f"<p>handover-ml {__version__}</p>{''.join(sections)}</body></html>"
+    )
