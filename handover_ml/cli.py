@@ -168,6 +168,32 @@ def merge(
     log.info("wrote %s: %d episodes from %d stores", out, len(merged.episodes), len(stores))
 
 
+@app.command()
+@handle_errors
+def split(
+    store_dir: Path = typer.Argument(..., help="Episode store to split."),
+    out_train: Path = typer.Option(..., "--out-train", help="Store of the training episodes."),
+    out_test: Path = typer.Option(..., "--out-test", help="Store of the held-out episodes."),
+    test_fraction: float = typer.Option(0.2, "--test-fraction", help="Share of each kind's "
+                                        "episodes held out (a lone episode stays in train)."),
+    seed: int = typer.Option(0, "--seed", help="Seeds the episode draw."),
+) -> None:
+    """Split a store by episode (never by window), stratified by kind, seeded."""
+    from handover_ml.store import read_store, write_store
+    from handover_ml.windowing import train_val_split
+
+    store = read_store(store_dir)
+    ids = [str(e) for e in store.episodes["episode_id"]]
+    train_pos, test_pos = train_val_split(len(ids), test_fraction, seed,
+                                          kinds=list(store.episodes["kind"]))
+    for positions, out in ((train_pos, out_train), (test_pos, out_test)):
+        part = store.select([ids[i] for i in positions])
+        meta = {**part.meta, "split": {"of": str(store_dir), "seed": seed,
+                                       "test_fraction": test_fraction}}
+        write_store(type(part)(part.samples, part.episodes, meta), out)
+    log.info("%s: %d training, %d held-out episodes", store_dir, len(train_pos), len(test_pos))
+
+
 def _named_paths(values: list[str] | None, option: str) -> dict[str, Path]:
     """`NAME=PATH` (or bare `PATH`, named after its folder) → {name: path}."""
     from handover_ml.errors import ConfigError

@@ -61,3 +61,31 @@ def test_merge_shards_equals_whole(real_store, tmp_path) -> None:
     )
     assert res.exit_code == 2 and "episode ids repeat" in res.output
     assert not (tmp_path / "m2").exists()
+
+
+def test_split_by_episode(real_store, tmp_path) -> None:
+    from handover_ml.store import read_store
+
+    ids = list(real_store.episodes["episode_id"][:21])  # 1 disturbance + 20 handovers
+    write_store(real_store.select(ids), tmp_path / "s")
+    args = [
+        "split",
+        str(tmp_path / "s"),
+        "--out-train",
+        str(tmp_path / "tr"),
+        "--out-test",
+        str(tmp_path / "te"),
+        "--test-fraction",
+        "0.25",
+        "--seed",
+        "3",
+    ]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    tr, te = read_store(tmp_path / "tr"), read_store(tmp_path / "te")
+    a, b = set(tr.episodes["episode_id"]), set(te.episodes["episode_id"])
+    assert not a & b and a | b == set(ids)
+    assert len(b) == 5 and (te.episodes["kind"] == "handover").all()  # lone disturbance trains
+    assert te.meta["split"]["seed"] == 3
+    res = CliRunner().invoke(app, [*args[:-2], "--seed", "3"])
+    assert set(read_store(tmp_path / "te").episodes["episode_id"]) == b
