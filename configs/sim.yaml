@@ -1,7 +1,9 @@
 # handover-ml simulate: the MuJoCo handover simulator (sim_generator.config.SimConfig).
 # Units are in the key names; ranges are [low, high], drawn uniformly per episode.
 # Unknown keys and impossible values are rejected before any work starts.
-# Documentation: docs/simulator.md. The whole file is saved into every store's meta.json.
+# Every value here is the default and its source is documented in the model's field
+# (sim_generator/config.py) and in docs/simulator.md. The whole config is saved into
+# every store's meta.json (key "sim").
 sim:
   physics:
     control_rate_hz: 500.0
@@ -66,7 +68,7 @@ sim:
     mass_scale_range: [0.8, 1.2]
     size_scale_range: [0.9, 1.1]
   person:
-    reach_start_s_range: [3.0, 6.5]
+    reach_start_s_range: [4.5, 8.5]
     reach_duration_s_range: [0.8, 1.5]
     reach_error_m: 0.05
     fumble_duration_s_range: [0.2, 2.0]
@@ -100,13 +102,14 @@ sim:
     on_object_fraction: 0.6
     lead_s: 1.5
   sensor:
-    noise_std: [0.116, 0.122, 0.102, 0.005, 0.004, 0.006]
-    noise_ar1: [0.38, 0.32, 0.51, 0.51, 0.52, 0.87]
-    bandwidth_hz: 100.0
+    noise_std: [0.112, 0.12, 0.095, 0.0044, 0.0042, 0.0028]
+    noise_ar1: [0.25, 0.22, 0.41, 0.46, 0.39, 0.49]
+    repeat_probability: 0.05
+    bandwidth_hz: 80.0
     tare: true
     bias_std: [0.5, 0.5, 1.5, 0.05, 0.05, 0.1]
-    drift_rate_std_per_s: [0.15, 0.15, 0.08, 0.004, 0.004, 0.004]
-    random_walk_std_per_sqrt_s: [0.05, 0.05, 0.05, 0.002, 0.002, 0.002]
+    drift_rate_std_per_s: [0.09, 0.09, 0.16, 0.009, 0.012, 0.04]
+    random_walk_std_per_sqrt_s: [0.02, 0.02, 0.02, 0.001, 0.001, 0.001]
   episodes:
     disturbance_fraction: 0.1
     disturbance_duration_s_range: [8.0, 14.0]

@@ -214,7 +214,9 @@ class PersonConfig(RangeModel):
     real recordings (about 6-14 N, `scripts/sim_sensor_vs_real.py`).
     """
 
-    reach_start_s_range: Range = (3.0, 6.5)
+    # With the rest of the timeline, episodes of 7-13 s (mean about 10 s) like the
+    # recordings (6.5-21 s, median 10.4 s).
+    reach_start_s_range: Range = (4.5, 8.5)
     reach_duration_s_range: Range = (0.8, 1.5)
     reach_error_m: float = Field(0.05, ge=0, description="blind reach error, per axis ±")
     fumble_duration_s_range: Range = (0.2, 2.0)
@@ -266,32 +268,40 @@ class ImpactConfig(RangeModel):
 
 
 class SensorConfig(StrictModel):
-    """The wrist FT sensor: first-order bandwidth, coloured noise, bias and drift.
+    """The wrist FT sensor: first-order bandwidth, coloured noise, bias, drift, repeats.
 
     Defaults measured on still segments of the published recordings by
-    `scripts/sim_sensor_vs_real.py` (per-channel standard deviation and lag-1
-    autocorrelation of the first 0.8 s of every handover; slope of the slow drift).
+    `scripts/sim_sensor_vs_real.py` (the first 0.8 s of every fifth handover, linear
+    trend removed): per-channel standard deviation and lag-1 autocorrelation of the
+    noise, the fraction of readings that repeat the previous one exactly (a transport
+    artefact of the 500 Hz stream), and the spread of the slow drift (slope over the
+    first 3 s of each recording). The noise's lag-1 autocorrelation is that of white noise through
+    the sensor's own low-pass, exp(-2π f_bw / 500): ρ ≈ 0.26-0.44 on the forces gives
+    f_bw ≈ 65-105 Hz, so the signal gets an 80 Hz first-order low-pass.
     """
 
     noise_std: tuple[float, float, float, float, float, float] = (
-        0.116,
-        0.122,
-        0.102,
-        0.005,
-        0.004,
-        0.006,
+        0.112,
+        0.120,
+        0.095,
+        0.0044,
+        0.0042,
+        0.0028,
     )
-    # AR(1) coefficient of the noise and of the sensor's first-order low-pass.
+    # AR(1) coefficient of the noise before repeats: measured lag-1 autocorrelation r
+    # corrected for the repeats, (r - p) / (1 - p).
     noise_ar1: tuple[float, float, float, float, float, float] = (
-        0.38,
-        0.32,
-        0.51,
-        0.51,
-        0.52,
-        0.87,
+        0.25,
+        0.22,
+        0.41,
+        0.46,
+        0.39,
+        0.49,
     )
-    bandwidth_hz: float = Field(100.0, gt=0, description="first-order low-pass of the signal")
+    repeat_probability: float = Field(0.05, ge=0, lt=1, description="reading = previous one")
+    bandwidth_hz: float = Field(80.0, gt=0, description="first-order low-pass of the signal")
     tare: bool = Field(True, description="zero the sensor at the first reading (zero_ftsensor)")
+    # Imperfect zeroing: the recordings start a few newtons off zero.
     bias_std: tuple[float, float, float, float, float, float] = (
         0.5,
         0.5,
@@ -301,20 +311,20 @@ class SensorConfig(StrictModel):
         0.1,
     )
     drift_rate_std_per_s: tuple[float, float, float, float, float, float] = (
-        0.15,
-        0.15,
-        0.08,
-        0.004,
-        0.004,
-        0.004,
+        0.09,
+        0.09,
+        0.16,
+        0.009,
+        0.012,
+        0.04,
     )
     random_walk_std_per_sqrt_s: tuple[float, float, float, float, float, float] = (
-        0.05,
-        0.05,
-        0.05,
-        0.002,
-        0.002,
-        0.002,
+        0.02,
+        0.02,
+        0.02,
+        0.001,
+        0.001,
+        0.001,
     )
 
     @field_validator("noise_ar1")

@@ -27,11 +27,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import functools
+
 import mujoco
 import numpy as np
 
 from controller.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
-from sim_generator.config import SimConfig
+from sim_generator.config import ArmConfig, SimConfig
 
 # Cylinder radius per link used for the (unpublished) link inertias and visuals.
 LINK_RADIUS_M: tuple[float, ...] = (0.075, 0.075, 0.06, 0.05, 0.05, 0.045)
@@ -96,7 +98,12 @@ def _cylinder_inertia(mass: float, p0: np.ndarray, p1: np.ndarray, r: float) -> 
 
 def arm_xml(robot: RobotParams, cfg: SimConfig) -> tuple[str, str]:
     """(nested body XML of the arm with `{tool}` where the tool body goes, actuators)."""
-    arm = cfg.arm
+    return _arm_xml(robot, cfg.arm)
+
+
+@functools.lru_cache(maxsize=8)
+def _arm_xml(robot: RobotParams, arm: ArmConfig) -> tuple[str, str]:
+    # Cached: the same for every episode of a run (it costs more than compiling).
     a, d, alpha = robot.dh_a_m, robot.dh_d_m, robot.dh_alpha_rad
     opens: list[str] = []
     parent_fixed = np.eye(4)  # DH frame 0 = world

@@ -5,12 +5,13 @@ For reading k (t_k = k / rate) of the physical wrench w_k (MuJoCo, flange frame)
     y_k   = a y_{k-1} + (1 - a) w_k,        y_0 = w_0,   a = exp(-2π f_bw / rate)
     n_k   = ρ n_{k-1} + σ sqrt(1 - ρ²) e_k,  n_0 = σ e_0   (AR(1): std σ, lag-1 corr ρ)
     r_k   = r_{k-1} + s_rw sqrt(1 / rate) g_k,  r_0 = 0     (random walk)
-    out_k = y_k - tare + b + c t_k + r_k + n_k
+    out_k = y_k - tare + b + c t_k + r_k + n_k,  or out_{k-1} with probability p (k > 0)
 
 per channel, with `tare = y_0` when `SensorConfig.tare` (the controller zeroes the
 sensor with the object in the gripper, as ur_rtde's zeroFtSensor) and per-episode
-bias b ~ N(0, bias_std) and drift rate c ~ N(0, drift_rate_std_per_s). e, g are
-standard normal, drawn in fixed blocks of `BLOCK` readings from the episode's own
+bias b ~ N(0, bias_std) and drift rate c ~ N(0, drift_rate_std_per_s); a repeated
+reading (probability `repeat_probability`) copies the previous output, as the 500 Hz
+stream of the recordings does for about 5% of its readings. e, g are standard normal, drawn in fixed blocks of `BLOCK` readings from the episode's own
 generator, so streaming (`step`, one reading at a time, used by `HandoverWorld`) and
 batch (`apply`, used by the episode generator) give the same numbers.
 """
@@ -19,10 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.signal import lfilter
+from scipy.stats import norm
 
 from sim_generator.config import SensorConfig
 
 BLOCK = 4096
+COLUMNS = 13  # noise 0:6, random walk 6:12, repeat 12
 
 
 class SensorModel:
@@ -37,6 +40,9 @@ class SensorModel:
         self.sigma = np.array(cfg.noise_std, dtype=np.float64)
         self.innov = self.sigma * np.sqrt(1 - self.rho**2)
         self.rw_step = np.array(cfg.random_walk_std_per_sqrt_s) * np.sqrt(1 / self.rate_hz)
+        # Repeat when a standard normal falls below this quantile.
+        p = cfg.repeat_probability
+        self.repeat_below = float(norm.ppf(p)) if p > 0 else -np.inf
         self.reset()
 
     def reset(self) -> None:
@@ -50,11 +56,12 @@ class SensorModel:
         self._n = np.zeros(6)
         self._r = np.zeros(6)
         self._tare = np.zeros(6)
+        self._out = np.zeros(6)
 
     def _draws(self, k0: int, k1: int) -> np.ndarray:
-        """Standard normals (k1 - k0, 12) of readings k0..k1-1: noise 0:6, walk 6:12."""
+        """Standard normals (k1 - k0, COLUMNS) of readings k0..k1-1."""
         while len(self._blocks) * BLOCK < k1:
-            self._blocks.append(self._rng.standard_normal((BLOCK, 12)))
+            self._blocks.append(self._rng.standard_normal((BLOCK, COLUMNS)))
         b0, b1 = k0 // BLOCK, (k1 - 1) // BLOCK
         block = self._blocks[b0] if b0 == b1 else np.concatenate(self._blocks[b0 : b1 + 1])
         off = k0 - b0 * BLOCK
@@ -75,10 +82,13 @@ class SensorModel:
         else:
             self._y = self.a * self._y + (1 - self.a) * wrench
             self._n = self.rho * self._n + self.innov * z[:6]
-            self._r = self._r + self.rw_step * z[6:]
+            self._r = self._r + self.rw_step * z[6:12]
         self.k = k + 1
+        if k > 0 and z[12] < self.repeat_below:
+            return self._out.copy()
         t = k / self.rate_hz
-        return self._y - self._tare + self.bias + self.drift_per_s * t + self._r + self._n
+        self._out = self._y - self._tare + self.bias + self.drift_per_s * t + self._r + self._n
+        return self._out.copy()
 
     def apply(self, wrench: np.ndarray) -> np.ndarray:
         """Readings of a whole episode from its first reading: (n, 6) -> (n, 6) float64."""
@@ -100,11 +110,19 @@ class SensorModel:
             x = self.innov[j] * z[:, j]
             x[0] = self.sigma[j] * z[0, j]
             noise[:, j] = lfilter([1.0], [1.0, -self.rho[j]], x)
-        walk = np.cumsum(self.rw_step * z[:, 6:], axis=0)
-        walk -= self.rw_step * z[0, 6:]  # r_0 = 0
+        walk = np.cumsum(self.rw_step * z[:, 6:12], axis=0)
+        walk -= self.rw_step * z[0, 6:12]  # r_0 = 0
         t = np.arange(n)[:, None] / self.rate_hz
         tare = y[0] if self.cfg.tare else np.zeros(6)
         self.k = n
         self._y, self._n, self._r = y[-1].copy(), noise[-1].copy(), walk[-1].copy()
         self._tare = np.array(tare, dtype=np.float64)
-        return y - tare + self.bias + self.drift_per_s * t + walk + noise
+        out = y - tare + self.bias + self.drift_per_s * t + walk + noise
+        repeat = z[:, 12] < self.repeat_below
+        repeat[0] = False
+        if repeat.any():
+            # Each repeated reading copies the last one that was not repeated.
+            last = np.maximum.accumulate(np.where(repeat, 0, np.arange(n)))
+            out = out[last]
+        self._out = out[-1].copy()
+        return out

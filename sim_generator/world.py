@@ -73,7 +73,9 @@ Phase = Literal[
 ]
 HELD_PHASES = frozenset({"transfer", "loaded", "pulling", "holding"})
 LINK_POINTS: tuple[str, ...] = ("link3", "link4", "link5", "link6", "tool", "object")
-SETTLE_S = 0.3  # warm-up with the object in the closed gripper before t = 0
+# Warm-up with the object in the closed gripper before t = 0: the grasp's contact
+# forces settle within 3 mN of equilibrium in 0.1 s (so the tare at t = 0 is clean).
+SETTLE_S = 0.15
 DROP_HEIGHT_M = 0.10
 GRAVITY_M_S2 = 9.81
 
@@ -227,7 +229,7 @@ class HandoverWorld:
         self._gripper_open = False
         self._qdot_cmd = np.zeros(6)
         d.ctrl[:12] = 0.0
-        self._hand_pos = self.hand_rest_m.copy()
+        self._hand_missed = self.hand_rest_m.copy()
         self._hand_force = np.zeros(3)
         self._hand_force_n = 0.0
         self._impact_force_n = 0.0
@@ -247,7 +249,7 @@ class HandoverWorld:
         self._impacts = [(base + p.start_s, p) for p in sc.impacts]
         self._bump_times: list[tuple[float, Pulse]] = []
         self._next_impact_s = min((t for t, _ in self._impacts), default=np.inf)
-        d.mocap_pos[self._hand_mocap] = self._hand_pos
+        d.mocap_pos[self._hand_mocap] = self.hand_rest_m
         self._quiet_until_s = -1.0
         self.sensor.reset()
         return self._observe()
@@ -303,6 +305,7 @@ class HandoverWorld:
                 self._quat_open = d.xquat[self._obj_body].copy()
                 self._enter("holding")
             elif self.phase not in ("absent", "withdrawing", "gone"):
+                self._hand_missed = self._hand_position()
                 self._enter("missed")
 
     def _record(self, what: str) -> None:
@@ -318,20 +321,13 @@ class HandoverWorld:
         """Phase transitions at time t and the forces of the coming period."""
         t = self.t_s
         if t < self._quiet_until_s:
-            return  # nothing moves or pushes until then (most of an episode)
+            return  # nothing moves, pushes or changes until then (most of an episode)
         sc, d = self.scenario, self.data
         force = None  # (3,) on the object at the handle, or None
-        phase = self.phase
-        if phase == "idle":
-            if t >= sc.reach_start_s:
-                self._enter("reaching")
-        elif phase == "reaching":
-            x = (t - sc.reach_start_s) / sc.reach_duration_s
-            self._hand_pos = self.hand_rest_m + _min_jerk(x) * (
-                self.hand_target_m - self.hand_rest_m
-            )
-            if x >= 1.0:
-                self._enter("waiting")
+        if self.phase == "idle" and t >= sc.reach_start_s:
+            self._enter("reaching")
+        if self.phase == "reaching" and t >= sc.reach_start_s + sc.reach_duration_s:
+            self._enter("waiting")
         if self.phase == "waiting":
             handle = d.site_xpos[self._handle_site]
             if np.linalg.norm(handle - self.hand_target_m) <= self.cfg.person.grasp_radius_m:
@@ -340,41 +336,29 @@ class HandoverWorld:
                 if sc.bumps:
                     self.truth.first_contact_s = self._bump_times[0][0]
                 self._enter("fumbling")
-        phase = self.phase
-        if phase == "fumbling":
-            handle = d.site_xpos[self._handle_site]
-            x = min(1.0, (t - self._t_phase) / sc.fumble_duration_s)
-            self._hand_pos = self.hand_target_m + x * (handle - self.hand_target_m)
-            bump = np.zeros(3)
+        if self.phase == "fumbling":
             for tb, b in self._bump_times:
                 f = _half_sine(b, t - tb)
                 if f > 0.0:
                     r = d.xmat[self._obj_body].reshape(3, 3)
-                    bump += f * (r @ np.array(b.direction))
-            if bump.any():
-                force = bump
-            if x >= 1.0:
+                    v = f * (r @ np.array(b.direction))
+                    force = v if force is None else force + v
+            if t - self._t_phase >= sc.fumble_duration_s:
+                force = None
                 if sc.kind == "no_grasp":
-                    self._withdraw_from = self._hand_pos.copy()
+                    self._withdraw_from = d.site_xpos[self._handle_site].copy()
                     self._enter("withdrawing")
                 else:
                     self.truth.grasp_s = t
                     if self.truth.first_contact_s is None:
                         self.truth.first_contact_s = t
                     self._enter("transfer")
-        elif phase == "withdrawing":
-            x = (t - self._t_phase) / sc.reach_duration_s
-            self._hand_pos = self._withdraw_from + _min_jerk(x) * (
-                self.hand_rest_m - self._withdraw_from
-            )
-            if x >= 1.0:
-                self._enter("gone")
+        if self.phase == "withdrawing" and t - self._t_phase >= sc.reach_duration_s:
+            self._enter("gone")
         if self.phase in ("transfer", "loaded", "pulling"):
             force = self._grasp_force(t)
         elif self.phase == "holding":
             force = self._holding_force(t)
-        if self.phase in ("transfer", "loaded", "pulling", "holding"):
-            self._hand_pos = d.site_xpos[self._handle_site].copy()
 
         # Impacts (half-sine pulses) on the object or the gripper.
         impact_obj = impact_tool = None
@@ -407,13 +391,48 @@ class HandoverWorld:
                 self._xfrc_set = False
         else:
             self._apply(force, impact_obj, impact_tool)
-        d.mocap_pos[self._hand_mocap] = self._hand_pos
         if not self._xfrc_set:
-            # Idle until the next scheduled event: skip the person's update till then.
-            if self.phase in ("absent", "gone", "missed"):
-                self._quiet_until_s = self._next_impact_s
-            elif self.phase == "idle":
-                self._quiet_until_s = min(self._next_impact_s, sc.reach_start_s)
+            self._quiet_until_s = self._next_event_s(t)
+
+    def _next_event_s(self, t: float) -> float:
+        """With no force acting: the next time anything can happen (t: check again)."""
+        sc, phase = self.scenario, self.phase
+        nxt = self._next_impact_s
+        if phase in ("absent", "gone", "missed"):
+            return nxt
+        if phase == "idle":
+            return min(nxt, sc.reach_start_s)
+        if phase == "reaching":
+            return min(nxt, sc.reach_start_s + sc.reach_duration_s)
+        if phase == "withdrawing":
+            return min(nxt, self._t_phase + sc.reach_duration_s)
+        if phase == "fumbling":
+            bumps = (tb for tb, b in self._bump_times if tb + b.duration_s > t)
+            return min(nxt, self._t_phase + sc.fumble_duration_s, min(bumps, default=np.inf))
+        return t  # waiting (distance to the hand), or forces every period
+
+    def _hand_position(self) -> np.ndarray:
+        """Where the person's hand is now (world), for the observation."""
+        sc, d, t = self.scenario, self.data, self.t_s
+        phase = self.phase
+        if phase == "reaching":
+            x = _min_jerk((t - sc.reach_start_s) / sc.reach_duration_s)
+            return self.hand_rest_m + x * (self.hand_target_m - self.hand_rest_m)
+        if phase == "waiting":
+            return self.hand_target_m.copy()
+        if phase == "fumbling":
+            # Searching: from where it reached to towards the object's handle.
+            x = min(1.0, (t - self._t_phase) / sc.fumble_duration_s)
+            handle = d.site_xpos[self._handle_site]
+            return self.hand_target_m + x * (handle - self.hand_target_m)
+        if phase in ("transfer", "loaded", "pulling", "holding"):
+            return d.site_xpos[self._handle_site].copy()
+        if phase == "withdrawing":
+            x = _min_jerk((t - self._t_phase) / sc.reach_duration_s)
+            return self._withdraw_from + x * (self.hand_rest_m - self._withdraw_from)
+        if phase == "missed":
+            return self._hand_missed
+        return self.hand_rest_m.copy()
 
     def _apply(
         self, hand: np.ndarray | None, imp_obj: np.ndarray | None, imp_tool: np.ndarray | None
@@ -519,6 +538,8 @@ class HandoverWorld:
         d = self.data
         sc = self.scenario
         wt = -d.sensordata[:6]
+        hand = self._hand_position()
+        d.mocap_pos[self._hand_mocap] = hand  # drawn only: the hand has no collision
         tracked = True
         if sc.tracking_lost_s is not None:
             rel = self.t_s - sc.reach_start_s
@@ -532,7 +553,7 @@ class HandoverWorld:
             qdot=d.qvel[:6].copy(),
             wrench=self.sensor.step(wt),
             wrench_true=wt,
-            hand_pos_m=self._hand_pos.copy(),
+            hand_pos_m=hand,
             hand_tracked=tracked,
             object_in_hand=self.phase in HELD_PHASES and not self._dropped,
             object_dropped=self._dropped,

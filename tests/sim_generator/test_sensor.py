@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sim_generator.config import SensorConfig
 from sim_generator.sensor import BLOCK, SensorModel
@@ -24,7 +25,10 @@ def test_streaming_equals_batch() -> None:
 
 def test_noise_has_the_configured_std_and_autocorrelation() -> None:
     cfg = SensorConfig(
-        bias_std=(0,) * 6, drift_rate_std_per_s=(0,) * 6, random_walk_std_per_sqrt_s=(0,) * 6
+        bias_std=(0,) * 6,
+        drift_rate_std_per_s=(0,) * 6,
+        random_walk_std_per_sqrt_s=(0,) * 6,
+        repeat_probability=0.0,
     )
     out = SensorModel(cfg, 500.0, seed=1).apply(np.zeros((200_000, 6)))
     np.testing.assert_allclose(out.std(axis=0), cfg.noise_std, rtol=0.02)
@@ -39,6 +43,7 @@ def test_tare_bias_and_bandwidth() -> None:
         random_walk_std_per_sqrt_s=(0,) * 6,
         drift_rate_std_per_s=(0,) * 6,
         bandwidth_hz=20.0,
+        repeat_probability=0.0,
     )
     model = SensorModel(cfg, 500.0, seed=3)
     w = np.zeros((1000, 6))
@@ -61,3 +66,12 @@ def test_each_seed_its_own_bias_and_noise() -> None:
     b = SensorModel(SensorConfig(), 500.0, seed=2)
     assert not np.allclose(a.bias, b.bias)
     assert not np.allclose(a.apply(np.zeros((10, 6))), b.apply(np.zeros((10, 6))))
+
+
+def test_repeated_readings() -> None:
+    cfg = SensorConfig(repeat_probability=0.05)
+    out = SensorModel(cfg, 500.0, seed=4).apply(signal(100_000))
+    same = (np.diff(out, axis=0) == 0).all(axis=1)
+    assert same.mean() == pytest.approx(0.05, abs=0.003)
+    # A repeat copies all six channels; otherwise no channel repeats.
+    assert not ((np.diff(out, axis=0) == 0).any(axis=1) & ~same).any()
