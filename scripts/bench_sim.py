@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 from sim_generator.config import load_sim_config
 from sim_generator.generate import generate_store, run_episode

@@ -113,10 +113,9 @@ def report(real: dict[str, np.ndarray], sim: dict[str, np.ndarray]) -> str:
     rows.append("band Hz    " + "  ".join(f"{c:>13s}" for c in WRENCH_CHANNELS))
     for lo, hi in BANDS_HZ:
         m = (real["freq"] >= lo) & (real["freq"] < hi)
-        cells = [
-            f"{10 * np.log10(real['psd'][m, j].mean()):6.1f}/{10 * np.log10(sim['psd'][m, j].mean()):6.1f}"
-            for j in range(6)
-        ]
+        db_real = 10 * np.log10(real["psd"][m].mean(axis=0))
+        db_sim = 10 * np.log10(sim["psd"][m].mean(axis=0))
+        cells = [f"{a:6.1f}/{b:6.1f}" for a, b in zip(db_real, db_sim, strict=True)]
         rows.append(f"{lo:3.0f}-{min(hi, 250):3.0f}    " + "  ".join(f"{c:>13s}" for c in cells))
     return "\n".join(rows)
 

@@ -25,9 +25,8 @@ known (ground truth) and the model cheap.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import functools
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np

@@ -11,8 +11,9 @@ per channel, with `tare = y_0` when `SensorConfig.tare` (the controller zeroes t
 sensor with the object in the gripper, as ur_rtde's zeroFtSensor) and per-episode
 bias b ~ N(0, bias_std) and drift rate c ~ N(0, drift_rate_std_per_s); a repeated
 reading (probability `repeat_probability`) copies the previous output, as the 500 Hz
-stream of the recordings does for about 5% of its readings. e, g are standard normal, drawn in fixed blocks of `BLOCK` readings from the episode's own
-generator, so streaming (`step`, one reading at a time, used by `HandoverWorld`) and
+stream of the recordings does for about 5% of its readings. e, g (and the repeat
+draw) are standard normal, drawn in fixed blocks of `BLOCK` readings from the
+episode's own generator, so streaming (`step`, one reading at a time, used by `HandoverWorld`) and
 batch (`apply`, used by the episode generator) give the same numbers.
 """
 
