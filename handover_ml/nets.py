@@ -15,10 +15,33 @@ with the weights) and, for the CPU variant, average-pooled in time (500 readings
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
+from pydantic import Field
 from torch import nn
 
+from handover_ml.config import StrictModel
+
 N_CHANNELS = 6
+
+
+class LSTMConfig(StrictModel):
+    """Shape of the LSTM classifier. Defaults: the CPU variant; paper: 512/256/pool 1."""
+
+    hidden_size: int = Field(64, ge=1, description="LSTM hidden units (paper: 512)")
+    num_layers: int = Field(1, ge=1, description="stacked LSTM layers (paper: 1)")
+    head_size: int = Field(256, ge=1, description="hidden units of the head (paper: 256)")
+    pool: int = Field(10, ge=1, description="readings averaged per LSTM step (paper: 1)")
+    reference: Literal["none", "episode_start"] = Field(
+        "episode_start",
+        description="subtract the episode's starting wrench from the input (paper: none)",
+    )
+
+    def build(self, sequence_length: int) -> ReleaseLSTM:
+        return ReleaseLSTM(
+            self.hidden_size, self.num_layers, self.head_size, self.pool, sequence_length
+        )
 
 
 class ReleaseLSTM(nn.Module):

@@ -1,0 +1,10 @@
+# gbt-features: HistGradientBoostingClassifier on 44 hand-made window features.
+detector: gbt-features
+name: gbt-features
+window: {sequence_length: 500, stride: 10}
+decision_period: 10
+baseline_readings: 50
+features: {spans: [25, 100, 250], levels_n: [2.0, 5.0, 10.0]}
+gbt: {max_iter: 300, learning_rate: 0.1, max_leaf_nodes: 31, augmented_windows: 20000}
+augment: {impacts: true}
+tuning: {early_tol: 250, premature_cost: 1000.0}

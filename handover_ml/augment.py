@@ -1,0 +1,186 @@
+"""Impacts: cut from disturbance recordings, added to handover episodes.
+
+A person who cannot see the object fumbles for it: bumps on the object or the sensor
+that must not open the gripper (paper Sec. V, the disturbance recordings). An impact
+is found where the force leaves its running median (a `median_readings` window) by
+more than `level_n`; it is cut from `pre_readings` before the first to `post_readings`
+after the last reading above the level (readings closer than `merge_readings` belong
+to one impact). What is added to an episode is the change the impact causes: the cut
+minus the straight line between its first and last `edge_readings` means, so it starts
+and ends at zero and a lasting offset of the recording does not leak in.
+
+Impacts are placed before the pull: they end at least `early_tol` readings before the
+label window starts, so a release they trigger is premature by the evaluation's rule.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import Field, model_validator
+from scipy.ndimage import median_filter
+
+from handover_ml.config import StrictModel
+from handover_ml.store import EpisodeStore
+
+log = logging.getLogger(__name__)
+
+
+class ImpactConfig(StrictModel):
+    """How impacts are found in disturbance recordings and placed into handovers."""
+
+    level_n: float = Field(2.0, gt=0, description="force deviation that marks an impact, N")
+    median_readings: int = Field(251, ge=3, description="running-median window, readings")
+    merge_readings: int = Field(100, ge=1, description="gaps shorter than this join impacts")
+    pre_readings: int = Field(50, ge=0, description="readings kept before an impact")
+    post_readings: int = Field(150, ge=0, description="readings kept after an impact")
+    edge_readings: int = Field(10, ge=1, description="readings averaged at each cut edge")
+    earliest_start: int = Field(
+        500, ge=0, description="first reading an injected impact may start at"
+    )
+
+
+class AugmentConfig(StrictModel):
+    """Training augmentation: impacts added to training windows, seeded per batch."""
+
+    impacts: bool = Field(True, description="add impacts from the training disturbances")
+    probability: float = Field(0.5, ge=0, le=1, description="share of windows that get one")
+    scale_range: tuple[float, float] = Field((0.6, 1.4), description="random impact gain")
+    min_overlap: int = Field(25, ge=1, description="impact readings that must fall inside")
+
+    @model_validator(mode="after")
+    def _range(self) -> AugmentConfig:
+        if not 0 < self.scale_range[0] <= self.scale_range[1]:
+            raise ValueError("scale_range must be 0 < low <= high")
+        return self
+
+
+@dataclass(frozen=True)
+class Impact:
+    """The wrench change of one impact, (m, 6) float32, and where it came from."""
+
+    delta: np.ndarray
+    source: str
+    start: int  # first reading of the cut in its episode
+
+    @property
+    def length(self) -> int:
+        return int(self.delta.shape[0])
+
+
+def find_impacts(wrench: np.ndarray, cfg: ImpactConfig, source: str = "") -> list[Impact]:
+    """Impacts in one disturbance recording (module docstring)."""
+    f = wrench[:, :3].astype(np.float64)
+    med = median_filter(f, size=(cfg.median_readings, 1), mode="nearest")
+    dev = np.linalg.norm(f - med, axis=1)
+    above = np.flatnonzero(dev > cfg.level_n)
+    if not len(above):
+        return []
+    groups = np.split(above, np.flatnonzero(np.diff(above) > cfg.merge_readings) + 1)
+    out = []
+    n = wrench.shape[0]
+    e = cfg.edge_readings
+    for g in groups:
+        lo, hi = max(0, g[0] - cfg.pre_readings), min(n, g[-1] + cfg.post_readings + 1)
+        cut = wrench[lo:hi].astype(np.float64)
+        if cut.shape[0] < 2 * e + 1:
+            continue
+        a, b = cut[:e].mean(axis=0), cut[-e:].mean(axis=0)
+        ramp = np.linspace(0.0, 1.0, cut.shape[0])[:, None]
+        delta = cut - (a + ramp * (b - a))
+        out.append(Impact(delta.astype(np.float32), source, int(lo)))
+    return out
+
+
+def store_impacts(store: EpisodeStore, cfg: ImpactConfig) -> list[Impact]:
+    """Every impact of every disturbance episode of `store`."""
+    offs = store.offsets
+    wrench = store.wrench()
+    out: list[Impact] = []
+    for i, (eid, kind) in enumerate(
+        zip(store.episodes["episode_id"], store.episodes["kind"], strict=True)
+    ):
+        if kind == "disturbance":
+            out += find_impacts(wrench[offs[i] : offs[i + 1]], cfg, str(eid))
+    log.info(
+        "found %d impacts in %d disturbance episodes",
+        len(out),
+        int((store.episodes["kind"] == "disturbance").sum()),
+    )
+    return out
+
+
+def pull_start(release_index: int, open_len: int, early_tol: int) -> int:
+    """First reading of the on-time window; impacts must end before it."""
+    return release_index - open_len + 1 - early_tol
+
+
+def inject_impact(
+    wrench: np.ndarray,
+    release_index: int | None,
+    impact: Impact,
+    rng: np.random.Generator,
+    open_len: int,
+    early_tol: int,
+    earliest_start: int,
+    scale: float = 1.0,
+) -> tuple[np.ndarray, int] | None:
+    """A copy of `wrench` with `impact` added at a random time before the pull.
+
+    Returns (new wrench, impact start) or None when the episode has no room for it.
+    """
+    n = wrench.shape[0]
+    last_end = n if release_index is None else pull_start(release_index, open_len, early_tol)
+    hi = last_end - impact.length  # latest start
+    if hi < earliest_start:
+        return None
+    start = int(rng.integers(earliest_start, hi + 1))
+    out = wrench.copy()
+    out[start : start + impact.length] += scale * impact.delta
+    return out, start
+
+
+def augment_windows(
+    windows: np.ndarray,
+    window_start: np.ndarray,
+    last_allowed_end: np.ndarray,
+    impacts: Sequence[Impact],
+    cfg: AugmentConfig,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Add impacts, in place, to a random share of a batch of windows.
+
+    `windows` (B, L, 6); `window_start` the episode reading of each window's first row;
+    `last_allowed_end` per window the first reading an impact may not reach (the
+    episode's pull start for handovers, its length for disturbances). An impact may
+    begin before the window (only its tail inside), with at least `min_overlap` of its
+    readings inside. Returns the mask of windows that got one.
+    """
+    b, length, _ = windows.shape
+    hit = np.zeros(b, dtype=bool)
+    if not impacts or cfg.probability <= 0:
+        return hit
+    pick = np.flatnonzero(rng.random(b) < cfg.probability)
+    which = rng.integers(0, len(impacts), size=len(pick))
+    gains = rng.uniform(cfg.scale_range[0], cfg.scale_range[1], size=len(pick))
+    for j, k, g in zip(pick, which, gains, strict=True):
+        imp = impacts[k]
+        m = imp.length
+        w0 = int(window_start[j])
+        # impact end (exclusive) e: w0 + min_overlap <= e <= min(w0 + L + m - min_overlap,
+        # last_allowed_end), so that it overlaps the window and ends before the pull.
+        lo = w0 + min(cfg.min_overlap, m)
+        hi = min(w0 + length + m - min(cfg.min_overlap, m), int(last_allowed_end[j]))
+        if hi < lo:
+            continue
+        e = int(rng.integers(lo, hi + 1))
+        s = e - m  # impact start in episode readings
+        a, z = max(s, w0), min(e, w0 + length)
+        if z <= a:
+            continue
+        windows[j, a - w0 : z - w0] += g * imp.delta[a - s : z - s]
+        hit[j] = True
+    return hit

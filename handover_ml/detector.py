@@ -1,0 +1,246 @@
+"""The streaming release detector: one FT reading in, "open now?" out.
+
+    from handover_ml.detector import Detector
+    det = Detector.load("runs/cpu")          # an artifact folder, or "fz-threshold"
+    det.reset()                              # at the start of every handover
+    if det.push([fx, fy, fz, tx, ty, tz]):   # N and N·m, at the store's rate (500 Hz)
+        open_gripper()
+    det.probability                          # the last score (P(open) for learned ones)
+
+Readings go into a ring buffer that is stored twice side by side, so the last H
+readings are always one contiguous view (no per-reading copy or tensor rebuilt from
+Python lists, which the published ROS node did at every tick). Every `decision_period`
+readings, once enough readings are in, the detector scores that view; it opens when
+the score exceeds the threshold. `Detector.scores` computes the same scores for a
+whole recording in batches; the two agree (tests/handover_ml/test_detector.py).
+
+Before the first decision `push` returns False and `probability` is NaN. A reading
+with NaN gives a NaN score, which never opens.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from handover_ml.artifact import ArtifactSpec, load_artifact
+from handover_ml.errors import ArtifactError, InputError
+from handover_ml.features import window_features
+from handover_ml.nets import probability_open
+from handover_ml.thresholds import ForceThresholdConfig, FzThresholdConfig
+from handover_ml.trees import TreeEnsemble
+
+log = logging.getLogger(__name__)
+
+BUILTIN = ("fz-threshold", "force-threshold")
+BATCH_WINDOWS = 1024
+
+
+class Scorer(Protocol):
+    history: int  # readings each score looks at
+
+    def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+        """(B, history, 6) float32 windows, (B, 6) float64 baselines → (B,) float64."""
+        ...
+
+
+class FzScorer:
+    """Score = Fz of the last reading (N)."""
+
+    history = 1
+
+    def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+        return windows[:, -1, 2].astype(np.float64)
+
+
+class ForceChangeScorer:
+    """Score = min over the last `hold` readings of |F − F₀| (N); > τ ⇔ held above τ."""
+
+    def __init__(self, hold: int) -> None:
+        self.history = hold
+
+    def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+        x = windows[..., :3].astype(np.float64) - baseline[:, None, :3]
+        return np.sqrt(np.einsum("bhc,bhc->bh", x, x)).min(axis=1)
+
+
+class LSTMScorer:
+    """Score = P(open) of the LSTM on the window."""
+
+    def __init__(self, spec: ArtifactSpec, weights: dict[str, np.ndarray]) -> None:
+        assert spec.lstm is not None
+        self.history = spec.window.sequence_length
+        self.use_reference = spec.lstm.reference == "episode_start"
+        try:
+            self.model = spec.lstm.build(self.history)
+            state = {k: torch.from_numpy(np.array(v)) for k, v in weights.items()}
+            self.model.load_state_dict(state, strict=True)
+        except (RuntimeError, ValueError) as err:
+            msg = str(err).splitlines()[0]
+            raise ArtifactError(
+                f"{spec.name}: weights do not fit the LSTM config ({msg})"
+            ) from None
+        self.model.eval()
+
+    def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            x = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32))
+            ref = torch.from_numpy(baseline.astype(np.float32)) if self.use_reference else None
+            return probability_open(self.model(x, ref)).double().numpy()
+
+
+class GBTScorer:
+    """Score = P(open) of the tree ensemble on the window's features."""
+
+    def __init__(self, spec: ArtifactSpec, weights: dict[str, np.ndarray]) -> None:
+        assert spec.features is not None and spec.gbt_baseline is not None
+        self.features = spec.features
+        self.rate_hz = spec.rate_hz
+        self.history = spec.features.history
+        n = len(spec.features.names())
+        if spec.gbt_n_features != n:
+            raise ArtifactError(f"{spec.name}: {spec.gbt_n_features} tree features, config has {n}")
+        self.trees = TreeEnsemble.from_arrays(weights, spec.gbt_baseline, n)
+
+    def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+        return self.trees.probability(
+            window_features(windows, baseline, self.features, self.rate_hz)
+        )
+
+
+def builtin_spec(name: str) -> ArtifactSpec:
+    """The untrained detectors: the published Fz rule, |F − F₀| with default τ and h."""
+    if name == "fz-threshold":
+        fz = FzThresholdConfig()
+        return ArtifactSpec(
+            detector="fz-threshold",
+            name=name,
+            fz=fz,
+            threshold=fz.force_n,
+            published_threshold=fz.force_n,
+            baseline_readings=0,
+        )
+    if name == "force-threshold":
+        force = ForceThresholdConfig()
+        return ArtifactSpec(
+            detector="force-threshold",
+            name=name,
+            force=force,
+            threshold=force.tau_n,
+            baseline_readings=force.baseline_readings,
+        )
+    raise ArtifactError(f"{name}: unknown built-in detector; choose from {', '.join(BUILTIN)}")
+
+
+def make_scorer(spec: ArtifactSpec, weights: dict[str, np.ndarray]) -> Scorer:
+    if spec.detector == "fz-threshold":
+        return FzScorer()
+    if spec.detector == "force-threshold":
+        assert spec.force is not None
+        return ForceChangeScorer(spec.force.hold)
+    if spec.detector == "lstm":
+        return LSTMScorer(spec, weights)
+    return GBTScorer(spec, weights)
+
+
+class Detector:
+    """Streaming release decisions for one detector (module docstring)."""
+
+    def __init__(
+        self,
+        spec: ArtifactSpec,
+        weights: dict[str, np.ndarray] | None = None,
+        threshold: float | None = None,
+    ) -> None:
+        self.spec = spec
+        self.scorer = make_scorer(spec, weights or {})
+        self.threshold = spec.threshold if threshold is None else float(threshold)
+        self.history = int(self.scorer.history)
+        self.baseline_readings = int(spec.baseline_readings)
+        # The first decision needs the window (for window models the full training
+        # window, as the published node waited for 500 readings) and the baseline.
+        first = spec.window.sequence_length if spec.detector in ("lstm", "gbt-features") else 1
+        self.min_readings = max(first, self.history, self.baseline_readings, 1)
+        self.decision_period = int(spec.decision_period)
+        self._buf = np.zeros((2 * self.history, 6), dtype=np.float32)
+        self._first = np.zeros((max(self.baseline_readings, 1), 6), dtype=np.float32)
+        self.reset()
+
+    @classmethod
+    def load(cls, path_or_name: str | Path, threshold: float | None = None) -> Detector:
+        """An artifact folder, or a built-in name (`fz-threshold`, `force-threshold`)."""
+        if str(path_or_name) in BUILTIN and not Path(path_or_name).exists():
+            return cls(builtin_spec(str(path_or_name)), threshold=threshold)
+        spec, weights = load_artifact(Path(path_or_name))
+        return cls(spec, weights, threshold=threshold)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def reset(self) -> None:
+        """Forget the episode: call before every handover."""
+        self._n = 0
+        self._baseline = np.zeros(6, dtype=np.float64)
+        self.probability = float("nan")
+
+    def push(self, wrench: object) -> bool:
+        """Add one reading (fx, fy, fz [N], tx, ty, tz [N·m]); True: open the gripper now."""
+        h, i = self.history, self._n % self.history
+        try:
+            self._buf[i] = wrench
+            self._buf[i + h] = self._buf[i]
+        except (ValueError, TypeError) as err:
+            raise InputError("Detector.push", f"expected six numbers ({err})") from None
+        n = self._n
+        self._n += 1
+        b = self.baseline_readings
+        if n < b:
+            self._first[n] = self._buf[i]
+            if n == b - 1:
+                self._baseline = self._first[:b].astype(np.float64).mean(axis=0)
+        if n + 1 < self.min_readings or (n + 1 - self.min_readings) % self.decision_period:
+            return False
+        window = self._buf[i + 1 : i + 1 + h]
+        score = float(self.scorer.score(window[None], self._baseline[None])[0])
+        self.probability = score
+        return score > self.threshold
+
+    def decision_readings(self, n_samples: int) -> np.ndarray:
+        """Readings (0-based) at which a decision is taken in an episode of n readings."""
+        return np.arange(self.min_readings - 1, n_samples, self.decision_period)
+
+    def baseline(self, wrench: np.ndarray) -> np.ndarray:
+        b = self.baseline_readings
+        if b == 0 or wrench.shape[0] < b:
+            return np.zeros(6, dtype=np.float64)
+        return wrench[:b].astype(np.float32).astype(np.float64).mean(axis=0)
+
+    def scores(self, wrench: np.ndarray, batch: int = BATCH_WINDOWS) -> np.ndarray:
+        """Per-reading score of a whole episode (n, 6): NaN where no decision is taken."""
+        wrench = np.ascontiguousarray(wrench, dtype=np.float32)
+        n = wrench.shape[0]
+        out = np.full(n, np.nan)
+        ends = self.decision_readings(n)
+        if not len(ends):
+            return out
+        base = self.baseline(wrench)
+        offs = np.arange(-self.history + 1, 1)
+        for k in range(0, len(ends), batch):
+            e = ends[k : k + batch]
+            win = wrench[e[:, None] + offs[None, :]]
+            out[e] = self.scorer.score(win, np.broadcast_to(base, (len(e), 6)))
+        return out
+
+    def decisions(self, wrench: np.ndarray) -> np.ndarray:
+        """Per-reading "open now" of a whole episode, equal to pushing it reading by reading."""
+        s = self.scores(wrench)
+        return np.nan_to_num(s, nan=-np.inf) > self.threshold
+
+    def first_release(self, wrench: np.ndarray) -> int | None:
+        d = np.flatnonzero(self.decisions(wrench))
+        return int(d[0]) if len(d) else None

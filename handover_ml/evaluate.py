@@ -1,0 +1,345 @@
+"""Evaluation stage: detectors + episode store → window and event metrics, plots.
+
+    result = evaluate(detectors, store, impacts=impacts, seed=0)
+    write_evaluation(result, out_dir)   # metrics.json, events.csv, PNG plots
+
+Per detector, on the store's episodes that the detector did not see in training
+(its artifact lists them; built-in thresholds saw none):
+
+- window level: windows of the detector's training window config (500 readings,
+  stride 10), label = label of the last reading, prediction = the decision the
+  streaming detector holds at that reading; accuracy, precision, recall, F1, ROC-AUC
+  and the confusion matrix (scikit-learn);
+- event level: the first release of every episode and its outcome
+  (`handover_ml.events`). Scores come from `Detector.scores`, which equals pushing the
+  episode reading by reading through `Detector.push` (tested).
+
+With `impacts`, every handover episode also gets one impact (seeded, the same for
+every detector) before the pull, and is scored again under condition ``impacts``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from sklearn.metrics import (
+    accuracy_score,
+    confusion_matrix,
+    f1_score,
+    precision_score,
+    recall_score,
+    roc_auc_score,
+)
+
+from handover_ml.augment import Impact, inject_impact
+from handover_ml.detector import Detector
+from handover_ml.errors import StoreError
+from handover_ml.events import first_true, score_event, store_label_rule, summarize
+from handover_ml.store import EpisodeStore
+
+log = logging.getLogger(__name__)
+
+EVENT_COLUMNS = ("episode_id", "detector", "release_index", "outcome", "latency_ms")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One version of the episodes: clean, or with an injected impact each."""
+
+    name: str
+    wrench: list[np.ndarray]
+    impact_start: list[int | None]
+
+
+@dataclass
+class EvalResult:
+    metrics: dict[str, Any]
+    events: pd.DataFrame
+    traces: dict[str, list[dict[str, Any]]] = field(default_factory=dict)  # for plots
+    confusion: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+
+def injected_condition(
+    store: EpisodeStore,
+    impacts: Sequence[Impact],
+    seed: int,
+    early_tol: int,
+    earliest_start: int = 500,
+) -> Condition:
+    """Each handover of `store` with one impact, drawn and placed with `seed`."""
+    if not impacts:
+        raise StoreError("no impacts to inject (the disturbance store has none)")
+    rule = store_label_rule(store)
+    offs, wrench = store.offsets, store.wrench()
+    rng = np.random.default_rng(seed)
+    ws, starts, skipped = [], [], 0
+    for i, r in enumerate(store.episodes["release_index"]):
+        w = wrench[offs[i] : offs[i + 1]]
+        rel = None if pd.isna(r) else int(r)
+        inj = None
+        if rel is not None:
+            imp = impacts[int(rng.integers(len(impacts)))]
+            inj = inject_impact(w, rel, imp, rng, rule.open_len, early_tol, earliest_start)
+            skipped += inj is None
+        ws.append(w if inj is None else inj[0])
+        starts.append(None if inj is None else inj[1])
+    if skipped:
+        log.warning("%d handover episodes too short for an impact before the pull", skipped)
+    return Condition("impacts", ws, starts)
+
+
+def _window_metrics(y: np.ndarray, score: np.ndarray, pred: np.ndarray) -> dict[str, Any]:
+    finite = np.where(
+        np.isfinite(score),
+        score,
+        np.nanmin(score[np.isfinite(score)]) if np.isfinite(score).any() else 0.0,
+    )
+    both = len(np.unique(y)) == 2
+    return {
+        "windows": int(len(y)),
+        "positive": int(y.sum()),
+        "accuracy": float(accuracy_score(y, pred)),
+        "precision": float(precision_score(y, pred, zero_division=0)),
+        "recall": float(recall_score(y, pred, zero_division=0)),
+        "f1": float(f1_score(y, pred, zero_division=0)),
+        "roc_auc": float(roc_auc_score(y, finite)) if both else None,
+        "confusion_matrix": confusion_matrix(y, pred, labels=[0, 1]).tolist(),
+    }
+
+
+def evaluate(
+    detectors: Sequence[Detector],
+    store: EpisodeStore,
+    impacts: Sequence[Impact] | None = None,
+    seed: int = 0,
+    early_tol: int = 250,
+    exclude_training: bool = True,
+    progress: bool = True,
+    trace_episodes: int = 6,
+) -> EvalResult:
+    """Score `detectors` on `store` (module docstring)."""
+    if not detectors:
+        raise StoreError("no detectors to evaluate")
+    rule = store_label_rule(store)
+    rate = store.rate_hz
+    ids = [str(x) for x in store.episodes["episode_id"]]
+    releases = [None if pd.isna(r) else int(r) for r in store.episodes["release_index"]]
+    offs, wrench, labels = store.offsets, store.wrench(), store.labels()
+    conditions = [
+        Condition(
+            "clean", [wrench[offs[i] : offs[i + 1]] for i in range(len(ids))], [None] * len(ids)
+        )
+    ]
+    if impacts is not None:
+        conditions.append(injected_condition(store, impacts, seed, early_tol))
+    rows: list[dict[str, Any]] = []
+    metrics: dict[str, Any] = {
+        "early_tol": early_tol,
+        "rate_hz": rate,
+        "open_len": rule.open_len,
+        "seed": seed,
+        "detectors": {},
+    }
+    traces: dict[str, list[dict[str, Any]]] = {}
+    confusion: dict[str, dict[str, np.ndarray]] = {}
+    total = sum(len(ids) for _ in detectors) * len(conditions)
+    prog = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        disable=not progress,
+    )
+    with prog:
+        task = prog.add_task("evaluating", total=total)
+        for det in detectors:
+            seen = set(det.spec.train_episodes) | set(det.spec.val_episodes)
+            use = [i for i in range(len(ids)) if not (exclude_training and ids[i] in seen)]
+            if not use:
+                raise StoreError(f"{det.name}: every episode of the store was used in training")
+            if len(use) < len(ids):
+                log.info(
+                    "%s: skipping %d episodes it was trained on", det.name, len(ids) - len(use)
+                )
+            dm: dict[str, Any] = {
+                "threshold": det.threshold,
+                "episodes": len(use),
+                "decision_period": det.decision_period,
+            }
+            win_cfg = det.spec.window
+            sample_ids = set(use[:: max(1, len(use) // trace_episodes)][:trace_episodes])
+            for cond in conditions:
+                outcomes, lats, ys, ss, ps = [], [], [], [], []
+                for i in use:
+                    prog.update(task, advance=1, description=f"{det.name} [{cond.name}]")
+                    if cond.name != "clean" and releases[i] is None:
+                        continue  # disturbances are scored once, clean
+                    w = cond.wrench[i]
+                    s = det.scores(w)
+                    dec = np.nan_to_num(s, nan=-np.inf) > det.threshold
+                    r = first_true(dec)
+                    outcome, lat = score_event(r, releases[i], rule.open_len, early_tol, rate)
+                    outcomes.append(outcome)
+                    lats.append(lat)
+                    rows.append(
+                        {
+                            "episode_id": ids[i],
+                            "detector": det.name,
+                            "release_index": r,
+                            "outcome": outcome,
+                            "latency_ms": lat,
+                            "condition": cond.name,
+                            "impact_start": cond.impact_start[i],
+                        }
+                    )
+                    n = len(w)
+                    ends = np.arange(win_cfg.sequence_length - 1, n, win_cfg.stride)
+                    held = pd.Series(s).ffill().to_numpy()[ends]
+                    ys.append(labels[offs[i] + ends])
+                    ss.append(np.nan_to_num(held, nan=-np.inf))
+                    ps.append(np.nan_to_num(held, nan=-np.inf) > det.threshold)
+                    if i in sample_ids:
+                        traces.setdefault(f"{cond.name}", []).append(
+                            {
+                                "episode_id": ids[i],
+                                "detector": det.name,
+                                "scores": s,
+                                "wrench": w,
+                                "release": r,
+                                "release_index": releases[i],
+                                "threshold": det.threshold,
+                                "impact_start": cond.impact_start[i],
+                                "baseline_readings": det.baseline_readings or 50,
+                            }
+                        )
+                y, sc, pr = np.concatenate(ys), np.concatenate(ss), np.concatenate(ps)
+                wm = _window_metrics(y, sc, pr)
+                confusion.setdefault(det.name, {})[cond.name] = np.array(wm["confusion_matrix"])
+                dm[cond.name] = {"events": summarize(outcomes, lats), "windows": wm}
+            metrics["detectors"][det.name] = dm
+    events = pd.DataFrame(rows, columns=[*EVENT_COLUMNS, "condition", "impact_start"])
+    events["release_index"] = events["release_index"].astype("Int64")
+    events["impact_start"] = events["impact_start"].astype("Int64")
+    return EvalResult(metrics, events, traces, confusion)
+
+
+def write_evaluation(result: EvalResult, out: Path) -> Path:
+    """`out/metrics.json`, `out/events.csv` and the PNG plots."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2))
+    result.events.to_csv(out / "events.csv", index=False, float_format="%.1f")
+    _plots(result, out)
+    return out
+
+
+def _plots(result: EvalResult, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for cond, traces in result.traces.items():
+        by_ep: dict[str, list[dict[str, Any]]] = {}
+        for t in traces:
+            by_ep.setdefault(t["episode_id"], []).append(t)
+        n = len(by_ep)
+        if not n:
+            continue
+        fig, axes = plt.subplots(n, 1, figsize=(10, 2.4 * n), squeeze=False)
+        for ax, (eid, ts) in zip(axes[:, 0], by_ep.items(), strict=True):
+            w = ts[0]["wrench"]
+            t_s = np.arange(len(w)) / result.metrics["rate_hz"]
+            b = ts[0]["baseline_readings"]
+            d = np.linalg.norm(w[:, :3] - w[:b, :3].mean(axis=0), axis=1)
+            ax.plot(t_s, d, color="0.4", lw=0.8, label="|F − F0| (N)")
+            ax.set_ylabel("N")
+            rel = ts[0]["release_index"]
+            if rel is not None:
+                s0 = (rel - result.metrics["open_len"] + 1) / result.metrics["rate_hz"]
+                ax.axvspan(
+                    s0, rel / result.metrics["rate_hz"], color="g", alpha=0.2, label="label window"
+                )
+            if ts[0]["impact_start"] is not None:
+                ax.axvline(
+                    ts[0]["impact_start"] / result.metrics["rate_hz"],
+                    color="r",
+                    ls=":",
+                    label="injected impact",
+                )
+            ax2 = ax.twinx()
+            for k, tr in enumerate(ts):
+                s = tr["scores"]
+                m = np.isfinite(s)
+                color = f"C{k}"
+                if (
+                    tr["detector"] in ("fz-threshold", "force-threshold")
+                    or np.nanmax(np.abs(s)) > 1.0
+                ):
+                    ax.plot(
+                        t_s[m],
+                        s[m],
+                        color=color,
+                        lw=0.8,
+                        alpha=0.7,
+                        label=f"{tr['detector']} score",
+                    )
+                else:
+                    ax2.plot(t_s[m], s[m], color=color, lw=0.9, label=tr["detector"])
+                if tr["release"] is not None:
+                    ax.axvline(tr["release"] / result.metrics["rate_hz"], color=color, lw=1.5)
+            ax2.set_ylim(-0.05, 1.05)
+            ax2.set_ylabel("P(open)")
+            ax.set_title(f"{eid} [{cond}]", fontsize=8)
+            ax.legend(fontsize=6, loc="upper left")
+            if ax2.get_legend_handles_labels()[0]:
+                ax2.legend(fontsize=6, loc="center left")
+        axes[-1, 0].set_xlabel("time (s)")
+        fig.tight_layout()
+        fig.savefig(out / f"load_curves_{cond}.png", dpi=90)
+        plt.close(fig)
+    names = list(result.confusion)
+    conds = sorted({c for v in result.confusion.values() for c in v})
+    if names:
+        fig, axes = plt.subplots(
+            len(conds), len(names), figsize=(3 * len(names), 3 * len(conds)), squeeze=False
+        )
+        for j, name in enumerate(names):
+            for k, cond in enumerate(conds):
+                ax = axes[k, j]
+                cm = result.confusion[name].get(cond)
+                if cm is None:
+                    ax.axis("off")
+                    continue
+                ax.imshow(cm, cmap="Blues")
+                for (a, b), v in np.ndenumerate(cm):
+                    ax.text(b, a, str(v), ha="center", va="center", fontsize=8)
+                ax.set_xticks([0, 1], ["keep", "open"])
+                ax.set_yticks([0, 1], ["keep", "open"])
+                ax.set_title(f"{name} [{cond}]", fontsize=8)
+                ax.set_xlabel("predicted")
+                ax.set_ylabel("label")
+        fig.tight_layout()
+        fig.savefig(out / "confusion_matrices.png", dpi=90)
+        plt.close(fig)
+    ev = result.events
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for (name, cond), g in ev.groupby(["detector", "condition"]):
+        lat = g.loc[g["outcome"] == "on_time", "latency_ms"].dropna()
+        if len(lat):
+            ax.hist(lat, bins=30, alpha=0.5, label=f"{name} [{cond}]")
+    ax.set_xlabel("latency from the label window start (ms), on-time releases")
+    ax.set_ylabel("episodes")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "latency_histogram.png", dpi=90)
+    plt.close(fig)

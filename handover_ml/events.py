@@ -1,0 +1,73 @@
+"""Event-level scoring: when did a detector open, and was that in time?
+
+For a handover whose label window starts at s = release_index − open_len + 1:
+
+- ``on_time``: the first release r satisfies r ≥ s − early_tol (default 250 readings =
+  500 ms: the human object-transfer time is 300–700 ms, so opening up to half a
+  second before the labelled instant still hands the object to a hand that holds it);
+- ``premature``: r < s − early_tol, the object may fall;
+- ``missed``: no release before the recording ends (the operator opened the gripper).
+
+latency_ms = (r − s) / rate · 1000 (negative: before the label window). On a
+disturbance episode any release is a ``false_release``, none is ``no_release``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from handover_ml.config import LabelRule
+
+HANDOVER_OUTCOMES = ("on_time", "premature", "missed")
+DISTURBANCE_OUTCOMES = ("false_release", "no_release")
+
+
+def first_true(decisions: np.ndarray) -> int | None:
+    hits = np.flatnonzero(decisions)
+    return int(hits[0]) if len(hits) else None
+
+
+def score_event(
+    release: int | None,
+    release_index: int | None,
+    open_len: int,
+    early_tol: int,
+    rate_hz: float,
+) -> tuple[str, float | None]:
+    """(outcome, latency_ms) of one episode (module docstring)."""
+    if release_index is None:
+        return ("no_release" if release is None else "false_release"), None
+    if release is None:
+        return "missed", None
+    s = release_index - open_len + 1
+    latency_ms = (release - s) / rate_hz * 1000.0
+    return ("premature" if release < s - early_tol else "on_time"), latency_ms
+
+
+def summarize(outcomes: Sequence[str], latencies_ms: Sequence[float | None]) -> dict:
+    """Counts and rates; rates of handover outcomes are over handover episodes."""
+    out: dict = {
+        k: int(sum(o == k for o in outcomes)) for k in HANDOVER_OUTCOMES + DISTURBANCE_OUTCOMES
+    }
+    n_h = sum(out[k] for k in HANDOVER_OUTCOMES)
+    n_d = sum(out[k] for k in DISTURBANCE_OUTCOMES)
+    out["handover_episodes"] = n_h
+    out["disturbance_episodes"] = n_d
+    for k in HANDOVER_OUTCOMES:
+        out[f"{k}_rate"] = out[k] / n_h if n_h else None
+    out["false_release_rate"] = out["false_release"] / n_d if n_d else None
+    lat = np.array(
+        [x for o, x in zip(outcomes, latencies_ms, strict=True) if o == "on_time" and x is not None]
+    )
+    out["latency_ms_median"] = float(np.median(lat)) if len(lat) else None
+    out["latency_ms_p05"] = float(np.percentile(lat, 5)) if len(lat) else None
+    out["latency_ms_p95"] = float(np.percentile(lat, 95)) if len(lat) else None
+    return out
+
+
+def store_label_rule(store: object) -> LabelRule:
+    """The store's label rule, read leniently: meta also records the rule's name."""
+    raw = dict(store.meta.get("label_rule", {}))  # type: ignore[attr-defined]
+    return LabelRule.model_validate({k: v for k, v in raw.items() if k in LabelRule.model_fields})

@@ -1,0 +1,140 @@
+"""Force-threshold release rules and the event-level threshold tuning they share.
+
+- `fz-threshold`, the published comparison (paper Sec. VI, after Chan et al. 2014):
+  open when Fz exceeds a fixed level (10 N), no training.
+- `force-threshold`, a calibrated baseline: open when |F − F₀|, the change of the force
+  vector from its mean over the episode's first readings, has stayed above τ for `h`
+  consecutive readings; τ and h are tuned on the training split.
+
+Tuning works on events, not windows: for each episode, `pre` is the highest score
+before the on-time window (a release there is premature; on a disturbance episode
+every reading counts) and `win` the highest score inside it. A threshold θ releases
+an episode prematurely when pre > θ and on time when pre ≤ θ < win. The tuner picks
+the θ that maximizes on_time − premature_cost · premature and, among the equally good
+ones, the middle of the plateau in score space (the largest margin either side).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import Field
+
+from handover_ml.config import StrictModel
+
+
+class FzThresholdConfig(StrictModel):
+    """The published comparison: open when Fz > `force_n` (paper Sec. VI)."""
+
+    force_n: float = Field(10.0, description="Fz level that opens the gripper, N")
+
+
+class ForceThresholdConfig(StrictModel):
+    """|F − F₀| > τ for `hold` readings; F₀ = mean of the first `baseline_readings`."""
+
+    baseline_readings: int = Field(50, ge=1, description="readings averaged into F0")
+    tau_n: float = Field(8.0, gt=0, description="level of |F - F0| that opens, N")
+    hold: int = Field(25, ge=1, description="consecutive readings above tau_n")
+    hold_grid: tuple[int, ...] = Field(
+        (1, 5, 10, 25, 50, 75, 100, 150), description="hold values tried when tuning"
+    )
+
+
+class TuningConfig(StrictModel):
+    """How decision thresholds are tuned on events (see the module docstring)."""
+
+    early_tol: int = Field(
+        250, ge=0, description="readings a release may precede the label window (250 = 500 ms)"
+    )
+    premature_cost: float = Field(
+        1000.0, gt=0, description="on-time releases one premature release is worth"
+    )
+    min_threshold: float | None = Field(None, description="lowest threshold considered")
+    max_threshold: float | None = Field(None, description="highest threshold considered")
+
+
+@dataclass(frozen=True)
+class Tuned:
+    threshold: float
+    on_time: int
+    premature: int
+    episodes: int
+
+
+def event_extremes(
+    scores: np.ndarray, release_index: int | None, open_len: int, early_tol: int
+) -> tuple[float, float]:
+    """(pre, win): highest score before the on-time window and inside it.
+
+    `scores` per reading, NaN where the detector did not decide. For a disturbance
+    episode (`release_index` None) every reading is "pre" and win is -inf.
+    """
+    s = np.where(np.isnan(scores), -np.inf, scores)
+    if release_index is None:
+        return (float(s.max()) if len(s) else -np.inf), -np.inf
+    first_ok = max(0, release_index - open_len + 1 - early_tol)
+    pre = float(s[:first_ok].max()) if first_ok > 0 else -np.inf
+    win = float(s[first_ok : release_index + 1].max()) if release_index >= first_ok else -np.inf
+    return pre, win
+
+
+def tune_threshold(
+    pre: Sequence[float],
+    win: Sequence[float],
+    premature_cost: float,
+    min_threshold: float | None = None,
+    max_threshold: float | None = None,
+) -> Tuned:
+    """Best event-level threshold for the given per-episode extremes (module docstring)."""
+    pre_a = np.asarray(pre, dtype=np.float64)
+    win_a = np.asarray(win, dtype=np.float64)
+    lo = -np.inf if min_threshold is None else float(min_threshold)
+    hi = np.inf if max_threshold is None else float(max_threshold)
+    cand = np.unique(np.concatenate([pre_a, win_a]))
+    cand = cand[np.isfinite(cand) & (cand > lo) & (cand < hi)]
+    # Outcomes are constant on each interval [edge_k, edge_k+1) between the scores.
+    edges = np.concatenate([[lo], cand, [hi]])
+    starts = edges[:-1]
+    prem = (pre_a[None, :] > starts[:, None]).sum(axis=1)
+    on = ((pre_a[None, :] <= starts[:, None]) & (win_a[None, :] > starts[:, None])).sum(axis=1)
+    obj = on - premature_cost * prem
+    best = obj.max()
+    # Merge neighbouring intervals of the best objective into runs; take the widest.
+    good = obj == best
+    runs: list[tuple[int, int]] = []
+    k = 0
+    while k < len(good):
+        if good[k]:
+            j = k
+            while j + 1 < len(good) and good[j + 1]:
+                j += 1
+            runs.append((k, j))
+            k = j + 1
+        else:
+            k += 1
+    k0, k1 = max(runs, key=lambda r: edges[r[1] + 1] - edges[r[0]])
+    a, b = edges[k0], edges[k1 + 1]
+    if np.isfinite(a) and np.isfinite(b):
+        theta = 0.5 * (a + b)
+    elif np.isfinite(a):  # above every score: just above the highest one
+        theta = a + max(1e-6, 1e-3 * abs(a))
+    elif np.isfinite(b):
+        theta = b - max(1e-6, 1e-3 * abs(b))
+    else:
+        theta = 0.0
+    return Tuned(float(theta), int(on[k0]), int(prem[k0]), len(pre_a))
+
+
+def hold_scores(force_change_n: np.ndarray, hold: int) -> np.ndarray:
+    """Rolling minimum over `hold` readings (NaN until `hold` readings exist).
+
+    The force-threshold rule "above τ for `hold` consecutive readings" is exactly
+    "this rolling minimum > τ".
+    """
+    out = np.full(force_change_n.shape[0], np.nan)
+    if force_change_n.shape[0] >= hold:
+        view = np.lib.stride_tricks.sliding_window_view(force_change_n, hold)
+        out[hold - 1 :] = view.min(axis=1)
+    return out

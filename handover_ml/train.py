@@ -1,0 +1,754 @@
+"""Training stage: episode store + `TrainConfig` + seed → a detector artifact.
+
+    result = train(store, cfg, seed)       # TrainResult: spec, weights, history, metrics
+    write_training(result, out_dir)        # artifact + train_metrics.json + training_curve.png
+
+Every detector is trained on an episode-grouped split (`train_val_split`, stratified
+by kind, seeded); windows never cross it. What "training" means per detector:
+
+- ``lstm`` (paper Sec. V): windows of the training episodes, balanced by index
+  sampling (weighted loss, oversampling, undersampling as in the paper), impacts from
+  the training split's disturbance episodes added to a share of each batch, BCE on
+  one-hot targets, Adam, early stopping with patience on the monitored loss (the
+  paper monitors the training loss), best epoch kept. Normalization statistics come
+  from the training episodes only.
+- ``gbt-features``: the same windows (plus as many impact-augmented copies as
+  configured) turned into hand-made features, scikit-learn's
+  HistGradientBoostingClassifier with balanced class weights.
+- ``force-threshold``: τ and h tuned on the training episodes (clean and with one
+  injected training impact each).
+
+The decision threshold of the learned detectors is then tuned on the validation
+episodes, clean and with one injected training impact each, for the most on-time
+releases with no premature one (`handover_ml.thresholds.tune_threshold`); the
+published 0.9 is kept in the artifact as the reference.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import torch
+from pydantic import Field, model_validator
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.metrics import accuracy_score, f1_score
+
+from handover_ml.artifact import ArtifactSpec, save_artifact
+from handover_ml.augment import (
+    AugmentConfig,
+    Impact,
+    ImpactConfig,
+    augment_windows,
+    inject_impact,
+    pull_start,
+    store_impacts,
+)
+from handover_ml.config import StrictModel, WindowConfig
+from handover_ml.detector import Detector
+from handover_ml.errors import StoreError
+from handover_ml.events import store_label_rule
+from handover_ml.features import FeatureConfig, window_features
+from handover_ml.nets import LSTMConfig
+from handover_ml.store import EpisodeStore
+from handover_ml.thresholds import (
+    ForceThresholdConfig,
+    Tuned,
+    TuningConfig,
+    event_extremes,
+    hold_scores,
+    tune_threshold,
+)
+from handover_ml.trees import TreeEnsemble
+from handover_ml.windowing import (
+    BALANCE_STRATEGIES,
+    WindowIndex,
+    balance,
+    build_window_index,
+    train_val_split,
+)
+
+log = logging.getLogger(__name__)
+
+
+class OptimConfig(StrictModel):
+    """Optimizer and stopping (paper Sec. V: Adam 4e-3, batch 256, patience 50)."""
+
+    learning_rate: float = Field(4e-3, gt=0, description="Adam learning rate (paper: 4e-3)")
+    batch_size: int = Field(256, ge=1)
+    max_epochs: int = Field(30, ge=1)
+    patience: int = Field(50, ge=1, description="epochs without improvement before stopping")
+    monitor: Literal["train_loss", "val_loss"] = Field(
+        "train_loss", description="loss early stopping watches (paper: training loss)"
+    )
+    samples_per_epoch: int | None = Field(
+        None, ge=1, description="windows drawn per epoch (None: every balanced window)"
+    )
+    grad_clip: float | None = Field(None, gt=0, description="gradient norm limit")
+
+
+class GBTConfig(StrictModel):
+    """HistGradientBoostingClassifier settings and the augmented windows it sees."""
+
+    max_iter: int = Field(300, ge=1)
+    learning_rate: float = Field(0.1, gt=0)
+    max_leaf_nodes: int = Field(31, ge=2)
+    min_samples_leaf: int = Field(20, ge=1)
+    l2_regularization: float = Field(0.0, ge=0)
+    augmented_windows: int = Field(
+        20000, ge=0, description="training windows copied with an impact added"
+    )
+
+
+class TrainConfig(StrictModel):
+    """Everything `train` needs; a YAML file or one section of a params file."""
+
+    detector: Literal["lstm", "gbt-features", "force-threshold"] = "lstm"
+    name: str = Field("lstm-cpu", min_length=1, description="detector name in reports")
+    window: WindowConfig = WindowConfig()
+    decision_period: int = Field(10, ge=1, description="readings between decisions")
+    baseline_readings: int = Field(50, ge=1, description="readings averaged into W0")
+    val_fraction: float = Field(0.15, gt=0, lt=1)
+    balance: tuple[str, ...] = ("weighted_loss", "oversampling", "undersampling")
+    lstm: LSTMConfig = LSTMConfig()
+    optim: OptimConfig = OptimConfig()
+    gbt: GBTConfig = GBTConfig()
+    features: FeatureConfig = FeatureConfig()
+    force: ForceThresholdConfig = ForceThresholdConfig()
+    impacts: ImpactConfig = ImpactConfig()
+    augment: AugmentConfig = AugmentConfig()
+    tuning: TuningConfig = TuningConfig()
+    published_threshold: float = Field(0.9, gt=0, lt=1, description="paper: P(open) > 0.9")
+    use_threshold: Literal["tuned", "published"] = "tuned"
+    torch_threads: int | None = Field(2, ge=1, description="CPU threads for torch")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> TrainConfig:
+        unknown = [s for s in self.balance if s not in BALANCE_STRATEGIES]
+        if unknown:
+            raise ValueError(f"balance: unknown {unknown}; choose from {BALANCE_STRATEGIES}")
+        if self.detector == "lstm" and self.window.sequence_length % self.lstm.pool:
+            raise ValueError(
+                f"window.sequence_length ({self.window.sequence_length}) must be a multiple "
+                f"of lstm.pool ({self.lstm.pool})"
+            )
+        if self.detector == "gbt-features" and self.features.history > self.window.sequence_length:
+            raise ValueError("features.spans must not exceed window.sequence_length")
+        if self.baseline_readings > self.window.sequence_length:
+            raise ValueError("baseline_readings must not exceed window.sequence_length")
+        return self
+
+
+@dataclass
+class TrainResult:
+    spec: ArtifactSpec
+    weights: dict[str, np.ndarray]
+    history: list[dict[str, float]] = field(default_factory=list)
+
+    @property
+    def metrics(self) -> dict[str, Any]:
+        return self.spec.metrics
+
+
+# ----------------------------------------------------------------------------- data
+
+
+@dataclass(frozen=True)
+class _Data:
+    store: EpisodeStore
+    wrench: np.ndarray  # (N, 6) float32
+    labels: np.ndarray
+    offsets: np.ndarray
+    baseline: np.ndarray  # (E, 6) float64 per episode
+    limit: np.ndarray  # (E,) first episode reading an impact may not reach
+    ids: list[str]
+    kinds: list[str]
+    releases: list[int | None]
+
+
+def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
+    if len(store.episodes) == 0:
+        raise StoreError("the training store has no episodes")
+    wrench = store.wrench()
+    offs = store.offsets
+    n = np.diff(offs)
+    b = cfg.baseline_readings
+    base = np.stack([wrench[o : o + b].astype(np.float64).mean(axis=0) for o in offs[:-1]])
+    releases = [None if pd.isna(r) else int(r) for r in store.episodes["release_index"]]
+    rule = store_label_rule(store)
+    limit = np.array(
+        [
+            n[i] if r is None else pull_start(r, rule.open_len, cfg.tuning.early_tol)
+            for i, r in enumerate(releases)
+        ],
+        dtype=np.int64,
+    )
+    return _Data(
+        store,
+        wrench,
+        store.labels(),
+        offs,
+        base,
+        limit,
+        [str(x) for x in store.episodes["episode_id"]],
+        [str(k) for k in store.episodes["kind"]],
+        releases,
+    )
+
+
+def _split(data: _Data, cfg: TrainConfig, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    n = len(data.ids)
+    if n < 2:
+        return np.arange(n), np.arange(0)
+    return train_val_split(n, cfg.val_fraction, seed, data.kinds)
+
+
+def _impacts(data: _Data, episodes: np.ndarray, cfg: TrainConfig) -> list[Impact]:
+    dist = [data.ids[i] for i in episodes if data.kinds[i] == "disturbance"]
+    if not dist:
+        return []
+    return store_impacts(data.store.select(dist), cfg.impacts)
+
+
+def _gather(data: _Data, index: WindowIndex, rows: np.ndarray, history: int) -> np.ndarray:
+    """The last `history` readings of windows `rows` → (B, history, 6) float32."""
+    end = index.start[rows] + index.length - 1
+    return data.wrench[end[:, None] + np.arange(-history + 1, 1)[None, :]]
+
+
+def _augment(
+    data: _Data,
+    index: WindowIndex,
+    rows: np.ndarray,
+    windows: np.ndarray,
+    impacts: Sequence[Impact],
+    cfg: AugmentConfig,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    ep = index.episode[rows]
+    history = windows.shape[1]
+    local_start = index.start[rows] + index.length - history - data.offsets[ep]
+    return augment_windows(windows, local_start, data.limit[ep], impacts, cfg, rng)
+
+
+# ------------------------------------------------------------------------ tuning
+
+
+def _episode_wrench(data: _Data, i: int) -> np.ndarray:
+    return data.wrench[data.offsets[i] : data.offsets[i + 1]]
+
+
+def tuning_set(
+    data: _Data, episodes: np.ndarray, impacts: Sequence[Impact], cfg: TrainConfig, seed: int
+) -> list[tuple[np.ndarray, int | None]]:
+    """Episodes to tune thresholds on: each clean, and each handover with one impact."""
+    rng = np.random.default_rng(seed + 7919)
+    out: list[tuple[np.ndarray, int | None]] = []
+    rule = store_label_rule(data.store)
+    for i in episodes:
+        w = _episode_wrench(data, int(i))
+        out.append((w, data.releases[i]))
+        if impacts and data.kinds[i] == "handover":
+            imp = impacts[int(rng.integers(len(impacts)))]
+            inj = inject_impact(
+                w,
+                data.releases[i],
+                imp,
+                rng,
+                rule.open_len,
+                cfg.tuning.early_tol,
+                cfg.impacts.earliest_start,
+            )
+            if inj is not None:
+                out.append((inj[0], data.releases[i]))
+    return out
+
+
+def _tune(
+    det: Detector,
+    episodes: list[tuple[np.ndarray, int | None]],
+    cfg: TrainConfig,
+    open_len: int,
+    lo: float | None,
+    hi: float | None,
+) -> Tuned:
+    pre, win = [], []
+    for w, r in episodes:
+        p, q = event_extremes(det.scores(w), r, open_len, cfg.tuning.early_tol)
+        pre.append(p)
+        win.append(q)
+    t = cfg.tuning
+    return tune_threshold(
+        pre,
+        win,
+        t.premature_cost,
+        t.min_threshold if t.min_threshold is not None else lo,
+        t.max_threshold if t.max_threshold is not None else hi,
+    )
+
+
+def _base_spec(
+    cfg: TrainConfig, data: _Data, train_pos: np.ndarray, val_pos: np.ndarray, **kw: Any
+) -> ArtifactSpec:
+    return ArtifactSpec(
+        name=cfg.name,
+        rate_hz=data.store.rate_hz,
+        label_rule=store_label_rule(data.store),
+        window=cfg.window,
+        baseline_readings=cfg.baseline_readings,
+        train_config=cfg.model_dump(mode="json"),
+        data_fingerprint=data.store.fingerprint(),
+        train_episodes=[data.ids[i] for i in train_pos],
+        val_episodes=[data.ids[i] for i in val_pos],
+        **({"decision_period": cfg.decision_period} | kw),
+    )
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.fields[info]}"),
+        transient=False,
+    )
+
+
+# ------------------------------------------------------------------------ detectors
+
+
+def _train_force(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
+    pos = np.arange(len(data.ids))
+    impacts = _impacts(data, pos, cfg)
+    episodes = tuning_set(data, pos, impacts, cfg, seed)
+    open_len = store_label_rule(data.store).open_len
+    b = cfg.baseline_readings
+    best: tuple[tuple[float, int], int, Tuned] | None = None
+    per_hold = {}
+    for hold in cfg.force.hold_grid:
+        pre, win = [], []
+        for w, r in episodes:
+            base = w[:b].astype(np.float64).mean(axis=0)
+            d = np.linalg.norm(w[:, :3].astype(np.float64) - base[:3], axis=1)
+            s = hold_scores(d, hold)
+            s[: max(b, hold) - 1] = np.nan  # no decision before the baseline is known
+            p, q = event_extremes(s, r, open_len, cfg.tuning.early_tol)
+            pre.append(p)
+            win.append(q)
+        t = tune_threshold(
+            pre, win, cfg.tuning.premature_cost, cfg.tuning.min_threshold, cfg.tuning.max_threshold
+        )
+        per_hold[hold] = {"tau_n": t.threshold, "on_time": t.on_time, "premature": t.premature}
+        key = (t.on_time - cfg.tuning.premature_cost * t.premature, -hold)
+        if best is None or key > best[0]:
+            best = (key, hold, t)
+    assert best is not None
+    _, hold, tuned = best
+    force = cfg.force.model_copy(update={"tau_n": tuned.threshold, "hold": hold})
+    log.info(
+        "force-threshold: tau %.2f N, hold %d readings: %d/%d on time, %d premature",
+        tuned.threshold,
+        hold,
+        tuned.on_time,
+        tuned.episodes,
+        tuned.premature,
+    )
+    metrics = {
+        "tuning": {
+            "episodes": tuned.episodes,
+            "on_time": tuned.on_time,
+            "premature": tuned.premature,
+            "per_hold": per_hold,
+            "impacts": len(impacts),
+        }
+    }
+    spec = _base_spec(
+        cfg,
+        data,
+        pos,
+        np.arange(0),
+        detector="force-threshold",
+        force=force,
+        threshold=tuned.threshold,
+        decision_period=1,
+        metrics=metrics,
+    )
+    return TrainResult(spec, {})
+
+
+def _val_metrics(probs: np.ndarray, labels: np.ndarray) -> dict[str, float]:
+    pred = (probs > 0.5).astype(int)
+    return {
+        "val_accuracy": float(accuracy_score(labels, pred)),
+        "val_f1": float(f1_score(labels, pred, zero_division=0)),
+    }
+
+
+def _finish_learned(
+    spec: ArtifactSpec,
+    weights: dict[str, np.ndarray],
+    data: _Data,
+    cfg: TrainConfig,
+    train_pos: np.ndarray,
+    val_pos: np.ndarray,
+    impacts: Sequence[Impact],
+    seed: int,
+    metrics: dict[str, Any],
+    history: list[dict[str, float]],
+) -> TrainResult:
+    det = Detector(spec, weights)
+    tune_pos = val_pos if len(val_pos) else train_pos
+    episodes = tuning_set(data, tune_pos, impacts, cfg, seed)
+    open_len = store_label_rule(data.store).open_len
+    tuned = _tune(det, episodes, cfg, open_len, 0.0, 1.0)
+    pre, win = [], []
+    for w, r in episodes:
+        p, q = event_extremes(det.scores(w), r, open_len, cfg.tuning.early_tol)
+        pre.append(p)
+        win.append(q)
+    pub = cfg.published_threshold
+    pub_on = int(sum((p <= pub) and (q > pub) for p, q in zip(pre, win, strict=True)))
+    pub_pre = int(sum(p > pub for p in pre))
+    metrics["threshold_tuning"] = {
+        "split": "val" if len(val_pos) else "train",
+        "episodes": tuned.episodes,
+        "tuned_threshold": tuned.threshold,
+        "tuned_on_time": tuned.on_time,
+        "tuned_premature": tuned.premature,
+        "published_threshold": pub,
+        "published_on_time": pub_on,
+        "published_premature": pub_pre,
+    }
+    threshold = tuned.threshold if cfg.use_threshold == "tuned" else pub
+    log.info(
+        "%s: threshold %.4f (tuned: %d/%d on time, %d premature; published %.2f: %d on "
+        "time, %d premature)",
+        cfg.name,
+        threshold,
+        tuned.on_time,
+        tuned.episodes,
+        tuned.premature,
+        pub,
+        pub_on,
+        pub_pre,
+    )
+    spec = spec.model_copy(update={"threshold": threshold, "metrics": metrics})
+    return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
+
+
+def _train_gbt(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
+    t0 = time.perf_counter()
+    train_pos, val_pos = _split(data, cfg, seed)
+    impacts = _impacts(data, train_pos, cfg)
+    index = build_window_index(data.offsets, data.labels, cfg.window)
+    tr = index.for_episodes(train_pos)
+    rng = np.random.default_rng(seed)
+    h = cfg.features.history
+
+    def feats(rows: np.ndarray, aug: bool) -> tuple[np.ndarray, np.ndarray]:
+        out, keep = [], []
+        for k in range(0, len(rows), 4096):
+            r = rows[k : k + 4096]
+            w = _gather(data, tr, r, h).copy()
+            if aug:
+                hit = _augment(
+                    data,
+                    tr,
+                    r,
+                    w,
+                    impacts,
+                    cfg.augment.model_copy(update={"probability": 1.0}),
+                    rng,
+                )
+                w, r = w[hit], r[hit]
+                keep.append(r)
+            out.append(
+                window_features(w, data.baseline[tr.episode[r]], cfg.features, data.store.rate_hz)
+            )
+        x = np.concatenate(out) if out else np.zeros((0, len(cfg.features.names())))
+        return x, (np.concatenate(keep) if aug and keep else rows)
+
+    rows = np.arange(len(tr))
+    x, _ = feats(rows, aug=False)
+    y = tr.label[rows].astype(int)
+    if cfg.augment.impacts and impacts and cfg.gbt.augmented_windows:
+        pick = rng.choice(rows, size=min(cfg.gbt.augmented_windows, len(rows)), replace=False)
+        xa, kept = feats(np.sort(pick), aug=True)
+        x, y = np.concatenate([x, xa]), np.concatenate([y, tr.label[kept].astype(int)])
+    log.info(
+        "gbt-features: %d training windows (%d positive), %d features",
+        len(y),
+        int(y.sum()),
+        x.shape[1],
+    )
+    weighted = bool({"weighted_loss", "oversampling", "undersampling"} & set(cfg.balance))
+    clf = HistGradientBoostingClassifier(
+        max_iter=cfg.gbt.max_iter,
+        learning_rate=cfg.gbt.learning_rate,
+        max_leaf_nodes=cfg.gbt.max_leaf_nodes,
+        min_samples_leaf=cfg.gbt.min_samples_leaf,
+        l2_regularization=cfg.gbt.l2_regularization,
+        class_weight="balanced" if weighted else None,
+        early_stopping=False,
+        random_state=seed,
+    )
+    clf.fit(x, y)
+    trees = TreeEnsemble.from_sklearn(clf)
+    metrics: dict[str, Any] = {
+        "train_windows": int(len(y)),
+        "train_positive": int(y.sum()),
+        "impacts": len(impacts),
+        "trees": int(len(trees.roots)),
+    }
+    va = index.for_episodes(val_pos)
+    if len(va):
+        vr = np.arange(len(va))
+        wv = _gather(data, va, vr, h)
+        pv = trees.probability(
+            window_features(wv, data.baseline[va.episode], cfg.features, data.store.rate_hz)
+        )
+        metrics.update(_val_metrics(pv, va.label))
+    metrics["train_time_s"] = time.perf_counter() - t0
+    spec = _base_spec(
+        cfg,
+        data,
+        train_pos,
+        val_pos,
+        detector="gbt-features",
+        features=cfg.features,
+        gbt_baseline=trees.baseline,
+        gbt_n_features=trees.n_features,
+        threshold=cfg.published_threshold,
+        published_threshold=cfg.published_threshold,
+        metrics=metrics,
+    )
+    return _finish_learned(
+        spec, trees.to_arrays(), data, cfg, train_pos, val_pos, impacts, seed, metrics, []
+    )
+
+
+def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
+    t0 = time.perf_counter()
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    train_pos, val_pos = _split(data, cfg, seed)
+    impacts = _impacts(data, train_pos, cfg) if cfg.augment.impacts else []
+    index = build_window_index(data.offsets, data.labels, cfg.window)
+    tr, va = index.for_episodes(train_pos), index.for_episodes(val_pos)
+    if len(tr) == 0 or tr.label.min() == tr.label.max():
+        raise StoreError("training windows need both classes; is the store too small?")
+    L = cfg.window.sequence_length
+    use_ref = cfg.lstm.reference == "episode_start"
+
+    # Normalization from the training episodes only (readings, after the reference).
+    parts = []
+    for i in train_pos:
+        w = _episode_wrench(data, int(i)).astype(np.float64)
+        parts.append(w - data.baseline[i] if use_ref else w)
+    allw = np.concatenate(parts)
+    mean, std = allw.mean(axis=0), allw.std(axis=0)
+    std = np.where(std < 1e-6, 1.0, std)
+
+    model = cfg.lstm.build(L)
+    model.set_normalization(
+        torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32)
+    )
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.learning_rate)
+    bal = balance(tr.label, cfg.balance, seed)
+    cw = torch.tensor(bal.class_weight, dtype=torch.float32)
+    n_epoch = min(cfg.optim.samples_per_epoch or len(bal.rows), len(bal.rows))
+    bs = cfg.optim.batch_size
+
+    def batch_tensors(idx: WindowIndex, rows: np.ndarray, aug: bool):
+        w = _gather(data, idx, rows, L)
+        if aug and impacts:
+            w = w.copy()
+            _augment(data, idx, rows, w, impacts, cfg.augment, rng)
+        ref = torch.from_numpy(data.baseline[idx.episode[rows]].astype(np.float32))
+        y = torch.from_numpy(idx.label[rows].astype(np.int64))
+        return torch.from_numpy(np.ascontiguousarray(w)), (ref if use_ref else None), y
+
+    def loss_of(logits: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        target = torch.nn.functional.one_hot(y, 2).float()
+        per = torch.nn.functional.binary_cross_entropy_with_logits(
+            logits, target, reduction="none"
+        ).mean(dim=1)
+        return (per * cw[y]).sum() / cw[y].sum()
+
+    def evaluate_val() -> dict[str, float]:
+        if not len(va):
+            return {}
+        model.eval()
+        probs, losses, n = [], 0.0, 0
+        with torch.inference_mode():
+            for k in range(0, len(va), 1024):
+                r = np.arange(k, min(k + 1024, len(va)))
+                x, ref, y = batch_tensors(va, r, aug=False)
+                logits = model(x, ref)
+                target = torch.nn.functional.one_hot(y, 2).float()
+                losses += (
+                    float(
+                        torch.nn.functional.binary_cross_entropy_with_logits(
+                            logits, target, reduction="sum"
+                        )
+                    )
+                    / 2
+                )
+                n += len(r)
+                probs.append(torch.sigmoid(logits[:, 1]).numpy())
+        model.train()
+        return {"val_loss": losses / n, **_val_metrics(np.concatenate(probs), va.label)}
+
+    history: list[dict[str, float]] = []
+    best_loss, best_state, best_epoch, stale = np.inf, None, 0, 0
+    n_batches = (n_epoch + bs - 1) // bs
+    with _progress() if show else _NullProgress() as prog:
+        ep_task = prog.add_task("epochs", total=cfg.optim.max_epochs, info="")
+        b_task = prog.add_task("batches", total=n_batches, info="")
+        model.train()
+        for epoch in range(cfg.optim.max_epochs):
+            rows = rng.permutation(bal.rows)[:n_epoch]
+            prog.reset(b_task, total=n_batches)
+            total, count = 0.0, 0
+            for k in range(0, n_epoch, bs):
+                x, ref, y = batch_tensors(tr, rows[k : k + bs], aug=True)
+                opt.zero_grad()
+                loss = loss_of(model(x, ref), y)
+                loss.backward()
+                if cfg.optim.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
+                opt.step()
+                total += float(loss.detach()) * len(y)
+                count += len(y)
+                prog.update(b_task, advance=1, info=f"loss {total / count:.4f}")
+            rec = {
+                "epoch": epoch + 1,
+                "train_loss": total / count,
+                **evaluate_val(),
+                "elapsed_s": time.perf_counter() - t0,
+            }
+            history.append(rec)
+            mon = rec.get(cfg.optim.monitor, rec["train_loss"])
+            info = " ".join(
+                f"{k} {v:.4f}" for k, v in rec.items() if k not in ("epoch", "elapsed_s")
+            )
+            prog.update(ep_task, advance=1, info=info)
+            log.info("epoch %d: %s", epoch + 1, info)
+            if mon < best_loss:
+                best_loss, best_epoch, stale = mon, epoch + 1, 0
+                best_state = copy.deepcopy(model.state_dict())
+            else:
+                stale += 1
+                if stale >= cfg.optim.patience:
+                    log.info("early stop after epoch %d (best %d)", epoch + 1, best_epoch)
+                    break
+    assert best_state is not None
+    model.load_state_dict(best_state)
+    weights = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
+    metrics: dict[str, Any] = {
+        "best_epoch": best_epoch,
+        "epochs": len(history),
+        "monitor": cfg.optim.monitor,
+        "best_monitored_loss": float(best_loss),
+        "train_windows": int(len(tr)),
+        "train_positive": int(tr.label.sum()),
+        "impacts": len(impacts),
+        "norm_mean": mean.tolist(),
+        "norm_std": std.tolist(),
+        **{k: v for k, v in history[best_epoch - 1].items() if k != "epoch"},
+    }
+    metrics["train_time_s"] = time.perf_counter() - t0
+    spec = _base_spec(
+        cfg,
+        data,
+        train_pos,
+        val_pos,
+        detector="lstm",
+        lstm=cfg.lstm,
+        threshold=cfg.published_threshold,
+        published_threshold=cfg.published_threshold,
+        metrics=metrics,
+    )
+    return _finish_learned(
+        spec, weights, data, cfg, train_pos, val_pos, impacts, seed, metrics, history
+    )
+
+
+class _NullProgress:
+    def __enter__(self) -> _NullProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def add_task(self, *a: Any, **k: Any) -> int:
+        return 0
+
+    def update(self, *a: Any, **k: Any) -> None:
+        return None
+
+    def reset(self, *a: Any, **k: Any) -> None:
+        return None
+
+
+def train(
+    store: EpisodeStore, cfg: TrainConfig, seed: int = 0, progress: bool = True
+) -> TrainResult:
+    """Train (or calibrate) the detector `cfg.detector` on `store`."""
+    if store.rate_hz <= 0:
+        raise StoreError("store rate must be positive")
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    data = _prepare(store, cfg)
+    if not any(k == "handover" for k in data.kinds):
+        raise StoreError("the training store has no handover episodes")
+    if cfg.detector == "force-threshold":
+        return _train_force(data, cfg, seed, progress)
+    if cfg.detector == "gbt-features":
+        return _train_gbt(data, cfg, seed, progress)
+    return _train_lstm(data, cfg, seed, progress)
+
+
+def write_training(result: TrainResult, out: Path) -> Path:
+    """Artifact folder plus ``train_metrics.json`` and ``training_curve.png`` inside it."""
+    out = save_artifact(result.spec, result.weights, Path(out))
+    (out / "train_metrics.json").write_text(
+        json.dumps({"metrics": result.spec.metrics, "history": result.history}, indent=2)
+    )
+    if result.history:
+        _plot_curve(result.history, out / "training_curve.png")
+    return out
+
+
+def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [h["epoch"] for h in history]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    ax[0].plot(ep, [h["train_loss"] for h in history], label="train loss")
+    if "val_loss" in history[0]:
+        ax[0].plot(ep, [h["val_loss"] for h in history], label="validation loss")
+    ax[0].set_xlabel("epoch")
+    ax[0].set_ylabel("BCE")
+    ax[0].legend()
+    if "val_f1" in history[0]:
+        ax[1].plot(ep, [h["val_f1"] for h in history], label="validation F1")
+        ax[1].plot(ep, [h["val_accuracy"] for h in history], label="validation accuracy")
+        ax[1].set_xlabel("epoch")
+        ax[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,193 @@
+"""Episode-grouped k-fold cross-validation of the release detectors on a store.
+
+    .venv/bin/python scripts/crossval.py --data data/processed/real --out runs/crossval \
+        --config configs/cpu.yaml --config configs/gbt.yaml --config configs/force-threshold.yaml
+
+For each fold, the detectors are trained on the other folds' handovers and evaluated by
+`handover_ml.evaluate.evaluate` on the fold's handovers, clean and with one injected
+impact each, plus `fz-threshold` (no training). The impacts must not leak: the
+disturbance recording is cut in two between its middle impacts; even folds train on
+the first part and inject the impacts of the second into the test handovers (and
+count false releases on it), odd folds the other way round.
+
+Writes OUT/crossval.json (per fold and pooled), OUT/events.csv and OUT/crossval.md
+(the results table for docs/detectors.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from handover_ml.augment import ImpactConfig, find_impacts
+from handover_ml.config import load_section
+from handover_ml.detector import Detector
+from handover_ml.evaluate import evaluate
+from handover_ml.events import store_label_rule, summarize
+from handover_ml.store import Episode, EpisodeStore, build_store
+from handover_ml.train import TrainConfig, train
+from handover_ml.windowing import grouped_kfold
+
+log = logging.getLogger("crossval")
+
+
+def split_disturbances(store: EpisodeStore, cfg: ImpactConfig) -> tuple[EpisodeStore, list]:
+    """Handover-only store, and the disturbance recordings cut into two halves."""
+    kinds = store.episodes["kind"].tolist()
+    dist = [store.episode(i) for i, k in enumerate(kinds) if k == "disturbance"]
+    halves: list[list[Episode]] = [[], []]
+    for ep in dist:
+        imps = find_impacts(ep.wrench, cfg)
+        if len(imps) < 2:
+            halves[0].append(ep)
+            continue
+        k = len(imps) // 2
+        cut = (imps[k - 1].start + imps[k - 1].length + imps[k].start) // 2
+        for h, (a, b) in enumerate(((0, cut), (cut, ep.n_samples))):
+            halves[h].append(
+                Episode(
+                    episode_id=f"{ep.episode_id}#{'ab'[h]}",
+                    source=ep.source,
+                    kind="disturbance",
+                    wrench=ep.wrench[a:b],
+                    rate_hz=ep.rate_hz,
+                    input_rate_hz=ep.input_rate_hz,
+                    release_index=None,
+                    object=ep.object,
+                )
+            )
+    hand = store.select(
+        [e for e, k in zip(store.episodes["episode_id"], kinds, strict=True) if k == "handover"]
+    )
+    return hand, halves
+
+
+def merged(hand: EpisodeStore, positions: np.ndarray, extra: list[Episode]) -> EpisodeStore:
+    eps = [hand.episode(int(i)) for i in positions] + extra
+    return build_store(eps, store_label_rule(hand), hand.rate_hz, producer="crossval")
+
+
+def table(pooled: dict) -> str:
+    lines = [
+        "| detector | condition | on time | premature | missed | false release "
+        "(disturbance) | median latency (ms) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, conds in pooled.items():
+        for cond, s in conds.items():
+            n = s["handover_episodes"]
+            fr = (
+                f"{s['false_release']}/{s['disturbance_episodes']}"
+                if s["disturbance_episodes"]
+                else "–"
+            )
+            lat = "–" if s["latency_ms_median"] is None else f"{s['latency_ms_median']:.0f}"
+            lines.append(
+                f"| {name} | {cond} | {s['on_time_rate']:.1%} ({s['on_time']}/{n}) | "
+                f"{s['premature_rate']:.1%} ({s['premature']}) | {s['missed_rate']:.1%} "
+                f"({s['missed']}) | {fr} | {lat} |"
+            )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument(
+        "--config",
+        type=Path,
+        action="append",
+        default=[],
+        help="a training config; repeat for several detectors",
+    )
+    ap.add_argument("--folds", type=int, default=5)
+    ap.add_argument("--only-folds", type=int, nargs="*", default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--early-tol", type=int, default=250)
+    ap.add_argument("--no-fz", action="store_true", help="leave out fz-threshold")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    from handover_ml.store import read_store
+
+    store = read_store(args.data)
+    cfgs = [load_section(TrainConfig, p) for p in args.config]
+    hand, halves = split_disturbances(store, cfgs[0].impacts if cfgs else ImpactConfig())
+    args.out.mkdir(parents=True, exist_ok=True)
+    all_events, per_fold = [], []
+    for f, (tr, te) in enumerate(grouped_kfold(len(hand.episodes), args.folds, args.seed)):
+        if args.only_folds is not None and f not in args.only_folds:
+            continue
+        train_dist, test_dist = halves[f % 2], halves[1 - f % 2]
+        train_store = merged(hand, tr, train_dist)
+        test_store = merged(hand, te, test_dist)
+        test_impacts = [i for ep in test_dist for i in find_impacts(ep.wrench, ImpactConfig())]
+        dets = [] if args.no_fz else [Detector.load("fz-threshold")]
+        fold = {"fold": f, "train": len(tr), "test": len(te), "train_s": {}}
+        for cfg in cfgs:
+            t0 = time.perf_counter()
+            res = train(train_store, cfg, seed=args.seed + f, progress=False)
+            fold["train_s"][cfg.name] = time.perf_counter() - t0
+            log.info(
+                "fold %d: trained %s in %.0f s (threshold %.4f)",
+                f,
+                cfg.name,
+                fold["train_s"][cfg.name],
+                res.spec.threshold,
+            )
+            dets.append(Detector(res.spec, res.weights))
+        ev = evaluate(
+            dets,
+            test_store,
+            impacts=test_impacts,
+            seed=args.seed + 100 + f,
+            early_tol=args.early_tol,
+            progress=False,
+        )
+        ev.events["fold"] = f
+        all_events.append(ev.events)
+        fold["metrics"] = ev.metrics
+        per_fold.append(fold)
+        for name, dm in ev.metrics["detectors"].items():
+            for cond in ("clean", "impacts"):
+                s = dm[cond]["events"]
+                log.info(
+                    "fold %d %-16s %-8s on time %d/%d premature %d missed %d false %d",
+                    f,
+                    name,
+                    cond,
+                    s["on_time"],
+                    s["handover_episodes"],
+                    s["premature"],
+                    s["missed"],
+                    s["false_release"],
+                )
+        events = pd.concat(all_events, ignore_index=True)
+        events.to_csv(args.out / "events.csv", index=False)
+        pooled: dict = {}
+        for (name, cond), g in events.groupby(["detector", "condition"], sort=False):
+            pooled.setdefault(name, {})[cond] = summarize(
+                g["outcome"].tolist(), g["latency_ms"].tolist()
+            )
+        (args.out / "crossval.json").write_text(
+            json.dumps(
+                {
+                    "folds": per_fold,
+                    "pooled": pooled,
+                    "args": {k: str(v) for k, v in vars(args).items()},
+                },
+                indent=2,
+            )
+        )
+        (args.out / "crossval.md").write_text(table(pooled) + "\n")
+    print(table(pooled))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,107 @@
+"""The streaming detector: decisions equal the batch evaluation's, the ring buffer holds
+the last readings, bad readings get our error."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handover_ml.augment import ImpactConfig, inject_impact, store_impacts
+from handover_ml.detector import Detector
+from handover_ml.errors import ArtifactError, InputError
+
+
+def _stream(det: Detector, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    det.reset()
+    dec, prob = [], []
+    for row in wrench:
+        dec.append(det.push(row))
+        prob.append(det.probability)
+    return np.array(dec), np.array(prob)
+
+
+def _episodes(store):
+    """A clean handover and the same one with a real impact injected before the pull."""
+    ep = store.episode(3)
+    imp = store_impacts(store, ImpactConfig())[1]
+    inj, _ = inject_impact(
+        ep.wrench, ep.release_index, imp, np.random.default_rng(0), 100, 250, 500, scale=2.0
+    )
+    return [ep.wrench, inj]
+
+
+@pytest.mark.parametrize("kind", ["fz-threshold", "force-threshold", "lstm", "gbt"])
+def test_streaming_equals_batch(kind, few_store, lstm_result, gbt_result) -> None:
+    if kind == "lstm":
+        det = Detector(lstm_result.spec, lstm_result.weights)
+    elif kind == "gbt":
+        det = Detector(gbt_result.spec, gbt_result.weights)
+    else:
+        det = Detector.load(kind)
+    for w in _episodes(few_store):
+        batch_scores = det.scores(w)
+        batch_dec = det.decisions(w)
+        dec, prob = _stream(det, w)
+        np.testing.assert_array_equal(dec, batch_dec)
+        decided = ~np.isnan(batch_scores)
+        assert decided.sum() == len(det.decision_readings(len(w))) > 0
+        # `probability` holds the last score: equal at the decision readings.
+        np.testing.assert_allclose(prob[decided], batch_scores[decided], rtol=0, atol=1e-6)
+        assert np.isnan(prob[: det.min_readings - 1]).all()
+    # A threshold the scores cross gives releases, so the equality above is not vacuous.
+    if kind in ("lstm", "gbt"):
+        w = _episodes(few_store)[0]
+        s = det.scores(w)
+        mid = float(np.nanmedian(s))
+        det2 = Detector(
+            det.spec, lstm_result.weights if kind == "lstm" else gbt_result.weights, threshold=mid
+        )
+        d2, _ = _stream(det2, w)
+        assert d2.any() and (d2 == det2.decisions(w)).all()
+
+
+def test_force_threshold_rule_by_hand() -> None:
+    det = Detector.load("force-threshold")  # F0 over 50 readings, τ 8 N, hold 25
+    assert (det.baseline_readings, det.threshold, det.history) == (50, 8.0, 25)
+    w = np.zeros((300, 6), dtype=np.float32)
+    w[:, 2] = -3.0  # the object's weight: cancelled by F0
+    w[100:124, 0] = 9.0  # 24 readings above 8 N: one short of the hold
+    w[200:, 1] = 9.0  # from 200 on: opens at the 25th reading above, 224
+    d, _ = _stream(det, w)
+    assert np.flatnonzero(d).tolist() == list(range(224, 300))
+    assert det.first_release(w) == 224
+
+
+def test_fz_threshold_is_the_published_rule() -> None:
+    det = Detector.load("fz-threshold")
+    w = np.zeros((10, 6), dtype=np.float32)
+    w[6, 2] = 10.0  # not above 10 N
+    w[7, 2] = 10.5
+    d, p = _stream(det, w)
+    assert np.flatnonzero(d).tolist() == [7]
+    assert p[7] == 10.5
+
+
+def test_ring_buffer_view_holds_the_last_readings() -> None:
+    det = Detector.load("force-threshold")
+    for k in range(137):
+        det.push([k, 0, 0, 0, 0, 0])
+    i = (det._n - 1) % det.history
+    view = det._buf[i + 1 : i + 1 + det.history, 0]
+    assert view.tolist() == list(range(137 - 25, 137))
+
+
+def test_push_rejects_a_bad_reading() -> None:
+    det = Detector.load("fz-threshold")
+    with pytest.raises(InputError, match="six numbers"):
+        det.push([1.0, 2.0, 3.0])
+
+
+def test_nan_reading_never_opens() -> None:
+    det = Detector.load("fz-threshold")
+    assert det.push([0, 0, float("nan"), 0, 0, 0]) is False
+
+
+def test_unknown_builtin_name() -> None:
+    with pytest.raises(ArtifactError, match="no such detector artifact"):
+        Detector.load("fz-treshold")

@@ -1,0 +1,154 @@
+"""Training: a few steps on real recordings, the written outputs, config errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from handover_ml.cli import app
+from handover_ml.config import parse_config
+from handover_ml.errors import ConfigError
+from handover_ml.store import write_store
+from handover_ml.train import TrainConfig, train, write_training
+
+runner = CliRunner()
+
+
+def test_few_step_lstm_training(lstm_result, few_store, tmp_path) -> None:
+    res = lstm_result
+    assert [h["epoch"] for h in res.history] == [1, 2]
+    assert all(np.isfinite(h["train_loss"]) and h["train_loss"] > 0 for h in res.history)
+    assert {"val_loss", "val_f1", "val_accuracy"} <= set(res.history[0])
+    m = res.metrics
+    assert m["best_epoch"] in (1, 2) and m["impacts"] == 5  # the disturbance is in training
+    tt = m["threshold_tuning"]
+    assert 0.0 < res.spec.threshold < 1.0 and tt["tuned_threshold"] == res.spec.threshold
+    # Validation: 15% of 12 handovers (2), each clean and with an impact.
+    assert len(res.spec.val_episodes) == 2 and tt["episodes"] == 4
+    out = write_training(res, tmp_path / "run")
+    assert (out / "training_curve.png").stat().st_size > 1000
+    saved = json.loads((out / "train_metrics.json").read_text())
+    assert len(saved["history"]) == 2
+
+
+def test_seeded_training_is_reproducible(few_store, lstm_result) -> None:
+    from tests.handover_ml.conftest import SMOKE_LSTM
+
+    again = train(few_store, parse_config(TrainConfig, SMOKE_LSTM), seed=0, progress=False)
+    assert again.spec.train_episodes == lstm_result.spec.train_episodes
+    for k, v in lstm_result.weights.items():
+        np.testing.assert_array_equal(again.weights[k], v)
+
+
+def test_force_threshold_calibration(few_store) -> None:
+    cfg = parse_config(
+        TrainConfig, {"detector": "force-threshold", "name": "ft", "force": {"hold_grid": [10, 50]}}
+    )
+    res = train(few_store, cfg, seed=0, progress=False)
+    f = res.spec.force
+    assert f is not None and f.hold in (10, 50) and f.tau_n == res.spec.threshold
+    tuning = res.metrics["tuning"]
+    # 12 handovers clean + 12 with an impact + the disturbance recording.
+    assert tuning["episodes"] == 25 and tuning["premature"] == 0
+    assert set(tuning["per_hold"]) == {10, 50}
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "message"),
+    [
+        ("detector: lstm\nsurprise: 1\n", "surprise: Extra inputs are not permitted"),
+        ("detector: lstm\noptim: {batch_size: many}\n", "optim.batch_size"),
+        ("detector: lstm\nlstm: {pool: 7}\n", "multiple of lstm.pool"),
+        ("detector: lstm\nval_fraction: 1.5\n", "val_fraction"),
+        ("detector: transformer\n", "detector"),
+    ],
+)
+def test_bad_config_fails_before_any_work(tmp_path, yaml_text, message) -> None:
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(yaml_text)
+    # The store does not even exist: the config must be rejected first.
+    r = runner.invoke(
+        app,
+        [
+            "train",
+            "--data",
+            str(tmp_path / "no-store"),
+            "--config",
+            str(cfg),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+    )
+    assert r.exit_code == 2
+    assert message in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_config_validation_in_python() -> None:
+    with pytest.raises(ConfigError, match="balance"):
+        parse_config(TrainConfig, {"balance": ["smote"]})
+
+
+def test_cli_train_then_eval(tmp_path, few_store) -> None:
+    ids = few_store.episodes["episode_id"].tolist()  # 12 handovers, then the disturbance
+    train_dir = write_store(few_store.select(ids[:8] + ids[-1:]), tmp_path / "train")
+    store_dir = write_store(few_store, tmp_path / "store")
+    cfg = tmp_path / "smoke.yaml"
+    cfg.write_text(
+        "detector: lstm\nname: cli-smoke\nlstm: {hidden_size: 8, head_size: 8, pool: 10}\n"
+        "optim: {batch_size: 64, max_epochs: 1, samples_per_epoch: 64}\ntorch_threads: 1\n"
+    )
+    r = runner.invoke(
+        app,
+        [
+            "train",
+            "--data",
+            str(train_dir),
+            "--config",
+            str(cfg),
+            "--out",
+            str(tmp_path / "model"),
+            "--seed",
+            "3",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "model" / "detector.json").is_file()
+    r = runner.invoke(
+        app,
+        [
+            "eval",
+            "--detector",
+            str(tmp_path / "model"),
+            "--detector",
+            "fz-threshold",
+            "--data",
+            str(store_dir),
+            "--out",
+            str(tmp_path / "eval"),
+            "--inject-impacts",
+            str(store_dir),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    ev = tmp_path / "eval"
+    metrics = json.loads((ev / "metrics.json").read_text())
+    # The LSTM is scored only on the 4 handovers it never saw (its validation episodes
+    # tuned its threshold, so they count as seen); fz-threshold on all 13 episodes.
+    assert metrics["detectors"]["cli-smoke"]["episodes"] == 4
+    assert metrics["detectors"]["fz-threshold"]["episodes"] == 13
+    ev_clean = metrics["detectors"]["fz-threshold"]["clean"]["events"]
+    assert ev_clean["handover_episodes"] == 12 and ev_clean["disturbance_episodes"] == 1
+    assert metrics["detectors"]["fz-threshold"]["impacts"]["events"]["handover_episodes"] == 12
+    header = (ev / "events.csv").read_text().splitlines()[0]
+    assert header.startswith("episode_id,detector,release_index,outcome,latency_ms")
+    for png in (
+        "load_curves_clean.png",
+        "load_curves_impacts.png",
+        "confusion_matrices.png",
+        "latency_histogram.png",
+    ):
+        assert (ev / png).stat().st_size > 1000
