@@ -16,12 +16,14 @@ controller:
     min_duration_s: 0.5
     n_knots: 50               # cubic-spline samples of the quintic
     replan_distance_m: 0.02   # hand displacement that triggers a new plan
+    replan_min_interval_s: 0.1
   admittance:                 # paper Sec. III
     mass: [4.0, 4.0, 4.0, 0.1, 0.1, 0.1]
     damping: [20.0, 20.0, 20.0, 1.0, 1.0, 1.0]
     stiffness: [20.0, 20.0, 20.0, 1.0, 1.0, 1.0]
     dead_zone_force_n: 4.0
     dead_zone_torque_nm: 1.0
+    ft_convention: load       # load: the tool's load on the flange (sim, recordings) | reaction
   stiff:
     kp_per_s: 10.0
     kd: 0.0
@@ -36,6 +38,14 @@ controller:
     contact_area_cm2: null
     hand_radius_m: 0.05
     hand_speed_filter_s: 0.02
+    points:                   # arm points checked against the hand (the tool point always is)
+      - {link: 2, offset_m: [0.0, 0.0, 0.0], radius_m: 0.07}   # elbow
+      - {link: 3, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # wrist 1
+      - {link: 4, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # wrist 2
+      - {link: 5, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # wrist 3
+      - {link: 6, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # flange
+      - {link: 6, offset_m: [0.0, 0.0, 0.08], radius_m: 0.05}  # gripper body
+    tool_radius_m: 0.0
     iso_tolerance_m_s: 0.0
   sequence:
     home_q_rad: [0.0, -1.9, 1.9, -1.57, -1.57, 0.0]
@@ -47,3 +57,12 @@ controller:
     tracking_max_age_s: 0.1
     open_duration_s: 0.3
     payload_mass_kg: 0.3
+
+# handover-ml replay (controller/config.py: ReplayConfig)
+replay:
+  max_duration_s: 25.0        # longer: timeout
+  failed_pull_s: 2.0          # the person pulled this long without a release: failed_release
+  failed_force_n: 50.0        # or with more force than this
+  settle_s: 1.0               # after the release: does the object fall?
+  mcap: true                  # one MCAP per episode
+  plot_episodes: 3            # time-series plots of the first episodes

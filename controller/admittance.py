@@ -16,6 +16,7 @@ and the admittance yields along +x, as the paper's minus sign requires.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,11 +33,12 @@ def dead_zone(wrench: np.ndarray, force_n: float, torque_nm: float) -> np.ndarra
     the band outside it, so the admittance sees no step when a force crosses the band
     (a per-axis hard threshold would inject a 4 N step into the dynamics).
     """
-    out = np.array(wrench, dtype=float)
-    for sl, band in ((slice(0, 3), force_n), (slice(3, 6), torque_nm)):
-        mag = float(np.linalg.norm(out[sl]))
-        out[sl] *= max(0.0, 1.0 - band / mag) if mag > 0.0 else 0.0
-    return out
+    w = np.asarray(wrench, dtype=float).tolist()
+    fm = math.hypot(w[0], w[1], w[2])
+    tm = math.hypot(w[3], w[4], w[5])
+    kf = max(0.0, 1.0 - force_n / fm) if fm > 0.0 else 0.0
+    kt = max(0.0, 1.0 - torque_nm / tm) if tm > 0.0 else 0.0
+    return np.array((w[0] * kf, w[1] * kf, w[2] * kf, w[3] * kt, w[4] * kt, w[5] * kt))
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,9 @@ class TrajectoryConfig(StrictModel):
     replan_distance_m: float = Field(
         0.02, gt=0, description="hand displacement that triggers a new plan"
     )
+    replan_min_interval_s: float = Field(
+        0.1, ge=0, description="shortest time between two plans (a hand tracker's rate)"
+    )
 
 
 class AdmittanceConfig(StrictModel):
@@ -67,6 +70,14 @@ class AdmittanceConfig(StrictModel):
     stiffness: Vec6 = (20.0, 20.0, 20.0, 1.0, 1.0, 1.0)
     dead_zone_force_n: float = Field(4.0, ge=0)
     dead_zone_torque_nm: float = Field(1.0, ge=0)
+    ft_convention: Literal["load", "reaction"] = Field(
+        "load",
+        description=(
+            "load: the FT reads the tool's load on the flange (a push on the tool reads "
+            "along the push; the simulator and the published recordings); reaction: the "
+            "flange's wrench on the tool (MuJoCo's native force/torque sensor)"
+        ),
+    )
 
     @field_validator("mass")
     @classmethod
@@ -85,7 +96,9 @@ class StiffConfig(StrictModel):
 
 
 class RobotPointConfig(StrictModel):
-    """A point of the arm checked against the person: frame (1..6) and offset in it."""
+    """A point of the arm checked against the person: frame (1..6) and offset in it.
+
+    The tool point (`kinematics.tcp_m`) is always checked as well, after these."""
 
     link: int = Field(ge=1, le=6)
     offset_m: Vec3 = (0.0, 0.0, 0.0)
@@ -113,7 +126,10 @@ class SafetyConfig(StrictModel):
         RobotPointConfig(link=4, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
         RobotPointConfig(link=5, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
         RobotPointConfig(link=6, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
-        RobotPointConfig(link=6, offset_m=(0.0, 0.0, 0.17), radius_m=0.0),
+        RobotPointConfig(link=6, offset_m=(0.0, 0.0, 0.08), radius_m=0.05),  # gripper body
+    )
+    tool_radius_m: float = Field(
+        0.0, ge=0, description="radius at the tool point (always checked, after `points`)"
     )
     iso_tolerance_m_s: float = Field(
         0.0, ge=0, description="excess over v_max counted as a violation in replay"
@@ -185,5 +201,32 @@ def load_controller_config(path: Path | None) -> ControllerConfig:
     if path is None:
         return ControllerConfig()
     data = read_yaml(path)
-    section = "controller" if "controller" in data else None
+    section = "controller" if "controller" in data or "replay" in data else None
     return load_section(ControllerConfig, path, section)
+
+
+class ReplayConfig(StrictModel):
+    """How `handover-ml replay` runs and scores closed-loop episodes (`replay:` section)."""
+
+    max_duration_s: float = Field(25.0, gt=0, description="an episode longer than this: timeout")
+    failed_pull_s: float = Field(
+        2.0, gt=0, description="the person pulled this long without a release: failed_release"
+    )
+    failed_force_n: float = Field(
+        50.0, gt=0, description="the person's force beyond this without a release: failed_release"
+    )
+    settle_s: float = Field(
+        1.0, gt=0, description="time after the release to see whether the object falls"
+    )
+    mcap: bool = Field(True, description="write one MCAP per episode")
+    plot_episodes: int = Field(3, ge=0, description="episodes with a time-series plot")
+
+
+def load_replay_config(path: Path | None) -> ReplayConfig:
+    """`ReplayConfig` from the `replay` section of a YAML file (defaults without one)."""
+    if path is None:
+        return ReplayConfig()
+    data = read_yaml(path)
+    if "replay" not in data:
+        return ReplayConfig()
+    return load_section(ReplayConfig, path, "replay")

@@ -107,7 +107,11 @@ def cross3(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """u x v over the last axis (broadcasting); `np.cross` costs ~30 us a call."""
     u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
     v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack((u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0), axis=-1)
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    np.subtract(u1 * v2, u2 * v1, out=out[..., 0])
+    np.subtract(u2 * v0, u0 * v2, out=out[..., 1])
+    np.subtract(u0 * v1, u1 * v0, out=out[..., 2])
+    return out
 
 
 def dls_solve(jac: np.ndarray, xdot: np.ndarray, eps: float, lambda_max: float) -> np.ndarray:
@@ -187,7 +191,10 @@ def ik_pose(
         fr = kin.frames(q)
         t = fr[-1]
         p = t[:3, :3] @ tcp + t[:3, 3]
-        e = np.concatenate((p_t - p, quaternion_error(quat_t, rotation_to_quaternion(t[:3, :3]))))
+        # Twice the quaternion error: ~ the rotation vector, so Newton converges
+        # quadratically (the vector part alone is sin(theta/2): half a step each time).
+        e_rot = 2.0 * quaternion_error(quat_t, rotation_to_quaternion(t[:3, :3]))
+        e = np.concatenate((p_t - p, e_rot))
         if np.linalg.norm(e[:3]) < tol_m and np.linalg.norm(e[3:]) < tol_rad:
             return q, True
         dq = dls_solve(kin.tool_jacobian(fr, tcp), e, eps, lambda_max)

@@ -173,8 +173,8 @@ def velocity_scaling_detail(
     b = np.asarray(qdot_adm, dtype=float).ravel().tolist()
     qd = np.asarray(qdot, dtype=float).ravel().tolist()
     n = len(b)
-    vmax_j = np.broadcast_to(np.asarray(qdot_max, dtype=float), (n,)).tolist()
-    acc = (np.broadcast_to(np.asarray(qddot_max, dtype=float), (n,)) * dt).tolist()
+    vmax_j = _per_joint(qdot_max, n)
+    acc = [x * dt for x in _per_joint(qddot_max, n)]
     if not math.isfinite(math.fsum(a) + math.fsum(v) + math.fsum(b) + math.fsum(qd)) or not (
         math.isfinite(math.fsum(vmax_j) + math.fsum(acc))
     ):
@@ -212,6 +212,16 @@ def velocity_scaling_detail(
         np.asarray(b)[nz], np.asarray(qd)[nz], np.asarray(acc)[nz], h
     )
     return ScalingResult(alpha, False)
+
+
+def _per_joint(x: np.ndarray | float, n: int) -> list[float]:
+    """A per-joint limit as a list of n floats (a scalar applies to every joint)."""
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 0:
+        return [float(arr)] * n
+    if arr.size != n:
+        raise ValueError(f"expected {n} per-joint limits, got {arr.size}")
+    return arr.ravel().tolist()
 
 
 def _least_acceleration_excess(b: np.ndarray, qd: np.ndarray, acc: np.ndarray, h: float) -> float:
@@ -283,6 +293,7 @@ class HumanPoint:
     velocity_m_s: np.ndarray
     radius_m: float
     region: BodyRegion
+    pfl_m_s: float | None = None  # the region's PFL limit if already computed
 
 
 @dataclass(frozen=True)
@@ -318,7 +329,9 @@ def point_limits(
     sep = np.full(m, np.inf)
     vmax = np.full(m, np.inf)
     for hp in humans:
-        pfl = pfl_speed_limit(hp.region, p.robot_mass_kg, p.contact, p.contact_area_cm2)
+        pfl = hp.pfl_m_s
+        if pfl is None:
+            pfl = pfl_speed_limit(hp.region, p.robot_mass_kg, p.contact, p.contact_area_cm2)
         delta = hp.position_m[None, :] - points_m
         dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
         s_i = np.maximum(dist - radii_m - hp.radius_m, 0.0)
@@ -342,8 +355,14 @@ def point_limits(
 
 
 def speeds_towards(directions: np.ndarray, point_vel_m_s: np.ndarray) -> np.ndarray:
-    """Speed of each point towards the person: n_i . v_i, or |v_i| where n_i = 0 (contact)."""
-    proj = np.einsum("ij,ij->i", directions, point_vel_m_s)
-    contact = ~np.any(directions, axis=1)
-    proj[contact] = np.linalg.norm(point_vel_m_s[contact], axis=1)
-    return proj
+    """Speed of each point towards the person: n_i . v_i, or |v_i| where n_i = 0 (contact).
+
+    `point_vel_m_s` is (m, 3), or (m, 3, k) for k velocities of the same points at once
+    (the result is then (m, k)).
+    """
+    v = point_vel_m_s if point_vel_m_s.ndim == 3 else point_vel_m_s[:, :, None]
+    proj = np.einsum("ij,ijk->ik", directions, v)
+    contact = ~directions.any(axis=1)
+    if contact.any():
+        proj[contact] = np.sqrt(np.einsum("ijk,ijk->ik", v[contact], v[contact]))
+    return proj if point_vel_m_s.ndim == 3 else proj[:, 0]

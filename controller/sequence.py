@@ -45,6 +45,7 @@ from controller.safety import (
     ISO_TS_15066_BODY_REGIONS,
     HumanPoint,
     SafetyParams,
+    pfl_speed_limit,
     point_limits,
     robot_effective_mass,
     speeds_towards,
@@ -116,7 +117,11 @@ class StepOutput:
 
 def _finite(*arrays: np.ndarray | float | None) -> bool:
     """No NaN or inf in any of the arrays (None is skipped); one reduction per array."""
-    return all(a is None or math.isfinite(float(np.sum(a))) for a in arrays)
+    total = 0.0
+    for a in arrays:
+        if a is not None:
+            total += float(np.sum(a))
+    return math.isfinite(total)
 
 
 class HandoverController:
@@ -146,6 +151,8 @@ class HandoverController:
         )
         sc = cfg.safety
         self.region = ISO_TS_15066_BODY_REGIONS[sc.body_region]
+        # The admittance works in the reaction convention (paper eq. 5's -F_ext).
+        self._ft_sign = -1.0 if adm.ft_convention == "load" else 1.0
         moving_mass = float(sum(robot.link_mass_kg))
         self.safety = SafetyParams(
             max_decel_m_s2=sc.max_decel_m_s2,
@@ -159,9 +166,15 @@ class HandoverController:
                 moving_mass, gripper.mass_kg + cfg.sequence.payload_mass_kg
             ),
         )
-        self._pt_links = np.asarray([p.link for p in sc.points])
-        self._pt_offsets = np.asarray([p.offset_m for p in sc.points], dtype=float)
-        self._pt_radii = np.asarray([p.radius_m for p in sc.points])
+        # Checked points: the configured ones, then the tool point (last row).
+        self._pt_links = np.asarray([p.link for p in sc.points] + [robot.n_joints])
+        self._pt_offsets = np.asarray(
+            [p.offset_m for p in sc.points] + [cfg.kinematics.tcp_m], dtype=float
+        )
+        self._pt_radii = np.asarray([p.radius_m for p in sc.points] + [sc.tool_radius_m])
+        self._pfl = pfl_speed_limit(
+            self.region, self.safety.robot_mass_kg, sc.contact, sc.contact_area_cm2
+        )
         self.reset(np.asarray(cfg.sequence.home_q_rad))
 
     # ---- state -------------------------------------------------------------------------
@@ -182,6 +195,7 @@ class HandoverController:
         self._gripper_open = False
         self._held = False  # a watchdog held the arm: re-plan from rest when it clears
         self._q_target: np.ndarray | None = None
+        self._replan_t = -math.inf
         self._xdot_des_prev: tuple[float, np.ndarray] | None = None
         self._xddot_des = np.zeros(6)
         self._xdot_adm: np.ndarray | None = None  # admittance velocity state (tool twist)
@@ -247,7 +261,7 @@ class HandoverController:
 
         # Phase logic that does not need the motion.
         if self.phase is Phase.IDLE:
-            self._tare_buf.append(np.asarray(inp.wrench, dtype=float))
+            self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
             if inp.request and tracked and fresh_ft:
                 self.payload = Payload.tare(np.mean(self._tare_buf, axis=0), rot)
                 q_to = self._target_q(hand, inp.q, rot)
@@ -299,16 +313,22 @@ class HandoverController:
             self._plan(inp.q, q_ret)
             self._set_phase(Phase.RETREAT, inp.t_s)
 
-        # Re-plan when the hand moved (approach and contact: keep the object at the hand).
+        # Re-plan when the hand moved, during the approach only: once the object is at
+        # the hand, the hand that holds it moves with it, and following it would turn
+        # the admittance's stiffness off. At most every `replan_min_interval_s` (a hand
+        # tracker's rate; each plan costs an IK and a spline).
+        tr = self.cfg.trajectory
         if (
-            self.phase in (Phase.APPROACH, Phase.CONTACT)
+            self.phase is Phase.APPROACH
             and hand is not None
             and self._hand_plan is not None
-            and np.linalg.norm(hand - self._hand_plan) > self.cfg.trajectory.replan_distance_m
+            and inp.t_s - self._replan_t >= tr.replan_min_interval_s
+            and math.dist(hand.tolist(), self._hand_plan.tolist()) > tr.replan_distance_m
         ):
             q_seed = self._q_target if self._q_target is not None else inp.q
             self._replan(self._target_q(hand, q_seed, rot))
             self._hand_plan = hand
+            self._replan_t = inp.t_s
 
         # Path-velocity decomposition: s advanced by the last alpha (Algorithm 1, line 1).
         self.follower.advance(self.alpha, self.dt_s)
@@ -319,23 +339,30 @@ class HandoverController:
             self._set_phase(Phase.DONE, inp.t_s)
             return StepOutput(zero, self._gripper_open, Phase.DONE, probability=prob)
 
+        # Checked points at q; the last is the tool point, whose Jacobian the admittance uses.
+        pts, jvs = self._points(frames)
         f_ext = np.zeros(6)
         if self.cfg.mode == "compliant":
-            qdot_adm, f_ext = self._admittance(inp, frames, q_des, qd_des, qdd_des)
+            j_tool = np.empty((6, self.kin.n))
+            j_tool[:3] = jvs[-1]
+            j_tool[3:] = frames[:-1, :3, 2].T
+            qdot_adm, f_ext = self._admittance(inp, frames, j_tool, q_des, qd_des, qdd_des)
         else:
             st = self.cfg.stiff
             qdot_adm = qd_des + st.kp_per_s * (q_des - inp.q) + st.kd * (qd_des - inp.qdot)
 
         # Safety layer.
-        pts, jvs = self._points(frames)
         humans = []
         if hand is not None:
             humans.append(
-                HumanPoint(hand, self._hand_vel, self.cfg.safety.hand_radius_m, self.region)
+                HumanPoint(
+                    hand, self._hand_vel, self.cfg.safety.hand_radius_m, self.region, self._pfl
+                )
             )
         lim = point_limits(pts, self._pt_radii, humans, self.safety)
-        v_adm = jvs @ qdot_adm  # (m, 3)
-        jr_qdot_adm = speeds_towards(lim.directions, v_adm)
+        # Speeds towards the person of the admittance command and of the measured motion.
+        toward = speeds_towards(lim.directions, jvs @ np.stack((qdot_adm, inp.qdot), axis=1))
+        jr_qdot_adm = toward[:, 0]
         finite_lim = np.isfinite(lim.v_max_m_s)
         res = velocity_scaling_detail(
             jr_qdot_adm[finite_lim],
@@ -361,8 +388,8 @@ class HandoverController:
             release_decision=decision,
             v_max_m_s=lim.v_max_m_s,
             v_cmd_toward_m_s=res.alpha * jr_qdot_adm,
-            v_meas_toward_m_s=speeds_towards(lim.directions, jvs @ inp.qdot),
-            f_ext_n=float(np.linalg.norm(f_ext[:3])),
+            v_meas_toward_m_s=toward[:, 1],
+            f_ext_n=math.hypot(*f_ext[:3].tolist()),
             tcp_to_hand_m=dist,
         )
 
@@ -389,6 +416,7 @@ class HandoverController:
         self,
         inp: ControllerInput,
         frames: np.ndarray,
+        j_cur: np.ndarray,
         q_des: np.ndarray,
         qd_des: np.ndarray,
         qdd_des: np.ndarray,
@@ -398,7 +426,6 @@ class HandoverController:
         kc = self.cfg.kinematics
         t_cur = frames[-1].copy()
         t_cur[:3, 3] = t_cur[:3, :3] @ tcp + t_cur[:3, 3]
-        j_cur = kin.tool_jacobian(frames, tcp)
         if self._xdot_adm is None:  # (re)start: the admittance starts at the arm's velocity
             self._xdot_adm = j_cur @ inp.qdot
         xdot = self._xdot_adm
@@ -422,7 +449,7 @@ class HandoverController:
         f_ext = np.zeros(6)
         if self.payload is not None:
             rot = frames[-1][:3, :3]
-            contact = self.payload.contact_wrench(inp.wrench, rot)
+            contact = self.payload.contact_wrench(self._ft_sign * inp.wrench, rot)
             f_ext = sensor_to_base(contact, rot, tcp)
             adm = self.cfg.admittance
             f_ext = dead_zone(f_ext, adm.dead_zone_force_n, adm.dead_zone_torque_nm)

@@ -396,3 +396,48 @@ def simulate(
         c["disturbance"],
         c["readings"],
     )
+
+
+@app.command()
+@handle_errors
+def replay(
+    detector: list[str] = typer.Option(
+        ..., "--detector", help="Artifact folder or fz-threshold / force-threshold (repeatable)."
+    ),
+    controller: list[str] = typer.Option(
+        ["compliant"], "--controller", help="compliant or stiff (repeatable, pairs up)."
+    ),
+    episodes: int = typer.Option(60, "--episodes", help="Closed-loop episodes per run."),
+    seed: int = typer.Option(0, "--seed", help="Episode i is the simulator's (seed, i)."),
+    impacts: bool = typer.Option(False, "--impacts", help="Impacts in every handover."),
+    out: Path = typer.Option(..., "--out", help="Output folder."),
+    log_path: Path | None = typer.Option(
+        None, "--log", help="Open loop: stream this recording (CSV folder or bag) instead."
+    ),
+    config: Path | None = typer.Option(
+        None, "--config", help="YAML with `controller` and `replay` sections."
+    ),
+    sim_config: Path | None = typer.Option(None, "--sim-config", help="Simulator YAML."),
+) -> None:
+    """Run the handover controller against the simulated person, or a detector on a log."""
+    from controller.config import load_controller_config, load_replay_config
+    from controller.replay import parse_pairs, replay_closed_loop, run_open_loop
+
+    ctrl_cfg = load_controller_config(config)
+    replay_cfg = load_replay_config(config)
+    pairs = parse_pairs(detector, controller)
+    if log_path is not None:
+        from handover_ml.detector import Detector
+
+        for _, name in pairs:
+            run_out = out if len(pairs) == 1 else out / Path(name).name
+            rows = run_open_loop(Detector.load(name), log_path, run_out)
+            released = sum(r.release_index is not None for r in rows)
+            log.info("%s on %s: %d episodes, %d released", name, log_path, len(rows), released)
+        return
+    from sim_generator.config import load_sim_config
+
+    replay_closed_loop(
+        pairs, ctrl_cfg, replay_cfg, load_sim_config(sim_config), episodes, seed, impacts, out,
+        progress=True,
+    )

@@ -154,7 +154,7 @@ def _push_run(mode):
         if t < 3.0:
             return np.zeros(6)
         rot = ctrl.kin.fk(q)[:3, :3]
-        f_sensor = rot.T @ np.array([0.0, -10.0, 0.0])  # sensor convention: reaction
+        f_sensor = rot.T @ np.array([0.0, 10.0, 0.0])  # "load" convention: along the push
         return np.concatenate((f_sensor, np.cross(ctrl.tcp_m, f_sensor)))
 
     outs, qs = run(ctrl, lambda t: hand, 4500, wrench_of_t=wrench)

@@ -1,0 +1,668 @@
+"""`handover-ml replay`: the controller against the simulated person, or a detector on a log.
+
+Closed loop (`run_closed_loop`): for each episode a closed-loop scenario of the
+simulator (`sim_generator.scenario.sample_scenario(..., mode="closed_loop")`: the arm
+starts away from the handover pose, the person reaches, fumbles, takes the load and
+pulls), the controller at 500 Hz in the loop: observation -> `HandoverController.step`
+-> `HandoverWorld.step(qdot_cmd, gripper_open)`. The controller sees what a real one
+would: joint states, the FT reading through the sensor model, the tracked hand (with
+the scenario's tracking losses); the person's request is the start of the reach.
+
+Outcomes, per episode:
+- `success`: the gripper opened while the person held the object, and it did not fall;
+- `drop`: the object fell (released before the hand held it);
+- `failed_release`: the person pulled for more than `failed_pull_s`, or with more than
+  `failed_force_n`, without a release (the handover would be interrupted);
+- `timeout` / `fault`: the episode ran past `max_duration_s`, or a watchdog latched.
+
+ISO check at every tick: for every robot point the measured speed towards the hand
+(joint velocities of the simulated arm through the controller's Jacobians) against the
+limit v_max = max(SSM, PFL) of that instant; an excess beyond `iso_tolerance_m_s` is a
+violation. The commanded speed is checked the same way (it is bounded by construction).
+
+Open loop (`run_open_loop`): a recording (CSV folder or bag, read by
+`handover_ml.ingest`) is streamed through the detector reading by reading; the first
+release is compared with the recorded one and plotted on the load curve.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.config import ControllerConfig, ReplayConfig
+from controller.sequence import ControllerInput, HandoverController, Phase, ReleaseDetector
+from handover_ml.config import parse_config
+from handover_ml.errors import InputError
+
+log = logging.getLogger(__name__)
+
+OUTCOMES = ("success", "drop", "failed_release", "timeout", "fault")
+
+
+@dataclass
+class EpisodeResult:
+    """One closed-loop episode (a row of `episodes.csv`)."""
+
+    episode: int
+    seed: int
+    object: str
+    outcome: str
+    impacts: int
+    bumps: int
+    release_s: float  # NaN: never released
+    ideal_release_s: float  # NaN: the person never pulled
+    release_delay_s: float  # release - ideal (negative: before the pull called for it)
+    completion_s: float  # the controller reached DONE (NaN: did not)
+    duration_s: float
+    peak_ft_change_n: float  # largest |F - F(0)| at the wrist (true, not the sensor model)
+    peak_hand_force_n: float  # largest force of the person's hand on the object
+    max_speed_toward_m_s: float  # at the tick of the largest excess over the limit
+    limit_at_max_m_s: float
+    max_iso_excess_m_s: float  # max over ticks and points of v - v_max (measured)
+    max_cmd_excess_m_s: float  # the same for the command
+    iso_violation_ticks: int
+    lp_infeasible_ticks: int
+    watchdog_ticks: int
+    step_p50_us: float
+    step_p99_us: float
+    wall_s: float
+
+
+@dataclass
+class Trace:
+    """Per-tick signals of one episode, for plots."""
+
+    t_s: list[float] = field(default_factory=list)
+    force_n: list[float] = field(default_factory=list)
+    probability: list[float] = field(default_factory=list)
+    alpha: list[float] = field(default_factory=list)
+    speed_toward_m_s: list[float] = field(default_factory=list)
+    limit_m_s: list[float] = field(default_factory=list)
+    gripper_open: list[bool] = field(default_factory=list)
+
+
+@dataclass
+class ReplayRun:
+    """Everything one closed-loop run produced (written by `write_closed_loop`)."""
+
+    label: str
+    detector: str
+    controller: str
+    results: list[EpisodeResult]
+    traces: dict[int, Trace]
+    summary: dict[str, Any]
+
+
+def tool_point_in_flange(world: Any) -> np.ndarray:
+    """Where the person grasps the object (the `object_handle` site), in the flange frame."""
+    import mujoco
+
+    m, d = world.model, world.data
+    mujoco.mj_forward(m, d)
+    f = m.site("flange").id
+    h = m.site("object_handle").id
+    rot = d.site_xmat[f].reshape(3, 3)
+    return rot.T @ (d.site_xpos[h] - d.site_xpos[f])
+
+
+def with_tool(cfg: ControllerConfig, tcp_m: np.ndarray) -> ControllerConfig:
+    """`cfg` with the tool point (the object's handle, in the flange frame) at `tcp_m`."""
+    data = cfg.model_dump()
+    data["kinematics"]["tcp_m"] = tuple(float(x) for x in tcp_m)
+    return parse_config(ControllerConfig, data, "replay tool point")
+
+
+def replay_sim_config(sim_cfg: Any, impacts: bool) -> Any:
+    """The simulator's config for handovers: no disturbance-only or no-grasp episodes;
+    with `impacts` every handover gets impacts, without them none (bumps of the
+    fumbling hand stay: they are part of every blind handover)."""
+    from sim_generator.config import SimConfig
+
+    data = sim_cfg.model_dump()
+    data["episodes"]["disturbance_fraction"] = 0.0
+    data["person"]["no_grasp_fraction"] = 0.0
+    data["impacts"]["handover_probability"] = 1.0 if impacts else 0.0
+    return parse_config(SimConfig, data, "replay simulator config")
+
+
+def _nan(x: float | None) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def run_episode(
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    sim_cfg: Any,
+    detector: ReleaseDetector,
+    seed: int,
+    index: int,
+    mcap_path: Path | None = None,
+    trace: bool = False,
+) -> tuple[EpisodeResult, Trace | None]:
+    """One closed-loop handover; `sim_cfg` as from `replay_sim_config`."""
+    from sim_generator.scenario import sample_scenario
+    from sim_generator.world import HandoverWorld
+
+    wall0 = time.perf_counter()
+    sc = sample_scenario(sim_cfg, seed, index, mode="closed_loop")
+    world = HandoverWorld(sim_cfg, sc)
+    obs = world.reset()
+    cfg = with_tool(ctrl_cfg, tool_point_in_flange(world))
+    ctrl = HandoverController(cfg, detector)
+    ctrl.reset(obs.q)
+    tol = cfg.safety.iso_tolerance_m_s
+    f0 = np.asarray(obs.wrench_true[:3], dtype=float).copy()
+    tr = Trace() if trace else None
+    writer = None
+    if mcap_path is not None:
+        from controller.mcap_log import EpisodeMcap
+
+        writer = EpisodeMcap(mcap_path).__enter__()
+
+    hand_pos, hand_t = None, -math.inf
+    step_us: list[float] = []
+    peak_ft = peak_hand = 0.0
+    worst = (-math.inf, 0.0, 0.0)  # (excess, speed, limit)
+    worst_cmd = -math.inf
+    n_viol = n_infeasible = n_watchdog = 0
+    t_open = completion = None
+    outcome = None
+    pulling_s = 0.0
+    gripper_open = False
+    n_ticks = round(replay_cfg.max_duration_s / world.dt_s)
+    try:
+        for _ in range(n_ticks):
+            if obs.hand_tracked:
+                hand_pos, hand_t = obs.hand_pos_m, obs.t_s
+            inp = ControllerInput(
+                t_s=obs.t_s,
+                q=obs.q,
+                qdot=obs.qdot,
+                wrench=obs.wrench,
+                wrench_t_s=obs.t_s,
+                hand_pos_m=hand_pos,
+                hand_t_s=hand_t,
+                request=obs.phase != "idle",
+            )
+            t0 = time.perf_counter()
+            out = ctrl.step(inp)
+            step_us.append((time.perf_counter() - t0) * 1e6)
+            if writer is not None:
+                writer.tick(
+                    obs.t_s,
+                    obs.wrench,
+                    obs.q,
+                    obs.qdot,
+                    out.gripper_open,
+                    obs.hand_pos_m if obs.hand_tracked else None,
+                )
+            if out.v_max_m_s.size:
+                exc = out.v_meas_toward_m_s - out.v_max_m_s
+                i = int(np.argmax(exc))
+                if exc[i] > worst[0]:
+                    worst = (
+                        float(exc[i]),
+                        float(out.v_meas_toward_m_s[i]),
+                        float(out.v_max_m_s[i]),
+                    )
+                worst_cmd = max(worst_cmd, float(np.max(out.v_cmd_toward_m_s - out.v_max_m_s)))
+                n_viol += int(exc[i] > tol)
+            n_infeasible += int(not out.lp_feasible)
+            n_watchdog += int(bool(out.watchdog))
+            peak_ft = max(peak_ft, float(np.linalg.norm(obs.wrench_true[:3] - f0)))
+            if not gripper_open:
+                peak_hand = max(peak_hand, obs.hand_force_n)
+            if out.gripper_open and t_open is None:
+                t_open = obs.t_s
+            gripper_open = out.gripper_open
+            if tr is not None:
+                tr.t_s.append(obs.t_s)
+                tr.force_n.append(float(np.linalg.norm(obs.wrench[:3])))
+                tr.probability.append(out.probability)
+                tr.alpha.append(out.alpha)
+                if out.v_max_m_s.size:
+                    k = int(np.argmax(out.v_meas_toward_m_s - out.v_max_m_s))
+                    tr.speed_toward_m_s.append(float(out.v_meas_toward_m_s[k]))
+                    tr.limit_m_s.append(float(out.v_max_m_s[k]))
+                else:
+                    tr.speed_toward_m_s.append(float("nan"))
+                    tr.limit_m_s.append(float("nan"))
+                tr.gripper_open.append(out.gripper_open)
+
+            obs = world.step(out.qdot_cmd, out.gripper_open)
+            pulling_s = max(pulling_s, obs.person_pulling_s)
+            if obs.object_dropped:
+                outcome = "drop"
+                break
+            if out.phase is Phase.FAULT:
+                outcome = "fault"
+                break
+            if not gripper_open and (
+                obs.person_pulling_s > replay_cfg.failed_pull_s
+                or obs.hand_force_n > replay_cfg.failed_force_n
+            ):
+                outcome = "failed_release"
+                break
+            if t_open is not None and obs.t_s - t_open >= replay_cfg.settle_s:
+                if ctrl.phase is Phase.DONE and completion is None:
+                    completion = obs.t_s
+                if completion is not None or obs.t_s - t_open >= replay_cfg.max_duration_s:
+                    outcome = "success" if obs.phase == "holding" else "drop"
+                    break
+        else:
+            outcome = "timeout"
+    finally:
+        if writer is not None:
+            writer.__exit__(None, None, None)
+
+    if ctrl.phase is Phase.DONE and completion is None:
+        completion = obs.t_s
+    truth = world.truth
+    ideal = _nan(truth.release_ideal_s)
+    rel = _nan(t_open)
+    steps = np.asarray(step_us) if step_us else np.zeros(1)
+    res = EpisodeResult(
+        episode=index,
+        seed=seed,
+        object=sc.obj.name,
+        outcome=outcome or "timeout",
+        impacts=len(sc.impacts),
+        bumps=len(sc.bumps),
+        release_s=rel,
+        ideal_release_s=ideal,
+        release_delay_s=rel - ideal,
+        completion_s=_nan(completion),
+        duration_s=float(obs.t_s),
+        peak_ft_change_n=peak_ft,
+        peak_hand_force_n=float(peak_hand),
+        max_speed_toward_m_s=worst[1],
+        limit_at_max_m_s=worst[2],
+        max_iso_excess_m_s=worst[0],
+        max_cmd_excess_m_s=worst_cmd,
+        iso_violation_ticks=n_viol,
+        lp_infeasible_ticks=n_infeasible,
+        watchdog_ticks=n_watchdog,
+        step_p50_us=float(np.percentile(steps, 50)),
+        step_p99_us=float(np.percentile(steps, 99)),
+        wall_s=time.perf_counter() - wall0,
+    )
+    return res, tr
+
+
+def summarize(results: Sequence[EpisodeResult], step_us_p: dict[str, float]) -> dict[str, Any]:
+    """Counts per outcome, ISO violations (episodes with any), the real-time factor."""
+    n = len(results)
+    counts = {k: sum(r.outcome == k for r in results) for k in OUTCOMES}
+    sim_s = sum(r.duration_s for r in results)
+    wall_s = sum(r.wall_s for r in results)
+    delays = [r.release_delay_s for r in results if r.outcome == "success"]
+    return {
+        "episodes": n,
+        **counts,
+        "failures": n - counts["success"],
+        "iso_violations": sum(r.iso_violation_ticks > 0 for r in results),
+        "iso_violation_ticks": sum(r.iso_violation_ticks for r in results),
+        "max_iso_excess_m_s": max((r.max_iso_excess_m_s for r in results), default=float("nan")),
+        "max_cmd_excess_m_s": max((r.max_cmd_excess_m_s for r in results), default=float("nan")),
+        "realtime_factor": sim_s / wall_s if wall_s > 0 else float("nan"),
+        "simulated_s": sim_s,
+        "wall_s": wall_s,
+        "median_release_delay_s": float(np.median(delays)) if delays else float("nan"),
+        "median_peak_ft_change_n": float(np.median([r.peak_ft_change_n for r in results]))
+        if results
+        else float("nan"),
+        **step_us_p,
+    }
+
+
+def run_closed_loop(
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    sim_cfg: Any,
+    detector: ReleaseDetector,
+    detector_name: str,
+    episodes: int,
+    seed: int,
+    impacts: bool,
+    out_dir: Path | None,
+    progress: Callable[[int, EpisodeResult], None] | None = None,
+) -> ReplayRun:
+    """`episodes` closed-loop handovers; MCAP files go to `out_dir/mcap` when given."""
+    scfg = replay_sim_config(sim_cfg, impacts)
+    mcap_dir = None
+    if out_dir is not None and replay_cfg.mcap:
+        mcap_dir = out_dir / "mcap"
+        mcap_dir.mkdir(parents=True, exist_ok=True)
+    results: list[EpisodeResult] = []
+    traces: dict[int, Trace] = {}
+    p50s, p99s = [], []
+    for i in range(episodes):
+        path = mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
+        res, tr = run_episode(
+            ctrl_cfg, replay_cfg, scfg, detector, seed, i, path, trace=i < replay_cfg.plot_episodes
+        )
+        results.append(res)
+        p50s.append(res.step_p50_us)
+        p99s.append(res.step_p99_us)
+        if tr is not None:
+            traces[i] = tr
+        if progress is not None:
+            progress(i, res)
+    summary = summarize(
+        results,
+        {
+            "step_p50_us": float(np.median(p50s)) if p50s else float("nan"),
+            "step_p99_us": float(np.median(p99s)) if p99s else float("nan"),
+        },
+    )
+    summary.update(
+        detector=detector_name,
+        controller=ctrl_cfg.mode,
+        seed=seed,
+        impacts=impacts,
+        config={
+            "controller": ctrl_cfg.model_dump(mode="json"),
+            "replay": replay_cfg.model_dump(mode="json"),
+            "sim": scfg.model_dump(mode="json"),
+        },
+    )
+    return ReplayRun(
+        f"{ctrl_cfg.mode}-{Path(detector_name).name}",
+        detector_name,
+        ctrl_cfg.mode,
+        results,
+        traces,
+        summary,
+    )
+
+
+def write_closed_loop(run: ReplayRun, out_dir: Path) -> None:
+    """`episodes.csv`, `summary.json` and the plots of one run into `out_dir`."""
+    import pandas as pd
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame([asdict(r) for r in run.results]).to_csv(out_dir / "episodes.csv", index=False)
+    (out_dir / "summary.json").write_text(json.dumps(_json_safe(run.summary), indent=2))
+    _plot_outcomes(run, out_dir / "outcomes.png")
+    for i, tr in run.traces.items():
+        _plot_trace(tr, run.results[i], out_dir / f"episode_{i:03d}.png")
+
+
+def write_comparison(runs: Sequence[ReplayRun], out_dir: Path) -> Path:
+    """The paper's comparison table (`comparison.csv`) and a bar chart of failures."""
+    import pandas as pd
+
+    keys = (
+        "episodes",
+        *OUTCOMES,
+        "failures",
+        "iso_violations",
+        "realtime_factor",
+        "median_release_delay_s",
+        "median_peak_ft_change_n",
+        "step_p99_us",
+    )
+    rows = [
+        {
+            "run": r.label,
+            "controller": r.controller,
+            "detector": r.detector,
+            **{k: r.summary[k] for k in keys},
+        }
+        for r in runs
+    ]
+    path = out_dir / "comparison.csv"
+    pd.DataFrame(rows).to_csv(path, index=False)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    bottom = np.zeros(len(runs))
+    for k, colour in zip(OUTCOMES[1:], ("tab:red", "tab:orange", "tab:gray", "black"), strict=True):
+        vals = np.array([r.summary[k] for r in runs], dtype=float)
+        ax.bar([r.label for r in runs], vals, bottom=bottom, label=k, color=colour)
+        bottom += vals
+    ax.set_ylabel(f"failures of {runs[0].summary['episodes']} handovers")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "comparison.png", dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _json_safe(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _json_safe(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_json_safe(v) for v in o]
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, np.generic):
+        return _json_safe(o.item())
+    return o
+
+
+def _plot_outcomes(run: ReplayRun, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.bar(OUTCOMES, [run.summary[k] for k in OUTCOMES], color="tab:blue")
+    ax.set_title(f"{run.label}: {run.summary['episodes']} episodes")
+    ax.set_ylabel("episodes")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_trace(tr: Trace, res: EpisodeResult, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.asarray(tr.t_s)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
+    axes[0].plot(t, tr.force_n, lw=0.8)
+    axes[0].set_ylabel("|F| sensor (N)")
+    ax2 = axes[0].twinx()
+    ax2.plot(t, tr.probability, color="tab:orange", lw=0.8)
+    ax2.set_ylabel("detector score")
+    axes[1].plot(t, tr.speed_toward_m_s, lw=0.8, label="speed towards the hand")
+    axes[1].plot(t, tr.limit_m_s, lw=0.8, label="ISO limit max(SSM, PFL)")
+    axes[1].set_ylabel("m/s")
+    axes[1].legend(loc="upper right", fontsize=7)
+    axes[2].plot(t, tr.alpha, lw=0.8, label="alpha")
+    axes[2].plot(t, np.asarray(tr.gripper_open, dtype=float), lw=0.8, label="gripper open")
+    axes[2].set_xlabel("t (s)")
+    axes[2].legend(loc="upper right", fontsize=7)
+    for ax in axes:
+        if math.isfinite(res.ideal_release_s):
+            ax.axvline(res.ideal_release_s, color="green", ls="--", lw=0.8)
+        if math.isfinite(res.release_s):
+            ax.axvline(res.release_s, color="red", ls=":", lw=0.8)
+    axes[0].set_title(
+        f"episode {res.episode} ({res.object}): {res.outcome}; dashed: ideal release, "
+        "dotted: release"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- open loop ---------------------------------------------------------------------------
+@dataclass
+class OpenLoopRow:
+    episode_id: str
+    kind: str
+    n_readings: int
+    release_index: int | None  # the detector's first release
+    recorded_release_index: int | None
+    delta_ms: float  # detector - recorded (negative: earlier)
+
+
+def run_open_loop(
+    detector: ReleaseDetector, log_path: Path, out_dir: Path, plots: int = 12
+) -> list[OpenLoopRow]:
+    """Stream every episode of a recording through the detector; write
+    `open_loop.csv` and load-curve plots into `out_dir`."""
+    from handover_ml.config import IngestConfig, WindowConfig
+    from handover_ml.ingest import ingest
+
+    if not Path(log_path).exists():
+        raise InputError(str(log_path), "no such file or folder")
+    store = ingest([Path(log_path)], IngestConfig(), WindowConfig()).store
+    rows: list[OpenLoopRow] = []
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for k in range(len(store.episodes)):
+        ep = store.episode(k)
+        detector.reset()
+        scores = np.full(ep.n_samples, np.nan)
+        first = None
+        for i in range(ep.n_samples):
+            fire = detector.push(ep.wrench[i])
+            scores[i] = detector.probability
+            if fire and first is None:
+                first = i
+        rec = ep.release_index
+        delta = (
+            (first - rec) * 1000.0 / ep.rate_hz
+            if first is not None and rec is not None
+            else float("nan")
+        )
+        rows.append(OpenLoopRow(ep.episode_id, ep.kind, ep.n_samples, first, rec, delta))
+        if k < plots:
+            _plot_open_loop(ep, scores, first, out_dir / f"{_safe(ep.episode_id)}.png")
+    import pandas as pd
+
+    pd.DataFrame([asdict(r) for r in rows]).to_csv(out_dir / "open_loop.csv", index=False)
+    return rows
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def _plot_open_loop(ep: Any, scores: np.ndarray, first: int | None, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(ep.n_samples) / ep.rate_hz
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for j, name in enumerate(("fx", "fy", "fz")):
+        ax.plot(t, ep.wrench[:, j], lw=0.7, label=name)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("force (N)")
+    ax2 = ax.twinx()
+    ax2.plot(t, scores, color="black", lw=0.7, label="score")
+    ax2.set_ylabel("detector score")
+    if ep.release_index is not None:
+        ax.axvline(ep.release_index / ep.rate_hz, color="green", ls="--", lw=1, label="recorded")
+    if first is not None:
+        ax.axvline(first / ep.rate_hz, color="red", ls=":", lw=1, label="detector")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title(f"{ep.episode_id}: dashed recorded release, dotted detector release")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- the stage behind `handover-ml replay` -------------------------------------------------
+def parse_pairs(detectors: Sequence[str], controllers: Sequence[str]) -> list[tuple[str, str]]:
+    """(controller, detector) runs: equal-length lists pair up, a single value broadcasts."""
+    from handover_ml.errors import ConfigError
+
+    for c in controllers:
+        if c not in ("compliant", "stiff"):
+            raise ConfigError(f"--controller: expected compliant or stiff, got {c!r}")
+    if not detectors:
+        raise ConfigError("--detector: at least one detector is needed")
+    if len(controllers) == 1:
+        controllers = list(controllers) * len(detectors)
+    if len(detectors) == 1:
+        detectors = list(detectors) * len(controllers)
+    if len(detectors) != len(controllers):
+        raise ConfigError(
+            f"--detector given {len(detectors)} times and --controller {len(controllers)} "
+            "times: give them equally often, or one of them once"
+        )
+    return list(zip(controllers, detectors, strict=True))
+
+
+def replay_closed_loop(
+    pairs: Sequence[tuple[str, str]],
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    sim_cfg: Any,
+    episodes: int,
+    seed: int,
+    impacts: bool,
+    out_dir: Path,
+    progress: bool = True,
+) -> list[ReplayRun]:
+    """Every (controller, detector) run on the same episodes; one folder per run under
+    `out_dir` (or `out_dir` itself for a single run) and `comparison.csv` for several."""
+    from handover_ml.detector import Detector
+    from handover_ml.errors import ConfigError
+    from handover_ml.progress import progress_bar
+
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    detectors = {name: Detector.load(name) for _, name in pairs}  # fail before any work
+    runs: list[ReplayRun] = []
+    with progress_bar(progress) as bar:
+        for mode, name in pairs:
+            label = f"{mode}-{_safe(Path(name).name)}"
+            run_dir = out_dir if len(pairs) == 1 else out_dir / label
+            cfg = parse_config(ControllerConfig, ctrl_cfg.model_dump() | {"mode": mode})
+            task = bar.add_task(label, total=episodes, status="")
+
+            def tick(i: int, res: EpisodeResult, task: Any = task) -> None:
+                bar.update(task, advance=1, status=f"{res.outcome} ({res.duration_s:.1f} s)")
+
+            run = run_closed_loop(
+                cfg,
+                replay_cfg,
+                sim_cfg,
+                detectors[name],
+                name,
+                episodes,
+                seed,
+                impacts,
+                run_dir,
+                tick,
+            )
+            write_closed_loop(run, run_dir)
+            runs.append(run)
+            s = run.summary
+            log.info(
+                "%s: %d episodes: %d success, %d drop, %d failed_release, %d timeout, "
+                "%d fault; ISO violations in %d; %.1fx real time",
+                label,
+                s["episodes"],
+                s["success"],
+                s["drop"],
+                s["failed_release"],
+                s["timeout"],
+                s["fault"],
+                s["iso_violations"],
+                s["realtime_factor"],
+            )
+    if len(runs) > 1:
+        write_comparison(runs, out_dir)
+    return runs

@@ -1,0 +1,167 @@
+"""Closed-loop replay against the simulator, MCAP output, open loop on a recording, and
+the controller's kinematics against the simulator's MuJoCo model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pandas as pd
+import pytest
+
+from controller.config import ControllerConfig, ReplayConfig
+from controller.kinematics import Kinematics
+from controller.replay import (
+    OUTCOMES,
+    parse_pairs,
+    replay_closed_loop,
+    replay_sim_config,
+    run_open_loop,
+    tool_point_in_flange,
+)
+from controller.robot import UR10E
+from handover_ml.config import IngestConfig, WindowConfig
+from handover_ml.errors import ConfigError
+from sim_generator.config import SimConfig
+from sim_generator.scenario import sample_scenario
+from sim_generator.world import HandoverWorld
+
+SHARED = Path("../shared/datasets/blind_handover")
+
+
+@pytest.fixture(scope="module")
+def world() -> HandoverWorld:
+    cfg = replay_sim_config(SimConfig(), impacts=False)
+    return HandoverWorld(cfg, sample_scenario(cfg, 5, 0, mode="closed_loop"))
+
+
+def test_kinematics_equal_the_simulator_model(world):
+    kin = Kinematics(UR10E)
+    m, d = world.model, world.data
+    site = m.site("flange").id
+    rng = np.random.default_rng(0)
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        d.qpos[:6] = q
+        mujoco.mj_forward(m, d)
+        t = kin.fk(q)
+        np.testing.assert_allclose(d.site_xpos[site], t[:3, 3], atol=1e-6)
+        np.testing.assert_allclose(d.site_xmat[site].reshape(3, 3), t[:3, :3], atol=1e-6)
+        mujoco.mj_jacSite(m, d, jacp, jacr, site)
+        jac = kin.jacobian(q)
+        np.testing.assert_allclose(jacp[:, :6], jac[:3], atol=1e-6)
+        np.testing.assert_allclose(jacr[:, :6], jac[3:], atol=1e-6)
+    world.reset()
+
+
+def test_tool_point_is_the_handle_in_the_flange_frame(world):
+    tcp = tool_point_in_flange(world)
+    obj = world.scenario.obj
+    # The object sits between the pads (flange z = pad depth) and its handle along +x.
+    np.testing.assert_allclose(tcp, [obj.body_offset_m, 0.0, 0.14], atol=2e-3)
+
+
+def test_parse_pairs():
+    assert parse_pairs(["a", "b"], ["stiff"]) == [("stiff", "a"), ("stiff", "b")]
+    assert parse_pairs(["a"], ["compliant", "stiff"]) == [("compliant", "a"), ("stiff", "a")]
+    with pytest.raises(ConfigError, match="equally often"):
+        parse_pairs(["a", "b", "c"], ["stiff", "compliant"])
+    with pytest.raises(ConfigError, match="compliant or stiff"):
+        parse_pairs(["a"], ["soft"])
+
+
+def test_closed_loop_episode_outputs(tmp_path):
+    runs = replay_closed_loop(
+        [("compliant", "force-threshold")],
+        ControllerConfig(),
+        ReplayConfig(plot_episodes=1),
+        SimConfig(),
+        episodes=1,
+        seed=2,
+        impacts=False,
+        out_dir=tmp_path,
+        progress=False,
+    )
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in (
+        "episodes",
+        "success",
+        "drop",
+        "failed_release",
+        "iso_violations",
+        "realtime_factor",
+    ):
+        assert key in summary
+    assert summary["episodes"] == 1
+    assert sum(summary[k] for k in OUTCOMES) == 1
+    assert summary["config"]["controller"]["mode"] == "compliant"
+    rows = pd.read_csv(tmp_path / "episodes.csv")
+    assert len(rows) == 1 and rows.outcome[0] in OUTCOMES
+    # The command never exceeds the ISO limit (the LP bounds it by construction).
+    assert rows.max_cmd_excess_m_s[0] <= 1e-9
+    assert runs[0].results[0].outcome == rows.outcome[0]
+    for name in ("outcomes.png", "episode_000.png", "mcap/episode_000.mcap"):
+        assert (tmp_path / name).stat().st_size > 0
+
+    # The MCAP: ROS 2 CDR channels with one message per tick, read back by ingest.
+    from mcap.reader import make_reader
+
+    path = tmp_path / "mcap" / "episode_000.mcap"
+    with path.open("rb") as fh:
+        summ = make_reader(fh).get_summary()
+    topics = {
+        c.topic: (c.message_encoding, summ.schemas[c.schema_id].encoding, c.id)
+        for c in summ.channels.values()
+    }
+    assert set(topics) == {"/ft_sensor/wrench", "/joint_states", "/gripper/command", "/hand/pose"}
+    assert all(v[:2] == ("cdr", "ros2msg") for v in topics.values())
+    n_ticks = round(rows.duration_s[0] / 0.002)
+    counts = summ.statistics.channel_message_counts
+    assert counts[topics["/ft_sensor/wrench"][2]] == n_ticks
+    assert counts[topics["/joint_states"][2]] == n_ticks
+    from handover_ml.ingest import ingest
+
+    ep = ingest([path], IngestConfig(), WindowConfig()).store.episode(0)
+    assert ep.n_samples == n_ticks
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    with path.open("rb") as fh:
+        for _, _channel, message in make_reader(fh).iter_messages(topics=["/ft_sensor/wrench"]):
+            msg = ts.deserialize_cdr(message.data, "geometry_msgs/msg/WrenchStamped")
+            break
+    first = [
+        msg.wrench.force.x,
+        msg.wrench.force.y,
+        msg.wrench.force.z,
+        msg.wrench.torque.x,
+        msg.wrench.torque.y,
+        msg.wrench.torque.z,
+    ]
+    np.testing.assert_allclose(ep.wrench[0], first, rtol=1e-6)  # float32 in the store
+    assert msg.header.frame_id == "tool0"
+
+
+def test_open_loop_on_a_real_recording(tmp_path):
+    tests = sorted(p for p in SHARED.glob("Test 1 - *") if p.is_dir())
+    if not tests:
+        pytest.skip("shared recordings not available")
+    from handover_ml.detector import Detector
+
+    rows = run_open_loop(Detector.load("force-threshold"), tests[0], tmp_path)
+    assert len(rows) == 1
+    r = rows[0]
+    assert r.recorded_release_index is not None and r.n_readings > 500
+    table = pd.read_csv(tmp_path / "open_loop.csv")
+    assert list(table.columns) == [
+        "episode_id",
+        "kind",
+        "n_readings",
+        "release_index",
+        "recorded_release_index",
+        "delta_ms",
+    ]
+    assert len(list(tmp_path.glob("*.png"))) == 1
