@@ -30,7 +30,7 @@ from handover_ml.progress import progress_bar
 from handover_ml.store import Episode, EpisodeStore, build_store
 from sim_generator.config import SimConfig
 from sim_generator.scenario import Scenario, sample_scenario
-from sim_generator.world import HandoverWorld, SimulationError
+from sim_generator.world import LOOSE_M, HandoverWorld, SimulationError
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,7 @@ RELEASE_DEFINITION = (
     "weight, reaches release_pull_force_n; the gripper opens right after it."
 )
 NAN = float("nan")
+MAX_ATTEMPTS = 5
 
 
 def episode_id(seed: int, index: int) -> str:
@@ -86,6 +87,18 @@ def run_episode(
     truth = world.truth
     dt = world.dt_s
     while k + 1 < stop:
+        # Quiet stretches (nobody touches anything, the arm holds its command) run in
+        # MuJoCo at once; the rest period by period.
+        limit = stop - 1 - k if release is None else release - k
+        if moving and not still_sent:
+            limit = min(limit, int(scenario.move_start_s / dt) - k)
+        chunk = world.advance_quiet(limit)
+        if chunk is not None:
+            n = len(chunk[0])
+            raw[k + 1 : k + 1 + n] = chunk[0]
+            qd[k + 1 : k + 1 + n] = chunk[1]
+            k += n
+            continue
         cmd = None  # keep the last command (zero from the reset: hold still)
         if moving and not still_sent:
             t = k * dt
@@ -102,21 +115,42 @@ def run_episode(
             release = int(math.floor(truth.release_ideal_s * rate + 1e-9))
             stop = min(stop, release + tail + 1)
     n = k + 1
-    if scenario.kind == "handover" and release is None:
-        raise SimulationError(
-            f"episode {episode_id(scenario.seed, scenario.index)}: no release within "
-            f"episodes.max_duration_s = {cfg.episodes.max_duration_s} s (phase "
-            f"{world.phase}); lengthen it or shorten the person's timings"
-        )
     # MuJoCo's sensor reads what the parent (link 6) exerts on the tool; the store
     # holds what the tool exerts on the flange.
     return -raw[:n], qd[:n], release, world
 
 
+def episode_problem(scenario: Scenario, release: int | None, world: HandoverWorld) -> str | None:
+    """Why a simulated episode cannot be stored as drawn, or None."""
+    if world.object_distance_m() > LOOSE_M:
+        return "an impact knocked the object out of the gripper"
+    if scenario.kind == "handover" and release is None:
+        return f"no release before episodes.max_duration_s (person {world.phase})"
+    return None
+
+
 def simulate_episode(cfg: SimConfig, seed: int, index: int) -> Episode:
-    """Episode `index` of the run seeded `seed`, through the sensor model."""
-    scenario = sample_scenario(cfg, seed, index)
-    raw, qd, release, world = run_episode(cfg, scenario)
+    """Episode `index` of the run seeded `seed`, through the sensor model.
+
+    A strong, off-centre impact can knock a light tool out of a friction grip; such
+    a draw is not a usable episode, so the index is drawn again (attempt 1, 2, ...),
+    deterministically; the store records the attempt.
+    """
+    problems = []
+    for attempt in range(MAX_ATTEMPTS):
+        scenario = sample_scenario(cfg, seed, index, attempt=attempt)
+        raw, qd, release, world = run_episode(cfg, scenario)
+        problem = episode_problem(scenario, release, world)
+        if problem is None:
+            break
+        log.debug("%s attempt %d: %s", episode_id(seed, index), attempt, problem)
+        problems.append(problem)
+    else:
+        raise SimulationError(
+            f"episode {episode_id(seed, index)}: {MAX_ATTEMPTS} draws failed ("
+            + "; ".join(problems)
+            + "): check the config (impact forces, grip force, the person's timings)"
+        )
     wrench = world.sensor.apply(raw).astype(np.float32)
     tr = world.truth
     sc = scenario
@@ -124,6 +158,7 @@ def simulate_episode(cfg: SimConfig, seed: int, index: int) -> Episode:
         "scenario": sc.kind,
         "seed": int(seed),
         "episode_index": int(index),
+        "attempt": int(scenario.attempt),
         "object_mass_kg": float(sc.obj.mass_kg),
         "grip_force_n": float(sc.grip_force_n),
         "moving": bool(sc.moving),

@@ -79,6 +79,7 @@ class Scenario:
     bumps: tuple[Pulse, ...]
     impacts: tuple[Pulse, ...]
     duration_s: float  # disturbance and no-grasp episodes: how long to record
+    attempt: int
     sensor_seed: int
 
     @property
@@ -86,9 +87,13 @@ class Scenario:
         return self.move_duration_s > 0
 
 
-def episode_rng(seed: int, index: int, stream: int = 0) -> np.random.Generator:
+def _entropy(seed: int, index: int, stream: int, attempt: int) -> list[int]:
+    return [seed, index, stream] + ([attempt] if attempt else [])
+
+
+def episode_rng(seed: int, index: int, stream: int = 0, attempt: int = 0) -> np.random.Generator:
     """The generator of episode `index` under `seed` (independent of everything else)."""
-    return np.random.default_rng(np.random.SeedSequence([seed, index, stream]))
+    return np.random.default_rng(np.random.SeedSequence(_entropy(seed, index, stream, attempt)))
 
 
 def _u(rng: np.random.Generator, r: tuple[float, float]) -> float:
@@ -121,14 +126,18 @@ def _pulse(
     )
 
 
-def sample_scenario(cfg: SimConfig, seed: int, index: int, mode: Mode = "episode") -> Scenario:
+def sample_scenario(
+    cfg: SimConfig, seed: int, index: int, mode: Mode = "episode", attempt: int = 0
+) -> Scenario:
     """Draw episode `index` of the run seeded `seed`.
 
     `mode="closed_loop"` starts the arm away from the handover pose (the controller
     brings the object to the hand), and the person reaches early and waits for it;
-    everything else is drawn the same way.
+    everything else is drawn the same way. `attempt` > 0 draws a fresh scenario for
+    the same index (the generator's deterministic retry when an impact knocked the
+    object out of the gripper).
     """
-    rng = episode_rng(seed, index)
+    rng = episode_rng(seed, index, 0, attempt)
     mix = cfg.episodes
     person = cfg.person
     u = rng.uniform()
@@ -270,5 +279,8 @@ def sample_scenario(cfg: SimConfig, seed: int, index: int, mode: Mode = "episode
         bumps=tuple(bumps),
         impacts=tuple(impacts),
         duration_s=float(duration),
-        sensor_seed=int(np.random.SeedSequence([seed, index, 1]).generate_state(1)[0]),
+        attempt=int(attempt),
+        sensor_seed=int(
+            np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0]
+        ),
     )

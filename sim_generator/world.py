@@ -49,6 +49,7 @@ from typing import Literal
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from controller.robot import ROBOTIQ_2F85, UR10E
 from handover_ml.errors import HandoverMLError
@@ -77,6 +78,8 @@ LINK_POINTS: tuple[str, ...] = ("link3", "link4", "link5", "link6", "tool", "obj
 # forces settle within 3 mN of equilibrium in 0.1 s (so the tare at t = 0 is clean).
 SETTLE_S = 0.15
 DROP_HEIGHT_M = 0.10
+# The object has left its place between the pads (a hit knocked it loose).
+LOOSE_M = 0.01
 GRAVITY_M_S2 = 9.81
 
 
@@ -290,6 +293,45 @@ class HandoverWorld:
         if self._gripper_open and not self._dropped:
             self._update_dropped()
 
+    def advance_quiet(self, max_steps: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Up to `max_steps` periods at once while nothing but physics happens.
+
+        While the person neither moves nor pushes, no impact acts, the gripper stays
+        closed and the command stays as it is, the periods run inside MuJoCo
+        (`mujoco.rollout`, bit-identical to stepping one by one). Returns the raw
+        sensor data (n, 6) (MuJoCo's sign, as `data.sensordata`) and joint velocities
+        (n, 6) of the n periods run, or None (n < 2: step normally).
+        """
+        if self._gripper_open or self._xfrc_set or max_steps < 2:
+            return None
+        quiet = self._quiet_until_s
+        k = self.k
+        dt = self.dt_s
+        if not np.isfinite(quiet):
+            n = max_steps
+        else:
+            n = int(np.ceil(quiet / dt)) - k
+            while (k + n) * dt < quiet:
+                n += 1
+            while n > 0 and (k + n - 1) * dt >= quiet:
+                n -= 1
+            n = min(n, max_steps)
+        if n < 2:
+            return None
+        m, d = self.model, self.data
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, state, spec)
+        sub = self.substeps
+        ctrl = np.broadcast_to(d.ctrl, (n * sub, m.nu))[None]
+        states, sens = rollout.rollout(
+            m, d, state[None], ctrl, initial_warmstart=d.qacc_warmstart[None].copy()
+        )
+        self.k = k + n
+        self.t_s = self.k * dt
+        qv = 1 + m.nq
+        return sens[0, sub - 1 :: sub, :6], states[0, sub - 1 :: sub, qv : qv + 6]
+
     def _set_gripper(self, open_: bool) -> None:
         d = self.data
         self._gripper_open = open_
@@ -367,6 +409,8 @@ class HandoverWorld:
             for ti, p in self._impacts:
                 f = _half_sine(p, t - ti)
                 if f > 0.0:
+                    if p.target == "object" and self.object_distance_m() > LOOSE_M:
+                        continue  # knocked loose: the hit no longer meets it
                     self._impact_force_n += f
                     v = f * np.array(p.direction)
                     if p.target == "object":
@@ -526,10 +570,14 @@ class HandoverWorld:
 
     # ---------------------------------------------------------------- reading
     def _update_dropped(self) -> None:
-        if self._dropped or not self._gripper_open:
+        """Dropped: fell DROP_HEIGHT_M below where the gripper let it go, or out of the
+        closed gripper (knocked loose) that far below the pads, nobody holding it."""
+        if self._dropped:
             return
-        z = float(self.data.xipos[self._obj_body, 2])
-        if z < self._z_open - DROP_HEIGHT_M:
+        d = self.data
+        z = float(d.xipos[self._obj_body, 2])
+        ref = self._z_open if self._gripper_open else float(d.site_xpos[self._pad_site, 2])
+        if z < ref - DROP_HEIGHT_M:
             self._dropped = True
             self.truth.dropped_s = self.t_s
             self._record("dropped")
@@ -537,6 +585,8 @@ class HandoverWorld:
     def _observe(self) -> Observation:
         d = self.data
         sc = self.scenario
+        if not self._gripper_open:
+            self._update_dropped()
         wt = -d.sensordata[:6]
         hand = self._hand_position()
         d.mocap_pos[self._hand_mocap] = hand  # drawn only: the hand has no collision

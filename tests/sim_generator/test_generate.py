@@ -107,7 +107,8 @@ def test_labels_and_ground_truth(fast_cfg: SimConfig, store: EpisodeStore) -> No
 def _pull_rate(cfg: SimConfig, row: pd.Series) -> float:
     from sim_generator.scenario import sample_scenario
 
-    return sample_scenario(cfg, int(row["seed"]), int(row["episode_index"])).pull_rate_n_per_s
+    sc = sample_scenario(cfg, int(row["seed"]), int(row["episode_index"]), attempt=row["attempt"])
+    return sc.pull_rate_n_per_s
 
 
 def test_meta_records_the_config(fast_cfg: SimConfig, store: EpisodeStore) -> None:
@@ -193,3 +194,44 @@ def test_cli_simulate(tmp_path: Path, fast_cfg: SimConfig, store: EpisodeStore) 
     )
     assert res.exit_code == 2 and "error: --shard '2/2'" in res.output
     assert not (tmp_path / "x").exists()
+
+
+def test_quiet_stretches_run_in_mujoco_bit_identically(
+    fast_cfg: SimConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sim_generator.generate import run_episode
+    from sim_generator.scenario import sample_scenario
+    from sim_generator.world import HandoverWorld
+
+    scenarios = [sample_scenario(fast_cfg, 1, i) for i in range(40)]
+    picked = [next(s for s in scenarios if s.moving)]
+    picked += [next(s for s in scenarios if s.kind == k) for k in ("handover", "disturbance")]
+    fast = [run_episode(fast_cfg, s) for s in picked]
+    monkeypatch.setattr(HandoverWorld, "advance_quiet", lambda self, n: None)
+    slow = [run_episode(fast_cfg, s) for s in picked]
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+        assert a[2] == b[2] and a[3].truth == b[3].truth
+
+
+def test_generator_equals_the_closed_loop_world(fast_cfg: SimConfig) -> None:
+    """Driving `HandoverWorld.step` as the generator does gives the stored episode."""
+    from sim_generator.scenario import sample_scenario
+    from sim_generator.world import HandoverWorld
+
+    i = next(
+        i
+        for i in range(50)
+        if (sc := sample_scenario(fast_cfg, SEED, i)).kind == "handover" and not sc.moving
+    )
+    e = simulate_episode(fast_cfg, SEED, i)
+    assert e.kind == "handover" and e.extra["attempt"] == 0
+    world = HandoverWorld(fast_cfg, sample_scenario(fast_cfg, SEED, i))
+    obs = [world.reset()]
+    while len(obs) < e.n_samples:
+        obs.append(world.step(np.zeros(6), False))
+    np.testing.assert_allclose(
+        np.array([o.wrench for o in obs], dtype=np.float32), e.wrench, rtol=0, atol=2e-6
+    )
+    assert world.truth.release_ideal_s == e.extra["t_release_ideal_s"]
