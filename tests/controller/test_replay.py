@@ -165,3 +165,40 @@ def test_open_loop_on_a_real_recording(tmp_path):
         "delta_ms",
     ]
     assert len(list(tmp_path.glob("*.png"))) == 1
+
+
+def test_hand_packed_cdr_equals_rosbags_serializer(tmp_path):
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from controller.mcap_log import TOPICS, EpisodeMcap
+
+    rng = np.random.default_rng(1)
+    wrench, q, qd, hand = (
+        rng.normal(size=6),
+        rng.normal(size=6),
+        rng.normal(size=6),
+        rng.normal(size=3),
+    )
+    path = tmp_path / "x.mcap"
+    with EpisodeMcap(path) as w:
+        w.tick(1.234, wrench, q, qd, True, hand)
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    by_topic = {}
+    with path.open("rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages():
+            by_topic[channel.topic] = message.data
+    types = {topic: t for topic, t in TOPICS.values()}
+    for topic, data in by_topic.items():
+        msg = ts.deserialize_cdr(data, types[topic])
+        assert bytes(ts.serialize_cdr(msg, types[topic])) == data  # byte for byte
+    m = ts.deserialize_cdr(by_topic["/joint_states"], types["/joint_states"])
+    np.testing.assert_array_equal(m.position, q)
+    np.testing.assert_array_equal(m.velocity, qd)
+    assert m.name[0] == "shoulder_pan_joint" and len(m.effort) == 0
+    assert (m.header.stamp.sec, m.header.stamp.nanosec) == (1_700_000_001, 234_000_000)
+    m = ts.deserialize_cdr(by_topic["/ft_sensor/wrench"], types["/ft_sensor/wrench"])
+    assert (m.wrench.force.x, m.wrench.torque.z) == (wrench[0], wrench[5])
+    m = ts.deserialize_cdr(by_topic["/hand/pose"], types["/hand/pose"])
+    assert (m.pose.position.x, m.pose.orientation.w, m.header.frame_id) == (hand[0], 1.0, "base")
+    assert ts.deserialize_cdr(by_topic["/gripper/command"], types["/gripper/command"]).data is True
