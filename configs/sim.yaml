@@ -102,8 +102,10 @@ sim:
     on_object_fraction: 0.6
     lead_s: 1.5
   sensor:
-    noise_std: [0.112, 0.12, 0.095, 0.0044, 0.0042, 0.0028]
-    noise_ar1: [0.25, 0.22, 0.41, 0.46, 0.39, 0.49]
+    noise_std: [0.1116, 0.1141, 0.076, 0.00413, 0.0042, 0.00203]
+    noise_ar1: [0.249, 0.14, 0.107, 0.398, 0.391, 0.082]
+    noise_slow_std: [0.0065, 0.0383, 0.0563, 0.00152, 0.0, 0.00193]
+    noise_slow_ar1: 0.95
     repeat_probability: 0.05
     bandwidth_hz: 80.0
     tare: true

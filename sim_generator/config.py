@@ -272,32 +272,42 @@ class SensorConfig(StrictModel):
 
     Defaults measured on still segments of the published recordings by
     `scripts/sim_sensor_vs_real.py` (the first 0.8 s of every fifth handover, linear
-    trend removed): per-channel standard deviation and lag-1 autocorrelation of the
-    noise, the fraction of readings that repeat the previous one exactly (a transport
+    trend removed): per-channel standard deviation and lag-1/lag-2 autocorrelation of
+    the noise, the fraction of readings that repeat the previous one exactly (a transport
     artefact of the 500 Hz stream), and the spread of the slow drift (slope over the
     first 3 s of each recording). The noise's lag-1 autocorrelation is that of white noise through
     the sensor's own low-pass, exp(-2π f_bw / 500): ρ ≈ 0.26-0.44 on the forces gives
     f_bw ≈ 65-105 Hz, so the signal gets an 80 Hz first-order low-pass.
     """
 
+    # Noise = a fast AR(1) plus a slow AR(1) (coefficient 0.95, about 4 Hz), fitted to
+    # the measured standard deviation and lag-1/lag-2 autocorrelations (corrected for
+    # the repeats); fz and tz carry most of the slow part.
     noise_std: tuple[float, float, float, float, float, float] = (
-        0.112,
-        0.120,
-        0.095,
-        0.0044,
+        0.1116,
+        0.1141,
+        0.0760,
+        0.00413,
         0.0042,
-        0.0028,
+        0.00203,
     )
-    # AR(1) coefficient of the noise before repeats: measured lag-1 autocorrelation r
-    # corrected for the repeats, (r - p) / (1 - p).
     noise_ar1: tuple[float, float, float, float, float, float] = (
-        0.25,
-        0.22,
-        0.41,
-        0.46,
-        0.39,
-        0.49,
+        0.249,
+        0.140,
+        0.107,
+        0.398,
+        0.391,
+        0.082,
     )
+    noise_slow_std: tuple[float, float, float, float, float, float] = (
+        0.0065,
+        0.0383,
+        0.0563,
+        0.00152,
+        0.0,
+        0.00193,
+    )
+    noise_slow_ar1: float = Field(0.95, ge=0, lt=1)
     repeat_probability: float = Field(0.05, ge=0, lt=1, description="reading = previous one")
     bandwidth_hz: float = Field(80.0, gt=0, description="first-order low-pass of the signal")
     tare: bool = Field(True, description="zero the sensor at the first reading (zero_ftsensor)")
@@ -334,7 +344,13 @@ class SensorConfig(StrictModel):
             raise ValueError("noise_ar1 values must be in [0, 1)")
         return v
 
-    @field_validator("noise_std", "bias_std", "drift_rate_std_per_s", "random_walk_std_per_sqrt_s")
+    @field_validator(
+        "noise_std",
+        "noise_slow_std",
+        "bias_std",
+        "drift_rate_std_per_s",
+        "random_walk_std_per_sqrt_s",
+    )
     @classmethod
     def _non_negative(cls, v: tuple[float, ...]) -> tuple[float, ...]:
         if any(x < 0 for x in v):

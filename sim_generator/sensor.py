@@ -4,8 +4,9 @@ For reading k (t_k = k / rate) of the physical wrench w_k (MuJoCo, flange frame)
 
     y_k   = a y_{k-1} + (1 - a) w_k,        y_0 = w_0,   a = exp(-2π f_bw / rate)
     n_k   = ρ n_{k-1} + σ sqrt(1 - ρ²) e_k,  n_0 = σ e_0   (AR(1): std σ, lag-1 corr ρ)
+    s_k   = ρ_s s_{k-1} + σ_s sqrt(1 - ρ_s²) h_k,  s_0 = σ_s h_0   (slow AR(1))
     r_k   = r_{k-1} + s_rw sqrt(1 / rate) g_k,  r_0 = 0     (random walk)
-    out_k = y_k - tare + b + c t_k + r_k + n_k,  or out_{k-1} with probability p (k > 0)
+    out_k = y_k - tare + b + c t_k + r_k + n_k + s_k,  or out_{k-1} with probability p (k > 0)
 
 per channel, with `tare = y_0` when `SensorConfig.tare` (the controller zeroes the
 sensor with the object in the gripper, as ur_rtde's zeroFtSensor) and per-episode
@@ -26,7 +27,7 @@ from scipy.stats import norm
 from sim_generator.config import SensorConfig
 
 BLOCK = 4096
-COLUMNS = 13  # noise 0:6, random walk 6:12, repeat 12
+COLUMNS = 19  # noise 0:6, random walk 6:12, repeat 12, slow noise 13:19
 
 
 class SensorModel:
@@ -40,6 +41,9 @@ class SensorModel:
         self.rho = np.array(cfg.noise_ar1, dtype=np.float64)
         self.sigma = np.array(cfg.noise_std, dtype=np.float64)
         self.innov = self.sigma * np.sqrt(1 - self.rho**2)
+        self.rho_s = float(cfg.noise_slow_ar1)
+        self.sigma_s = np.array(cfg.noise_slow_std, dtype=np.float64)
+        self.innov_s = self.sigma_s * np.sqrt(1 - self.rho_s**2)
         self.rw_step = np.array(cfg.random_walk_std_per_sqrt_s) * np.sqrt(1 / self.rate_hz)
         # Repeat when a standard normal falls below this quantile.
         p = cfg.repeat_probability
@@ -55,6 +59,7 @@ class SensorModel:
         self.k = 0
         self._y = np.zeros(6)
         self._n = np.zeros(6)
+        self._s = np.zeros(6)
         self._r = np.zeros(6)
         self._tare = np.zeros(6)
         self._out = np.zeros(6)
@@ -78,17 +83,21 @@ class SensorModel:
         if k == 0:
             self._y = wrench.astype(np.float64).copy()
             self._n = self.sigma * z[:6]
+            self._s = self.sigma_s * z[13:19]
             self._r = np.zeros(6)
             self._tare = self._y.copy() if self.cfg.tare else np.zeros(6)
         else:
             self._y = self.a * self._y + (1 - self.a) * wrench
             self._n = self.rho * self._n + self.innov * z[:6]
+            self._s = self.rho_s * self._s + self.innov_s * z[13:19]
             self._r = self._r + self.rw_step * z[6:12]
         self.k = k + 1
         if k > 0 and z[12] < self.repeat_below:
             return self._out.copy()
         t = k / self.rate_hz
-        self._out = self._y - self._tare + self.bias + self.drift_per_s * t + self._r + self._n
+        self._out = (
+            self._y - self._tare + self.bias + self.drift_per_s * t + self._r + self._n + self._s
+        )
         return self._out.copy()
 
     def apply(self, wrench: np.ndarray) -> np.ndarray:
@@ -106,17 +115,23 @@ class SensorModel:
         y[0] = w[0]
         if n > 1:
             y[1:] = lfilter([1 - a], [1, -a], w[1:], axis=0, zi=(a * w[0])[None, :])[0]
-        noise = np.empty((n, 6))
+        fast = np.empty((n, 6))
+        slow = np.empty((n, 6))
         for j in range(6):
             x = self.innov[j] * z[:, j]
             x[0] = self.sigma[j] * z[0, j]
-            noise[:, j] = lfilter([1.0], [1.0, -self.rho[j]], x)
+            fast[:, j] = lfilter([1.0], [1.0, -self.rho[j]], x)
+            x = self.innov_s[j] * z[:, 13 + j]
+            x[0] = self.sigma_s[j] * z[0, 13 + j]
+            slow[:, j] = lfilter([1.0], [1.0, -self.rho_s], x)
+        noise = fast + slow
         walk = np.cumsum(self.rw_step * z[:, 6:12], axis=0)
         walk -= self.rw_step * z[0, 6:12]  # r_0 = 0
         t = np.arange(n)[:, None] / self.rate_hz
         tare = y[0] if self.cfg.tare else np.zeros(6)
         self.k = n
-        self._y, self._n, self._r = y[-1].copy(), noise[-1].copy(), walk[-1].copy()
+        self._y, self._r = y[-1].copy(), walk[-1].copy()
+        self._n, self._s = fast[-1].copy(), slow[-1].copy()
         self._tare = np.array(tare, dtype=np.float64)
         out = y - tare + self.bias + self.drift_per_s * t + walk + noise
         repeat = z[:, 12] < self.repeat_below

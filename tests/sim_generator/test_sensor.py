@@ -30,16 +30,31 @@ def test_noise_has_the_configured_std_and_autocorrelation() -> None:
         random_walk_std_per_sqrt_s=(0,) * 6,
         repeat_probability=0.0,
     )
-    out = SensorModel(cfg, 500.0, seed=1).apply(np.zeros((200_000, 6)))
-    np.testing.assert_allclose(out.std(axis=0), cfg.noise_std, rtol=0.02)
+    out = SensorModel(cfg, 500.0, seed=1).apply(np.zeros((400_000, 6)))
+    # Fast plus slow AR(1): variances add, autocorrelations mix by variance share.
+    v_f, v_s = np.square(cfg.noise_std), np.square(cfg.noise_slow_std)
+    np.testing.assert_allclose(out.std(axis=0), np.sqrt(v_f + v_s), rtol=0.02)
     x = out - out.mean(axis=0)
-    rho = (x[1:] * x[:-1]).mean(axis=0) / x.var(axis=0)
-    np.testing.assert_allclose(rho, cfg.noise_ar1, atol=0.01)
+    for lag in (1, 2, 5):
+        rho = (x[lag:] * x[:-lag]).mean(axis=0) / x.var(axis=0)
+        want = (v_f * np.power(cfg.noise_ar1, lag) + v_s * cfg.noise_slow_ar1**lag) / (v_f + v_s)
+        np.testing.assert_allclose(rho, want, atol=0.015)
+
+
+def test_streaming_continues_after_batch() -> None:
+    w = signal(3000)
+    a = SensorModel(SensorConfig(), 500.0, seed=9)
+    b = SensorModel(SensorConfig(), 500.0, seed=9)
+    head = a.apply(w[:2000])
+    tail = np.array([a.step(x) for x in w[2000:]])
+    whole = np.array([b.step(x) for x in w])
+    np.testing.assert_allclose(np.vstack([head, tail]), whole, rtol=0, atol=1e-12)
 
 
 def test_tare_bias_and_bandwidth() -> None:
     cfg = SensorConfig(
         noise_std=(0,) * 6,
+        noise_slow_std=(0,) * 6,
         random_walk_std_per_sqrt_s=(0,) * 6,
         drift_rate_std_per_s=(0,) * 6,
         bandwidth_hz=20.0,
