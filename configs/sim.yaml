@@ -111,7 +111,7 @@ sim:
     tare: true
     bias_std: [0.5, 0.5, 1.5, 0.05, 0.05, 0.1]
     drift_rate_std_per_s: [0.09, 0.09, 0.16, 0.009, 0.012, 0.04]
-    random_walk_std_per_sqrt_s: [0.02, 0.02, 0.02, 0.001, 0.001, 0.001]
+    random_walk_std_per_sqrt_s: [0.02, 0.02, 0.02, 0.0003, 0.0003, 0.0003]
   episodes:
     disturbance_fraction: 0.1
     disturbance_duration_s_range: [8.0, 14.0]

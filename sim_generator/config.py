@@ -328,13 +328,14 @@ class SensorConfig(StrictModel):
         0.012,
         0.04,
     )
+    # Small: more would add power below 10 Hz that the still segments do not show.
     random_walk_std_per_sqrt_s: tuple[float, float, float, float, float, float] = (
         0.02,
         0.02,
         0.02,
-        0.001,
-        0.001,
-        0.001,
+        0.0003,
+        0.0003,
+        0.0003,
     )
 
     @field_validator("noise_ar1")

@@ -1,0 +1,232 @@
+"""Sim-to-real: detectors trained on simulated episodes, scored on the real recordings.
+
+    .venv/bin/python scripts/sim2real.py --real data/processed/real --sim data/processed/sim \
+        --config configs/cpu.yaml --out runs/sim2real [--folds 5] [--only-folds 0 1]
+
+1. Sim only: each `--config` detector is trained on the whole simulated store and
+   evaluated (`handover_ml.evaluate.evaluate`) on every real handover, clean and with
+   one impact each cut from the real disturbance recording, and on the disturbance
+   recording itself (false releases). No real reading is used for training.
+2. Sim added to real (skipped with `--folds 0`): episode-grouped k-fold
+   cross-validation on the real handovers; each fold trains twice, on its real
+   training handovers (plus one half of the disturbance recording) alone and with the
+   simulated episodes added, and both are scored on the fold's test handovers, clean
+   and with impacts from the other half, as `scripts/crossval.py` does.
+
+Writes OUT/sim2real.json and OUT/sim2real.md (the tables for the README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from handover_ml.augment import ImpactConfig, find_impacts
+from handover_ml.config import load_section
+from handover_ml.detector import Detector
+from handover_ml.evaluate import evaluate
+from handover_ml.events import store_label_rule, summarize
+from handover_ml.store import Episode, EpisodeStore, build_store, read_store
+from handover_ml.train import TrainConfig, train
+from handover_ml.windowing import grouped_kfold
+
+log = logging.getLogger("sim2real")
+
+
+def episodes_of(store: EpisodeStore, kind: str | None = None) -> list[Episode]:
+    return [
+        store.episode(i) for i, k in enumerate(store.episodes["kind"]) if kind is None or k == kind
+    ]
+
+
+def strip(e: Episode) -> Episode:
+    """The episode without producer columns (stores of mixed producers share a schema)."""
+    return Episode(
+        episode_id=e.episode_id,
+        source=e.source,
+        kind=e.kind,
+        wrench=e.wrench,
+        rate_hz=e.rate_hz,
+        input_rate_hz=e.input_rate_hz,
+        release_index=e.release_index,
+        object=e.object,
+    )
+
+
+def halves(dist: list[Episode], cfg: ImpactConfig) -> list[list[Episode]]:
+    """Each disturbance recording cut in two between its middle impacts."""
+    out: list[list[Episode]] = [[], []]
+    for ep in dist:
+        imps = find_impacts(ep.wrench, cfg)
+        if len(imps) < 2:
+            out[0].append(ep)
+            continue
+        k = len(imps) // 2
+        cut = (imps[k - 1].start + imps[k - 1].length + imps[k].start) // 2
+        for h, (a, b) in enumerate(((0, cut), (cut, ep.n_samples))):
+            out[h].append(
+                Episode(
+                    episode_id=f"{ep.episode_id}#{'ab'[h]}",
+                    source=ep.source,
+                    kind="disturbance",
+                    wrench=ep.wrench[a:b],
+                    rate_hz=ep.rate_hz,
+                    input_rate_hz=ep.input_rate_hz,
+                    release_index=None,
+                    object=ep.object,
+                )
+            )
+    return out
+
+
+def store_of(eps: list[Episode], like: EpisodeStore) -> EpisodeStore:
+    return build_store(
+        [strip(e) for e in eps], store_label_rule(like), like.rate_hz, producer="sim2real"
+    )
+
+
+def scored(ev_events: pd.DataFrame) -> dict:
+    pooled: dict = {}
+    for (name, cond), g in ev_events.groupby(["detector", "condition"], sort=False):
+        pooled.setdefault(name, {})[cond] = summarize(
+            g["outcome"].tolist(), g["latency_ms"].tolist()
+        )
+    return pooled
+
+
+def table(pooled: dict) -> str:
+    lines = [
+        "| detector | condition | on time | premature | missed | false release "
+        "(disturbance) | median latency (ms) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, conds in pooled.items():
+        for cond, s in conds.items():
+            n = s["handover_episodes"]
+            fr = (
+                f"{s['false_release']}/{s['disturbance_episodes']}"
+                if s["disturbance_episodes"]
+                else "–"
+            )
+            lat = "–" if s["latency_ms_median"] is None else f"{s['latency_ms_median']:.0f}"
+            lines.append(
+                f"| {name} | {cond} | {s['on_time_rate']:.1%} ({s['on_time']}/{n}) | "
+                f"{s['premature_rate']:.1%} ({s['premature']}) | {s['missed_rate']:.1%} "
+                f"({s['missed']}) | {fr} | {lat} |"
+            )
+    return "\n".join(lines)
+
+
+def sim_only(
+    real: EpisodeStore, sim: EpisodeStore, cfgs: list[TrainConfig], seed: int, early_tol: int
+) -> tuple[dict, dict]:
+    dets, train_s = [], {}
+    for cfg in cfgs:
+        t0 = time.perf_counter()
+        res = train(sim, cfg, seed=seed, progress=False)
+        train_s[cfg.name] = time.perf_counter() - t0
+        log.info("sim only: trained %s in %.0f s", cfg.name, train_s[cfg.name])
+        spec = res.spec
+        dets.append(Detector(spec, res.weights))
+    impacts = [
+        i
+        for ep in episodes_of(real, "disturbance")
+        for i in find_impacts(ep.wrench, ImpactConfig())
+    ]
+    ev = evaluate(dets, real, impacts=impacts, seed=seed + 100, early_tol=early_tol, progress=False)
+    return scored(ev.events), {"train_s": train_s, "impacts": len(impacts)}
+
+
+def cross_validation(
+    real: EpisodeStore,
+    sim: EpisodeStore,
+    cfgs: list[TrainConfig],
+    folds: int,
+    only: list[int] | None,
+    seed: int,
+    early_tol: int,
+) -> tuple[dict, list]:
+    hand = episodes_of(real, "handover")
+    half = halves(episodes_of(real, "disturbance"), cfgs[0].impacts)
+    sim_eps = episodes_of(sim)
+    events, per_fold = [], []
+    for f, (tr, te) in enumerate(grouped_kfold(len(hand), folds, seed)):
+        if only is not None and f not in only:
+            continue
+        train_dist, test_dist = half[f % 2], half[1 - f % 2]
+        base = [hand[i] for i in tr] + train_dist
+        test = store_of([hand[i] for i in te] + test_dist, real)
+        impacts = [i for ep in test_dist for i in find_impacts(ep.wrench, ImpactConfig())]
+        dets, fold = [], {"fold": f, "train_s": {}}
+        for cfg in cfgs:
+            for tag, eps in (("real", base), ("real+sim", base + sim_eps)):
+                t0 = time.perf_counter()
+                res = train(store_of(eps, real), cfg, seed=seed + f, progress=False)
+                name = f"{cfg.name} [{tag}]"
+                fold["train_s"][name] = time.perf_counter() - t0
+                log.info("fold %d: trained %s in %.0f s", f, name, fold["train_s"][name])
+                spec = res.spec.model_copy(update={"name": name})
+                dets.append(Detector(spec, res.weights))
+        ev = evaluate(
+            dets, test, impacts=impacts, seed=seed + 100 + f, early_tol=early_tol, progress=False
+        )
+        ev.events["fold"] = f
+        events.append(ev.events)
+        per_fold.append(fold)
+    return scored(pd.concat(events, ignore_index=True)), per_fold
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--real", type=Path, required=True)
+    ap.add_argument("--sim", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--config", type=Path, action="append", default=[])
+    ap.add_argument("--folds", type=int, default=5, help="0: sim-only part alone")
+    ap.add_argument("--only-folds", type=int, nargs="*", default=None)
+    ap.add_argument("--no-sim-only", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--early-tol", type=int, default=250)
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    cfgs = [load_section(TrainConfig, p) for p in args.config or [Path("configs/cpu.yaml")]]
+    real, sim = read_store(args.real), read_store(args.sim)
+    args.out.mkdir(parents=True, exist_ok=True)
+    result: dict = {"args": {k: str(v) for k, v in vars(args).items()}}
+    md = []
+    if not args.no_sim_only:
+        pooled, info = sim_only(real, sim, cfgs, args.seed, args.early_tol)
+        result["sim_only"] = {"pooled": pooled, **info}
+        md += [
+            "Trained on simulated episodes only, scored on the real recordings:",
+            "",
+            table(pooled),
+            "",
+        ]
+        log.info("sim only\n%s", table(pooled))
+    if args.folds > 0:
+        pooled, folds = cross_validation(
+            real, sim, cfgs, args.folds, args.only_folds, args.seed, args.early_tol
+        )
+        result["cross_validation"] = {"pooled": pooled, "folds": folds}
+        md += [
+            f"Real-data {args.folds}-fold cross-validation, without and with the "
+            "simulated episodes in the training folds:",
+            "",
+            table(pooled),
+            "",
+        ]
+        log.info("cross-validation\n%s", table(pooled))
+    (args.out / "sim2real.json").write_text(json.dumps(result, indent=2, default=float))
+    (args.out / "sim2real.md").write_text("\n".join(md))
+    np.set_printoptions()
+
+
+if __name__ == "__main__":
+    main()
