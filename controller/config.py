@@ -154,7 +154,9 @@ class SequenceConfig(StrictModel):
     handover_offset_m: Vec3 = Field(
         (0.0, 0.0, 0.0), description="tool point target relative to the tracked hand"
     )
-    retreat_q_rad: Vec6 | None = Field(None, description="default: home_q_rad")
+    retreat_q_rad: Vec6 | None = Field(
+        None, description="where to retreat after the release; default: the pose at the request"
+    )
     arrive_tolerance_m: float = Field(0.03, gt=0, description="tool point to target: arrived")
     release_radius_m: float = Field(
         0.15, gt=0, description="releases are honoured only this close to the hand"

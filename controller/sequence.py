@@ -195,6 +195,7 @@ class HandoverController:
         self._gripper_open = False
         self._held = False  # a watchdog held the arm: re-plan from rest when it clears
         self._q_target: np.ndarray | None = None
+        self._q_request = np.array(q0, dtype=float)  # where the arm was at the request
         self._replan_t = -math.inf
         self._xdot_des_prev: tuple[float, np.ndarray] | None = None
         self._xddot_des = np.zeros(6)
@@ -264,6 +265,7 @@ class HandoverController:
             self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
             if inp.request and tracked and fresh_ft:
                 self.payload = Payload.tare(np.mean(self._tare_buf, axis=0), rot)
+                self._q_request = np.array(inp.q, dtype=float)
                 q_to = self._target_q(hand, inp.q, rot)
                 self._plan(inp.q, q_to)
                 self._hand_plan = hand
@@ -307,8 +309,8 @@ class HandoverController:
             self._set_phase(Phase.OPENING, inp.t_s)
             self._plan(inp.q, inp.q)  # hold where the release happened
         if self.phase is Phase.OPENING and inp.t_s - self._phase_t0 >= seq.open_duration_s:
-            q_ret = np.asarray(
-                seq.retreat_q_rad if seq.retreat_q_rad is not None else seq.home_q_rad
+            q_ret = (
+                np.asarray(seq.retreat_q_rad) if seq.retreat_q_rad is not None else self._q_request
             )
             self._plan(inp.q, q_ret)
             self._set_phase(Phase.RETREAT, inp.t_s)
