@@ -378,6 +378,10 @@ def simulate(
     config: Path | None = typer.Option(
         None, "--config", help="YAML file (configs/sim.yaml); its `sim` section, or the whole file."
     ),
+    mcap: Path | None = typer.Option(
+        None, "--mcap", help="Also write one ROS 2 MCAP per episode here (disturbances in "
+        "disturbances/); `handover-ml ingest` reads them back to the same values."
+    ),
 ) -> None:
     """Simulate handovers in MuJoCo (UR10e, gripper, FT sensor, a person, impacts)."""
     from handover_ml.store import write_store
@@ -385,7 +389,9 @@ def simulate(
     from sim_generator.generate import generate_store
 
     cfg = load_sim_config(config)
-    store = generate_store(cfg, episodes, seed, parse_shard(shard), workers, progress=True)
+    store = generate_store(
+        cfg, episodes, seed, parse_shard(shard), workers, progress=True, mcap_dir=mcap
+    )
     write_store(store, out)
     c = store.meta["counts"]
     log.info(

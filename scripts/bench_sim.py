@@ -34,10 +34,10 @@ def step_overhead(cfg_path: Path | None, n: int, seed: int) -> None:
     for i in range(n):
         sc = sample_scenario(cfg, seed, i)
         t0 = time.perf_counter()
-        raw, _, _, world = run_episode(cfg, sc)
-        world.sensor.apply(raw)
+        run = run_episode(cfg, sc)
+        run.world.sensor.apply(run.wrench)
         t1 = time.perf_counter()
-        k = len(raw) - 1
+        k = len(run.wrench) - 1
         # Bare: the same model, from the same start (object in the closed gripper).
         bare = HandoverWorld(cfg, sc)
         m, d = bare.model, bare.data

@@ -20,7 +20,8 @@ import math
 import os
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any
+from pathlib import Path
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -60,10 +61,19 @@ def _time(v: float | None) -> float:
     return NAN if v is None else float(v)
 
 
-def run_episode(
-    cfg: SimConfig, scenario: Scenario
-) -> tuple[np.ndarray, np.ndarray, int | None, HandoverWorld]:
-    """Drive one scenario: (physical wrench (n, 6), joint velocity (n, 6), release, world)."""
+class EpisodeRun(NamedTuple):
+    """One driven scenario: physical wrench (n, 6) in the store's sign, joint
+    velocities and positions (n, 6), the release index (None: no release), the world."""
+
+    wrench: np.ndarray
+    qdot: np.ndarray
+    release: int | None
+    world: HandoverWorld
+    q: np.ndarray
+
+
+def run_episode(cfg: SimConfig, scenario: Scenario) -> EpisodeRun:
+    """Drive one scenario as a controller would (module docstring)."""
     world = HandoverWorld(cfg, scenario)
     d = world.data
     rate = cfg.physics.control_rate_hz
@@ -71,9 +81,11 @@ def run_episode(
     tail = int(round(cfg.episodes.tail_s * rate))
     raw = np.empty((n_max, 6))
     qd = np.empty((n_max, 6))
-    sensordata, qvel = d.sensordata, d.qvel
+    qp = np.empty((n_max, 6))
+    sensordata, qvel, qpos = d.sensordata, d.qvel, d.qpos
     raw[0] = sensordata[:6]
     qd[0] = qvel[:6]
+    qp[0] = qpos[:6]
     dq = np.array(scenario.q_handover_rad) - np.array(scenario.q_start_rad)
     moving = scenario.moving
     move_end = scenario.move_start_s + scenario.move_duration_s
@@ -97,6 +109,7 @@ def run_episode(
             n = len(chunk[0])
             raw[k + 1 : k + 1 + n] = chunk[0]
             qd[k + 1 : k + 1 + n] = chunk[1]
+            qp[k + 1 : k + 1 + n] = chunk[2]
             k += n
             continue
         cmd = None  # keep the last command (zero from the reset: hold still)
@@ -111,13 +124,14 @@ def run_episode(
         k += 1
         raw[k] = sensordata[:6]
         qd[k] = qvel[:6]
+        qp[k] = qpos[:6]
         if release is None and truth.release_ideal_s is not None:
             release = int(math.floor(truth.release_ideal_s * rate + 1e-9))
             stop = min(stop, release + tail + 1)
     n = k + 1
     # MuJoCo's sensor reads what the parent (link 6) exerts on the tool; the store
     # holds what the tool exerts on the flange.
-    return -raw[:n], qd[:n], release, world
+    return EpisodeRun(-raw[:n], qd[:n], release, world, qp[:n])
 
 
 def episode_problem(scenario: Scenario, release: int | None, world: HandoverWorld) -> str | None:
@@ -129,8 +143,11 @@ def episode_problem(scenario: Scenario, release: int | None, world: HandoverWorl
     return None
 
 
-def simulate_episode(cfg: SimConfig, seed: int, index: int) -> Episode:
-    """Episode `index` of the run seeded `seed`, through the sensor model.
+def simulate_episode(
+    cfg: SimConfig, seed: int, index: int, mcap_dir: Path | None = None
+) -> Episode:
+    """Episode `index` of the run seeded `seed`, through the sensor model; also written
+    as a ROS 2 MCAP file under `mcap_dir` if given (`sim_generator.rosout`).
 
     A strong, off-centre impact can knock a light tool out of a friction grip; such
     a draw is not a usable episode, so the index is drawn again (attempt 1, 2, ...),
@@ -139,7 +156,8 @@ def simulate_episode(cfg: SimConfig, seed: int, index: int) -> Episode:
     problems = []
     for attempt in range(MAX_ATTEMPTS):
         scenario = sample_scenario(cfg, seed, index, attempt=attempt)
-        raw, qd, release, world = run_episode(cfg, scenario)
+        run = run_episode(cfg, scenario)
+        raw, qd, release, world = run.wrench, run.qdot, run.release, run.world
         problem = episode_problem(scenario, release, world)
         if problem is None:
             break
@@ -174,7 +192,7 @@ def simulate_episode(cfg: SimConfig, seed: int, index: int) -> Episode:
         "release_pull_force_n": float(sc.release_pull_force_n) if release is not None else NAN,
         "transfer_duration_s": float(sc.transfer_duration_s) if tr.grasp_s is not None else NAN,
     }
-    return Episode(
+    episode = Episode(
         episode_id=episode_id(seed, index),
         source=f"sim_generator seed={seed} index={index}",
         kind="handover" if sc.kind == "handover" else "disturbance",
@@ -186,11 +204,16 @@ def simulate_episode(cfg: SimConfig, seed: int, index: int) -> Episode:
         joint_velocity=qd.astype(np.float32),
         extra=extra,
     )
+    if mcap_dir is not None:
+        from sim_generator.rosout import write_episode_mcap
+
+        write_episode_mcap(episode, run.q, mcap_dir)
+    return episode
 
 
-def _worker(args: tuple[dict[str, Any], int, int]) -> Episode:
-    cfg_dump, seed, index = args
-    return simulate_episode(SimConfig.model_validate(cfg_dump), seed, index)
+def _worker(args: tuple[dict[str, Any], int, int, Path | None]) -> Episode:
+    cfg_dump, seed, index, mcap_dir = args
+    return simulate_episode(SimConfig.model_validate(cfg_dump), seed, index, mcap_dir)
 
 
 def shard_indices(n_episodes: int, shard: tuple[int, int]) -> range:
@@ -203,17 +226,20 @@ def shard_indices(n_episodes: int, shard: tuple[int, int]) -> range:
     return range(i * n_episodes // n, (i + 1) * n_episodes // n)
 
 
-def iter_episodes(cfg: SimConfig, seed: int, indices: range, workers: int) -> Iterator[Episode]:
+def iter_episodes(
+    cfg: SimConfig, seed: int, indices: range, workers: int, mcap_dir: Path | None = None
+) -> Iterator[Episode]:
     """Episodes of `indices` in order, computed by `workers` processes (1: in-process)."""
     if workers <= 1 or len(indices) <= 1:
         for i in indices:
-            yield simulate_episode(cfg, seed, i)
+            yield simulate_episode(cfg, seed, i, mcap_dir)
         return
     dump = cfg.model_dump()
     # One task per episode: ~0.1-0.5 s each, so scheduling costs nothing; map keeps
     # the order, so the store does not depend on which worker finishes first.
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        yield from pool.map(_worker, [(dump, seed, i) for i in indices], chunksize=1)
+        jobs = [(dump, seed, i, mcap_dir) for i in indices]
+        yield from pool.map(_worker, jobs, chunksize=1)
 
 
 def generate_store(
@@ -223,8 +249,10 @@ def generate_store(
     shard: tuple[int, int] = (0, 1),
     workers: int = 1,
     progress: bool = True,
+    mcap_dir: Path | None = None,
 ) -> EpisodeStore:
-    """Simulate shard `shard` of an `n_episodes` run seeded `seed` into a store."""
+    """Simulate shard `shard` of an `n_episodes` run seeded `seed` into a store (and
+    one MCAP file per episode under `mcap_dir` if given)."""
     if workers < 1:
         raise ConfigError(f"--workers {workers}: expected at least 1")
     if seed < 0:
@@ -238,7 +266,7 @@ def generate_store(
     episodes: list[Episode] = []
     with progress_bar(progress) as bar:
         task = bar.add_task("simulate", total=len(indices), status="")
-        for e in iter_episodes(cfg, seed, indices, workers):
+        for e in iter_episodes(cfg, seed, indices, workers, mcap_dir):
             episodes.append(e)
             bar.update(task, advance=1, status=e.episode_id)
     log.info(

@@ -293,14 +293,15 @@ class HandoverWorld:
         if self._gripper_open and not self._dropped:
             self._update_dropped()
 
-    def advance_quiet(self, max_steps: int) -> tuple[np.ndarray, np.ndarray] | None:
+    def advance_quiet(self, max_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Up to `max_steps` periods at once while nothing but physics happens.
 
         While the person neither moves nor pushes, no impact acts, the gripper stays
         closed and the command stays as it is, the periods run inside MuJoCo
         (`mujoco.rollout`, bit-identical to stepping one by one). Returns the raw
-        sensor data (n, 6) (MuJoCo's sign, as `data.sensordata`) and joint velocities
-        (n, 6) of the n periods run, or None (n < 2: step normally).
+        sensor data (n, 6) (MuJoCo's sign, as `data.sensordata`), the joint velocities
+        and the joint positions (n, 6) of the n periods run, or None (n < 2: step
+        normally).
         """
         if self._gripper_open or self._xfrc_set or max_steps < 2:
             return None
@@ -330,7 +331,8 @@ class HandoverWorld:
         self.k = k + n
         self.t_s = self.k * dt
         qv = 1 + m.nq
-        return sens[0, sub - 1 :: sub, :6], states[0, sub - 1 :: sub, qv : qv + 6]
+        rows = states[0, sub - 1 :: sub]
+        return sens[0, sub - 1 :: sub, :6], rows[:, qv : qv + 6], rows[:, 1:7]
 
     def _set_gripper(self, open_: bool) -> None:
         d = self.data

@@ -211,8 +211,9 @@ def test_quiet_stretches_run_in_mujoco_bit_identically(
     slow = [run_episode(fast_cfg, s) for s in picked]
     for a, b in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(a[0], b[0])
-        np.testing.assert_array_equal(a[1], b[1])
-        assert a[2] == b[2] and a[3].truth == b[3].truth
+        np.testing.assert_array_equal(a.qdot, b.qdot)
+        np.testing.assert_array_equal(a.q, b.q)
+        assert a.release == b.release and a.world.truth == b.world.truth
 
 
 def test_generator_equals_the_closed_loop_world(fast_cfg: SimConfig) -> None:
