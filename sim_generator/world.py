@@ -31,7 +31,14 @@ API (stable; the controller of `controller/` and the episode generator both use 
   the tool, MuJoCo xpos, for the safety layer); `point_jacobian(name)` -> (3, 6)
   translational Jacobian of that body's origin w.r.t. the arm joints.
 - `model`, `data`: the MuJoCo model and data. Site ``flange`` is DH frame 6 (tool
-  flange); world = DH frame 0 (`mj_jacSite` on it matches the DH Jacobian).
+  flange); world = DH frame 0 (`mj_jacSite` on it matches the DH Jacobian). Sites
+  ``pad_centre`` (between the pads), ``object_grip`` and ``object_handle`` (where the
+  person grasps; `hand_target_m` is it at the handover pose plus the reach error).
+- `advance(qdot_cmd | None, gripper_open)` and `advance_quiet(max_steps)`: the
+  generator's path (no validation, no observation; quiet stretches inside MuJoCo).
+- `hand_tracked` is False during the scenario's tracking loss (`tracking_lost_s`,
+  relative to the reach start; `person.tracking_loss_fraction` of the episodes, 0 by
+  default); `hand_pos_m` then still holds the true hand (a tracker would hold the last).
 
 Ground truth (`world.truth`, `GroundTruth`): times in s of the hand's arrival,
 first contact, grasp, load fully taken, pull start and the ideal release, once they
