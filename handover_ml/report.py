@@ -185,7 +185,8 @@ def _replay_section(replays: Mapping[str, Path]) -> str:
     for run, path in replays.items():
         s = _read_json(Path(path) / "summary.json")
         n = int(s["episodes"])
-        failures = int(s["drop"]) + int(s["failed_release"])
+        other = int(s.get("timeout", 0)) + int(s.get("fault", 0))
+        failures = int(s.get("failures", int(s["drop"]) + int(s["failed_release"]) + other))
         rows.append(
             [
                 html.escape(run),
@@ -193,6 +194,7 @@ def _replay_section(replays: Mapping[str, Path]) -> str:
                 str(s["success"]),
                 str(s["drop"]),
                 str(s["failed_release"]),
+                str(other),
                 f"{failures}/{n}",
                 _fmt(float(s.get("realtime_factor", 0.0))),
             ]
@@ -208,11 +210,9 @@ def _replay_section(replays: Mapping[str, Path]) -> str:
             _img(p, f"{run}: {p.stem.replace('_', ' ')}") for p in sorted(Path(path).glob("*.png"))
         ]
     for name, (f, n) in PAPER_FAILURES.items():
-        rows.append([html.escape(name), str(n), str(n - f), "–", "–", f"{f}/{n}", "–"])
-    table = _table(
-        ["run", "episodes", "success", "drop", "failed release", "failures", "real-time factor"],
-        rows,
-    )
+        rows.append([html.escape(name), str(n), str(n - f), "–", "–", "–", f"{f}/{n}", "–"])
+    header = ["run", "episodes", "success", "drop", "failed release", "timeout/fault"]
+    table = _table([*header, "failures", "real-time factor"], rows)
     iso = _table(["run", "speed-limit violations", "ISO/TS 15066 check"], iso_rows)
     return (
         f"<h2>Closed loop</h2>{table}<h2>ISO/TS 15066 check</h2>"
