@@ -70,7 +70,8 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
         rf"<td>fz-threshold</td><td>clean</td><td>5</td><td>{re.escape(on_time)}", page
     )
     # Closed-loop rows beside the paper's figures, and the ISO check.
-    assert "<td>compliant</td><td>60</td><td>59</td><td>1</td><td>0</td><td>1/60</td>" in page
+    row = "<td>compliant</td><td>60</td><td>59</td><td>1</td><td>0</td><td>0</td><td>1/60</td>"
+    assert row in page
     assert "2/60" in page and "16/60" in page
     assert "<td>compliant</td><td>0</td><td>pass</td>" in page
     # Plots embedded, nothing linked.
