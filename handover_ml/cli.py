@@ -75,7 +75,9 @@ def ingest(
         help="Episode store folder to write (replaced atomically; left untouched on any error).",
     ),
     config: Path | None = typer.Option(
-        None, "--config", help="YAML file; its `ingest` and `window` sections are used."
+        None,
+        "--config",
+        help="YAML file; its `ingest` section and its `window` (or `train.window`) are used.",
     ),
     rate: float | None = typer.Option(None, "--rate", help="Output rate in Hz [500]."),
     max_gap_ms: float | None = typer.Option(
@@ -117,12 +119,12 @@ def ingest(
     ),
 ) -> None:
     """Read handover logs into the episode store (samples/episodes parquet + meta.json)."""
-    from handover_ml.config import IngestConfig, LabelRule, WindowConfig, load_section
+    from handover_ml.config import IngestConfig, LabelRule, load_section, load_window
     from handover_ml.ingest import ingest as run_ingest
     from handover_ml.store import write_store
 
     cfg = load_section(IngestConfig, config, "ingest")
-    window = load_section(WindowConfig, config, "window")
+    window = load_window(config)
     label = cfg.label if open_len is None else LabelRule(open_len=open_len)
     cfg = with_overrides(
         cfg,
@@ -174,8 +176,11 @@ def split(
     store_dir: Path = typer.Argument(..., help="Episode store to split."),
     out_train: Path = typer.Option(..., "--out-train", help="Store of the training episodes."),
     out_test: Path = typer.Option(..., "--out-test", help="Store of the held-out episodes."),
-    test_fraction: float = typer.Option(0.2, "--test-fraction", help="Share of each kind's "
-                                        "episodes held out (a lone episode stays in train)."),
+    test_fraction: float = typer.Option(
+        0.2,
+        "--test-fraction",
+        help="Share of each kind's episodes held out (a lone episode stays in train).",
+    ),
     seed: int = typer.Option(0, "--seed", help="Seeds the episode draw."),
 ) -> None:
     """Split a store by episode (never by window), stratified by kind, seeded."""
@@ -184,12 +189,15 @@ def split(
 
     store = read_store(store_dir)
     ids = [str(e) for e in store.episodes["episode_id"]]
-    train_pos, test_pos = train_val_split(len(ids), test_fraction, seed,
-                                          kinds=list(store.episodes["kind"]))
+    train_pos, test_pos = train_val_split(
+        len(ids), test_fraction, seed, kinds=list(store.episodes["kind"])
+    )
     for positions, out in ((train_pos, out_train), (test_pos, out_test)):
         part = store.select([ids[i] for i in positions])
-        meta = {**part.meta, "split": {"of": str(store_dir), "seed": seed,
-                                       "test_fraction": test_fraction}}
+        meta = {
+            **part.meta,
+            "split": {"of": str(store_dir), "seed": seed, "test_fraction": test_fraction},
+        }
         write_store(type(part)(part.samples, part.episodes, meta), out)
     log.info("%s: %d training, %d held-out episodes", store_dir, len(train_pos), len(test_pos))
 
@@ -252,17 +260,19 @@ def report(
 def info(
     store_dir: Path = typer.Argument(..., help="Episode store folder."),
     config: Path | None = typer.Option(
-        None, "--config", help="YAML file; its `window` section sets the windows counted."
+        None,
+        "--config",
+        help="YAML file; its `window` (or `train.window`) sets the windows counted.",
     ),
 ) -> None:
     """Summarize an episode store: episodes, objects, readings, labels and windows (JSON)."""
     import json
 
-    from handover_ml.config import WindowConfig, load_section
+    from handover_ml.config import load_window
     from handover_ml.store import read_store
     from handover_ml.summary import summarize
 
-    window = load_section(WindowConfig, config, "window")
+    window = load_window(config)
     typer.echo(json.dumps(summarize(read_store(store_dir), window), indent=2))
 
 
@@ -379,8 +389,10 @@ def simulate(
         None, "--config", help="YAML file (configs/sim.yaml); its `sim` section, or the whole file."
     ),
     mcap: Path | None = typer.Option(
-        None, "--mcap", help="Also write one ROS 2 MCAP per episode here (disturbances in "
-        "disturbances/); `handover-ml ingest` reads them back to the same values."
+        None,
+        "--mcap",
+        help="Also write one ROS 2 MCAP per episode here (disturbances in "
+        "disturbances/); `handover-ml ingest` reads them back to the same values.",
     ),
 ) -> None:
     """Simulate handovers in MuJoCo (UR10e, gripper, FT sensor, a person, impacts)."""
@@ -444,6 +456,13 @@ def replay(
     from sim_generator.config import load_sim_config
 
     replay_closed_loop(
-        pairs, ctrl_cfg, replay_cfg, load_sim_config(sim_config), episodes, seed, impacts, out,
+        pairs,
+        ctrl_cfg,
+        replay_cfg,
+        load_sim_config(sim_config),
+        episodes,
+        seed,
+        impacts,
+        out,
         progress=True,
     )

@@ -113,3 +113,17 @@ def with_overrides(cfg: M, **overrides: Any) -> M:
         return cfg
     merged = cfg.model_dump() | changes
     return parse_config(type(cfg), merged, "command-line options")
+
+
+def load_window(path: Path | None) -> WindowConfig:
+    """The window of a config file: its `window` section, else `train.window` (a params
+    file keeps the window once, with the training config), else the defaults."""
+    if path is None:
+        return WindowConfig()
+    data = read_yaml(path)
+    if "window" in data:
+        return parse_config(WindowConfig, data["window"], f"{path} [window]")
+    train = data.get("train")
+    if isinstance(train, dict) and "window" in train:
+        return parse_config(WindowConfig, train["window"], f"{path} [train.window]")
+    return WindowConfig()

@@ -1,0 +1,124 @@
+# The whole study: simulate → ingest → split → train → eval → replay → report.
+# Every command is the one a user types; every parameter comes from params.yaml
+# (`${...}` below, or the `--config params.yaml` section the command reads).
+stages:
+  simulate:
+    cmd: >-
+      handover-ml simulate --config params.yaml --episodes ${simulate.episodes}
+      --seed ${simulate.seed} --workers ${simulate.workers} --out data/processed/sim
+    deps: [sim_generator, controller/robot.py]
+    params: [sim, simulate]
+    outs: [data/processed/sim]
+
+  ingest:
+    cmd: handover-ml ingest ${data.real} --config params.yaml --out data/processed/real
+    deps: [handover_ml/ingest, "${data.real}"]
+    params: [ingest, train.window]
+    outs: [data/processed/real]
+
+  split:
+    cmd: >-
+      handover-ml split data/processed/real --test-fraction ${data.test_fraction}
+      --seed ${data.split_seed} --out-train data/processed/real_train
+      --out-test data/processed/real_test
+    deps: [data/processed/real]
+    params: [data]
+    outs: [data/processed/real_train, data/processed/real_test]
+
+  train:
+    cmd: >-
+      handover-ml train --data data/processed/real_train --config params.yaml
+      --section train --seed ${seed} --out models/lstm
+    deps: [data/processed/real_train, handover_ml]
+    params: [train, seed]
+    outs: [models/lstm]
+    plots:
+      - models/lstm/training_curve.png:
+          cache: false
+
+  train_force_threshold:
+    cmd: >-
+      handover-ml train --data data/processed/real_train --config params.yaml
+      --section force_threshold --seed ${seed} --out models/force-threshold
+    deps: [data/processed/real_train, handover_ml]
+    params: [force_threshold, seed]
+    outs: [models/force-threshold]
+
+  eval:
+    cmd: >-
+      handover-ml eval --detector models/lstm --detector models/force-threshold
+      --detector fz-threshold --data data/processed/real_test
+      --inject-impacts data/processed/real --seed ${eval.seed}
+      --early-tol ${eval.early_tol} --out results/eval_real
+    deps: [models/lstm, models/force-threshold, data/processed/real_test,
+           data/processed/real]
+    params: [eval]
+    metrics:
+      - results/eval_real/metrics.json:
+          cache: false
+    outs: [results/eval_real/events.csv]
+    plots:
+      - results/eval_real/load_curves_clean.png:
+          cache: false
+      - results/eval_real/load_curves_impacts.png:
+          cache: false
+      - results/eval_real/confusion_matrices.png:
+          cache: false
+      - results/eval_real/latency_histogram.png:
+          cache: false
+
+  eval_sim:
+    cmd: >-
+      handover-ml eval --detector models/lstm --detector models/force-threshold
+      --detector fz-threshold --data data/processed/sim --seed ${eval.seed}
+      --early-tol ${eval.early_tol} --out results/eval_sim
+    deps: [models/lstm, models/force-threshold, data/processed/sim]
+    params: [eval]
+    metrics:
+      - results/eval_sim/metrics.json:
+          cache: false
+    outs: [results/eval_sim/events.csv]
+    plots:
+      - results/eval_sim/load_curves_clean.png:
+          cache: false
+
+  replay:
+    cmd: >-
+      handover-ml replay --config params.yaml --sim-config params.yaml
+      --controller compliant --detector models/lstm
+      --controller stiff --detector fz-threshold
+      --controller stiff --detector models/force-threshold
+      --episodes ${closed_loop.episodes} --seed ${closed_loop.seed} --impacts
+      --out results/replay
+    deps: [models/lstm, models/force-threshold, controller, sim_generator]
+    params: [controller, replay, sim, closed_loop]
+    outs: [results/replay/compliant-lstm/mcap, results/replay/stiff-fz-threshold/mcap,
+           results/replay/stiff-force-threshold/mcap]
+    metrics:
+      - results/replay/compliant-lstm/summary.json:
+          cache: false
+      - results/replay/stiff-fz-threshold/summary.json:
+          cache: false
+      - results/replay/stiff-force-threshold/summary.json:
+          cache: false
+    plots:
+      - results/replay/comparison.png:
+          cache: false
+
+  report:
+    cmd: >-
+      handover-ml report --out results/report.html
+      --store real=data/processed/real --store sim=data/processed/sim
+      --train lstm=models/lstm --train force-threshold=models/force-threshold
+      --eval real-held-out=results/eval_real --eval simulated=results/eval_sim
+      --replay compliant+LSTM=results/replay/compliant-lstm
+      --replay stiff+fz-threshold=results/replay/stiff-fz-threshold
+      --replay stiff+force-threshold=results/replay/stiff-force-threshold
+    deps: [data/processed/real, data/processed/sim, models/lstm, models/force-threshold,
+           results/eval_real/metrics.json, results/eval_sim/metrics.json,
+           results/replay/compliant-lstm/summary.json,
+           results/replay/stiff-fz-threshold/summary.json,
+           results/replay/stiff-force-threshold/summary.json, handover_ml/report.py]
+    outs:
+      - results/report.html:
+          cache: false
