@@ -12,6 +12,7 @@ from pathlib import Path
 
 from pydantic import Field, field_validator, model_validator
 
+from controller.robot import ROBOTIQ_2F85
 from handover_ml.config import LabelRule, StrictModel, load_section, read_yaml
 from handover_ml.errors import ConfigError
 
@@ -131,6 +132,19 @@ class GripperConfig(RangeModel):
     finger_speed_m_s: float = Field(0.15, gt=0, description="2F-85 datasheet: 20-150 mm/s")
     pad_friction: float = Field(1.0, gt=0, description="rubber pads on tools")
     pad_depth_m: float = Field(0.14, gt=0, description="flange to pad centre along z")
+
+    @model_validator(mode="after")
+    def _datasheet(self) -> GripperConfig:
+        g = ROBOTIQ_2F85
+        lo, hi = self.grip_force_n_range
+        if lo < g.grip_force_min_n or hi > g.grip_force_max_n:
+            raise ValueError(
+                f"grip_force_n_range [{lo}, {hi}] outside the {g.name}'s "
+                f"{g.grip_force_min_n}-{g.grip_force_max_n} N"
+            )
+        if 2 * self.finger_mass_kg >= g.mass_kg:
+            raise ValueError(f"two fingers of {self.finger_mass_kg} kg outweigh the gripper")
+        return self
 
 
 class ObjectSpec(StrictModel):

@@ -149,6 +149,12 @@ def test_config_errors_name_the_key(tmp_path: Path) -> None:
     bad.write_text("physics:\n  substeps: 0\n")
     with pytest.raises(ConfigError, match="physics.substeps"):
         load_sim_config(bad)
+    bad.write_text("gripper:\n  grip_force_n_range: [10, 100]\n")
+    with pytest.raises(ConfigError, match="outside the Robotiq 2F-85's 20.0-235.0 N"):
+        load_sim_config(bad)
+    bad.write_text("sim:\n  sensor:\n    bandwidth_hz: 300\n")
+    with pytest.raises(ConfigError, match="Nyquist"):
+        load_sim_config(bad)
     assert load_sim_config(Path("configs/sim.yaml")) == SimConfig()
 
 
