@@ -16,8 +16,15 @@ optim:
   patience: 50
   monitor: train_loss
   samples_per_epoch: 20480
-augment: {impacts: true, probability: 0.5, scale_range: [0.6, 1.4], min_overlap: 25}
-tuning: {early_tol: 250, premature_cost: 1000.0}
+augment:
+  impacts: true
+  probability: 0.5
+  scale_range: [0.5, 1.5]
+  min_overlap: 25
+  rotate: true
+  stretch_range: [0.7, 1.5]
+  synthetic: 200
+tuning: {early_tol: 250, premature_cost: 1000.0, hold_grid: [1, 2, 3, 5, 8], impact_copies: 2}
 published_threshold: 0.9
 use_threshold: tuned
 torch_threads: 2

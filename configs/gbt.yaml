@@ -6,5 +6,5 @@ decision_period: 10
 baseline_readings: 50
 features: {spans: [25, 100, 250], levels_n: [2.0, 5.0, 10.0]}
 gbt: {max_iter: 300, learning_rate: 0.1, max_leaf_nodes: 31, augmented_windows: 20000}
-augment: {impacts: true}
-tuning: {early_tol: 250, premature_cost: 1000.0}
+augment: {impacts: true, probability: 0.5, scale_range: [0.5, 1.5], rotate: true, stretch_range: [0.7, 1.5], synthetic: 200}
+tuning: {early_tol: 250, premature_cost: 1000.0, hold_grid: [1, 2, 3, 5, 8], impact_copies: 2}

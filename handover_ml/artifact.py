@@ -54,6 +54,9 @@ class ArtifactSpec(StrictModel):
     decision_period: int = Field(1, ge=1, description="readings between decisions")
     baseline_readings: int = Field(50, ge=0, description="readings averaged into W0")
     threshold: float = Field(description="decision threshold on the score in use")
+    hold_decisions: int = Field(
+        1, ge=1, description="consecutive decisions above the threshold needed to open"
+    )
     published_threshold: float | None = None
     lstm: LSTMConfig | None = None
     features: FeatureConfig | None = None

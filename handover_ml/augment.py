@@ -43,6 +43,24 @@ class ImpactConfig(StrictModel):
     )
 
 
+class SyntheticImpacts(StrictModel):
+    """Bumps drawn at random, to widen the few recorded impacts.
+
+    A half-sine force pulse of peak `peak_n` and duration `duration_ms` in a random
+    direction, followed by a damped ringing (`ring_hz`, decay `ring_decay_ms`, relative
+    amplitude `ring_ratio`); the torque is r × F for a random lever arm of `lever_m`.
+    Ranges are uniform; they bracket the recorded impacts (peaks 8–18 N, about 0.2 s
+    above 2 N).
+    """
+
+    peak_n: tuple[float, float] = (4.0, 22.0)
+    duration_ms: tuple[float, float] = (30.0, 300.0)
+    ring_hz: tuple[float, float] = (4.0, 15.0)
+    ring_decay_ms: tuple[float, float] = (30.0, 150.0)
+    ring_ratio: tuple[float, float] = (0.0, 0.4)
+    lever_m: tuple[float, float] = (0.0, 0.15)
+
+
 class AugmentConfig(StrictModel):
     """Training augmentation: impacts added to training windows, seeded per batch."""
 
@@ -50,11 +68,23 @@ class AugmentConfig(StrictModel):
     probability: float = Field(0.5, ge=0, le=1, description="share of windows that get one")
     scale_range: tuple[float, float] = Field((0.6, 1.4), description="random impact gain")
     min_overlap: int = Field(25, ge=1, description="impact readings that must fall inside")
+    rotate: bool = Field(
+        False, description="turn each added impact by a random rotation (force and torque)"
+    )
+    stretch_range: tuple[float, float] = Field(
+        (1.0, 1.0), description="random time stretch of each added impact"
+    )
+    synthetic: int = Field(
+        0, ge=0, description="synthetic impacts added to the cut ones (see SyntheticImpacts)"
+    )
+    synthetic_impacts: SyntheticImpacts = Field(default_factory=lambda: SyntheticImpacts())
 
     @model_validator(mode="after")
     def _range(self) -> AugmentConfig:
-        if not 0 < self.scale_range[0] <= self.scale_range[1]:
-            raise ValueError("scale_range must be 0 < low <= high")
+        for name in ("scale_range", "stretch_range"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ValueError(f"{name} must be 0 < low <= high")
         return self
 
 
@@ -113,6 +143,61 @@ def store_impacts(store: EpisodeStore, cfg: ImpactConfig) -> list[Impact]:
     return out
 
 
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random 3-D rotation (QR of a Gaussian matrix, sign-fixed)."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+def synthetic_impacts(
+    n: int, cfg: SyntheticImpacts, rate_hz: float, rng: np.random.Generator
+) -> list[Impact]:
+    """`n` random bumps (see `SyntheticImpacts`), as wrench changes starting at zero."""
+    out = []
+    for k in range(n):
+        u = lambda r: rng.uniform(*r)  # noqa: E731
+        dur = u(cfg.duration_ms) / 1000.0
+        decay = u(cfg.ring_decay_ms) / 1000.0
+        length = int(round((dur + 5 * decay) * rate_hz)) + 1
+        t = np.arange(length) / rate_hz
+        pulse = np.where(t < dur, np.sin(np.pi * np.clip(t / dur, 0, 1)), 0.0)
+        tail = t - dur
+        ring = np.where(
+            tail > 0, np.sin(2 * np.pi * u(cfg.ring_hz) * tail) * np.exp(-tail / decay), 0.0
+        )
+        shape = u(cfg.peak_n) * (pulse + u(cfg.ring_ratio) * ring)
+        shape -= np.linspace(shape[0], shape[-1], length)  # start and end at zero
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        force = shape[:, None] * direction[None, :]
+        lever = rng.normal(size=3)
+        lever *= u(cfg.lever_m) / max(np.linalg.norm(lever), 1e-9)
+        torque = np.cross(lever[None, :], force)
+        delta = np.concatenate([force, torque], axis=1).astype(np.float32)
+        out.append(Impact(delta, f"synthetic-{k}", 0))
+    return out
+
+
+def _vary(delta: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """Random rotation and time stretch of one impact (per `cfg`)."""
+    out = delta
+    lo, hi = cfg.stretch_range
+    if hi > lo or lo != 1.0:
+        f = rng.uniform(lo, hi)
+        m = max(2, int(round(out.shape[0] * f)))
+        src = np.linspace(0, out.shape[0] - 1, m)
+        out = np.stack(
+            [np.interp(src, np.arange(out.shape[0]), out[:, c]) for c in range(6)], axis=1
+        )
+    if cfg.rotate:
+        r = random_rotation(rng)
+        out = np.concatenate([out[:, :3] @ r.T, out[:, 3:] @ r.T], axis=1)
+    return out.astype(np.float32, copy=False)
+
+
 def pull_start(release_index: int, open_len: int, early_tol: int) -> int:
     """First reading of the on-time window; impacts must end before it."""
     return release_index - open_len + 1 - early_tol
@@ -166,9 +251,10 @@ def augment_windows(
     pick = np.flatnonzero(rng.random(b) < cfg.probability)
     which = rng.integers(0, len(impacts), size=len(pick))
     gains = rng.uniform(cfg.scale_range[0], cfg.scale_range[1], size=len(pick))
+    varied = cfg.rotate or cfg.stretch_range != (1.0, 1.0)
     for j, k, g in zip(pick, which, gains, strict=True):
-        imp = impacts[k]
-        m = imp.length
+        delta = _vary(impacts[k].delta, cfg, rng) if varied else impacts[k].delta
+        m = delta.shape[0]
         w0 = int(window_start[j])
         # impact end (exclusive) e: w0 + min_overlap <= e <= min(w0 + L + m - min_overlap,
         # last_allowed_end), so that it overlaps the window and ends before the pull.
@@ -181,6 +267,6 @@ def augment_windows(
         a, z = max(s, w0), min(e, w0 + length)
         if z <= a:
             continue
-        windows[j, a - w0 : z - w0] += g * imp.delta[a - s : z - s]
+        windows[j, a - w0 : z - w0] += g * delta[a - s : z - s]
         hit[j] = True
     return hit

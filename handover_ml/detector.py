@@ -11,7 +11,8 @@ Readings go into a ring buffer that is stored twice side by side, so the last H
 readings are always one contiguous view (no per-reading copy or tensor rebuilt from
 Python lists, which the published ROS node did at every tick). Every `decision_period`
 readings, once enough readings are in, the detector scores that view; it opens when
-the score exceeds the threshold. `Detector.scores` computes the same scores for a
+the score has exceeded the threshold at the last `hold_decisions` decisions (1 = the
+published rule: open at the first score above it). `Detector.scores` computes the same scores for a
 whole recording in batches; the two agree (tests/handover_ml/test_detector.py).
 
 Before the first decision `push` returns False and `probability` is NaN. A reading
@@ -166,6 +167,8 @@ class Detector:
         first = spec.window.sequence_length if spec.detector in ("lstm", "gbt-features") else 1
         self.min_readings = max(first, self.history, self.baseline_readings, 1)
         self.decision_period = int(spec.decision_period)
+        self.hold = int(spec.hold_decisions)
+        self._recent = np.full(self.hold, -np.inf)
         self._buf = np.zeros((2 * self.history, 6), dtype=np.float32)
         self._first = np.zeros((max(self.baseline_readings, 1), 6), dtype=np.float32)
         self.reset()
@@ -185,7 +188,9 @@ class Detector:
     def reset(self) -> None:
         """Forget the episode: call before every handover."""
         self._n = 0
+        self._k = 0  # decisions taken
         self._baseline = np.zeros(6, dtype=np.float64)
+        self._recent[:] = -np.inf
         self.probability = float("nan")
 
     def push(self, wrench: object) -> bool:
@@ -208,7 +213,9 @@ class Detector:
         window = self._buf[i + 1 : i + 1 + h]
         score = float(self.scorer.score(window[None], self._baseline[None])[0])
         self.probability = score
-        return score > self.threshold
+        self._recent[self._k % self.hold] = -np.inf if np.isnan(score) else score
+        self._k += 1
+        return self._k >= self.hold and float(self._recent.min()) > self.threshold
 
     def decision_readings(self, n_samples: int) -> np.ndarray:
         """Readings (0-based) at which a decision is taken in an episode of n readings."""
@@ -220,7 +227,23 @@ class Detector:
             return np.zeros(6, dtype=np.float64)
         return wrench[:b].astype(np.float32).astype(np.float64).mean(axis=0)
 
-    def scores(self, wrench: np.ndarray, batch: int = BATCH_WINDOWS) -> np.ndarray:
+    def held(self, raw: np.ndarray, hold: int | None = None) -> np.ndarray:
+        """Decision scores from raw ones: the minimum over the last `hold` decisions."""
+        hold = self.hold if hold is None else hold
+        if hold == 1:
+            return raw
+        out = np.full_like(raw, np.nan)
+        idx = self.decision_readings(len(raw))
+        v = np.nan_to_num(raw[idx], nan=-np.inf)
+        if len(v) >= hold:
+            out[idx[hold - 1 :]] = np.lib.stride_tricks.sliding_window_view(v, hold).min(axis=1)
+        return out
+
+    def scores(self, wrench: np.ndarray) -> np.ndarray:
+        """Per-reading decision score (held over `hold_decisions`): NaN between decisions."""
+        return self.held(self.raw_scores(wrench))
+
+    def raw_scores(self, wrench: np.ndarray, batch: int = BATCH_WINDOWS) -> np.ndarray:
         """Per-reading score of a whole episode (n, 6): NaN where no decision is taken."""
         wrench = np.ascontiguousarray(wrench, dtype=np.float32)
         n = wrench.shape[0]

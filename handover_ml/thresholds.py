@@ -51,6 +51,12 @@ class TuningConfig(StrictModel):
     premature_cost: float = Field(
         1000.0, gt=0, description="on-time releases one premature release is worth"
     )
+    hold_grid: tuple[int, ...] = Field(
+        (1,), description="learned detectors: consecutive decisions above it, values tried"
+    )
+    impact_copies: int = Field(
+        1, ge=0, description="copies of each tuning handover with a different impact"
+    )
     min_threshold: float | None = Field(None, description="lowest threshold considered")
     max_threshold: float | None = Field(None, description="highest threshold considered")
 

@@ -52,6 +52,7 @@ from handover_ml.augment import (
     inject_impact,
     pull_start,
     store_impacts,
+    synthetic_impacts,
 )
 from handover_ml.config import StrictModel, WindowConfig
 from handover_ml.detector import Detector
@@ -94,6 +95,9 @@ class OptimConfig(StrictModel):
         None, ge=1, description="windows drawn per epoch (None: every balanced window)"
     )
     grad_clip: float | None = Field(None, gt=0, description="gradient norm limit")
+    val_windows: int | None = Field(
+        8192, ge=1, description="validation windows scored per epoch (evenly spaced subset)"
+    )
 
 
 class GBTConfig(StrictModel):
@@ -250,14 +254,17 @@ def _episode_wrench(data: _Data, i: int) -> np.ndarray:
 def tuning_set(
     data: _Data, episodes: np.ndarray, impacts: Sequence[Impact], cfg: TrainConfig, seed: int
 ) -> list[tuple[np.ndarray, int | None]]:
-    """Episodes to tune thresholds on: each clean, and each handover with one impact."""
+    """Episodes to tune thresholds on: each clean, and each handover with impacts
+    (`tuning.impact_copies` copies, one impact each)."""
     rng = np.random.default_rng(seed + 7919)
     out: list[tuple[np.ndarray, int | None]] = []
     rule = store_label_rule(data.store)
     for i in episodes:
         w = _episode_wrench(data, int(i))
         out.append((w, data.releases[i]))
-        if impacts and data.kinds[i] == "handover":
+        if not impacts or data.kinds[i] != "handover":
+            continue
+        for _ in range(cfg.tuning.impact_copies):
             imp = impacts[int(rng.integers(len(impacts)))]
             inj = inject_impact(
                 w,
@@ -273,26 +280,13 @@ def tuning_set(
     return out
 
 
-def _tune(
-    det: Detector,
-    episodes: list[tuple[np.ndarray, int | None]],
-    cfg: TrainConfig,
-    open_len: int,
-    lo: float | None,
-    hi: float | None,
-) -> Tuned:
-    pre, win = [], []
-    for w, r in episodes:
-        p, q = event_extremes(det.scores(w), r, open_len, cfg.tuning.early_tol)
-        pre.append(p)
-        win.append(q)
-    t = cfg.tuning
-    return tune_threshold(
-        pre,
-        win,
-        t.premature_cost,
-        t.min_threshold if t.min_threshold is not None else lo,
-        t.max_threshold if t.max_threshold is not None else hi,
+def _impact_pool(cut: list[Impact], cfg: TrainConfig, rate_hz: float, seed: int) -> list[Impact]:
+    """The cut impacts plus `augment.synthetic` random ones drawn with `seed`."""
+    if not cfg.augment.synthetic:
+        return list(cut)
+    rng = np.random.default_rng(seed)
+    return list(cut) + synthetic_impacts(
+        cfg.augment.synthetic, cfg.augment.synthetic_impacts, rate_hz, rng
     )
 
 
@@ -329,7 +323,8 @@ def _progress() -> Progress:
 
 def _train_force(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
     pos = np.arange(len(data.ids))
-    impacts = _impacts(data, pos, cfg)
+    cut = _impacts(data, pos, cfg) if cfg.augment.impacts else []
+    impacts = _impact_pool(cut, cfg, data.store.rate_hz, seed + 2) if cut else []
     episodes = tuning_set(data, pos, impacts, cfg, seed)
     open_len = store_label_rule(data.store).open_len
     b = cfg.baseline_readings
@@ -348,7 +343,7 @@ def _train_force(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainR
         t = tune_threshold(
             pre, win, cfg.tuning.premature_cost, cfg.tuning.min_threshold, cfg.tuning.max_threshold
         )
-        per_hold[hold] = {"tau_n": t.threshold, "on_time": t.on_time, "premature": t.premature}
+        per_hold[str(hold)] = {"tau_n": t.threshold, "on_time": t.on_time, "premature": t.premature}
         key = (t.on_time - cfg.tuning.premature_cost * t.premature, -hold)
         if best is None or key > best[0]:
             best = (key, hold, t)
@@ -406,50 +401,82 @@ def _finish_learned(
     metrics: dict[str, Any],
     history: list[dict[str, float]],
 ) -> TrainResult:
+    """Tune threshold and hold on the validation episodes; fill in the metrics."""
     det = Detector(spec, weights)
     tune_pos = val_pos if len(val_pos) else train_pos
-    episodes = tuning_set(data, tune_pos, impacts, cfg, seed)
+    # Tuning impacts: the cut training impacts and synthetic ones drawn independently of
+    # the training pool (a stand-in for impacts the model has never seen).
+    cut = [i for i in impacts if not i.source.startswith("synthetic-")]
+    pool = _impact_pool(cut, cfg, data.store.rate_hz, seed + 2)
+    episodes = tuning_set(data, tune_pos, pool, cfg, seed)
     open_len = store_label_rule(data.store).open_len
-    tuned = _tune(det, episodes, cfg, open_len, 0.0, 1.0)
-    pre, win = [], []
-    for w, r in episodes:
-        p, q = event_extremes(det.scores(w), r, open_len, cfg.tuning.early_tol)
-        pre.append(p)
-        win.append(q)
-    pub = cfg.published_threshold
-    pub_on = int(sum((p <= pub) and (q > pub) for p, q in zip(pre, win, strict=True)))
-    pub_pre = int(sum(p > pub for p in pre))
+    raws = [(det.raw_scores(w), r) for w, r in episodes]
+    t = cfg.tuning
+    best: tuple[tuple[float, int], int, Tuned] | None = None
+    per_hold: dict[str, dict[str, float]] = {}
+    for hold in t.hold_grid:
+        pre, win = [], []
+        for raw, r in raws:
+            p, q = event_extremes(det.held(raw, hold), r, open_len, t.early_tol)
+            pre.append(p)
+            win.append(q)
+        tuned = tune_threshold(
+            pre,
+            win,
+            t.premature_cost,
+            0.0 if t.min_threshold is None else t.min_threshold,
+            1.0 if t.max_threshold is None else t.max_threshold,
+        )
+        per_hold[str(hold)] = {
+            "threshold": tuned.threshold,
+            "on_time": tuned.on_time,
+            "premature": tuned.premature,
+        }
+        key = (tuned.on_time - t.premature_cost * tuned.premature, -hold)
+        if best is None or key > best[0]:
+            best = (key, hold, tuned)
+        if hold == 1:
+            pub = cfg.published_threshold
+            pub_on = int(sum((p <= pub) and (q > pub) for p, q in zip(pre, win, strict=True)))
+            pub_pre = int(sum(p > pub for p in pre))
+    assert best is not None
+    _, hold, tuned = best
     metrics["threshold_tuning"] = {
         "split": "val" if len(val_pos) else "train",
         "episodes": tuned.episodes,
         "tuned_threshold": tuned.threshold,
+        "tuned_hold_decisions": hold,
         "tuned_on_time": tuned.on_time,
         "tuned_premature": tuned.premature,
-        "published_threshold": pub,
-        "published_on_time": pub_on,
-        "published_premature": pub_pre,
+        "per_hold": per_hold,
+        "published_threshold": cfg.published_threshold,
     }
-    threshold = tuned.threshold if cfg.use_threshold == "tuned" else pub
+    if 1 in t.hold_grid:
+        metrics["threshold_tuning"].update(published_on_time=pub_on, published_premature=pub_pre)
+    if cfg.use_threshold == "tuned":
+        threshold = tuned.threshold
+    else:
+        threshold, hold = cfg.published_threshold, 1
     log.info(
-        "%s: threshold %.4f (tuned: %d/%d on time, %d premature; published %.2f: %d on "
-        "time, %d premature)",
+        "%s: threshold %.4f, hold %d (tuned on %d episodes: %d on time, %d premature)",
         cfg.name,
         threshold,
-        tuned.on_time,
+        hold,
         tuned.episodes,
+        tuned.on_time,
         tuned.premature,
-        pub,
-        pub_on,
-        pub_pre,
     )
-    spec = spec.model_copy(update={"threshold": threshold, "metrics": metrics})
+    spec = spec.model_copy(
+        update={"threshold": threshold, "hold_decisions": hold, "metrics": metrics}
+    )
     return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
 
 
 def _train_gbt(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     train_pos, val_pos = _split(data, cfg, seed)
     impacts = _impacts(data, train_pos, cfg)
+    pool = _impact_pool(impacts, cfg, data.store.rate_hz, seed + 1)
     index = build_window_index(data.offsets, data.labels, cfg.window)
     tr = index.for_episodes(train_pos)
     rng = np.random.default_rng(seed)
@@ -481,7 +508,7 @@ def _train_gbt(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRes
     rows = np.arange(len(tr))
     x, _ = feats(rows, aug=False)
     y = tr.label[rows].astype(int)
-    if cfg.augment.impacts and impacts and cfg.gbt.augmented_windows:
+    if cfg.augment.impacts and pool and cfg.gbt.augmented_windows:
         pick = rng.choice(rows, size=min(cfg.gbt.augmented_windows, len(rows)), replace=False)
         xa, kept = feats(np.sort(pick), aug=True)
         x, y = np.concatenate([x, xa]), np.concatenate([y, tr.label[kept].astype(int)])
@@ -519,6 +546,7 @@ def _train_gbt(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRes
         )
         metrics.update(_val_metrics(pv, va.label))
     metrics["train_time_s"] = time.perf_counter() - t0
+    metrics["train_cpu_s"] = time.process_time() - c0
     spec = _base_spec(
         cfg,
         data,
@@ -538,13 +566,17 @@ def _train_gbt(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRes
 
 
 def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     train_pos, val_pos = _split(data, cfg, seed)
     impacts = _impacts(data, train_pos, cfg) if cfg.augment.impacts else []
+    pool = _impact_pool(impacts, cfg, data.store.rate_hz, seed + 1) if impacts else []
     index = build_window_index(data.offsets, data.labels, cfg.window)
     tr, va = index.for_episodes(train_pos), index.for_episodes(val_pos)
+    if cfg.optim.val_windows and len(va) > cfg.optim.val_windows:
+        keep = np.linspace(0, len(va) - 1, cfg.optim.val_windows).round().astype(np.int64)
+        va = va.subset(np.unique(keep))
     if len(tr) == 0 or tr.label.min() == tr.label.max():
         raise StoreError("training windows need both classes; is the store too small?")
     L = cfg.window.sequence_length
@@ -571,9 +603,9 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
 
     def batch_tensors(idx: WindowIndex, rows: np.ndarray, aug: bool):
         w = _gather(data, idx, rows, L)
-        if aug and impacts:
+        if aug and pool:
             w = w.copy()
-            _augment(data, idx, rows, w, impacts, cfg.augment, rng)
+            _augment(data, idx, rows, w, pool, cfg.augment, rng)
         ref = torch.from_numpy(data.baseline[idx.episode[rows]].astype(np.float32))
         y = torch.from_numpy(idx.label[rows].astype(np.int64))
         return torch.from_numpy(np.ascontiguousarray(w)), (ref if use_ref else None), y
@@ -668,6 +700,7 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
         **{k: v for k, v in history[best_epoch - 1].items() if k != "epoch"},
     }
     metrics["train_time_s"] = time.perf_counter() - t0
+    metrics["train_cpu_s"] = time.process_time() - c0
     spec = _base_spec(
         cfg,
         data,

@@ -96,6 +96,15 @@ def table(pooled: dict) -> str:
     return "\n".join(lines)
 
 
+def pool(events: pd.DataFrame) -> dict:
+    """Outcome summary per detector and condition over every fold's events."""
+    out: dict = {}
+    for (name, cond), g in events.groupby(["detector", "condition"], sort=False):
+        lat = [None if pd.isna(x) else float(x) for x in g["latency_ms"]]
+        out.setdefault(name, {})[cond] = summarize(g["outcome"].tolist(), lat)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, required=True)
@@ -112,14 +121,43 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--early-tol", type=int, default=250)
     ap.add_argument("--no-fz", action="store_true", help="leave out fz-threshold")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads (overrides the configs' torch_threads)",
+    )
+    ap.add_argument(
+        "--merge",
+        type=Path,
+        nargs="*",
+        default=None,
+        help="only pool the events.csv of earlier runs (e.g. folds run in parallel) into OUT",
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.merge is not None:
+        events = pd.concat([pd.read_csv(d / "events.csv") for d in args.merge], ignore_index=True)
+        events["release_index"] = events["release_index"].astype("Int64")
+        events.to_csv(args.out / "events.csv", index=False)
+        pooled = pool(events)
+        folds = []
+        for d in args.merge:
+            folds += json.loads((d / "crossval.json").read_text())["folds"]
+        (args.out / "crossval.json").write_text(
+            json.dumps({"folds": folds, "pooled": pooled}, indent=2)
+        )
+        (args.out / "crossval.md").write_text(table(pooled) + "\n")
+        print(table(pooled))
+        return
     from handover_ml.store import read_store
 
     store = read_store(args.data)
     cfgs = [load_section(TrainConfig, p) for p in args.config]
+    if args.threads is not None:
+        cfgs = [c.model_copy(update={"torch_threads": args.threads}) for c in cfgs]
     hand, halves = split_disturbances(store, cfgs[0].impacts if cfgs else ImpactConfig())
-    args.out.mkdir(parents=True, exist_ok=True)
     all_events, per_fold = [], []
     for f, (tr, te) in enumerate(grouped_kfold(len(hand.episodes), args.folds, args.seed)):
         if args.only_folds is not None and f not in args.only_folds:

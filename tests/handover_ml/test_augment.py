@@ -8,10 +8,12 @@ from handover_ml.augment import (
     AugmentConfig,
     Impact,
     ImpactConfig,
+    SyntheticImpacts,
     augment_windows,
     find_impacts,
     inject_impact,
     store_impacts,
+    synthetic_impacts,
 )
 
 
@@ -80,3 +82,23 @@ def test_augment_windows_never_reaches_the_pull() -> None:
         assert len(rows) >= 10
         assert start[j] + rows.max() < 800  # every impact reading before the pull
     assert hit.sum() > 300
+
+
+def test_synthetic_impacts_shape() -> None:
+    cfg = SyntheticImpacts(
+        peak_n=(5.0, 5.0),
+        duration_ms=(100.0, 100.0),
+        ring_ratio=(0, 0),
+        ring_decay_ms=(40.0, 40.0),
+        lever_m=(0.1, 0.1),
+    )
+    imps = synthetic_impacts(20, cfg, 500.0, np.random.default_rng(0))
+    for imp in imps:
+        f, t = imp.delta[:, :3].astype(np.float64), imp.delta[:, 3:].astype(np.float64)
+        # Length: 100 ms pulse + 5 decay times of 40 ms at 500 Hz, plus one reading.
+        assert imp.length == 151
+        assert np.abs(imp.delta[[0, -1]]).max() < 1e-6
+        assert np.isclose(np.linalg.norm(f, axis=1).max(), 5.0, atol=1e-3)
+        # Torque of a force through a lever arm: perpendicular to the force, |τ| = |r×F|.
+        assert np.abs(np.einsum("ij,ij->i", f, t)).max() < 1e-4
+        assert np.linalg.norm(t, axis=1).max() <= 0.1 * 5.0 + 1e-4

@@ -39,7 +39,7 @@ def test_streaming_equals_batch(kind, few_store, lstm_result, gbt_result) -> Non
     else:
         det = Detector.load(kind)
     for w in _episodes(few_store):
-        batch_scores = det.scores(w)
+        batch_scores = det.raw_scores(w)
         batch_dec = det.decisions(w)
         dec, prob = _stream(det, w)
         np.testing.assert_array_equal(dec, batch_dec)
@@ -58,6 +58,24 @@ def test_streaming_equals_batch(kind, few_store, lstm_result, gbt_result) -> Non
         )
         d2, _ = _stream(det2, w)
         assert d2.any() and (d2 == det2.decisions(w)).all()
+
+
+def test_hold_over_decisions_streams_like_batch(few_store, lstm_result) -> None:
+    spec = lstm_result.spec.model_copy(update={"hold_decisions": 3})
+    w = _episodes(few_store)[1]
+    raw = Detector(spec, lstm_result.weights).raw_scores(w)
+    # A threshold between the scores, so that some decisions open and some do not.
+    theta = float(np.nanpercentile(raw, 60))
+    det = Detector(spec, lstm_result.weights, threshold=theta)
+    dec, _ = _stream(det, w)
+    np.testing.assert_array_equal(dec, det.decisions(w))
+    # By hand: open at a decision when it and the two before scored above θ.
+    at = det.decision_readings(len(w))
+    above = raw[at] > theta
+    expect = np.zeros(len(w), dtype=bool)
+    expect[at[2:]] = above[2:] & above[1:-1] & above[:-2]
+    np.testing.assert_array_equal(dec, expect)
+    assert 0 < dec.sum() < len(at)
 
 
 def test_force_threshold_rule_by_hand() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,7 +54,7 @@ def test_force_threshold_calibration(few_store) -> None:
     tuning = res.metrics["tuning"]
     # 12 handovers clean + 12 with an impact + the disturbance recording.
     assert tuning["episodes"] == 25 and tuning["premature"] == 0
-    assert set(tuning["per_hold"]) == {10, 50}
+    assert set(tuning["per_hold"]) == {"10", "50"}
 
 
 @pytest.mark.parametrize(
@@ -152,3 +153,44 @@ def test_cli_train_then_eval(tmp_path, few_store) -> None:
         "latency_histogram.png",
     ):
         assert (ev / png).stat().st_size > 1000
+
+
+def test_paper_config_is_the_published_one_and_trains(few_store) -> None:
+    from handover_ml.config import load_section
+
+    cfg = load_section(TrainConfig, Path("configs/paper.yaml"))
+    lc, oc = cfg.lstm, cfg.optim
+    assert (lc.hidden_size, lc.num_layers, lc.head_size, lc.pool, lc.reference) == (
+        512,
+        1,
+        256,
+        1,
+        "none",
+    )
+    assert (oc.learning_rate, oc.batch_size, oc.patience, oc.monitor) == (
+        4e-3,
+        256,
+        50,
+        "train_loss",
+    )
+    assert (cfg.window.sequence_length, cfg.window.stride, cfg.decision_period) == (500, 10, 1)
+    assert cfg.published_threshold == 0.9
+    assert cfg.balance == ("weighted_loss", "oversampling", "undersampling")
+    # One step with the paper's shapes on a CPU (decisions thinned only to keep the
+    # threshold tuning of this test short).
+    ids = few_store.episodes["episode_id"].tolist()
+    small = few_store.select(ids[:3] + ids[-1:])
+    quick = cfg.model_copy(
+        update={
+            "optim": oc.model_copy(
+                update={"max_epochs": 1, "samples_per_epoch": 8, "batch_size": 8, "val_windows": 8}
+            ),
+            "decision_period": 500,
+            "torch_threads": 1,
+        }
+    )
+    res = train(small, quick, seed=0, progress=False)
+    assert res.weights["lstm.weight_hh_l0"].shape == (4 * 512, 512)
+    assert res.weights["head.0.weight"].shape == (256, 512)
+    assert res.weights["head.2.weight"].shape == (2, 256)
+    assert np.isfinite(res.history[0]["train_loss"])

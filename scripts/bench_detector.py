@@ -1,0 +1,131 @@
+"""Cost per reading of `Detector.push` (p50/p99, µs) for the detectors on CPU.
+
+    .venv/bin/python scripts/bench_detector.py --detector runs/cpu --detector runs/paper \
+        --detector fz-threshold --readings 20000 --threads 1
+
+Streams real readings (a store's first handover, repeated) or, without --data, a
+synthetic load curve through `push`, timing every call with perf_counter_ns. Reports
+per reading (what the 500 Hz loop pays each tick: p50, p99, max) and per decision
+(the readings that run the model). An untrained LSTM of a config's shape can be timed
+with --config (weights do not change the cost).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from handover_ml.config import load_section
+from handover_ml.detector import Detector
+
+
+def untrained(config: Path) -> Detector:
+    from handover_ml.artifact import ArtifactSpec
+    from handover_ml.train import TrainConfig
+
+    cfg = load_section(TrainConfig, config)
+    model = cfg.lstm.build(cfg.window.sequence_length)
+    spec = ArtifactSpec(
+        detector="lstm",
+        name=f"{cfg.name} (untrained)",
+        lstm=cfg.lstm,
+        window=cfg.window,
+        decision_period=cfg.decision_period,
+        baseline_readings=cfg.baseline_readings,
+        threshold=2.0,
+    )
+    return Detector(spec, {k: v.numpy() for k, v in model.state_dict().items()})
+
+
+def readings(data: Path | None, n: int) -> np.ndarray:
+    if data is not None:
+        from handover_ml.store import read_store
+
+        store = read_store(data)
+        i = int(np.flatnonzero(store.episodes["kind"].to_numpy() == "handover")[0])
+        w = store.episode(i).wrench
+    else:
+        t = np.arange(5000) / 500.0
+        w = np.zeros((5000, 6), dtype=np.float32)
+        w[:, 2] = -3.0 + np.clip(t - 8.0, 0, None) * 5.0
+        w += np.random.default_rng(0).normal(0, 0.2, w.shape).astype(np.float32)
+    return np.resize(w, (n, 6)).astype(np.float32)
+
+
+def bench(det: Detector, w: np.ndarray) -> dict:
+    det.threshold = np.inf  # never open: every reading keeps streaming
+    det.reset()
+    t = np.empty(len(w), dtype=np.int64)
+    rows = list(w)  # numpy rows, as a node would hand them over
+    for i, r in enumerate(rows):
+        t0 = time.perf_counter_ns()
+        det.push(r)
+        t[i] = time.perf_counter_ns() - t0
+    warm = t[det.min_readings :]
+    dec_idx = det.decision_readings(len(w))
+    dec = t[dec_idx[dec_idx >= det.min_readings]]
+    us = lambda a, q: float(np.percentile(a, q)) / 1000.0  # noqa: E731
+    return {
+        "detector": det.name,
+        "decision_period": det.decision_period,
+        "per_reading_us": {
+            "p50": us(warm, 50),
+            "p99": us(warm, 99),
+            "max": us(warm, 100),
+            "mean": float(warm.mean()) / 1000.0,
+        },
+        "per_decision_us": {"p50": us(dec, 50), "p99": us(dec, 99)},
+        "readings": len(warm),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--detector", action="append", default=[], help="artifact or built-in")
+    ap.add_argument(
+        "--config",
+        type=Path,
+        action="append",
+        default=[],
+        help="time an untrained LSTM of this config's shape",
+    )
+    ap.add_argument("--data", type=Path, default=None, help="store to take readings from")
+    ap.add_argument("--readings", type=int, default=20000)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    w = readings(args.data, args.readings)
+    dets = [Detector.load(d) for d in args.detector] + [untrained(c) for c in args.config]
+    results = []
+    for det in dets:
+        n = (
+            args.readings
+            if det.spec.lstm is None or det.spec.lstm.pool > 1
+            else min(args.readings, det.min_readings + 200)
+        )
+        r = bench(det, w[:n])
+        results.append(r)
+        pr, pd_ = r["per_reading_us"], r["per_decision_us"]
+        print(
+            f"{r['detector']:28s} period {r['decision_period']:3d}  per reading p50 "
+            f"{pr['p50']:8.1f} µs p99 {pr['p99']:8.1f} µs mean {pr['mean']:8.1f} µs | per "
+            f"decision p50 {pd_['p50']:8.1f} µs p99 {pd_['p99']:8.1f} µs"
+        )
+    meta = {
+        "cpu": platform.processor() or platform.machine(),
+        "threads": args.threads,
+        "torch": torch.__version__,
+    }
+    if args.out:
+        args.out.write_text(json.dumps({"meta": meta, "results": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
