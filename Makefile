@@ -3,7 +3,6 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-SHARED_DATA ?= ../shared/datasets/blind_handover
 
 .PHONY: install test demo lint format bench clean
 
@@ -28,8 +27,10 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
+# The main job: the whole study through DVC (params.yaml), ending with the report.
 demo: install
-	$(BIN)/handover-ml ingest $(SHARED_DATA) --out data/processed/real
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
+	@echo "Report: $(CURDIR)/results/report.html"
 
 clean:
 	rm -rf $(VENV) .pytest_cache

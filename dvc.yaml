@@ -32,9 +32,6 @@ stages:
     deps: [data/processed/real_train, handover_ml]
     params: [train, seed]
     outs: [models/lstm]
-    plots:
-      - models/lstm/training_curve.png:
-          cache: false
 
   train_force_threshold:
     cmd: >-
@@ -122,3 +119,7 @@ stages:
     outs:
       - results/report.html:
           cache: false
+
+# Plots of files inside stage outputs (`dvc plots show`).
+plots:
+  - models/lstm/training_curve.png
