@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -112,17 +113,20 @@ def main() -> None:
         )
         r = bench(det, w[:n])
         results.append(r)
-        pr, pd_ = r["per_reading_us"], r["per_decision_us"]
-        print(
-            f"{r['detector']:28s} period {r['decision_period']:3d}  per reading p50 "
-            f"{pr['p50']:8.1f} µs p99 {pr['p99']:8.1f} µs mean {pr['mean']:8.1f} µs | per "
-            f"decision p50 {pd_['p50']:8.1f} µs p99 {pd_['p99']:8.1f} µs"
-        )
+        for clock in ("wall", "thread_cpu"):
+            pr, pd_ = r[clock]["per_reading_us"], r[clock]["per_decision_us"]
+            print(
+                f"{r['detector']:24s} {clock:10s} period {r['decision_period']:3d} | per "
+                f"reading p50 {pr['p50']:9.1f} p99 {pr['p99']:9.1f} mean {pr['mean']:9.1f} µs"
+                f" | per decision p50 {pd_['p50']:9.1f} p99 {pd_['p99']:9.1f} µs"
+            )
     meta = {
         "cpu": platform.processor() or platform.machine(),
         "threads": args.threads,
         "torch": torch.__version__,
+        "load_average_1_5_15_min": list(os.getloadavg()),
     }
+    print(f"load average (1, 5, 15 min): {meta['load_average_1_5_15_min']}")
     if args.out:
         args.out.write_text(json.dumps({"meta": meta, "results": results}, indent=2))
 

@@ -31,7 +31,7 @@ from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
 from handover_ml.events import store_label_rule, summarize
 from handover_ml.store import Episode, EpisodeStore, build_store
-from handover_ml.train import TrainConfig, train
+from handover_ml.train import TrainConfig, train, write_training
 from handover_ml.windowing import grouped_kfold
 
 log = logging.getLogger("crossval")
@@ -180,6 +180,8 @@ def main() -> None:
                 res.spec.threshold,
             )
             dets.append(Detector(res.spec, res.weights))
+            if args.save_models:
+                write_training(res, args.out / "models" / f"fold{f}-{cfg.name}")
         ev = evaluate(
             dets,
             test_store,
