@@ -101,6 +101,7 @@ sim:
     force_n_range: [5.0, 40.0]
     on_object_fraction: 0.6
     lead_s: 1.5
+    log_uniform: false
   sensor:
     noise_std: [0.1116, 0.1141, 0.076, 0.00413, 0.0042, 0.00203]
     noise_ar1: [0.249, 0.14, 0.107, 0.398, 0.391, 0.082]

@@ -279,6 +279,16 @@ class ImpactConfig(RangeModel):
     force_n_range: Range = (5.0, 40.0)
     on_object_fraction: float = Field(0.6, ge=0, le=1, description="else on the gripper")
     lead_s: float = Field(1.5, ge=0, description="earliest impact before the hand arrives")
+    # Draw amplitude and duration uniformly on a log scale: many light, short bumps and
+    # a few hard, long ones (the real disturbance recording's impacts are 10-20 N spikes
+    # of about 100-200 ms), instead of uniformly.
+    log_uniform: bool = False
+
+    @model_validator(mode="after")
+    def _positive_for_log(self) -> ImpactConfig:
+        if self.log_uniform and min(self.force_n_range[0], self.duration_s_range[0]) <= 0:
+            raise ValueError("log_uniform needs positive force and duration ranges")
+        return self
 
 
 class SensorConfig(StrictModel):

@@ -100,6 +100,10 @@ def _u(rng: np.random.Generator, r: tuple[float, float]) -> float:
     return float(rng.uniform(r[0], r[1]))
 
 
+def _log_u(rng: np.random.Generator, r: tuple[float, float]) -> float:
+    return float(np.exp(rng.uniform(np.log(r[0]), np.log(r[1]))))
+
+
 def _unit(rng: np.random.Generator) -> Vec3:
     v = rng.normal(size=3)
     v /= np.linalg.norm(v)
@@ -114,12 +118,14 @@ def _pulse(
     target: Literal["object", "gripper"],
     direction: Vec3 | None = None,
     spread_m: float = 0.03,
+    log_uniform: bool = False,
 ) -> Pulse:
     off = rng.uniform(-spread_m, spread_m, size=3)
+    draw = _log_u if log_uniform else _u
     return Pulse(
         start_s=float(start_s),
-        duration_s=_u(rng, duration),
-        force_n=_u(rng, force),
+        duration_s=draw(rng, duration),
+        force_n=draw(rng, force),
         direction=direction if direction is not None else _unit(rng),
         target=target,
         offset_m=(float(off[0]), float(off[1]), float(off[2])),
@@ -223,14 +229,32 @@ def sample_scenario(
         slots = np.sort(rng.uniform(0.5, duration - 0.9, size=n))
         for t in slots:
             target = "object" if rng.uniform() < imp.on_object_fraction else "gripper"
-            impacts.append(_pulse(rng, t, imp.duration_s_range, imp.force_n_range, target))
+            impacts.append(
+                _pulse(
+                    rng,
+                    t,
+                    imp.duration_s_range,
+                    imp.force_n_range,
+                    target,
+                    log_uniform=imp.log_uniform,
+                )
+            )
     elif rng.uniform() < imp.handover_probability:
         n = int(rng.integers(imp.per_handover_range[0], imp.per_handover_range[1] + 1))
         for _ in range(n):
             # Relative to the hand's arrival; before the grasp, while fumbling.
             t = rng.uniform(-imp.lead_s, fumble)
             target = "object" if rng.uniform() < imp.on_object_fraction else "gripper"
-            impacts.append(_pulse(rng, t, imp.duration_s_range, imp.force_n_range, target))
+            impacts.append(
+                _pulse(
+                    rng,
+                    t,
+                    imp.duration_s_range,
+                    imp.force_n_range,
+                    target,
+                    log_uniform=imp.log_uniform,
+                )
+            )
     impacts.sort(key=lambda p: p.start_s)
 
     if mode == "closed_loop":
