@@ -583,6 +583,19 @@ def _plot_open_loop(ep: Any, scores: np.ndarray, first: int | None, path: Path) 
 
 
 # ---- the stage behind `handover-ml replay` -------------------------------------------------
+def single_thread_inference() -> None:
+    """One torch thread for the detector inside the 500 Hz loop.
+
+    A detector's network is small; with torch's default of one thread per core, a loaded
+    machine makes its thread pool wait on busy cores: measured on the shared 2-core VM,
+    the LSTM's `push` p99 went from 0.9 ms (1 thread) to 166 ms (2 threads), its worst
+    case to 2.3 s.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def parse_pairs(detectors: Sequence[str], controllers: Sequence[str]) -> list[tuple[str, str]]:
     """(controller, detector) runs: equal-length lists pair up, a single value broadcasts."""
     from handover_ml.errors import ConfigError
@@ -623,6 +636,7 @@ def replay_closed_loop(
 
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    single_thread_inference()
     detectors = {name: Detector.load(name) for _, name in pairs}  # fail before any work
     runs: list[ReplayRun] = []
     with progress_bar(progress) as bar:

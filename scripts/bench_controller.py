@@ -51,8 +51,10 @@ class TimedDetector:
 
 
 def bench_step(detector_name: str, mode: str, ticks: int) -> dict[str, float]:
+    from controller.replay import single_thread_inference
     from handover_ml.detector import Detector
 
+    single_thread_inference()  # as `handover-ml replay` runs it
     det = TimedDetector(Detector.load(detector_name))
     cfg = ControllerConfig.model_validate({"mode": mode})
     ctrl = HandoverController(cfg, det)
