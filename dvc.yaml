@@ -29,16 +29,22 @@ stages:
     cmd: >-
       handover-ml train --data data/processed/real_train --config params.yaml
       --section train --seed ${seed} --out models/lstm
-    deps: [data/processed/real_train, handover_ml]
+    deps: &detector_code [data/processed/real_train, handover_ml/train.py, handover_ml/nets.py,
+                          handover_ml/detector.py, handover_ml/artifact.py,
+                          handover_ml/augment.py, handover_ml/features.py,
+                          handover_ml/thresholds.py, handover_ml/trees.py,
+                          handover_ml/windowing.py, handover_ml/events.py]
     params: [train, seed]
     outs: [models/lstm]
 
   train_force_threshold:
     cmd: >-
-      handover-ml train --data data/processed/real_train --config params.yaml
-      --section force_threshold --seed ${seed} --out models/force-threshold
-    deps: [data/processed/real_train, handover_ml]
-    params: [force_threshold, seed]
+      handover-ml train --data data/processed/real_train
+      --config configs/force-threshold.yaml --seed ${seed} --out models/force-threshold
+    deps: *detector_code
+    params:
+      - seed
+      - configs/force-threshold.yaml:
     outs: [models/force-threshold]
 
   eval:
@@ -48,7 +54,7 @@ stages:
       --inject-impacts data/processed/real --seed ${eval.seed}
       --early-tol ${eval.early_tol} --out results/eval_real
     deps: [models/lstm, models/force-threshold, data/processed/real_test,
-           data/processed/real]
+           data/processed/real, handover_ml/evaluate.py]
     params: [eval]
     metrics:
       - results/eval_real/metrics.json:
@@ -69,7 +75,7 @@ stages:
       handover-ml eval --detector models/lstm --detector models/force-threshold
       --detector fz-threshold --data data/processed/sim --seed ${eval.seed}
       --early-tol ${eval.early_tol} --out results/eval_sim
-    deps: [models/lstm, models/force-threshold, data/processed/sim]
+    deps: [models/lstm, models/force-threshold, data/processed/sim, handover_ml/evaluate.py]
     params: [eval]
     metrics:
       - results/eval_sim/metrics.json:

@@ -48,15 +48,6 @@ train:
   use_threshold: tuned
   torch_threads: 2
 
-# The calibrated |F - F0| baseline, tuned on the same training episodes.
-force_threshold:
-  detector: force-threshold
-  name: force-threshold
-  baseline_readings: 50
-  force:
-    baseline_readings: 50
-    hold_grid: [1, 5, 10, 25, 50, 75, 100, 150]
-  tuning: {early_tol: 250, premature_cost: 1000.0}
 
 eval: {seed: 0, early_tol: 250}
 

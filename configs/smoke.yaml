@@ -1,9 +1,22 @@
-# A seconds-long CI config: the CPU LSTM shape, a few batches.
-detector: lstm
-name: lstm-smoke
-window: {sequence_length: 500, stride: 10}
-decision_period: 10
-lstm: {hidden_size: 16, num_layers: 1, head_size: 16, pool: 10, reference: episode_start}
-optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256}
-augment: {impacts: true}
-torch_threads: 1
+# Smoke pipeline: the layout of params.yaml (configs/cpu.yaml) at CI size — a few
+# simulated episodes, a tiny LSTM trained for two short epochs, two closed-loop
+# episodes per controller. `tests/test_pipeline.py` runs it end to end through DVC.
+
+seed: 0
+data: {real: ../shared/datasets/blind_handover, test_fraction: 0.2, split_seed: 0}
+simulate: {episodes: 6, seed: 1, workers: 1}
+sim: {}
+ingest: {}
+train:
+  detector: lstm
+  name: lstm-smoke
+  window: {sequence_length: 500, stride: 10}
+  decision_period: 10
+  lstm: {hidden_size: 16, num_layers: 1, head_size: 16, pool: 10, reference: episode_start}
+  optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256}
+  augment: {impacts: true}
+  torch_threads: 1
+eval: {seed: 0, early_tol: 250}
+controller: {}
+replay: {plot_episodes: 1}
+closed_loop: {episodes: 2, seed: 0}

@@ -1,0 +1,93 @@
+"""The smoke pipeline end to end through DVC: `dvc repro` with configs/smoke.yaml.
+
+Runs every stage of dvc.yaml (simulate → ingest → split → train → eval → replay →
+report) in a temporary workspace holding a copy of the project's code and pipeline
+files, then checks that a second `dvc repro` does nothing and that a training
+parameter reruns only training and what follows it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+COPY = ("dvc.yaml", "handover_ml", "sim_generator", "controller")
+
+
+def _dvc(ws: Path, *args: str) -> str:
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    res = subprocess.run(
+        [str(Path(sys.executable).parent / "dvc"), *args],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    return res.stdout + res.stderr
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory, pytestconfig, shared_data) -> Path:
+    root = pytestconfig.rootpath
+    ws = tmp_path_factory.mktemp("pipeline")
+    for name in COPY:
+        src = root / name
+        if src.is_dir():
+            shutil.copytree(src, ws / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy(src, ws / name)
+    params = yaml.safe_load((root / "configs" / "smoke.yaml").read_text())
+    params["data"]["real"] = str(shared_data)
+    (ws / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _dvc(ws, "init", "--no-scm", "-q")
+    _dvc(ws, "repro")
+    return ws
+
+
+def test_smoke_pipeline_produces_the_report(workspace) -> None:
+    page = (workspace / "results" / "report.html").read_text()
+    for heading in (
+        "Dataset",
+        "Training",
+        "Detector comparison",
+        "Closed loop",
+        "ISO/TS 15066 check",
+    ):
+        assert f"<h2>{heading}</h2>" in page
+    assert "<td>real</td><td>251</td><td>250</td><td>1</td>" in page
+    assert page.count("data:image/png;base64,") >= 5
+    for run in ("compliant-lstm", "stiff-fz-threshold", "stiff-force-threshold"):
+        summary = yaml.safe_load(
+            (workspace / "results" / "replay" / run / "summary.json").read_text()
+        )
+        assert summary["episodes"] == 2
+        assert summary["iso_violations"] == 0
+        assert list((workspace / "results" / "replay" / run / "mcap").glob("*.mcap"))
+
+
+def test_second_repro_does_nothing_and_train_param_reruns_train_onwards(workspace) -> None:
+    out = _dvc(workspace, "repro")
+    assert "Running stage" not in out
+    params = workspace / "params.yaml"
+    original = params.read_text()
+    cfg = yaml.safe_load(original)
+    cfg["train"]["optim"]["learning_rate"] = cfg["train"]["optim"]["learning_rate"] / 2
+    params.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    try:
+        status = _dvc(workspace, "status")
+        changed = {
+            line.strip().rstrip(":")
+            for line in status.splitlines()
+            if line and not line.startswith((" ", "\t"))
+        }
+        assert changed == {"train"}, status
+    finally:
+        params.write_text(original)
