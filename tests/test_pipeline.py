@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-COPY = ("dvc.yaml", "handover_ml", "sim_generator", "controller")
+COPY = ("dvc.yaml", "configs", "handover_ml", "sim_generator", "controller")
 
 
 def _dvc(ws: Path, *args: str) -> str:
