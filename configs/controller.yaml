@@ -23,6 +23,8 @@ controller:
     stiffness: [20.0, 20.0, 20.0, 1.0, 1.0, 1.0]
     dead_zone_force_n: 4.0
     dead_zone_torque_nm: 1.0
+    payload_mass_kg: 1.225    # gripper 0.925 kg (2F-85 datasheet) + object estimate; null: identify
+    payload_com_m: [0.0, 0.0, 0.08]
     ft_convention: load       # load: the tool's load on the flange (sim, recordings) | reaction
   stiff:
     kp_per_s: 10.0
@@ -54,6 +56,7 @@ controller:
     arrive_tolerance_m: 0.03
     release_radius_m: 0.15
     ft_max_age_s: 0.010
+    tare_window_s: 1.0        # median of the readings before the request: the sensor offset
     tracking_max_age_s: 0.1
     open_duration_s: 0.3
     payload_mass_kg: 0.3

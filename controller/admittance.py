@@ -51,21 +51,32 @@ class Payload:
     bias: np.ndarray
 
     @classmethod
-    def tare(cls, wrench_sensor: np.ndarray, rot_sensor: np.ndarray) -> Payload:
-        """Identify the payload from one reading taken at rest.
+    def tare(
+        cls,
+        wrench_sensor: np.ndarray,
+        rot_sensor: np.ndarray,
+        mass_kg: float | None = None,
+        com_m: np.ndarray | None = None,
+    ) -> Payload:
+        """The payload from one reading taken at rest, at orientation `rot_sensor`.
 
-        At rest the sensor reads the payload's weight: f0 = -R^T m g (sensor convention)
-        and tau0 = c x f0, so m = |f0|/|g| and c is the minimum-norm solution
-        c = (f0 x tau0)/|f0|^2 (the component of c along f0 is not observable from one
-        pose). The residual (zero at the tare pose by construction) is kept as bias.
+        With a known mass and centre of mass (gripper plus object), the reading minus
+        their weight at that pose is kept as bias: right whether or not the sensor was
+        zeroed before (a sensor zeroed at start reads only changes, and the weight's
+        change as the tool turns is what must be removed). Without them they are
+        identified from the reading, which then has to be an absolute one (no zeroing):
+        f0 = -R^T m g (sensor convention) and tau0 = c x f0 give m = |f0|/|g| and the
+        minimum-norm c = (f0 x tau0)/|f0|^2 (c along f0 is not observable from one pose).
         """
         w = np.asarray(wrench_sensor, dtype=float)
-        f0, tau0 = w[:3], w[3:]
-        f_norm2 = float(f0 @ f0)
-        mass = float(np.sqrt(f_norm2) / np.linalg.norm(GRAVITY_M_S2))
-        com = cross3(f0, tau0) / f_norm2 if f_norm2 > 0.0 else np.zeros(3)
-        p = cls(mass, com, np.zeros(6))
-        return cls(mass, com, w - p.gravity_wrench(rot_sensor))
+        if mass_kg is None:
+            f0, tau0 = w[:3], w[3:]
+            f_norm2 = float(f0 @ f0)
+            mass_kg = float(np.sqrt(f_norm2) / np.linalg.norm(GRAVITY_M_S2))
+            com_m = cross3(f0, tau0) / f_norm2 if f_norm2 > 0.0 else np.zeros(3)
+        com = np.zeros(3) if com_m is None else np.asarray(com_m, dtype=float)
+        p = cls(float(mass_kg), com, np.zeros(6))
+        return cls(p.mass_kg, com, w - p.gravity_wrench(rot_sensor))
 
     def gravity_wrench(self, rot_sensor: np.ndarray) -> np.ndarray:
         """The payload's weight as the sensor reads it (sensor frame) at orientation R."""

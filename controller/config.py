@@ -70,6 +70,17 @@ class AdmittanceConfig(StrictModel):
     stiffness: Vec6 = (20.0, 20.0, 20.0, 1.0, 1.0, 1.0)
     dead_zone_force_n: float = Field(4.0, ge=0)
     dead_zone_torque_nm: float = Field(1.0, ge=0)
+    payload_mass_kg: float | None = Field(
+        1.225,
+        ge=0,
+        description=(
+            "gripper (Robotiq 2F-85 datasheet 0.925 kg) plus the object (0.3 kg estimate); "
+            "null: identified from the reading at the request (sensor not zeroed)"
+        ),
+    )
+    payload_com_m: Vec3 = Field(
+        (0.0, 0.0, 0.08), description="its centre of mass in the flange frame"
+    )
     ft_convention: Literal["load", "reaction"] = Field(
         "load",
         description=(
@@ -162,6 +173,9 @@ class SequenceConfig(StrictModel):
         0.15, gt=0, description="releases are honoured only this close to the hand"
     )
     ft_max_age_s: float = Field(0.010, gt=0, description="FT watchdog: older data stops the arm")
+    tare_window_s: float = Field(
+        1.0, gt=0, description="FT readings before the request whose median is the offset"
+    )
     tracking_max_age_s: float = Field(0.1, gt=0, description="hand-tracking watchdog")
     open_duration_s: float = Field(
         0.3, ge=0, description="time the arm holds still after opening, before retreat"

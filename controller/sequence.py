@@ -186,7 +186,8 @@ class HandoverController:
         self.follower.s = self.follower.path.duration_s
         self.alpha = 0.0
         self.payload: Payload | None = None
-        self._tare_buf: deque[np.ndarray] = deque(maxlen=50)
+        n_tare = max(1, round(self.cfg.sequence.tare_window_s * self.cfg.rate_hz))
+        self._tare_buf: deque[np.ndarray] = deque(maxlen=n_tare)
         self._last_ft_t: float | None = None
         self._hand_plan: np.ndarray | None = None
         self._hand_prev: tuple[float, np.ndarray] | None = None
@@ -264,7 +265,12 @@ class HandoverController:
         if self.phase is Phase.IDLE:
             self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
             if inp.request and tracked and fresh_ft:
-                self.payload = Payload.tare(np.mean(self._tare_buf, axis=0), rot)
+                adm = self.cfg.admittance
+                # The median over the last `tare_window_s`: an impact or a bump while
+                # the arm waits (up to 0.4 s here) must not become the sensor's offset.
+                self.payload = Payload.tare(
+                    np.median(self._tare_buf, axis=0), rot, adm.payload_mass_kg, adm.payload_com_m
+                )
                 self._q_request = np.array(inp.q, dtype=float)
                 q_to = self._target_q(hand, inp.q, rot)
                 self._plan(inp.q, q_to)

@@ -102,3 +102,16 @@ def test_sensor_to_base_refers_the_moment_to_the_tool_point():
     # force along base y; the moment of f about the tool point: tau - r x f = -(0.2 z x x)
     np.testing.assert_allclose(out[:3], [0, 1, 0], atol=1e-15)
     np.testing.assert_allclose(out[3:], rot @ -np.cross(tcp, w[:3]), atol=1e-15)
+
+
+def test_payload_with_known_mass_on_a_zeroed_sensor():
+    # The sensor was zeroed at the start pose: it reads the weight's change only. With the
+    # known mass and COM the change as the tool turns is removed exactly.
+    com = np.array([0.0, 0.0, 0.08])
+    r0 = Rotation.from_rotvec([np.pi, 0, 0]).as_matrix()
+    zero = _reading(1.225, com, r0, np.zeros(6))
+    p = Payload.tare(np.zeros(6), r0, 1.225, com)
+    r1 = Rotation.from_rotvec([0.4, -0.3, 0.2]).as_matrix() @ r0
+    push = np.array([-5.0, 2.0, 0, 0.1, 0, 0])
+    reading = _reading(1.225, com, r1, np.zeros(6)) - zero + push
+    np.testing.assert_allclose(p.contact_wrench(reading, r1), push, atol=1e-12)
