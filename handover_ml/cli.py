@@ -294,13 +294,20 @@ def train_cmd(
     ),
 ) -> None:
     """Train a release detector: artifact, train_metrics.json, training_curve.png in OUT."""
+    from handover_ml import distributed
     from handover_ml.config import load_section
     from handover_ml.store import read_store
     from handover_ml.train import TrainConfig, train, write_training
 
     cfg = load_section(TrainConfig, config, section)  # config errors before any work
     store = read_store(data)
-    result = train(store, cfg, seed=seed, progress=sys.stderr.isatty())
+    ctx = distributed.init_from_env()  # torchrun: one process of a DDP group
+    try:
+        result = train(store, cfg, seed=seed, progress=sys.stderr.isatty() and ctx.is_main)
+    finally:
+        distributed.shutdown(ctx)
+    if not ctx.is_main:
+        return
     write_training(result, out)
     log.info("wrote %s: %s, threshold %.4f", out, cfg.name, result.spec.threshold)
 
@@ -466,3 +473,7 @@ def replay(
         out,
         progress=True,
     )
+
+
+if __name__ == "__main__":  # `python -m handover_ml.cli`, as torchrun runs it
+    app()

@@ -55,6 +55,13 @@ def init_from_env() -> DistContext:
     return ctx
 
 
+def context() -> DistContext:
+    """This process's place in the process group `init_from_env` joined (or SINGLE)."""
+    if not (dist.is_available() and dist.is_initialized()):
+        return SINGLE
+    return DistContext(dist.get_rank(), dist.get_world_size(), dist.get_backend())
+
+
 def wrap(model: torch.nn.Module, ctx: DistContext) -> torch.nn.Module:
     """DistributedDataParallel around `model` (the module itself for one process)."""
     if ctx.world_size == 1:

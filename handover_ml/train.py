@@ -43,6 +43,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.metrics import accuracy_score, f1_score
 
+from handover_ml import distributed
 from handover_ml.artifact import ArtifactSpec, save_artifact
 from handover_ml.augment import (
     AugmentConfig,
@@ -569,6 +570,12 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
     t0, c0 = time.perf_counter(), time.process_time()
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
+    # Under torchrun every rank draws the same epoch permutations (each trains on its
+    # stride) and its own augmentation; one process keeps one generator for both.
+    ctx = distributed.context()
+    perm_rng = rng if ctx.world_size == 1 else np.random.default_rng([seed, 1])
+    if ctx.world_size > 1:
+        rng = np.random.default_rng([seed, 2, ctx.rank])
     train_pos, val_pos = _split(data, cfg, seed)
     impacts = _impacts(data, train_pos, cfg) if cfg.augment.impacts else []
     pool = _impact_pool(impacts, cfg, data.store.rate_hz, seed + 1) if impacts else []
@@ -596,6 +603,7 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
         torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32)
     )
     opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.learning_rate)
+    net = distributed.wrap(model, ctx)  # DistributedDataParallel under torchrun
     bal = balance(tr.label, cfg.balance, seed)
     cw = torch.tensor(bal.class_weight, dtype=torch.float32)
     n_epoch = min(cfg.optim.samples_per_epoch or len(bal.rows), len(bal.rows))
@@ -643,19 +651,19 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
 
     history: list[dict[str, float]] = []
     best_loss, best_state, best_epoch, stale = np.inf, None, 0, 0
-    n_batches = (n_epoch + bs - 1) // bs
+    n_batches = (len(distributed.shard(np.arange(n_epoch), ctx)) + bs - 1) // bs
     with _progress() if show else _NullProgress() as prog:
         ep_task = prog.add_task("epochs", total=cfg.optim.max_epochs, info="")
         b_task = prog.add_task("batches", total=n_batches, info="")
         model.train()
         for epoch in range(cfg.optim.max_epochs):
-            rows = rng.permutation(bal.rows)[:n_epoch]
+            rows = distributed.shard(perm_rng.permutation(bal.rows)[:n_epoch], ctx)
             prog.reset(b_task, total=n_batches)
             total, count = 0.0, 0
-            for k in range(0, n_epoch, bs):
+            for k in range(0, len(rows), bs):
                 x, ref, y = batch_tensors(tr, rows[k : k + bs], aug=True)
                 opt.zero_grad()
-                loss = loss_of(model(x, ref), y)
+                loss = loss_of(net(x, ref), y)
                 loss.backward()
                 if cfg.optim.grad_clip:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
@@ -665,7 +673,7 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
                 prog.update(b_task, advance=1, info=f"loss {total / count:.4f}")
             rec = {
                 "epoch": epoch + 1,
-                "train_loss": total / count,
+                "train_loss": distributed.mean_over_ranks(total / count, ctx),
                 **evaluate_val(),
                 "elapsed_s": time.perf_counter() - t0,
             }
@@ -686,6 +694,7 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
                     break
     assert best_state is not None
     model.load_state_dict(best_state)
+    distributed.check_same_weights(model, ctx)
     weights = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
     metrics: dict[str, Any] = {
         "best_epoch": best_epoch,
