@@ -55,7 +55,8 @@ def test_force_threshold_tuning_finds_tau_above_bumps() -> None:
     t = tune_threshold(pre, win, 1000.0)
     assert (t.threshold, t.on_time, t.premature) == (9.0, 3, 0)
     # A hold longer than the bump hides it: before 1650 the held score is 0 N (the ramp
-    # starts at 1700), so the plateau is [0, 12) and τ = 6 N.
+    # starts at 1700); at the end it is the ramp 24 readings earlier, 12·275/299 N. The
+    # plateau is [0, that) and τ its middle.
     pre2, win2 = [], []
     for _ in range(3):
         s = hold_scores(_synthetic_pull(2000, 1700, 12.0, 6.0, 500), 25)
@@ -63,8 +64,10 @@ def test_force_threshold_tuning_finds_tau_above_bumps() -> None:
         pre2.append(p)
         win2.append(q)
     assert pre2 == [0.0, 0.0, 0.0]
-    assert win2 == [12.0, 12.0, 12.0]
-    assert tune_threshold(pre2, win2, 1000.0).threshold == 6.0
+    end = 12.0 * 275 / 299
+    assert win2 == pytest.approx([end] * 3, rel=1e-12)
+    t2 = tune_threshold(pre2, win2, 1000.0)
+    assert (t2.threshold, t2.on_time, t2.premature) == (pytest.approx(end / 2), 3, 0)
 
 
 def test_event_extremes_disturbance_and_nan() -> None:
