@@ -1,30 +1,63 @@
+# The study's parameters: the single source of truth of `dvc repro` and `make demo`.
+# Every stage reads its section (`--config params.yaml`) or gets a value through
+# `${...}` in dvc.yaml. params.yaml links to this file (the CPU default);
+# configs/paper.yaml and configs/smoke.yaml are the same layout with the published
+# and the CI parameters: `ln -sf configs/paper.yaml params.yaml` switches.
+
+# Seeds the training split, sampling and augmentation of every detector.
+seed: 0
+
+data:
+  real: ../shared/datasets/blind_handover  # the published CSV layout, or any ingest source
+  test_fraction: 0.2                       # real episodes held out from training, per kind
+  split_seed: 0
+
+simulate: {episodes: 300, seed: 1, workers: 2}
+
+# sim_generator.config.SimConfig (configs/sim.yaml documents every key); {} = defaults.
+sim: {}
+
+# handover_ml.config.IngestConfig; {} = defaults (500 Hz, 20 ms gaps, open_len 100).
+ingest: {}
+
+# handover_ml.train.TrainConfig; its window is the pipeline's window.
 # CPU default: the paper's LSTM family sized for a 2-core CPU (≤ 10 min on the
 # 250 shared recordings). The input is pooled to 50 Hz inside the model (pool 10),
 # and referenced to the episode's starting wrench; decisions every 10 readings (20 ms).
-detector: lstm
-name: lstm-cpu
-window: {sequence_length: 500, stride: 10}
-decision_period: 10
-baseline_readings: 50
-val_fraction: 0.15
-balance: [weighted_loss, oversampling, undersampling]
-lstm: {hidden_size: 64, num_layers: 1, head_size: 256, pool: 10, reference: episode_start}
-optim:
-  learning_rate: 0.004
-  batch_size: 256
-  max_epochs: 12
-  patience: 50
-  monitor: train_loss
-  samples_per_epoch: 20480
-augment:
-  impacts: true
-  probability: 0.5
-  scale_range: [0.5, 1.5]
-  min_overlap: 25
-  rotate: true
-  stretch_range: [0.7, 1.5]
-  synthetic: 200
-tuning: {early_tol: 250, premature_cost: 1000.0, hold_grid: [1, 2, 3, 5, 8], impact_copies: 2}
-published_threshold: 0.9
-use_threshold: tuned
-torch_threads: 2
+train:
+  detector: lstm
+  name: lstm-cpu
+  window: {sequence_length: 500, stride: 10}
+  decision_period: 10
+  baseline_readings: 50
+  val_fraction: 0.15
+  balance: [weighted_loss, oversampling, undersampling]
+  lstm: {hidden_size: 64, num_layers: 1, head_size: 256, pool: 10, reference: episode_start}
+  optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
+    samples_per_epoch: 20480}
+  augment:
+    impacts: true
+    probability: 0.5
+    scale_range: [0.5, 1.5]
+    min_overlap: 25
+    rotate: true
+    stretch_range: [0.7, 1.5]
+    synthetic: 200
+  tuning:
+    early_tol: 250
+    premature_cost: 1000.0
+    hold_grid: [1, 2, 3, 5, 8]
+    impact_copies: 2
+  published_threshold: 0.9
+  use_threshold: tuned
+  torch_threads: 2
+
+
+eval: {seed: 0, early_tol: 250}
+
+# controller.config.ControllerConfig (configs/controller.yaml documents every key).
+controller: {}
+# controller.config.ReplayConfig: scoring of closed-loop episodes.
+replay: {}
+# Closed-loop runs: episodes per controller/detector pair, all with impacts.
+closed_loop: {episodes: 60, seed: 0}

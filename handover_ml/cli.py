@@ -295,11 +295,10 @@ def train_cmd(
 ) -> None:
     """Train a release detector: artifact, train_metrics.json, training_curve.png in OUT."""
     from handover_ml import distributed
-    from handover_ml.config import load_section
     from handover_ml.store import read_store
-    from handover_ml.train import TrainConfig, train, write_training
+    from handover_ml.train import load_train_config, train, write_training
 
-    cfg = load_section(TrainConfig, config, section)  # config errors before any work
+    cfg = load_train_config(config, section)  # config errors before any work
     store = read_store(data)
     ctx = distributed.init_from_env()  # torchrun: one process of a DDP group
     try:

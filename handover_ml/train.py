@@ -794,3 +794,13 @@ def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def load_train_config(path: Path, section: str | None = None) -> TrainConfig:
+    """`TrainConfig` from a YAML file: the given section; else the `train` section of a
+    params file (configs/cpu.yaml, paper.yaml, smoke.yaml); else the whole file."""
+    from handover_ml.config import load_section, read_yaml
+
+    if section is None and "train" in read_yaml(path):
+        section = "train"
+    return load_section(TrainConfig, path, section)

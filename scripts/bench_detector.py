@@ -22,15 +22,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from handover_ml.config import load_section
 from handover_ml.detector import Detector
 
 
 def untrained(config: Path) -> Detector:
     from handover_ml.artifact import ArtifactSpec
-    from handover_ml.train import TrainConfig
+    from handover_ml.train import load_train_config
 
-    cfg = load_section(TrainConfig, config)
+    cfg = load_train_config(config)
     model = cfg.lstm.build(cfg.window.sequence_length)
     spec = ArtifactSpec(
         detector="lstm",
@@ -63,26 +62,39 @@ def bench(det: Detector, w: np.ndarray) -> dict:
     det.threshold = np.inf  # never open: every reading keeps streaming
     det.reset()
     t = np.empty(len(w), dtype=np.int64)
+    c = np.empty(len(w), dtype=np.int64)
     rows = list(w)  # numpy rows, as a node would hand them over
     for i, r in enumerate(rows):
-        t0 = time.perf_counter_ns()
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
         det.push(r)
         t[i] = time.perf_counter_ns() - t0
-    warm = t[det.min_readings :]
+        c[i] = time.thread_time_ns() - c0
     dec_idx = det.decision_readings(len(w))
-    dec = t[dec_idx[dec_idx >= det.min_readings]]
-    us = lambda a, q: float(np.percentile(a, q)) / 1000.0  # noqa: E731
+    dec_idx = dec_idx[dec_idx >= det.min_readings]
+
+    def us(a: np.ndarray, q: float) -> float:
+        return float(np.percentile(a, q)) / 1000.0
+
+    def stats(a: np.ndarray) -> dict:
+        warm = a[det.min_readings :]
+        d = a[dec_idx]
+        return {
+            "per_reading_us": {
+                "p50": us(warm, 50),
+                "p99": us(warm, 99),
+                "mean": float(warm.mean()) / 1000.0,
+            },
+            "per_decision_us": {"p50": us(d, 50), "p99": us(d, 99)},
+        }
+
+    # Wall time includes the scheduler: on a loaded machine its p99 measures the load.
+    # Thread CPU time is the detector's own cost (its resolution is the kernel's clock).
     return {
         "detector": det.name,
         "decision_period": det.decision_period,
-        "per_reading_us": {
-            "p50": us(warm, 50),
-            "p99": us(warm, 99),
-            "max": us(warm, 100),
-            "mean": float(warm.mean()) / 1000.0,
-        },
-        "per_decision_us": {"p50": us(dec, 50), "p99": us(dec, 99)},
-        "readings": len(warm),
+        "wall": stats(t),
+        "thread_cpu": stats(c),
+        "readings": len(w) - det.min_readings,
     }
 
 

@@ -26,12 +26,11 @@ import numpy as np
 import pandas as pd
 
 from handover_ml.augment import ImpactConfig, find_impacts
-from handover_ml.config import load_section
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
 from handover_ml.events import store_label_rule, summarize
 from handover_ml.store import Episode, EpisodeStore, build_store
-from handover_ml.train import TrainConfig, train, write_training
+from handover_ml.train import load_train_config, train, write_training
 from handover_ml.windowing import grouped_kfold
 
 log = logging.getLogger("crossval")
@@ -154,7 +153,7 @@ def main() -> None:
     from handover_ml.store import read_store
 
     store = read_store(args.data)
-    cfgs = [load_section(TrainConfig, p) for p in args.config]
+    cfgs = [load_train_config(p) for p in args.config]
     if args.threads is not None:
         cfgs = [c.model_copy(update={"torch_threads": args.threads}) for c in cfgs]
     hand, halves = split_disturbances(store, cfgs[0].impacts if cfgs else ImpactConfig())

@@ -28,12 +28,11 @@ import numpy as np
 import pandas as pd
 
 from handover_ml.augment import ImpactConfig, find_impacts
-from handover_ml.config import load_section
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
 from handover_ml.events import store_label_rule, summarize
 from handover_ml.store import Episode, EpisodeStore, build_store, read_store
-from handover_ml.train import TrainConfig, train
+from handover_ml.train import TrainConfig, load_train_config, train
 from handover_ml.windowing import grouped_kfold
 
 log = logging.getLogger("sim2real")
@@ -195,7 +194,7 @@ def main() -> None:
     ap.add_argument("--early-tol", type=int, default=250)
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    cfgs = [load_section(TrainConfig, p) for p in args.config or [Path("configs/cpu.yaml")]]
+    cfgs = [load_train_config(p) for p in args.config or [Path("configs/cpu.yaml")]]
     real, sim = read_store(args.real), read_store(args.sim)
     args.out.mkdir(parents=True, exist_ok=True)
     result: dict = {"args": {k: str(v) for k, v in vars(args).items()}}

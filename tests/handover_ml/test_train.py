@@ -13,7 +13,7 @@ from handover_ml.cli import app
 from handover_ml.config import parse_config
 from handover_ml.errors import ConfigError
 from handover_ml.store import write_store
-from handover_ml.train import TrainConfig, train, write_training
+from handover_ml.train import TrainConfig, load_train_config, train, write_training
 
 runner = CliRunner()
 
@@ -156,9 +156,7 @@ def test_cli_train_then_eval(tmp_path, few_store) -> None:
 
 
 def test_paper_config_is_the_published_one_and_trains(few_store) -> None:
-    from handover_ml.config import load_section
-
-    cfg = load_section(TrainConfig, Path("configs/paper.yaml"))
+    cfg = load_train_config(Path("configs/paper.yaml"))
     lc, oc = cfg.lstm, cfg.optim
     assert (lc.hidden_size, lc.num_layers, lc.head_size, lc.pool, lc.reference) == (
         512,
