@@ -12,7 +12,7 @@ data:
   test_fraction: 0.2                       # real episodes held out from training, per kind
   split_seed: 0
 
-simulate: {episodes: 300, seed: 1, workers: 2}
+simulate: {episodes: 100, seed: 1, workers: 2}
 
 # sim_generator.config.SimConfig (configs/sim.yaml documents every key); {} = defaults.
 sim: {}
@@ -59,5 +59,7 @@ eval: {seed: 0, early_tol: 250}
 controller: {}
 # controller.config.ReplayConfig: scoring of closed-loop episodes.
 replay: {}
-# Closed-loop runs: episodes per controller/detector pair, all with impacts.
-closed_loop: {episodes: 60, seed: 0}
+# Closed-loop runs: episodes per controller/detector pair, all with impacts (the
+# closed loop runs near real time on 2 cores; the 60-handover comparison of the paper
+# is `handover-ml replay ... --episodes 60`, see README).
+closed_loop: {episodes: 6, seed: 0}
