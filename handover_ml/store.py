@@ -25,6 +25,7 @@ import logging
 import os
 import shutil
 import tempfile
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -188,6 +189,23 @@ class EpisodeStore:
         )
 
 
+def _check_unique(ids: Sequence[str], what: str) -> None:
+    dup = sorted(i for i, n in Counter(ids).items() if n > 1)
+    if dup:
+        raise StoreError(f"{what}: {', '.join(dup[:5])}")
+
+
+def _counts(kinds: Sequence[str], readings: int, positive: int) -> dict[str, int]:
+    """The `counts` block of meta.json."""
+    return {
+        "episodes": len(kinds),
+        "handover": sum(k == "handover" for k in kinds),
+        "disturbance": sum(k == "disturbance" for k in kinds),
+        "readings": int(readings),
+        "positive": int(positive),
+    }
+
+
 def build_store(
     episodes: Sequence[Episode],
     rule: LabelRule,
@@ -200,9 +218,7 @@ def build_store(
     if not episodes:
         raise StoreError("no episodes to store")
     ids = [e.episode_id for e in episodes]
-    if len(set(ids)) != len(ids):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        raise StoreError(f"duplicate episode ids: {', '.join(dup[:5])}")
+    _check_unique(ids, "duplicate episode ids")
     for e in episodes:
         if not np.isclose(e.rate_hz, rate_hz):
             raise StoreError(f"{e.episode_id}: rate {e.rate_hz} Hz differs from {rate_hz} Hz")
@@ -258,13 +274,7 @@ def build_store(
         "units": {k: v for k, v in UNITS.items() if k in cols},
         "rate_hz": float(rate_hz),
         "label_rule": {"name": "last_open_len_before_release", **rule.model_dump()},
-        "counts": {
-            "episodes": len(episodes),
-            "handover": int(sum(e.kind == "handover" for e in episodes)),
-            "disturbance": int(sum(e.kind == "disturbance" for e in episodes)),
-            "readings": total,
-            "positive": int(cols["label"].sum()),
-        },
+        "counts": _counts([e.kind for e in episodes], total, int(cols["label"].sum())),
         "inputs": dict(sorted((inputs or {}).items())),
         **(extra_meta or {}),
     }
@@ -351,9 +361,7 @@ def concat_stores(stores: Sequence[EpisodeStore], names: Sequence[str]) -> Episo
                     f"{first.meta.get(key)}"
                 )
     ids = [str(e) for s in stores for e in s.episodes["episode_id"]]
-    if len(set(ids)) != len(ids):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        raise StoreError(f"episode ids repeat across the stores: {', '.join(dup[:5])}")
+    _check_unique(ids, "episode ids repeat across the stores")
     samples = pd.concat(
         [s.samples.assign(episode_id=s.samples["episode_id"].astype(str)) for s in stores],
         ignore_index=True,
@@ -373,13 +381,7 @@ def concat_stores(stores: Sequence[EpisodeStore], names: Sequence[str]) -> Episo
             {"store": n, "producer": s.meta.get("producer"), "episodes": len(s.episodes)}
             for s, n in zip(stores, names, strict=True)
         ],
-        "counts": {
-            "episodes": len(episodes),
-            "handover": int((episodes["kind"] == "handover").sum()),
-            "disturbance": int((episodes["kind"] == "disturbance").sum()),
-            "readings": len(samples),
-            "positive": int(labels.sum()),
-        },
+        "counts": _counts(list(episodes["kind"]), len(samples), int(labels.sum())),
         "inputs": dict(sorted(inputs.items())),
     }
     if any(JOINT_CHANNELS[0] in s.samples.columns for s in stores):
