@@ -42,7 +42,7 @@ from sklearn.metrics import (
 from handover_ml.augment import Impact, inject_impact
 from handover_ml.detector import Detector
 from handover_ml.errors import StoreError
-from handover_ml.events import first_true, score_event, store_label_rule, summarize
+from handover_ml.events import first_true, score_event, summarize
 from handover_ml.store import EpisodeStore
 
 log = logging.getLogger(__name__)
@@ -77,7 +77,7 @@ def injected_condition(
     """Each handover of `store` with one impact, drawn and placed with `seed`."""
     if not impacts:
         raise StoreError("no impacts to inject (the disturbance store has none)")
-    rule = store_label_rule(store)
+    rule = store.label_rule
     offs, wrench = store.offsets, store.wrench()
     rng = np.random.default_rng(seed)
     ws, starts, skipped = [], [], 0
@@ -128,7 +128,7 @@ def evaluate(
     """Score `detectors` on `store` (module docstring)."""
     if not detectors:
         raise StoreError("no detectors to evaluate")
-    rule = store_label_rule(store)
+    rule = store.label_rule
     rate = store.rate_hz
     ids = [str(x) for x in store.episodes["episode_id"]]
     releases = [None if pd.isna(r) else int(r) for r in store.episodes["release_index"]]

@@ -18,8 +18,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from handover_ml.config import LabelRule
-
 HANDOVER_OUTCOMES = ("on_time", "premature", "missed")
 DISTURBANCE_OUTCOMES = ("false_release", "no_release")
 
@@ -65,9 +63,3 @@ def summarize(outcomes: Sequence[str], latencies_ms: Sequence[float | None]) -> 
     out["latency_ms_p05"] = float(np.percentile(lat, 5)) if len(lat) else None
     out["latency_ms_p95"] = float(np.percentile(lat, 95)) if len(lat) else None
     return out
-
-
-def store_label_rule(store: object) -> LabelRule:
-    """The store's label rule, read leniently: meta also records the rule's name."""
-    raw = dict(store.meta.get("label_rule", {}))  # type: ignore[attr-defined]
-    return LabelRule.model_validate({k: v for k, v in raw.items() if k in LabelRule.model_fields})

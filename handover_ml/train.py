@@ -58,7 +58,6 @@ from handover_ml.augment import (
 from handover_ml.config import StrictModel, WindowConfig
 from handover_ml.detector import Detector
 from handover_ml.errors import StoreError
-from handover_ml.events import store_label_rule
 from handover_ml.features import FeatureConfig, window_features
 from handover_ml.nets import LSTMConfig
 from handover_ml.store import EpisodeStore
@@ -189,7 +188,7 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
     b = cfg.baseline_readings
     base = np.stack([wrench[o : o + b].astype(np.float64).mean(axis=0) for o in offs[:-1]])
     releases = [None if pd.isna(r) else int(r) for r in store.episodes["release_index"]]
-    rule = store_label_rule(store)
+    rule = store.label_rule
     limit = np.array(
         [
             n[i] if r is None else pull_start(r, rule.open_len, cfg.tuning.early_tol)
@@ -259,7 +258,7 @@ def tuning_set(
     (`tuning.impact_copies` copies, one impact each)."""
     rng = np.random.default_rng(seed + 7919)
     out: list[tuple[np.ndarray, int | None]] = []
-    rule = store_label_rule(data.store)
+    rule = data.store.label_rule
     for i in episodes:
         w = _episode_wrench(data, int(i))
         out.append((w, data.releases[i]))
@@ -297,7 +296,7 @@ def _base_spec(
     return ArtifactSpec(
         name=cfg.name,
         rate_hz=data.store.rate_hz,
-        label_rule=store_label_rule(data.store),
+        label_rule=data.store.label_rule,
         window=cfg.window,
         baseline_readings=cfg.baseline_readings,
         train_config=cfg.model_dump(mode="json"),
@@ -327,7 +326,7 @@ def _train_force(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainR
     cut = _impacts(data, pos, cfg) if cfg.augment.impacts else []
     impacts = _impact_pool(cut, cfg, data.store.rate_hz, seed + 2) if cut else []
     episodes = tuning_set(data, pos, impacts, cfg, seed)
-    open_len = store_label_rule(data.store).open_len
+    open_len = data.store.label_rule.open_len
     b = cfg.baseline_readings
     best: tuple[tuple[float, int], int, Tuned] | None = None
     per_hold = {}
@@ -410,7 +409,7 @@ def _finish_learned(
     cut = [i for i in impacts if not i.source.startswith("synthetic-")]
     pool = _impact_pool(cut, cfg, data.store.rate_hz, seed + 2)
     episodes = tuning_set(data, tune_pos, pool, cfg, seed)
-    open_len = store_label_rule(data.store).open_len
+    open_len = data.store.label_rule.open_len
     raws = [(det.raw_scores(w), r) for w, r in episodes]
     t = cfg.tuning
     best: tuple[tuple[float, int], int, Tuned] | None = None

@@ -28,7 +28,7 @@ import pandas as pd
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
-from handover_ml.events import store_label_rule, summarize
+from handover_ml.events import summarize
 from handover_ml.store import Episode, EpisodeStore, build_store
 from handover_ml.train import load_train_config, train, write_training
 from handover_ml.windowing import grouped_kfold
@@ -69,7 +69,7 @@ def split_disturbances(store: EpisodeStore, cfg: ImpactConfig) -> tuple[EpisodeS
 
 def merged(hand: EpisodeStore, positions: np.ndarray, extra: list[Episode]) -> EpisodeStore:
     eps = [hand.episode(int(i)) for i in positions] + extra
-    return build_store(eps, store_label_rule(hand), hand.rate_hz, producer="crossval")
+    return build_store(eps, hand.label_rule, hand.rate_hz, producer="crossval")
 
 
 def table(pooled: dict) -> str:

@@ -30,7 +30,7 @@ import pandas as pd
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
-from handover_ml.events import store_label_rule, summarize
+from handover_ml.events import summarize
 from handover_ml.store import Episode, EpisodeStore, build_store, read_store
 from handover_ml.train import TrainConfig, load_train_config, train
 from handover_ml.windowing import grouped_kfold
@@ -85,9 +85,7 @@ def halves(dist: list[Episode], cfg: ImpactConfig) -> list[list[Episode]]:
 
 
 def store_of(eps: list[Episode], like: EpisodeStore) -> EpisodeStore:
-    return build_store(
-        [strip(e) for e in eps], store_label_rule(like), like.rate_hz, producer="sim2real"
-    )
+    return build_store([strip(e) for e in eps], like.label_rule, like.rate_hz, producer="sim2real")
 
 
 def scored(ev_events: pd.DataFrame) -> dict:
