@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import pandas as pd
 
 HANDOVER_OUTCOMES = ("on_time", "premature", "missed")
 DISTURBANCE_OUTCOMES = ("false_release", "no_release")
@@ -63,3 +64,36 @@ def summarize(outcomes: Sequence[str], latencies_ms: Sequence[float | None]) -> 
     out["latency_ms_p05"] = float(np.percentile(lat, 5)) if len(lat) else None
     out["latency_ms_p95"] = float(np.percentile(lat, 95)) if len(lat) else None
     return out
+
+
+def pool_events(events: pd.DataFrame) -> dict:
+    """Outcome summary per detector and condition over every fold's events."""
+    out: dict = {}
+    for (name, cond), g in events.groupby(["detector", "condition"], sort=False):
+        lat = [None if pd.isna(x) else float(x) for x in g["latency_ms"]]
+        out.setdefault(name, {})[cond] = summarize(g["outcome"].tolist(), lat)
+    return out
+
+
+def markdown_table(pooled: dict) -> str:
+    """`pool_events` output as a Markdown table (README, docs)."""
+    lines = [
+        "| detector | condition | on time | premature | missed | false release "
+        "(disturbance) | median latency (ms) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, conds in pooled.items():
+        for cond, s in conds.items():
+            n = s["handover_episodes"]
+            fr = (
+                f"{s['false_release']}/{s['disturbance_episodes']}"
+                if s["disturbance_episodes"]
+                else "–"
+            )
+            lat = "–" if s["latency_ms_median"] is None else f"{s['latency_ms_median']:.0f}"
+            lines.append(
+                f"| {name} | {cond} | {s['on_time_rate']:.1%} ({s['on_time']}/{n}) | "
+                f"{s['premature_rate']:.1%} ({s['premature']}) | {s['missed_rate']:.1%} "
+                f"({s['missed']}) | {fr} | {lat} |"
+            )
+    return "\n".join(lines)

@@ -28,7 +28,7 @@ import pandas as pd
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
-from handover_ml.events import summarize
+from handover_ml.events import markdown_table, pool_events
 from handover_ml.store import Episode, EpisodeStore, build_store
 from handover_ml.train import load_train_config, train, write_training
 from handover_ml.windowing import grouped_kfold
@@ -72,38 +72,6 @@ def merged(hand: EpisodeStore, positions: np.ndarray, extra: list[Episode]) -> E
     return build_store(eps, hand.label_rule, hand.rate_hz, producer="crossval")
 
 
-def table(pooled: dict) -> str:
-    lines = [
-        "| detector | condition | on time | premature | missed | false release "
-        "(disturbance) | median latency (ms) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, conds in pooled.items():
-        for cond, s in conds.items():
-            n = s["handover_episodes"]
-            fr = (
-                f"{s['false_release']}/{s['disturbance_episodes']}"
-                if s["disturbance_episodes"]
-                else "–"
-            )
-            lat = "–" if s["latency_ms_median"] is None else f"{s['latency_ms_median']:.0f}"
-            lines.append(
-                f"| {name} | {cond} | {s['on_time_rate']:.1%} ({s['on_time']}/{n}) | "
-                f"{s['premature_rate']:.1%} ({s['premature']}) | {s['missed_rate']:.1%} "
-                f"({s['missed']}) | {fr} | {lat} |"
-            )
-    return "\n".join(lines)
-
-
-def pool(events: pd.DataFrame) -> dict:
-    """Outcome summary per detector and condition over every fold's events."""
-    out: dict = {}
-    for (name, cond), g in events.groupby(["detector", "condition"], sort=False):
-        lat = [None if pd.isna(x) else float(x) for x in g["latency_ms"]]
-        out.setdefault(name, {})[cond] = summarize(g["outcome"].tolist(), lat)
-    return out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, required=True)
@@ -140,15 +108,15 @@ def main() -> None:
         events = pd.concat([pd.read_csv(d / "events.csv") for d in args.merge], ignore_index=True)
         events["release_index"] = events["release_index"].astype("Int64")
         events.to_csv(args.out / "events.csv", index=False)
-        pooled = pool(events)
+        pooled = pool_events(events)
         folds = []
         for d in args.merge:
             folds += json.loads((d / "crossval.json").read_text())["folds"]
         (args.out / "crossval.json").write_text(
             json.dumps({"folds": folds, "pooled": pooled}, indent=2)
         )
-        (args.out / "crossval.md").write_text(table(pooled) + "\n")
-        print(table(pooled))
+        (args.out / "crossval.md").write_text(markdown_table(pooled) + "\n")
+        print(markdown_table(pooled))
         return
     from handover_ml.store import read_store
 
@@ -209,11 +177,7 @@ def main() -> None:
                 )
         events = pd.concat(all_events, ignore_index=True)
         events.to_csv(args.out / "events.csv", index=False)
-        pooled: dict = {}
-        for (name, cond), g in events.groupby(["detector", "condition"], sort=False):
-            pooled.setdefault(name, {})[cond] = summarize(
-                g["outcome"].tolist(), g["latency_ms"].tolist()
-            )
+        pooled = pool_events(events)
         (args.out / "crossval.json").write_text(
             json.dumps(
                 {
@@ -224,8 +188,8 @@ def main() -> None:
                 indent=2,
             )
         )
-        (args.out / "crossval.md").write_text(table(pooled) + "\n")
-    print(table(pooled))
+        (args.out / "crossval.md").write_text(markdown_table(pooled) + "\n")
+    print(markdown_table(pooled))
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ import pandas as pd
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
-from handover_ml.events import summarize
+from handover_ml.events import markdown_table, pool_events
 from handover_ml.store import Episode, EpisodeStore, build_store, read_store
 from handover_ml.train import TrainConfig, load_train_config, train
 from handover_ml.windowing import grouped_kfold
@@ -88,38 +88,6 @@ def store_of(eps: list[Episode], like: EpisodeStore) -> EpisodeStore:
     return build_store([strip(e) for e in eps], like.label_rule, like.rate_hz, producer="sim2real")
 
 
-def scored(ev_events: pd.DataFrame) -> dict:
-    pooled: dict = {}
-    for (name, cond), g in ev_events.groupby(["detector", "condition"], sort=False):
-        pooled.setdefault(name, {})[cond] = summarize(
-            g["outcome"].tolist(), g["latency_ms"].tolist()
-        )
-    return pooled
-
-
-def table(pooled: dict) -> str:
-    lines = [
-        "| detector | condition | on time | premature | missed | false release "
-        "(disturbance) | median latency (ms) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, conds in pooled.items():
-        for cond, s in conds.items():
-            n = s["handover_episodes"]
-            fr = (
-                f"{s['false_release']}/{s['disturbance_episodes']}"
-                if s["disturbance_episodes"]
-                else "–"
-            )
-            lat = "–" if s["latency_ms_median"] is None else f"{s['latency_ms_median']:.0f}"
-            lines.append(
-                f"| {name} | {cond} | {s['on_time_rate']:.1%} ({s['on_time']}/{n}) | "
-                f"{s['premature_rate']:.1%} ({s['premature']}) | {s['missed_rate']:.1%} "
-                f"({s['missed']}) | {fr} | {lat} |"
-            )
-    return "\n".join(lines)
-
-
 def sim_only(
     real: EpisodeStore, sim: EpisodeStore, cfgs: list[TrainConfig], seed: int, early_tol: int
 ) -> tuple[dict, dict]:
@@ -137,7 +105,7 @@ def sim_only(
         for i in find_impacts(ep.wrench, ImpactConfig())
     ]
     ev = evaluate(dets, real, impacts=impacts, seed=seed + 100, early_tol=early_tol, progress=False)
-    return scored(ev.events), {"train_s": train_s, "impacts": len(impacts)}
+    return pool_events(ev.events), {"train_s": train_s, "impacts": len(impacts)}
 
 
 def cross_validation(
@@ -176,7 +144,7 @@ def cross_validation(
         ev.events["fold"] = f
         events.append(ev.events)
         per_fold.append(fold)
-    return scored(pd.concat(events, ignore_index=True)), per_fold
+    return pool_events(pd.concat(events, ignore_index=True)), per_fold
 
 
 def main() -> None:
@@ -203,10 +171,10 @@ def main() -> None:
         md += [
             "Trained on simulated episodes only, scored on the real recordings:",
             "",
-            table(pooled),
+            markdown_table(pooled),
             "",
         ]
-        log.info("sim only\n%s", table(pooled))
+        log.info("sim only\n%s", markdown_table(pooled))
     if args.folds > 0:
         pooled, folds = cross_validation(
             real, sim, cfgs, args.folds, args.only_folds, args.seed, args.early_tol
@@ -216,10 +184,10 @@ def main() -> None:
             f"Real-data {args.folds}-fold cross-validation, without and with the "
             "simulated episodes in the training folds:",
             "",
-            table(pooled),
+            markdown_table(pooled),
             "",
         ]
-        log.info("cross-validation\n%s", table(pooled))
+        log.info("cross-validation\n%s", markdown_table(pooled))
     (args.out / "sim2real.json").write_text(json.dumps(result, indent=2, default=float))
     (args.out / "sim2real.md").write_text("\n".join(md))
     np.set_printoptions()
