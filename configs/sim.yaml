@@ -73,16 +73,16 @@ sim:
     reach_error_m: 0.05
     fumble_duration_s_range: [0.2, 2.0]
     bumps_range: [0, 3]
-    bump_force_n_range: [2.0, 10.0]
+    bump_force_n_range: [1.0, 5.0]
     bump_duration_s_range: [0.03, 0.15]
     close_duration_s: 0.05
     transfer_duration_s_range: [0.3, 0.7]
-    pull_delay_s_range: [0.0, 0.3]
-    pull_rate_n_per_s_range: [15.0, 50.0]
-    pull_force_max_n_range: [18.0, 30.0]
-    release_pull_force_n_range: [6.0, 14.0]
+    pull_delay_s_range: [0.0, 0.1]
+    pull_rise_s_range: [0.1, 0.4]
+    pull_force_max_n_range: [8.0, 19.0]
+    release_delay_s_range: [0.2, 0.7]
     pull_deviation_deg: 30.0
-    pull_up_fraction_range: [-0.2, 0.4]
+    pull_up_fraction_range: [-0.4, 0.2]
     hand_stiffness_n_per_m: 400.0
     hand_damping_ns_per_m: 15.0
     hand_rot_bandwidth_hz: 4.0
@@ -101,7 +101,10 @@ sim:
     force_n_range: [5.0, 40.0]
     on_object_fraction: 0.6
     lead_s: 1.5
-    log_uniform: false
+    distribution: log_normal
+    typical_force_n: 13.0
+    typical_duration_s: 0.2
+    log_spread: 0.4
   sensor:
     noise_std: [0.1116, 0.1141, 0.076, 0.00413, 0.0042, 0.00203]
     noise_ar1: [0.249, 0.14, 0.107, 0.398, 0.391, 0.082]
@@ -117,6 +120,7 @@ sim:
     disturbance_fraction: 0.1
     disturbance_duration_s_range: [8.0, 14.0]
     tail_s: 0.0
+    store_frame: recordings
     max_duration_s: 30.0
   label:
     open_len: 100

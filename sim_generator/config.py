@@ -9,6 +9,7 @@ its source in its description; `generate_store` saves `model_dump()` into the st
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
@@ -223,9 +224,15 @@ class ObjectConfig(RangeModel):
 class PersonConfig(RangeModel):
     """The receiver: reaches blindly, fumbles, grasps, takes the load, pulls.
 
-    Object-transfer time 300-700 ms: human-human handover studies (Chan et al., HRI
-    2012); pull force at release matched to the force change at the key press of the
-    real recordings (about 6-14 N, `scripts/sim_sensor_vs_real.py`).
+    Load take-over 300-700 ms: human-human handover studies (Chan et al., HRI 2012).
+    The pull and the release are matched to the last second of the 250 real
+    recordings, where the release is the operator's key press
+    (`scripts/sim_sensor_vs_real.py --signature`, docs/simulator.md): the force
+    change rises about 10 N within 0.1-0.4 s and levels off at 8-19 N, and the key
+    press comes 0.2-0.8 s after the pull began (median force change 0.8 N 0.7 s before
+    it, 9.5 N 0.3 s before, 13.4 N 0.1 s before). Before that the recordings move
+    little (median largest change 2.8 N over the first ~9 s, drift included): the
+    fumbling bumps are light.
     """
 
     # With the rest of the timeline, episodes of 7-13 s (mean about 10 s) like the
@@ -235,16 +242,24 @@ class PersonConfig(RangeModel):
     reach_error_m: float = Field(0.05, ge=0, description="blind reach error, per axis ±")
     fumble_duration_s_range: Range = (0.2, 2.0)
     bumps_range: tuple[int, int] = (0, 3)
-    bump_force_n_range: Range = (2.0, 10.0)
+    bump_force_n_range: Range = (1.0, 5.0)
     bump_duration_s_range: Range = (0.03, 0.15)
     close_duration_s: float = Field(0.05, gt=0, description="hand closing on the object")
     transfer_duration_s_range: Range = (0.3, 0.7)
-    pull_delay_s_range: Range = (0.0, 0.3)
-    pull_rate_n_per_s_range: Range = (15.0, 50.0)
-    pull_force_max_n_range: Range = (18.0, 30.0)
-    release_pull_force_n_range: Range = (6.0, 14.0)
+    pull_delay_s_range: Range = (0.0, 0.1)
+    # The pull: a linear rise to its plateau `pull_force_max_n` in `pull_rise_s`.
+    pull_rise_s_range: Range = (0.1, 0.4)
+    pull_force_max_n_range: Range = (8.0, 19.0)
+    # The release (the real recordings' key press): `release_delay_s` after the pull
+    # began, whether or not the pull has levelled off by then (the operator reacts to
+    # a pull he sees; 0.2 s is about the fastest human reaction to a visual cue).
+    release_delay_s_range: Range = (0.2, 0.7)
     pull_deviation_deg: float = Field(30.0, ge=0, le=90)
-    pull_up_fraction_range: Range = (-0.2, 0.4)
+    # Up (+) or down (-) part of the pull, relative to its horizontal part: the
+    # recordings' vertical force change at the key press is small (median +0.6 N,
+    # 10-90% -2.6..+4.7 N) although the hand carries the tool's weight, so people pull
+    # slightly down as often as up.
+    pull_up_fraction_range: Range = (-0.4, 0.2)
     hand_stiffness_n_per_m: float = Field(400.0, gt=0)
     hand_damping_ns_per_m: float = Field(15.0, ge=0)
     # The hand's grip on the object's orientation after the release, as a bandwidth
@@ -260,17 +275,30 @@ class PersonConfig(RangeModel):
 
     @model_validator(mode="after")
     def _pull_fits(self) -> PersonConfig:
-        if self.release_pull_force_n_range[1] > self.pull_force_max_n_range[0]:
-            raise ValueError(
-                "release_pull_force_n_range must end below pull_force_max_n_range's start"
-            )
+        for name in ("pull_rise_s_range", "release_delay_s_range", "pull_force_max_n_range"):
+            if getattr(self, name)[0] <= 0:
+                raise ValueError(f"{name} must start above 0")
         if not 0 <= self.bumps_range[0] <= self.bumps_range[1]:
             raise ValueError("bumps_range must be 0 <= low <= high")
         return self
 
 
+ImpactDistribution = Literal["uniform", "log_uniform", "log_normal"]
+
+
 class ImpactConfig(RangeModel):
-    """Short force pulses on the object or the gripper (half-sine)."""
+    """Short force pulses on the object or the gripper (half-sine).
+
+    Peak force and duration stay within `force_n_range` and `duration_s_range` (the
+    issue's 5-40 N, 50-400 ms); `distribution` says how they are drawn there:
+    ``uniform``; ``log_uniform`` (uniform on a log scale); ``log_normal`` (the
+    default): a log-normal around `typical_force_n` and `typical_duration_s` with
+    log-standard deviation `log_spread`, truncated to the ranges. The typical values
+    are the real disturbance recording's impacts (five hits of 8.3-17.6 N peak,
+    geometric mean 13 N, each 120-200 ms above 30% of its peak, i.e. half-sines of
+    about 150-250 ms, `scripts/sim_sensor_vs_real.py --signature`); the spread is
+    wider than those five so that lighter and harder hits occur too.
+    """
 
     handover_probability: float = Field(0.5, ge=0, le=1)
     per_handover_range: tuple[int, int] = (1, 2)
@@ -279,15 +307,25 @@ class ImpactConfig(RangeModel):
     force_n_range: Range = (5.0, 40.0)
     on_object_fraction: float = Field(0.6, ge=0, le=1, description="else on the gripper")
     lead_s: float = Field(1.5, ge=0, description="earliest impact before the hand arrives")
-    # Draw amplitude and duration uniformly on a log scale: many light, short bumps and
-    # a few hard, long ones (the real disturbance recording's impacts are 10-20 N spikes
-    # of about 100-200 ms), instead of uniformly.
-    log_uniform: bool = False
+    distribution: ImpactDistribution = "log_normal"
+    typical_force_n: float = Field(13.0, gt=0, description="log_normal: median peak force")
+    typical_duration_s: float = Field(0.2, gt=0, description="log_normal: median duration")
+    log_spread: float = Field(0.4, gt=0, description="log_normal: std of the log")
 
     @model_validator(mode="after")
     def _positive_for_log(self) -> ImpactConfig:
-        if self.log_uniform and min(self.force_n_range[0], self.duration_s_range[0]) <= 0:
-            raise ValueError("log_uniform needs positive force and duration ranges")
+        if (
+            self.distribution != "uniform"
+            and min(self.force_n_range[0], self.duration_s_range[0]) <= 0
+        ):
+            raise ValueError(f"{self.distribution} needs positive force and duration ranges")
+        if self.distribution == "log_normal":
+            for name, lo_hi, v in (
+                ("typical_force_n", self.force_n_range, self.typical_force_n),
+                ("typical_duration_s", self.duration_s_range, self.typical_duration_s),
+            ):
+                if not lo_hi[0] <= v <= lo_hi[1]:
+                    raise ValueError(f"{name} {v} outside its range {list(lo_hi)}")
         return self
 
 
@@ -383,8 +421,19 @@ class SensorConfig(StrictModel):
         return v
 
 
+StoreFrame = Literal["recordings", "flange"]
+
+
 class EpisodeMixConfig(StrictModel):
     disturbance_fraction: float = Field(0.1, ge=0, le=1, description="impacts only")
+    # The frame of the stored readings. "recordings": the frame of the published
+    # recordings, x along the tool towards the person and z up, i.e. the flange frame
+    # turned 180° about its x axis (fx, -fy, -fz, tx, -ty, -tz). Measured on them: at
+    # the start Fz = -m·g of the tool in the gripper (the sensor was zeroed before the
+    # tool was put in; pliers -2.9 N, wrench -1.7 N, box -1.5 N), and a pull along +x
+    # gives a negative ty (a lever pointing down, -z). "flange": DH frame 6 as
+    # `HandoverWorld.step` reports it (the controller's closed loop).
+    store_frame: StoreFrame = "recordings"
     disturbance_duration_s_range: Range = (8.0, 14.0)
     tail_s: float = Field(0.0, ge=0, description="readings kept after the release")
     max_duration_s: float = Field(30.0, gt=0)

@@ -38,9 +38,13 @@ log = logging.getLogger(__name__)
 PRODUCER = "handover-ml simulate"
 RELEASE_DEFINITION = (
     "release_index = floor(t_release_ideal_s * rate_hz): the last reading at or before "
-    "the instant the person's pull, started once the hand holds the object's full "
-    "weight, reaches release_pull_force_n; the gripper opens right after it."
+    "t_pull_s + release_delay_s, the moment the operator of the real recordings pressed "
+    "the key (release_delay_s, 0.2-0.8 s by default, after the person, holding the "
+    "object's full weight, began to pull; the pull then rises to its plateau "
+    "pull_force_max_n in 0.1-0.4 s); the gripper opens right after it."
 )
+# The recordings' frame from the flange frame (turned 180° about x): fx -fy -fz tx -ty -tz.
+RECORDINGS_SIGN = np.array([1.0, -1.0, -1.0, 1.0, -1.0, -1.0], dtype=np.float32)
 NAN = float("nan")
 MAX_ATTEMPTS = 5
 
@@ -170,6 +174,8 @@ def simulate_episode(
             + "): check the config (impact forces, grip force, the person's timings)"
         )
     wrench = world.sensor.apply(raw).astype(np.float32)
+    if cfg.episodes.store_frame == "recordings":
+        wrench *= RECORDINGS_SIGN
     tr = world.truth
     sc = scenario
     extra: dict[str, Any] = {
@@ -189,7 +195,12 @@ def simulate_episode(
         "t_load_taken_s": _time(tr.load_taken_s),
         "t_pull_s": _time(tr.pull_s),
         "t_release_ideal_s": _time(tr.release_ideal_s),
-        "release_pull_force_n": float(sc.release_pull_force_n) if release is not None else NAN,
+        "release_pull_force_n": float(sc.release_force_n) if release is not None else NAN,
+        "release_delay_s": float(sc.release_delay_s) if release is not None else NAN,
+        "pull_force_max_n": float(sc.pull_force_max_n) if release is not None else NAN,
+        "pull_rise_s": (
+            float(sc.pull_force_max_n / sc.pull_rate_n_per_s) if release is not None else NAN
+        ),
         "transfer_duration_s": float(sc.transfer_duration_s) if tr.grasp_s is not None else NAN,
     }
     episode = Episode(

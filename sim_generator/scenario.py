@@ -17,8 +17,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy.special import ndtr, ndtri
 
-from sim_generator.config import SimConfig
+from sim_generator.config import ImpactConfig, SimConfig
 from sim_generator.model import ObjectGeometry
 
 ScenarioKind = Literal["handover", "no_grasp", "disturbance"]
@@ -70,7 +71,8 @@ class Scenario:
     pull_delay_s: float
     pull_rate_n_per_s: float
     pull_force_max_n: float
-    release_pull_force_n: float
+    # The release (ideal, as the recordings' key press): this long after the pull began.
+    release_delay_s: float
     # Pull direction in the object's frame at the handover (x: along the object, out of
     # the gripper, towards the person).
     pull_direction_obj: Vec3
@@ -85,6 +87,20 @@ class Scenario:
     @property
     def moving(self) -> bool:
         return self.move_duration_s > 0
+
+    @property
+    def release_pull_force_n(self) -> float:
+        """The world's release trigger: `HandoverWorld` sets the ideal release at
+        t_pull + release_pull_force_n / pull_rate_n_per_s, i.e. `release_delay_s` after
+        the pull began; this is the linear ramp's force then, which exceeds
+        `pull_force_max_n` when the pull has levelled off before the release (the force
+        actually pulling then is `release_force_n`)."""
+        return self.pull_rate_n_per_s * self.release_delay_s
+
+    @property
+    def release_force_n(self) -> float:
+        """The person's pull force at the ideal release."""
+        return min(self.release_pull_force_n, self.pull_force_max_n)
 
 
 def _entropy(seed: int, index: int, stream: int, attempt: int) -> list[int]:
@@ -110,6 +126,13 @@ def _unit(rng: np.random.Generator) -> Vec3:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
+def _log_n(rng: np.random.Generator, r: tuple[float, float], median: float, sigma: float) -> float:
+    """Log-normal around `median` (log-std `sigma`) truncated to `r` (inverse CDF of
+    one uniform draw, so the stream of draws is the same whatever the values)."""
+    lo, hi = (float(ndtr((np.log(x) - np.log(median)) / sigma)) for x in r)
+    return float(np.clip(median * np.exp(sigma * ndtri(rng.uniform(lo, hi))), r[0], r[1]))
+
+
 def _pulse(
     rng: np.random.Generator,
     start_s: float,
@@ -118,14 +141,22 @@ def _pulse(
     target: Literal["object", "gripper"],
     direction: Vec3 | None = None,
     spread_m: float = 0.03,
-    log_uniform: bool = False,
+    impacts: ImpactConfig | None = None,
 ) -> Pulse:
+    """A pulse with uniform duration and force (bumps), or drawn as `impacts` says."""
     off = rng.uniform(-spread_m, spread_m, size=3)
-    draw = _log_u if log_uniform else _u
+    how = "uniform" if impacts is None else impacts.distribution
+    if how == "log_normal":
+        assert impacts is not None
+        dur = _log_n(rng, duration, impacts.typical_duration_s, impacts.log_spread)
+        peak = _log_n(rng, force, impacts.typical_force_n, impacts.log_spread)
+    else:
+        draw = _log_u if how == "log_uniform" else _u
+        dur, peak = draw(rng, duration), draw(rng, force)
     return Pulse(
         start_s=float(start_s),
-        duration_s=draw(rng, duration),
-        force_n=draw(rng, force),
+        duration_s=dur,
+        force_n=peak,
         direction=direction if direction is not None else _unit(rng),
         target=target,
         offset_m=(float(off[0]), float(off[1]), float(off[2])),
@@ -187,9 +218,9 @@ def sample_scenario(
     fumble = _u(rng, person.fumble_duration_s_range)
     transfer = _u(rng, person.transfer_duration_s_range)
     pull_delay = _u(rng, person.pull_delay_s_range)
-    pull_rate = _u(rng, person.pull_rate_n_per_s_range)
     pull_max = _u(rng, person.pull_force_max_n_range)
-    release_force = _u(rng, person.release_pull_force_n_range)
+    pull_rate = pull_max / _u(rng, person.pull_rise_s_range)
+    release_delay = _u(rng, person.release_delay_s_range)
     yaw = np.deg2rad(rng.uniform(-person.pull_deviation_deg, person.pull_deviation_deg))
     up = _u(rng, person.pull_up_fraction_range)
     d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
@@ -236,7 +267,7 @@ def sample_scenario(
                     imp.duration_s_range,
                     imp.force_n_range,
                     target,
-                    log_uniform=imp.log_uniform,
+                    impacts=imp,
                 )
             )
     elif rng.uniform() < imp.handover_probability:
@@ -252,7 +283,7 @@ def sample_scenario(
                     imp.duration_s_range,
                     imp.force_n_range,
                     target,
-                    log_uniform=imp.log_uniform,
+                    impacts=imp,
                 )
             )
     impacts.sort(key=lambda p: p.start_s)
@@ -296,7 +327,7 @@ def sample_scenario(
         pull_delay_s=pull_delay,
         pull_rate_n_per_s=pull_rate,
         pull_force_max_n=pull_max,
-        release_pull_force_n=release_force,
+        release_delay_s=release_delay,
         pull_direction_obj=(float(d[0]), float(d[1]), float(d[2])),
         no_grasp_linger_s=linger,
         tracking_lost_s=lost,

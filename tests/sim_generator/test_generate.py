@@ -98,8 +98,15 @@ def test_labels_and_ground_truth(fast_cfg: SimConfig, store: EpisodeStore) -> No
         assert row["t_load_taken_s"] - row["t_grasp_s"] == pytest.approx(
             row["transfer_duration_s"], abs=0.0021
         )
+        # The release comes release_delay_s after the pull began (the key press), with
+        # the pull force then on its ramp or at its plateau.
         assert row["t_release_ideal_s"] - row["t_pull_s"] == pytest.approx(
-            row["release_pull_force_n"] / _pull_rate(fast_cfg, row), rel=1e-9
+            row["release_delay_s"], abs=1e-9
+        )
+        ramp = _pull_rate(fast_cfg, row) * row["release_delay_s"]
+        assert row["release_pull_force_n"] == pytest.approx(min(ramp, row["pull_force_max_n"]))
+        assert row["pull_rise_s"] == pytest.approx(
+            row["pull_force_max_n"] / _pull_rate(fast_cfg, row)
         )
         assert row["object_mass_kg"] > 0
 
@@ -238,7 +245,14 @@ def test_generator_equals_the_closed_loop_world(fast_cfg: SimConfig) -> None:
     obs = [world.reset()]
     while len(obs) < e.n_samples:
         obs.append(world.step(np.zeros(6), False))
-    np.testing.assert_allclose(
-        np.array([o.wrench for o in obs], dtype=np.float32), e.wrench, rtol=0, atol=2e-6
-    )
+    flange = np.array([o.wrench for o in obs], dtype=np.float32)
+    # Stored in the recordings' frame: the flange frame turned 180° about x.
+    turned = flange * np.array([1, -1, -1, 1, -1, -1], dtype=np.float32)
+    np.testing.assert_allclose(turned, e.wrench, rtol=0, atol=2e-6)
     assert world.truth.release_ideal_s == e.extra["t_release_ideal_s"]
+    as_flange = fast_cfg.model_copy(
+        update={"episodes": fast_cfg.episodes.model_copy(update={"store_frame": "flange"})}
+    )
+    np.testing.assert_allclose(
+        simulate_episode(as_flange, SEED, i).wrench, flange, rtol=0, atol=2e-6
+    )

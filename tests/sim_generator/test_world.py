@@ -57,7 +57,7 @@ def test_at_rest_the_sensor_reads_gripper_plus_object_weight(
 
 
 def test_hand_takes_the_load_then_the_pull_raises_the_force(fast_cfg: SimConfig) -> None:
-    sc = handover(fast_cfg, release_pull_force_n=8.0, pull_rate_n_per_s=20.0)
+    sc = handover(fast_cfg, release_delay_s=0.4, pull_rate_n_per_s=20.0, pull_force_max_n=15.0)
     world = HandoverWorld(fast_cfg, sc)
     f0 = world.reset().wrench_true[:3].copy()
     obs = run_until(world, 4.0)
@@ -76,7 +76,7 @@ def test_hand_takes_the_load_then_the_pull_raises_the_force(fast_cfg: SimConfig)
     assert along == pytest.approx(10.0, rel=0.05)
     assert pulled.phase == "pulling" and pulled.person_pulling_s == pytest.approx(0.5, abs=0.003)
     assert pulled.hand_force_n > 10.0
-    assert tr.release_ideal_s == pytest.approx(tr.pull_s + 8.0 / 20.0)
+    assert tr.release_ideal_s == pytest.approx(tr.pull_s + 0.4)
 
 
 def test_release_after_the_pull_hands_the_object_over(fast_cfg: SimConfig) -> None:
