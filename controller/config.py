@@ -42,6 +42,15 @@ class LimitsConfig(StrictModel):
         0.9, gt=0, le=1, description="share of the joint speed limit the LP allows"
     )
 
+    @field_validator("qdd_max_rad_s2")
+    @classmethod
+    def _positive_accel(cls, v: Vec6) -> Vec6:
+        # The LP's acceleration constraints need A_j = qdd_max_j T_r > 0 (checked here
+        # once, not at every tick).
+        if min(v) <= 0:
+            raise ValueError("every joint acceleration limit must be positive")
+        return v
+
 
 class TrajectoryConfig(StrictModel):
     """Quintic planning and path-velocity decomposition."""

@@ -8,6 +8,12 @@ the robot base, frame n the tool flange. Jacobians are geometric (Siciliano et a
 angular velocity of the frame, both in the base frame, the convention of MuJoCo's
 `mj_jacSite`.
 
+For the 500 Hz loop the same quantities exist on plain floats (`Kinematics.chain`,
+`twist_sums`, `point_velocity`, `point_jacobian_rows`; `dls_solve_fast` calls LAPACK
+directly and needs the SVD only near singularities): for six
+joints a numpy call costs more than the arithmetic it does (~1 us each, ~200 of them per
+tick), so the hot path stays in Python floats and builds no arrays.
+
 The damped least-squares inverse uses the singular-value-dependent damping of
 Nakamura & Hanafusa (1986) / Chiaverini (1997): no damping while the smallest singular
 value is above `eps`, rising smoothly to `lambda_max` at a singularity, so that the
@@ -17,10 +23,21 @@ result is finite for every finite Jacobian.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
+from scipy.linalg.lapack import dpotrf as _dpotrf
 
 from controller.robot import RobotParams
+
+Vec3 = tuple[float, float, float]
+# A frame as plain floats: its x, y, z axes and its origin, all in the base frame (the
+# columns of the rotation and the translation of the homogeneous transform).
+Frame = tuple[Vec3, Vec3, Vec3, Vec3]
+# Joint-velocity sums of one link (see `twist_sums`): (W_x, W_y, W_z, C_x, C_y, C_z).
+TwistSum = tuple[float, float, float, float, float, float]
+_BASE: Frame = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
 
 
 class Kinematics:
@@ -39,6 +56,39 @@ class Kinematics:
         self._link[:, 2, 2] = self._ca
         self._link[:, 2, 3] = self._d
         self._link[:, 3, 3] = 1.0
+        # (a, d, cos alpha, sin alpha) per joint as floats, for `chain`.
+        self._dh = tuple(
+            (float(a), float(d), float(ca), float(sa))
+            for a, d, ca, sa in zip(self._a, self._d, self._ca, self._sa, strict=True)
+        )
+
+    def chain(self, q: Sequence[float]) -> list[Frame]:
+        """Frames 0..n of `frames` as plain floats (axes and origin, base frame).
+
+        Composing T_i = T_{i-1} Rot_z(q) Trans_z(d) Trans_x(a) Rot_x(alpha) column by column:
+        with u = cos(q) x + sin(q) y and v = -sin(q) x + cos(q) y (x, y, z the axes of
+        frame i-1), frame i has x' = u, y' = cos(alpha) v + sin(alpha) z,
+        z' = -sin(alpha) v + cos(alpha) z and origin o + a u + d z.
+        """
+        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (o0, o1, o2) = _BASE
+        out = [_BASE]
+        cos, sin = math.cos, math.sin
+        for qi, (a, d, ca, sa) in zip(q, self._dh, strict=True):
+            ct, st = cos(qi), sin(qi)
+            u0, u1, u2 = ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2
+            v0, v1, v2 = ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2
+            o0, o1, o2 = o0 + a * u0 + d * z0, o1 + a * u1 + d * z1, o2 + a * u2 + d * z2
+            x0, x1, x2 = u0, u1, u2
+            y0, y1, y2, z0, z1, z2 = (
+                ca * v0 + sa * z0,
+                ca * v1 + sa * z1,
+                ca * v2 + sa * z2,
+                ca * z0 - sa * v0,
+                ca * z1 - sa * v1,
+                ca * z2 - sa * v2,
+            )
+            out.append(((x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (o0, o1, o2)))
+        return out
 
     def frames(self, q: np.ndarray) -> np.ndarray:
         """Homogeneous transforms of frames 0..n in the base frame, shape (n+1, 4, 4)."""
@@ -103,6 +153,67 @@ class Kinematics:
         return self.jacobian_from_frames(frames, self.n, tcp_m)
 
 
+def frame_matrix(frame: Frame) -> np.ndarray:
+    """The 4x4 homogeneous transform of a `Kinematics.chain` frame."""
+    (x, y, z, o) = frame
+    t = np.eye(4)
+    t[:3, 0], t[:3, 1], t[:3, 2], t[:3, 3] = x, y, z, o
+    return t
+
+
+def point_in_frame(frame: Frame, offset_m: Sequence[float]) -> Vec3:
+    """Base-frame position of the point `offset_m` fixed in `frame`: o + R offset."""
+    (x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (o0, o1, o2) = frame
+    a, b, c = offset_m
+    return (
+        o0 + a * x0 + b * y0 + c * z0,
+        o1 + a * x1 + b * y1 + c * z1,
+        o2 + a * x2 + b * y2 + c * z2,
+    )
+
+
+def twist_sums(frames: Sequence[Frame], qdot: Sequence[float]) -> list[TwistSum]:
+    """Per link k = 0..n: W_k = sum_{j<k} qdot_j z_j and C_k = sum_{j<k} qdot_j z_j x o_j.
+
+    A point p fixed to link k moves with v = sum_{j<k} qdot_j z_j x (p - o_j) = W_k x p - C_k
+    (the geometric Jacobian's columns, Siciliano eq. 3.30, summed once for every point of
+    the link), and the link turns with W_k.
+    """
+    w0 = w1 = w2 = c0 = c1 = c2 = 0.0
+    out: list[TwistSum] = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
+    for (_, _, (z0, z1, z2), (o0, o1, o2)), qj in zip(frames, qdot, strict=False):
+        w0, w1, w2 = w0 + qj * z0, w1 + qj * z1, w2 + qj * z2
+        c0 += qj * (z1 * o2 - z2 * o1)
+        c1 += qj * (z2 * o0 - z0 * o2)
+        c2 += qj * (z0 * o1 - z1 * o0)
+        out.append((w0, w1, w2, c0, c1, c2))
+    return out
+
+
+def point_velocity(sums: TwistSum, p: Vec3) -> Vec3:
+    """Linear velocity W x p - C of a point p of the link whose `twist_sums` entry is given."""
+    w0, w1, w2, c0, c1, c2 = sums
+    p0, p1, p2 = p
+    return (w1 * p2 - w2 * p1 - c0, w2 * p0 - w0 * p2 - c1, w0 * p1 - w1 * p0 - c2)
+
+
+def point_jacobian_rows(frames: Sequence[Frame], link: int, p: Vec3) -> list[list[float]]:
+    """The geometric Jacobian (6 rows of n floats) of point p fixed to frame `link`:
+    column j < link is [z_j x (p - o_j); z_j], the others zero (as `jacobian_from_frames`)."""
+    n = len(frames) - 1
+    rows = [[0.0] * n for _ in range(6)]
+    r0, r1, r2, r3, r4, r5 = rows
+    p0, p1, p2 = p
+    for j in range(link):
+        (_, _, (z0, z1, z2), (o0, o1, o2)) = frames[j]
+        d0, d1, d2 = p0 - o0, p1 - o1, p2 - o2
+        r0[j] = z1 * d2 - z2 * d1
+        r1[j] = z2 * d0 - z0 * d2
+        r2[j] = z0 * d1 - z1 * d0
+        r3[j], r4[j], r5[j] = z0, z1, z2
+    return rows
+
+
 def cross3(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """u x v over the last axis (broadcasting); `np.cross` costs ~30 us a call."""
     u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
@@ -130,9 +241,51 @@ def dls_solve(jac: np.ndarray, xdot: np.ndarray, eps: float, lambda_max: float) 
     return vt.T @ (gain * (u.T @ xdot))
 
 
+def dls_solve_fast(jac: np.ndarray, xdot: np.ndarray, eps: float, lambda_max: float) -> np.ndarray:
+    """`dls_solve` with the SVD only where it may damp (~10 us instead of ~40 us).
+
+    `dls_solve` applies no damping while sigma_min >= eps: it is then the exact inverse.
+    For a square J that case is recognised by a Cholesky factorisation: J J^T - eps^2 I
+    is positive definite exactly when sigma_min > eps, and then q_dot solves J q_dot =
+    x_dot (LU, LAPACK dgesv). Everywhere else (sigma_min <= eps, or a non-square J) the
+    SVD of `dls_solve` decides; at sigma_min = eps both give the undamped inverse.
+    """
+    n, m = jac.shape
+    if n == m:
+        a = jac @ jac.T
+        a.flat[:: n + 1] -= eps * eps
+        _, info = _dpotrf(a, lower=1, clean=0, overwrite_a=1)
+        if info == 0:
+            _, _, x, info = _dgesv(jac, xdot)
+            if info == 0:
+                return x
+    return dls_solve(jac, xdot, eps, lambda_max)
+
+
+def quaternion_from_axes(x: Vec3, y: Vec3, z: Vec3) -> tuple[float, float, float, float]:
+    """`rotation_to_quaternion` of the rotation with columns x, y, z, as floats."""
+    (m00, m10, m20), (m01, m11, m21), (m02, m12, m22) = x, y, z
+    return _shepperd(m00, m01, m02, m10, m11, m12, m20, m21, m22)
+
+
 def rotation_to_quaternion(rot: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(rot)[:3, :3].tolist()
+    return np.array(_shepperd(m00, m01, m02, m10, m11, m12, m20, m21, m22))
+
+
+def _shepperd(
+    m00: float,
+    m01: float,
+    m02: float,
+    m10: float,
+    m11: float,
+    m12: float,
+    m20: float,
+    m21: float,
+    m22: float,
+) -> tuple[float, float, float, float]:
+    """Shepperd (1978): the quaternion from the largest of trace and diagonal, w >= 0."""
     tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
@@ -149,7 +302,7 @@ def rotation_to_quaternion(rot: np.ndarray) -> np.ndarray:
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if w < 0.0:
         norm = -norm
-    return np.array((w / norm, x / norm, y / norm, z / norm))
+    return (w / norm, x / norm, y / norm, z / norm)
 
 
 def quaternion_error(q_des: np.ndarray, q_cur: np.ndarray) -> np.ndarray:
@@ -159,11 +312,24 @@ def quaternion_error(q_des: np.ndarray, q_cur: np.ndarray) -> np.ndarray:
     vector part of Q_d * Q_e^-1; the desired quaternion is first put in the same
     hemisphere as the current one so the error takes the short way round.
     """
-    if float(np.dot(q_des, q_cur)) < 0.0:
-        q_des = -q_des
-    eta_d, eps_d = q_des[0], q_des[1:]
-    eta_e, eps_e = q_cur[0], q_cur[1:]
-    return eta_e * eps_d - eta_d * eps_e - cross3(eps_d, eps_e)
+    return np.array(
+        quaternion_error_values(
+            np.asarray(q_des, dtype=float).tolist(), np.asarray(q_cur, dtype=float).tolist()
+        )
+    )
+
+
+def quaternion_error_values(q_des: Sequence[float], q_cur: Sequence[float]) -> Vec3:
+    """`quaternion_error` on floats (w, x, y, z) -> (ex, ey, ez)."""
+    wd, xd, yd, zd = q_des
+    we, xe, ye, ze = q_cur
+    if wd * we + xd * xe + yd * ye + zd * ze < 0.0:
+        wd, xd, yd, zd = -wd, -xd, -yd, -zd
+    return (
+        we * xd - wd * xe - (yd * ze - zd * ye),
+        we * yd - wd * ye - (zd * xe - xd * ze),
+        we * zd - wd * ze - (xd * ye - yd * xe),
+    )
 
 
 def ik_pose(

@@ -29,6 +29,7 @@ m_L the payload (gripper and object).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -183,7 +184,26 @@ def velocity_scaling_detail(
         raise ValueError("jr_qdot_adm and v_max, qdot_adm and qdot must have equal lengths")
     if min(v, default=0.0) < 0.0 or min(vmax_j) <= 0.0 or min(acc) <= 0.0:
         raise ValueError("v_max must be >= 0, qdot_max, qddot_max and dt > 0")
+    return ScalingResult(*velocity_scaling_values(a, v, b, qd, vmax_j, acc))
 
+
+def velocity_scaling_values(
+    a: Sequence[float],
+    v: Sequence[float],
+    b: Sequence[float],
+    qd: Sequence[float],
+    vmax_j: Sequence[float],
+    acc: Sequence[float],
+) -> tuple[float, bool]:
+    """The closed form of `velocity_scaling_detail` on floats: (alpha, feasible).
+
+    `a` = J_ri q_dot_adm and `v` = v_max_i per robot point, `b` = q_dot_adm, `qd` = q_dot,
+    `vmax_j` the joint speed limits and `acc` = q_ddot_max_j dt, the limits already
+    checked (v >= 0, vmax_j > 0, acc > 0: the caller's job; the controller checks them
+    once). A non-finite value anywhere gives (0, False).
+    """
+    if not math.isfinite(sum(a) + sum(v) + sum(b) + sum(qd)):
+        return 0.0, False
     # Hard interval [0, h]: ISO bounds with a_i > 0 and joint speed bounds.
     h = 1.0
     for a_i, v_i in zip(a, v, strict=True):
@@ -201,17 +221,19 @@ def velocity_scaling_detail(
         e1, e2 = (q_j - a_j) / b_j, (q_j + a_j) / b_j
         if e1 > e2:
             e1, e2 = e2, e1
-        lo = max(lo, e1)
-        hi = min(hi, e2)
+        if e1 > lo:
+            lo = e1
+        if e2 < hi:
+            hi = e2
     h = max(h, 0.0)
     top = min(h, hi)
     if max(lo, 0.0) <= top:
-        return ScalingResult(top, alone_ok)
+        return top, alone_ok
     nz = np.asarray(b) != 0.0
     alpha = _least_acceleration_excess(
         np.asarray(b)[nz], np.asarray(qd)[nz], np.asarray(acc)[nz], h
     )
-    return ScalingResult(alpha, False)
+    return alpha, False
 
 
 def _per_joint(x: np.ndarray | float, n: int) -> list[float]:
@@ -352,6 +374,48 @@ def point_limits(
         better = lim < vmax
         vmax[better], sep[better], dirs[better] = lim[better], s_i[better], n_i[better]
     return PointLimits(dirs, sep, vmax)
+
+
+def point_limits_values(
+    points_m: Sequence[Sequence[float]],
+    radii_m: Sequence[float],
+    hand_m: Sequence[float],
+    hand_vel_m_s: Sequence[float],
+    hand_radius_m: float,
+    pfl_m_s: float,
+    p: SafetyParams,
+) -> tuple[list[tuple[float, float, float]], list[float], list[float]]:
+    """`point_limits` for one human point, on floats: (directions, separations, v_max).
+
+    The same rule per robot point: separation s = |h - p| - r_p - r_h (>= 0), unit
+    direction n to the person (zero where the points coincide: contact), the person's
+    speed towards the point -n . v_h, and v_max = max(SSM, PFL).
+    """
+    a, tr = p.max_decel_m_s2, p.reaction_time_s
+    margin = p.intrusion_m + p.human_uncertainty_m + p.robot_uncertainty_m
+    atr = a * tr
+    atr2 = atr * atr
+    h0, h1, h2 = hand_m
+    u0, u1, u2 = hand_vel_m_s
+    dirs: list[tuple[float, float, float]] = []
+    seps: list[float] = []
+    vmax: list[float] = []
+    for (p0, p1, p2), r in zip(points_m, radii_m, strict=True):
+        d0, d1, d2 = h0 - p0, h1 - p1, h2 - p2
+        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        s_i = dist - r - hand_radius_m
+        if s_i < 0.0:
+            s_i = 0.0
+        n = (d0 / dist, d1 / dist, d2 / dist) if dist > 1e-9 else (0.0, 0.0, 0.0)
+        vh = -(n[0] * u0 + n[1] * u1 + n[2] * u2)
+        if vh < 0.0:
+            vh = 0.0  # moving away: taken as standing still (as `ssm_speed_limit`)
+        arg = vh * vh + atr2 - 2.0 * a * (margin - s_i)
+        ssm = max(math.sqrt(arg) - atr - vh, 0.0) if arg > 0.0 else 0.0
+        dirs.append(n)
+        seps.append(s_i)
+        vmax.append(ssm if ssm > pfl_m_s else pfl_m_s)
+    return dirs, seps, vmax
 
 
 def speeds_towards(directions: np.ndarray, point_vel_m_s: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ import enum
 import logging
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -34,22 +35,33 @@ import numpy as np
 from controller.admittance import (
     AdmittanceGains,
     Payload,
-    admittance_acceleration,
-    dead_zone,
-    sensor_to_base,
+    admittance_acceleration_values,
+    dead_zone_values,
+    sensor_to_base_values,
 )
 from controller.config import ControllerConfig
-from controller.kinematics import Kinematics, dls_solve, ik_pose
+from controller.kinematics import (
+    Frame,
+    Kinematics,
+    Vec3,
+    dls_solve_fast,
+    frame_matrix,
+    ik_pose,
+    point_in_frame,
+    point_jacobian_rows,
+    point_velocity,
+    quaternion_error_values,
+    quaternion_from_axes,
+    twist_sums,
+)
 from controller.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
 from controller.safety import (
     ISO_TS_15066_BODY_REGIONS,
-    HumanPoint,
     SafetyParams,
     pfl_speed_limit,
-    point_limits,
+    point_limits_values,
     robot_effective_mass,
-    speeds_towards,
-    velocity_scaling_detail,
+    velocity_scaling_values,
 )
 from controller.trajectory import PathFollower, SplinePath, quintic_duration
 
@@ -77,7 +89,7 @@ class Phase(str, enum.Enum):
     FAULT = "fault"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ControllerInput:
     """What the robot and the cell give the controller at one tick.
 
@@ -95,7 +107,7 @@ class ControllerInput:
     request: bool = True
 
 
-@dataclass
+@dataclass(slots=True)
 class StepOutput:
     """The command and what the controller saw while computing it."""
 
@@ -115,13 +127,24 @@ class StepOutput:
     tcp_to_hand_m: float = float("nan")
 
 
-def _finite(*arrays: np.ndarray | float | None) -> bool:
-    """No NaN or inf in any of the arrays (None is skipped); one reduction per array."""
-    total = 0.0
-    for a in arrays:
-        if a is not None:
-            total += float(np.sum(a))
-    return math.isfinite(total)
+def _floats(x: np.ndarray | Sequence[float]) -> list[float]:
+    """A 1-D float vector as a list of Python floats (the 500 Hz path works on floats)."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1:
+        return x.tolist()
+    return np.asarray(x, dtype=float).ravel().tolist()
+
+
+def _norm3(v: Vec3) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _towards(direction: Vec3, v: Vec3) -> float:
+    """Speed of a point towards the person: n . v, or |v| where n = 0 (in contact, or
+    no person tracked), as `controller.safety.speeds_towards`."""
+    n0, n1, n2 = direction
+    if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
+        return _norm3(v)
+    return n0 * v[0] + n1 * v[1] + n2 * v[2]
 
 
 class HandoverController:
@@ -175,6 +198,19 @@ class HandoverController:
         self._pfl = pfl_speed_limit(
             self.region, self.safety.robot_mass_kg, sc.contact, sc.contact_area_cm2
         )
+        # Every parameter of the 500 Hz path as plain floats, read once here.
+        self._tcp_l: Vec3 = tuple(float(x) for x in cfg.kinematics.tcp_m)  # type: ignore[assignment]
+        self._pt_links_l: list[int] = self._pt_links.tolist()
+        self._pt_offsets_l: list[list[float]] = self._pt_offsets.tolist()
+        self._pt_radii_l: list[float] = self._pt_radii.tolist()
+        self._qd_max_l: list[float] = self.qd_max.tolist()
+        # q_ddot_max dt: the acceleration constraint per period (the LP's, paper eq. 7).
+        self._acc_l: list[float] = (self.qdd_max * self.dt_s).tolist()
+        self._gains_l = (
+            self.gains.mass.tolist(),
+            self.gains.damping.tolist(),
+            self.gains.stiffness.tolist(),
+        )
         self.reset(np.asarray(cfg.sequence.home_q_rad))
 
     # ---- state -------------------------------------------------------------------------
@@ -189,18 +225,18 @@ class HandoverController:
         n_tare = max(1, round(self.cfg.sequence.tare_window_s * self.cfg.rate_hz))
         self._tare_buf: deque[np.ndarray] = deque(maxlen=n_tare)
         self._last_ft_t: float | None = None
-        self._hand_plan: np.ndarray | None = None
-        self._hand_prev: tuple[float, np.ndarray] | None = None
-        self._hand_vel = np.zeros(3)
+        self._hand_plan: list[float] | None = None
+        self._hand_prev: tuple[float, list[float]] | None = None
+        self._hand_vel: Vec3 = (0.0, 0.0, 0.0)
         self._phase_t0 = 0.0
         self._gripper_open = False
         self._held = False  # a watchdog held the arm: re-plan from rest when it clears
         self._q_target: np.ndarray | None = None
         self._q_request = np.array(q0, dtype=float)  # where the arm was at the request
         self._replan_t = -math.inf
-        self._xdot_des_prev: tuple[float, np.ndarray] | None = None
-        self._xddot_des = np.zeros(6)
-        self._xdot_adm: np.ndarray | None = None  # admittance velocity state (tool twist)
+        self._xdot_des_prev: tuple[float, list[float]] | None = None
+        self._xddot_des = [0.0] * 6
+        self._xdot_adm: list[float] | None = None  # admittance velocity state (tool twist)
 
     # ---- planning ----------------------------------------------------------------------
     def _target_q(self, hand: np.ndarray, q_seed: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -236,13 +272,16 @@ class HandoverController:
     # ---- one tick ----------------------------------------------------------------------
     def step(self, inp: ControllerInput) -> StepOutput:
         seq = self.cfg.sequence
-        zero = np.zeros(self.kin.n)
+        n = self.kin.n
         if self.phase is Phase.FAULT:
-            return StepOutput(zero, self._gripper_open, Phase.FAULT, watchdog="fault")
-        if not _finite(inp.q, inp.qdot, inp.wrench, inp.hand_pos_m, inp.t_s):
+            return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="fault")
+        q, qdot, wrench = _floats(inp.q), _floats(inp.qdot), _floats(inp.wrench)
+        hand_in = None if inp.hand_pos_m is None else _floats(inp.hand_pos_m)
+        total = sum(q) + sum(qdot) + sum(wrench) + inp.t_s
+        if not math.isfinite(total + (sum(hand_in) if hand_in is not None else 0.0)):
             log.warning("t=%.3f s: non-finite input: stopping (FAULT)", inp.t_s)
             self._set_phase(Phase.FAULT, inp.t_s)
-            return StepOutput(zero, self._gripper_open, Phase.FAULT, watchdog="nan")
+            return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
 
         # New FT readings go to the detector, each once.
         decision = False
@@ -252,46 +291,50 @@ class HandoverController:
             self._last_ft_t = inp.wrench_t_s
         prob = float(getattr(self.detector, "probability", float("nan")))
 
-        tracked = inp.hand_pos_m is not None and inp.t_s - inp.hand_t_s <= seq.tracking_max_age_s
-        hand = np.asarray(inp.hand_pos_m, dtype=float) if tracked else None
-        self._update_hand_velocity(inp.t_s, inp.hand_t_s, hand)
+        tracked = hand_in is not None and inp.t_s - inp.hand_t_s <= seq.tracking_max_age_s
+        hand = hand_in if tracked else None
+        self._update_hand_velocity(inp.hand_t_s, hand)
 
-        frames = self.kin.frames(inp.q)
-        rot = frames[-1][:3, :3]
-        tcp = rot @ self.tcp_m + frames[-1][:3, 3]
-        dist = math.dist(hand.tolist(), tcp.tolist()) if hand is not None else float("nan")
+        frames = self.kin.chain(q)
+        flange = frames[-1]
+        tcp = point_in_frame(flange, self._tcp_l)
+        dist = math.dist(hand, tcp) if hand is not None else float("nan")
 
         # Phase logic that does not need the motion.
         if self.phase is Phase.IDLE:
             self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
-            if inp.request and tracked and fresh_ft:
+            if inp.request and hand is not None and fresh_ft:
                 adm = self.cfg.admittance
+                rot = frame_matrix(flange)[:3, :3]
                 # The median over the last `tare_window_s`: an impact or a bump while
                 # the arm waits (up to 0.4 s here) must not become the sensor's offset.
                 self.payload = Payload.tare(
                     np.median(self._tare_buf, axis=0), rot, adm.payload_mass_kg, adm.payload_com_m
                 )
-                self._q_request = np.array(inp.q, dtype=float)
-                q_to = self._target_q(hand, inp.q, rot)
-                self._plan(inp.q, q_to)
+                q_arr = np.array(q)
+                self._q_request = q_arr.copy()
+                q_to = self._target_q(np.array(hand), q_arr, rot)
+                self._plan(q_arr, q_to)
                 self._hand_plan = hand
                 self._set_phase(Phase.APPROACH, inp.t_s)
             else:
-                return StepOutput(zero, False, Phase.IDLE, probability=prob, tcp_to_hand_m=dist)
+                return StepOutput(
+                    np.zeros(n), False, Phase.IDLE, probability=prob, tcp_to_hand_m=dist
+                )
         if self.phase is Phase.DONE:
-            return StepOutput(zero, self._gripper_open, Phase.DONE, probability=prob)
+            return StepOutput(np.zeros(n), self._gripper_open, Phase.DONE, probability=prob)
 
         watchdog = ""
         if not fresh_ft:
             watchdog = "ft_stale"
-        elif not tracked and self.phase in (Phase.APPROACH, Phase.CONTACT):
+        elif hand is None and self.phase in (Phase.APPROACH, Phase.CONTACT):
             watchdog = "tracking_lost"
         if watchdog:
             self.alpha = 0.0
             self._held = True
             self._xdot_adm = None
             return StepOutput(
-                zero,
+                np.zeros(n),
                 self._gripper_open,
                 self.phase,
                 watchdog=watchdog,
@@ -302,7 +345,7 @@ class HandoverController:
             # Resume from rest where the arm stopped: a new plan to the same target.
             self._held = False
             if self._q_target is not None:
-                self._plan(inp.q, self._q_target)
+                self._plan(np.array(q), self._q_target)
 
         # Release: the detector's decision, honoured only near the hand.
         if (
@@ -313,12 +356,12 @@ class HandoverController:
         ):
             self._gripper_open = True
             self._set_phase(Phase.OPENING, inp.t_s)
-            self._plan(inp.q, inp.q)  # hold where the release happened
+            self._plan(np.array(q), np.array(q))  # hold where the release happened
         if self.phase is Phase.OPENING and inp.t_s - self._phase_t0 >= seq.open_duration_s:
             q_ret = (
                 np.asarray(seq.retreat_q_rad) if seq.retreat_q_rad is not None else self._q_request
             )
-            self._plan(inp.q, q_ret)
+            self._plan(np.array(q), q_ret)
             self._set_phase(Phase.RETREAT, inp.t_s)
 
         # Re-plan when the hand moved, during the approach only: once the object is at
@@ -331,142 +374,176 @@ class HandoverController:
             and hand is not None
             and self._hand_plan is not None
             and inp.t_s - self._replan_t >= tr.replan_min_interval_s
-            and math.dist(hand.tolist(), self._hand_plan.tolist()) > tr.replan_distance_m
+            and math.dist(hand, self._hand_plan) > tr.replan_distance_m
         ):
-            q_seed = self._q_target if self._q_target is not None else inp.q
-            self._replan(self._target_q(hand, q_seed, rot))
+            q_seed = self._q_target if self._q_target is not None else np.array(q)
+            self._replan(self._target_q(np.array(hand), q_seed, frame_matrix(flange)[:3, :3]))
             self._hand_plan = hand
             self._replan_t = inp.t_s
 
         # Path-velocity decomposition: s advanced by the last alpha (Algorithm 1, line 1).
         self.follower.advance(self.alpha, self.dt_s)
-        q_des, qd_des, qdd_des, finished = self.follower.desired()
+        q_des, qd_des, qdd_des, finished = self.follower.desired_values()
         if self.phase is Phase.APPROACH and finished and dist <= seq.arrive_tolerance_m:
             self._set_phase(Phase.CONTACT, inp.t_s)
         if self.phase is Phase.RETREAT and finished:
             self._set_phase(Phase.DONE, inp.t_s)
-            return StepOutput(zero, self._gripper_open, Phase.DONE, probability=prob)
+            return StepOutput(np.zeros(n), self._gripper_open, Phase.DONE, probability=prob)
 
-        # Checked points at q; the last is the tool point, whose Jacobian the admittance uses.
-        pts, jvs = self._points(frames)
-        f_ext = np.zeros(6)
+        # Checked points at q (the last is the tool point) and the joint-velocity sums
+        # that give every point's velocity (`twist_sums`).
+        pts = [
+            point_in_frame(frames[k], off)
+            for k, off in zip(self._pt_links_l, self._pt_offsets_l, strict=True)
+        ]
+        sums_meas = twist_sums(frames, qdot)
+        f_ext = (0.0, 0.0, 0.0)
         if self.cfg.mode == "compliant":
-            j_tool = np.empty((6, self.kin.n))
-            j_tool[:3] = jvs[-1]
-            j_tool[3:] = frames[:-1, :3, 2].T
-            qdot_adm, f_ext = self._admittance(inp, frames, j_tool, q_des, qd_des, qdd_des)
+            qdot_adm, f_ext = self._admittance(
+                frames, tcp, sums_meas[n], qdot, wrench, q_des, qd_des, qdd_des
+            )
         else:
             st = self.cfg.stiff
-            qdot_adm = qd_des + st.kp_per_s * (q_des - inp.q) + st.kd * (qd_des - inp.qdot)
+            kp, kd = st.kp_per_s, st.kd
+            qdot_adm = [
+                vd + kp * (qd_ - qq) + kd * (vd - v)
+                for qd_, vd, qq, v in zip(q_des, qd_des, q, qdot, strict=True)
+            ]
 
-        # Safety layer.
-        humans = []
+        # Safety layer: speeds towards the person of the admittance command and of the
+        # measured motion, v_max per point (paper eq. 4), alpha from the LP (eq. 7).
+        sums_adm = twist_sums(frames, qdot_adm)
+        links = self._pt_links_l
+        v_adm = [point_velocity(sums_adm[k], p) for k, p in zip(links, pts, strict=True)]
+        v_meas = [point_velocity(sums_meas[k], p) for k, p in zip(links, pts, strict=True)]
         if hand is not None:
-            humans.append(
-                HumanPoint(
-                    hand, self._hand_vel, self.cfg.safety.hand_radius_m, self.region, self._pfl
-                )
+            dirs, _, v_max = point_limits_values(
+                pts,
+                self._pt_radii_l,
+                hand,
+                self._hand_vel,
+                self.cfg.safety.hand_radius_m,
+                self._pfl,
+                self.safety,
             )
-        lim = point_limits(pts, self._pt_radii, humans, self.safety)
-        # Speeds towards the person of the admittance command and of the measured motion.
-        toward = speeds_towards(lim.directions, jvs @ np.stack((qdot_adm, inp.qdot), axis=1))
-        jr_qdot_adm = toward[:, 0]
-        finite_lim = np.isfinite(lim.v_max_m_s)
-        res = velocity_scaling_detail(
-            jr_qdot_adm[finite_lim],
-            lim.v_max_m_s[finite_lim],
+        else:
+            dirs = [(0.0, 0.0, 0.0)] * len(pts)
+            v_max = [math.inf] * len(pts)
+        toward_adm = [_towards(d, v) for d, v in zip(dirs, v_adm, strict=True)]
+        toward_meas = [_towards(d, v) for d, v in zip(dirs, v_meas, strict=True)]
+        iso = [(a, v) for a, v in zip(toward_adm, v_max, strict=True) if math.isfinite(v)]
+        alpha, feasible = velocity_scaling_values(
+            [a for a, _ in iso],
+            [v for _, v in iso],
             qdot_adm,
-            inp.qdot,
-            self.qd_max,
-            self.qdd_max,
-            self.dt_s,
+            qdot,
+            self._qd_max_l,
+            self._acc_l,
         )
-        u = res.alpha * qdot_adm
-        if not _finite(u):  # belt and braces: never send a non-finite command
+        u = [alpha * x for x in qdot_adm]
+        if not math.isfinite(sum(u)):  # belt and braces: never send a non-finite command
             self._set_phase(Phase.FAULT, inp.t_s)
-            return StepOutput(zero, self._gripper_open, Phase.FAULT, watchdog="nan")
-        self.alpha = res.alpha
+            return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
+        self.alpha = alpha
         return StepOutput(
-            u,
+            np.array(u),
             self._gripper_open,
             self.phase,
-            alpha=res.alpha,
-            lp_feasible=res.feasible,
+            alpha=alpha,
+            lp_feasible=feasible,
             probability=prob,
             release_decision=decision,
-            v_max_m_s=lim.v_max_m_s,
-            v_cmd_toward_m_s=res.alpha * jr_qdot_adm,
-            v_meas_toward_m_s=toward[:, 1],
-            f_ext_n=math.hypot(*f_ext[:3].tolist()),
+            v_max_m_s=np.array(v_max),
+            v_cmd_toward_m_s=np.array([alpha * x for x in toward_adm]),
+            v_meas_toward_m_s=np.array(toward_meas),
+            f_ext_n=math.hypot(f_ext[0], f_ext[1], f_ext[2]),
             tcp_to_hand_m=dist,
         )
 
     # ---- pieces ------------------------------------------------------------------------
-    def _update_hand_velocity(self, t_s: float, hand_t_s: float, hand: np.ndarray | None) -> None:
+    def _update_hand_velocity(self, hand_t_s: float, hand: list[float] | None) -> None:
         """First-order filtered finite difference of the tracked hand position."""
         if hand is None:
             self._hand_prev = None
-            self._hand_vel = np.zeros(3)
+            self._hand_vel = (0.0, 0.0, 0.0)
             return
-        if self._hand_prev is not None and hand_t_s > self._hand_prev[0]:
-            dt = hand_t_s - self._hand_prev[0]
-            raw = (hand - self._hand_prev[1]) / dt
+        prev = self._hand_prev
+        if prev is not None and hand_t_s > prev[0]:
+            dt = hand_t_s - prev[0]
             a = dt / (self.cfg.safety.hand_speed_filter_s + dt)
-            self._hand_vel = self._hand_vel + a * (raw - self._hand_vel)
-        if self._hand_prev is None or hand_t_s > self._hand_prev[0]:
+            v0, v1, v2 = self._hand_vel
+            p0, p1, p2 = prev[1]
+            self._hand_vel = (
+                v0 + a * ((hand[0] - p0) / dt - v0),
+                v1 + a * ((hand[1] - p1) / dt - v1),
+                v2 + a * ((hand[2] - p2) / dt - v2),
+            )
+        if prev is None or hand_t_s > prev[0]:
             self._hand_prev = (hand_t_s, hand)
-
-    def _points(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (m, 3) and linear Jacobians (m, 3, n) of the checked robot points."""
-        return self.kin.point_jacobians(frames, self._pt_links, self._pt_offsets)
 
     def _admittance(
         self,
-        inp: ControllerInput,
-        frames: np.ndarray,
-        j_cur: np.ndarray,
-        q_des: np.ndarray,
-        qd_des: np.ndarray,
-        qdd_des: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Paper eq. 5-6: q_dot_adm from the admittance around the desired tool motion."""
-        kin, tcp = self.kin, self.tcp_m
+        frames: list[Frame],
+        tcp: Vec3,
+        sums_tool: tuple[float, ...],
+        qdot: list[float],
+        wrench: list[float],
+        q_des: list[float],
+        qd_des: list[float],
+        qdd_des: list[float],
+    ) -> tuple[list[float], Sequence[float]]:
+        """Paper eq. 5-6: q_dot_adm from the admittance around the desired tool motion.
+
+        `sums_tool` are the measured joint-velocity sums of the flange's link
+        (`twist_sums`), from which the tool's measured twist follows."""
+        kin, tcp_off, n = self.kin, self._tcp_l, self.kin.n
         kc = self.cfg.kinematics
-        t_cur = frames[-1].copy()
-        t_cur[:3, 3] = t_cur[:3, :3] @ tcp + t_cur[:3, 3]
         if self._xdot_adm is None:  # (re)start: the admittance starts at the arm's velocity
-            self._xdot_adm = j_cur @ inp.qdot
+            self._xdot_adm = [*point_velocity(sums_tool, tcp), *sums_tool[:3]]
         xdot = self._xdot_adm
 
-        fr_des = kin.frames(q_des)
-        t_des = fr_des[-1].copy()
-        t_des[:3, 3] = t_des[:3, :3] @ tcp + t_des[:3, 3]
-        j_des = kin.tool_jacobian(fr_des, tcp)
-        xdot_des = j_des @ qd_des
+        fr_des = kin.chain(q_des)
+        fl_des = fr_des[-1]
+        tcp_des = point_in_frame(fl_des, tcp_off)
+        sd = twist_sums(fr_des, qd_des)[n]
+        xdot_des = [*point_velocity(sd, tcp_des), *sd[:3]]
         # x_ddot_des = J q''_des + J_dot q'_des = d(J q'_des)/ds (s_ddot = 0, s_dot = 1): the
         # difference of x_dot_des between the last two values of s; on the first tick of
         # a path only J q''_des is known, and where s did not move the last value holds.
         s_now = self.follower.s
-        if self._xdot_des_prev is None:
-            self._xddot_des = j_des @ qdd_des
-        elif s_now > self._xdot_des_prev[0]:
-            self._xddot_des = (xdot_des - self._xdot_des_prev[1]) / (s_now - self._xdot_des_prev[0])
+        prev = self._xdot_des_prev
+        if prev is None:
+            sdd = twist_sums(fr_des, qdd_des)[n]
+            self._xddot_des = [*point_velocity(sdd, tcp_des), *sdd[:3]]
+        elif s_now > prev[0]:
+            ds = s_now - prev[0]
+            self._xddot_des = [(a - b) / ds for a, b in zip(xdot_des, prev[1], strict=True)]
         self._xdot_des_prev = (s_now, xdot_des)
-        xddot_des = self._xddot_des
 
-        f_ext = np.zeros(6)
+        x_ax, y_ax, z_ax, _ = frames[-1]
+        f_ext: Sequence[float] = (0.0,) * 6
         if self.payload is not None:
-            rot = frames[-1][:3, :3]
-            contact = self.payload.contact_wrench(self._ft_sign * inp.wrench, rot)
-            f_ext = sensor_to_base(contact, rot, tcp)
+            sign = self._ft_sign
+            contact = self.payload.contact_wrench_values(
+                [sign * w for w in wrench], x_ax, y_ax, z_ax
+            )
+            f_base = sensor_to_base_values(contact, x_ax, y_ax, z_ax, tcp_off)
             adm = self.cfg.admittance
-            f_ext = dead_zone(f_ext, adm.dead_zone_force_n, adm.dead_zone_torque_nm)
-        xddot = admittance_acceleration(self.gains, t_cur, t_des, xdot, xdot_des, xddot_des, f_ext)
+            f_ext = dead_zone_values(f_base, adm.dead_zone_force_n, adm.dead_zone_torque_nm)
+        err = [tcp_des[0] - tcp[0], tcp_des[1] - tcp[1], tcp_des[2] - tcp[2]]
+        err += quaternion_error_values(
+            quaternion_from_axes(*fl_des[:3]), quaternion_from_axes(x_ax, y_ax, z_ax)
+        )
+        xddot = admittance_acceleration_values(
+            *self._gains_l, err, xdot, xdot_des, self._xddot_des, f_ext
+        )
         # Euler over T_r. The state is the admittance's own velocity, not the measured one:
         # the arm runs at alpha x_dot_adm, and feeding that back would make any lasting
         # alpha < 1 compound tick after tick (x_dot_adm = alpha x_dot_adm + T_r x_ddot
         # settles only with a tracking error of (1 - alpha) x_dot_adm M / (K T_r)).
-        xdot_adm = xdot + xddot * self.dt_s
+        dt = self.dt_s
+        xdot_adm = [v + a * dt for v, a in zip(xdot, xddot, strict=True)]
         self._xdot_adm = xdot_adm
-        qdot_adm = dls_solve(j_cur, xdot_adm, kc.dls_eps, kc.dls_lambda_max)
-        return qdot_adm, f_ext
+        jac = np.array(point_jacobian_rows(frames, n, tcp))
+        qdot_adm = dls_solve_fast(jac, np.array(xdot_adm), kc.dls_eps, kc.dls_lambda_max)
+        return qdot_adm.tolist(), f_ext

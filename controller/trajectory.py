@@ -21,6 +21,7 @@ derivatives are continuous across the switch.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,6 +101,11 @@ class SplinePath:
         self._x = spline.x
         self._c = spline.c  # (4, n_intervals, n_joints), highest power first
         self.q_end = samples[-1]
+        # The same as floats for `sample_values` (the 500 Hz path): breakpoints, and per
+        # interval the four coefficient rows (c3, c2, c1, c0).
+        self._x_list: list[float] = self._x.tolist()
+        self._c_list: list[list[list[float]]] = np.swapaxes(self._c, 0, 1).tolist()
+        self._q_end_list: list[float] = self.q_end.tolist()
 
     @classmethod
     def quintic(
@@ -129,6 +135,21 @@ class SplinePath:
         d2q = 6.0 * c3 * h + 2.0 * c2
         return PathSample(q, dq, d2q, False)
 
+    def sample_values(self, s: float) -> tuple[list[float], list[float], list[float], bool]:
+        """`sample` on floats: (q, q', q'', finished), no arrays built (the 500 Hz path)."""
+        if s >= self.duration_s:
+            n = len(self._q_end_list)
+            return list(self._q_end_list), [0.0] * n, [0.0] * n, True
+        s = max(s, 0.0)
+        x = self._x_list
+        i = min(max(bisect.bisect_right(x, s) - 1, 0), len(x) - 2)
+        h = s - x[i]
+        c3, c2, c1, c0 = self._c_list[i]
+        q = [((a * h + b) * h + c) * h + d for a, b, c, d in zip(c3, c2, c1, c0, strict=True)]
+        dq = [(3.0 * a * h + 2.0 * b) * h + c for a, b, c in zip(c3, c2, c1, strict=True)]
+        d2q = [6.0 * a * h + 2.0 * b for a, b in zip(c3, c2, strict=True)]
+        return q, dq, d2q, False
+
 
 class PathFollower:
     """Path-velocity decomposition: the abscissa s advanced by the safety scaling alpha."""
@@ -141,6 +162,10 @@ class PathFollower:
         """q_des(s), q'_des(s), q''_des(s) at the current s, and whether the path ended."""
         smp = self.path.sample(self.s)
         return smp.q, smp.dq_ds, smp.d2q_ds2, smp.finished
+
+    def desired_values(self) -> tuple[list[float], list[float], list[float], bool]:
+        """`desired` as lists of floats (`SplinePath.sample_values`)."""
+        return self.path.sample_values(self.s)
 
     def advance(self, alpha: float, dt_s: float) -> None:
         """Euler step of s_dot = alpha (paper Algorithm 1, line 'integrate(s, alpha, T_r)')."""

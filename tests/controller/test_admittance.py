@@ -13,6 +13,7 @@ from controller.admittance import (
     admittance_acceleration,
     dead_zone,
     sensor_to_base,
+    sensor_to_base_values,
 )
 
 GAINS = AdmittanceGains(
@@ -115,3 +116,21 @@ def test_payload_with_known_mass_on_a_zeroed_sensor():
     push = np.array([-5.0, 2.0, 0, 0.1, 0, 0])
     reading = _reading(1.225, com, r1, np.zeros(6)) - zero + push
     np.testing.assert_allclose(p.contact_wrench(reading, r1), push, atol=1e-12)
+
+
+def test_float_wrench_helpers_equal_the_array_ones():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        rot = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
+        axes = [tuple(rot[:, j]) for j in range(3)]
+        w = rng.normal(0, 5, 6)
+        tcp = rng.normal(0, 0.2, 3)
+        p = Payload.tare(rng.normal(0, 5, 6), rot, 1.225, rng.normal(0, 0.05, 3))
+        np.testing.assert_allclose(
+            p.contact_wrench_values(w.tolist(), *axes), p.contact_wrench(w, rot), atol=1e-12
+        )
+        np.testing.assert_allclose(
+            sensor_to_base_values(w.tolist(), *axes, tcp.tolist()),
+            sensor_to_base(w, rot, tcp),
+            atol=1e-12,
+        )

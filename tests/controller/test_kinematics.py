@@ -12,9 +12,17 @@ from controller.kinematics import (
     Kinematics,
     cross3,
     dls_solve,
+    dls_solve_fast,
+    frame_matrix,
     ik_pose,
+    point_in_frame,
+    point_jacobian_rows,
+    point_velocity,
     quaternion_error,
+    quaternion_error_values,
+    quaternion_from_axes,
     rotation_to_quaternion,
+    twist_sums,
 )
 from controller.robot import UR10E
 
@@ -67,6 +75,60 @@ def test_point_jacobians_agree_with_single_point_jacobian(q, offset):
         assert not np.any(jac[:, link:])  # joints beyond the link do not move it
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    joint_angles,
+    arrays(np.float64, 6, elements=st.floats(-2, 2)),
+    arrays(np.float64, 3, elements=st.floats(-0.3, 0.3)),
+)
+def test_float_chain_equals_the_numpy_frames(q, qdot, offset):
+    # The 500 Hz path's floats against the numpy frames and Jacobians (which equal
+    # MuJoCo's, test_replay.py): every frame, and every point's position, Jacobian and
+    # velocity from the joint-velocity sums.
+    fr = KIN.frames(q)
+    chain = KIN.chain(q.tolist())
+    assert len(chain) == 7
+    for i in range(7):
+        np.testing.assert_allclose(frame_matrix(chain[i]), fr[i], atol=1e-12)
+    sums = twist_sums(chain, qdot.tolist())
+    for link in range(1, 7):
+        p = point_in_frame(chain[link], offset.tolist())
+        jac = KIN.jacobian_from_frames(fr, link, offset)
+        np.testing.assert_allclose(p, fr[link][:3, :3] @ offset + fr[link][:3, 3], atol=1e-12)
+        np.testing.assert_allclose(point_jacobian_rows(chain, link, p), jac, atol=1e-12)
+        np.testing.assert_allclose(point_velocity(sums[link], p), jac[:3] @ qdot, atol=1e-12)
+        np.testing.assert_allclose(sums[link][:3], jac[3:] @ qdot, atol=1e-12)  # link's omega
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    joint_angles,
+    arrays(np.float64, 6, elements=st.floats(-1, 1)),
+    st.sampled_from([None, 2, 4]),
+    st.floats(-0.05, 0.05),
+)
+def test_dls_fast_equals_dls_everywhere(q, xdot, singular_joint, near):
+    # Near the elbow (q3 = 0) and wrist (q5 = 0) singularities the damped SVD path runs,
+    # elsewhere the Cholesky test and LU; both give dls_solve's answer.
+    q = q.copy()
+    if singular_joint is not None:
+        q[singular_joint] = near
+    jac = KIN.tool_jacobian(KIN.frames(q), np.array([0.0, 0.0, 0.17]))
+    expected = dls_solve(jac, xdot, eps=0.04, lambda_max=0.08)
+    got = dls_solve_fast(jac, xdot, eps=0.04, lambda_max=0.08)
+    np.testing.assert_allclose(got, expected, atol=1e-9 * max(1.0, np.abs(expected).max()))
+
+
+def test_dls_fast_at_exact_singularities_and_zero():
+    xdot = np.array([0.1, -0.2, 0.05, 0.3, 0.1, -0.1])
+    for q in (np.zeros(6), np.array([0.0, -1.0, 1.0, 0.0, 0.0, 0.0])):
+        jac = KIN.jacobian(q)
+        np.testing.assert_allclose(
+            dls_solve_fast(jac, xdot, 0.04, 0.08), dls_solve(jac, xdot, 0.04, 0.08), atol=1e-12
+        )
+    assert np.all(dls_solve_fast(np.zeros((6, 6)), xdot, 0.04, 0.08) == 0.0)
+
+
 def test_cross3_equals_numpy_cross():
     rng = np.random.default_rng(0)
     u, v = rng.normal(size=(5, 4, 3)), rng.normal(size=(4, 3))
@@ -105,6 +167,23 @@ def test_quaternion_round_trip(v):
     if abs(expected[0]) < 1e-9:  # w = 0: q and -q are the same rotation, both valid
         expected = expected * np.sign(np.dot(expected, got))
     np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    arrays(np.float64, 3, elements=st.floats(-3, 3)),
+    arrays(np.float64, 3, elements=st.floats(-3, 3)),
+)
+def test_float_quaternions_equal_the_numpy_ones(rv1, rv2):
+    r1, r2 = Rotation.from_rotvec(rv1).as_matrix(), Rotation.from_rotvec(rv2).as_matrix()
+    q1 = quaternion_from_axes(*(tuple(r1[:, j]) for j in range(3)))
+    np.testing.assert_allclose(q1, rotation_to_quaternion(r1), atol=1e-15)
+    q2 = rotation_to_quaternion(r2)
+    np.testing.assert_allclose(
+        quaternion_error_values(q1, q2.tolist()),
+        quaternion_error(np.array(q1), q2),
+        atol=1e-15,
+    )
 
 
 def test_quaternion_error_values():

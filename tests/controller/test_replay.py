@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from controller.config import ControllerConfig, ReplayConfig
-from controller.kinematics import Kinematics
+from controller.kinematics import Kinematics, frame_matrix, point_jacobian_rows
 from controller.replay import (
     OUTCOMES,
     parse_pairs,
@@ -54,6 +54,12 @@ def test_kinematics_equal_the_simulator_model(world):
         jac = kin.jacobian(q)
         np.testing.assert_allclose(jacp[:, :6], jac[:3], atol=1e-6)
         np.testing.assert_allclose(jacr[:, :6], jac[3:], atol=1e-6)
+        # The 500 Hz path's floats (Kinematics.chain and its Jacobian rows) as well.
+        chain = kin.chain(q.tolist())
+        np.testing.assert_allclose(frame_matrix(chain[-1]), t, atol=1e-12)
+        rows = point_jacobian_rows(chain, 6, chain[-1][3])
+        np.testing.assert_allclose(rows[:3], jacp[:, :6], atol=1e-6)
+        np.testing.assert_allclose(rows[3:], jacr[:, :6], atol=1e-6)
     world.reset()
 
 

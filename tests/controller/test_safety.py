@@ -16,6 +16,7 @@ from controller.safety import (
     SafetyParams,
     pfl_speed_limit,
     point_limits,
+    point_limits_values,
     robot_effective_mass,
     speeds_towards,
     ssm_speed_limit,
@@ -221,3 +222,22 @@ def test_alpha_equals_a_generic_lp_solver(case):
         # The documented safe choice: least worst acceleration excess under hard limits.
         best = _minimax_linprog(a, v, b, qd, qd_max, acc)
         assert _excess(b, qd, acc, res.alpha) == pytest.approx(best, abs=1e-7)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.booleans())
+def test_float_point_limits_equal_the_array_ones(seed, touching):
+    rng = np.random.default_rng(seed)
+    params = SafetyParams(contact="quasi_static", contact_area_cm2=None, robot_mass_kg=15.8, **SSM)
+    pts = rng.normal(0, 0.4, (7, 3))
+    radii = rng.uniform(0, 0.08, 7)
+    hand, vel = rng.normal(0, 0.4, 3), rng.normal(0, 0.6, 3)
+    if touching:
+        pts[3] = hand  # a point at the hand: no direction, speed bounded in all of them
+    ref = point_limits(pts, radii, [HumanPoint(hand, vel, 0.05, HANDS, 0.672)], params)
+    dirs, sep, vmax = point_limits_values(
+        pts.tolist(), radii.tolist(), hand.tolist(), vel.tolist(), 0.05, 0.672, params
+    )
+    np.testing.assert_allclose(dirs, ref.directions, atol=1e-12)
+    np.testing.assert_allclose(sep, ref.separation_m, atol=1e-12)
+    np.testing.assert_allclose(vmax, ref.v_max_m_s, atol=1e-12)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerConfig
+from controller.safety import HumanPoint, point_limits, speeds_towards, velocity_scaling_detail
 from controller.sequence import ControllerInput, HandoverController, Phase
 from handover_ml.config import parse_config
 from handover_ml.errors import ConfigError
@@ -178,6 +179,8 @@ def test_config_rejects_unknown_keys_and_bad_values():
         parse_config(ControllerConfig, {"safety": {"body_region": "elbow"}})
     with pytest.raises(ConfigError, match="mass"):
         parse_config(ControllerConfig, {"admittance": {"mass": [0, 1, 1, 1, 1, 1]}})
+    with pytest.raises(ConfigError, match="acceleration limit"):
+        parse_config(ControllerConfig, {"limits": {"qdd_max_rad_s2": [3, 3, 0, 3, 3, 3]}})
     with pytest.raises(ConfigError, match="ft_max_age_s"):
         parse_config(ControllerConfig, {"sequence": {"ft_max_age_s": 0.001}})
 
@@ -187,3 +190,45 @@ def test_shipped_config_equals_the_defaults(request):
 
     path = request.config.rootpath / "configs" / "controller.yaml"
     assert load_controller_config(path) == ControllerConfig()
+
+
+@pytest.mark.parametrize("mode", ["compliant", "stiff"])
+def test_safety_outputs_equal_the_numpy_reference_at_every_tick(mode):
+    # The 500 Hz path works on floats; at every tick its ISO quantities and its alpha are
+    # those of the array functions (point_jacobians, point_limits, speeds_towards,
+    # velocity_scaling_detail) at the same q, q_dot and hand (a still hand: its
+    # filtered velocity is zero).
+    cfg = parse_config(ControllerConfig, {"mode": mode})
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=1200))
+    hand = _hand_near_home(ctrl)
+    q = np.asarray(cfg.sequence.home_q_rad, dtype=float)
+    qd = np.zeros(6)
+    checked = 0
+    phases = set()
+    for k in range(2000):
+        t = k * DT
+        out = ctrl.step(ControllerInput(t, q.copy(), qd.copy(), np.zeros(6), t, hand, t))
+        if out.v_max_m_s.size:
+            fr = ctrl.kin.frames(q)
+            pts, jvs = ctrl.kin.point_jacobians(fr, ctrl._pt_links, ctrl._pt_offsets)
+            human = HumanPoint(hand, np.zeros(3), cfg.safety.hand_radius_m, ctrl.region, ctrl._pfl)
+            lim = point_limits(pts, ctrl._pt_radii, [human], ctrl.safety)
+            np.testing.assert_allclose(out.v_max_m_s, lim.v_max_m_s, atol=1e-12)
+            np.testing.assert_allclose(
+                out.v_meas_toward_m_s, speeds_towards(lim.directions, jvs @ qd), atol=1e-12
+            )
+            if out.alpha > 0.0:
+                qdot_adm = out.qdot_cmd / out.alpha
+                toward = speeds_towards(lim.directions, jvs @ qdot_adm)
+                np.testing.assert_allclose(out.v_cmd_toward_m_s, out.alpha * toward, atol=1e-12)
+                ref = velocity_scaling_detail(
+                    toward, lim.v_max_m_s, qdot_adm, qd, ctrl.qd_max, ctrl.qdd_max, DT
+                )
+                assert ref.alpha == pytest.approx(out.alpha, abs=1e-12)
+                assert ref.feasible == out.lp_feasible
+                checked += 1
+        phases.add(out.phase)
+        qd = out.qdot_cmd
+        q = q + qd * DT
+    assert checked > 1000
+    assert {Phase.APPROACH, Phase.CONTACT, Phase.OPENING, Phase.RETREAT} <= phases

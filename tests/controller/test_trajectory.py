@@ -73,6 +73,19 @@ def test_spline_interpolates_the_quintic():
     np.testing.assert_array_equal(end.dq_ds, np.zeros(6))
 
 
+@settings(max_examples=25, deadline=None)
+@given(vec, vec, vec, st.floats(0.3, 4.0))
+def test_float_samples_equal_the_array_samples(qf, v0, a0, t):
+    path = SplinePath.quintic(np.zeros(6), qf, t, 50, v0, a0)
+    for s in [-0.1, 0.0, *np.linspace(0.0, t, 23).tolist(), t * 0.999, t, t + 1.0]:
+        smp = path.sample(s)
+        q, dq, d2q, fin = path.sample_values(s)
+        assert fin == smp.finished
+        np.testing.assert_array_equal(q, smp.q)
+        np.testing.assert_array_equal(dq, smp.dq_ds)
+        np.testing.assert_array_equal(d2q, smp.d2q_ds2)
+
+
 def test_path_velocity_decomposition_with_alpha():
     path = SplinePath.quintic(np.zeros(6), np.ones(6), 1.0, 50)
     f = PathFollower(path)
