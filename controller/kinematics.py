@@ -62,6 +62,19 @@ class Kinematics:
             for a, d, ca, sa in zip(self._a, self._d, self._ca, self._sa, strict=True)
         )
 
+    def link_transform(self, i: int, q_i: float) -> np.ndarray:
+        """A_{i+1}(q_i): the DH transform of joint i (0-based) from frame i to frame i+1."""
+        a, d, ca, sa = self._dh[i]
+        ct, st = math.cos(q_i), math.sin(q_i)
+        return np.array(
+            [
+                [ct, -st * ca, st * sa, a * ct],
+                [st, ct * ca, -ct * sa, a * st],
+                [0.0, sa, ca, d],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+
     def chain(self, q: Sequence[float]) -> list[Frame]:
         """Frames 0..n of `frames` as plain floats (axes and origin, base frame).
 
@@ -348,24 +361,153 @@ def ik_pose(
     translated by `tcp_m`), by damped Newton steps from `q_seed`.
 
     Returns (q, converged). Never NaN: unreachable targets end at the closest
-    configuration the damped iteration finds, with converged = False.
+    configuration the damped iteration finds, with converged = False. The iteration
+    stays near `q_seed` only locally; `ik_nearest` picks the closest of all solutions.
     """
     q = np.array(q_seed, dtype=float)
-    p_t, quat_t = target[:3, 3], rotation_to_quaternion(target[:3, :3])
-    tcp = np.asarray(tcp_m, dtype=float)
+    p_t = target[:3, 3].tolist()
+    quat_t = rotation_to_quaternion(target[:3, :3]).tolist()
+    tcp = np.asarray(tcp_m, dtype=float).tolist()
+    n = kin.n
     for _ in range(max_iter):
-        fr = kin.frames(q)
-        t = fr[-1]
-        p = t[:3, :3] @ tcp + t[:3, 3]
+        chain = kin.chain(q.tolist())
+        x, y, z, _ = chain[-1]
+        p = point_in_frame(chain[-1], tcp)
         # Twice the quaternion error: ~ the rotation vector, so Newton converges
         # quadratically (the vector part alone is sin(theta/2): half a step each time).
-        e_rot = 2.0 * quaternion_error(quat_t, rotation_to_quaternion(t[:3, :3]))
-        e = np.concatenate((p_t - p, e_rot))
-        if np.linalg.norm(e[:3]) < tol_m and np.linalg.norm(e[3:]) < tol_rad:
+        e_rot = quaternion_error_values(quat_t, quaternion_from_axes(x, y, z))
+        e = [p_t[0] - p[0], p_t[1] - p[1], p_t[2] - p[2], *(2.0 * v for v in e_rot)]
+        if math.hypot(*e[:3]) < tol_m and math.hypot(*e[3:]) < tol_rad:
             return q, True
-        dq = dls_solve(kin.tool_jacobian(fr, tcp), e, eps, lambda_max)
-        step = np.linalg.norm(dq)
+        jac = np.array(point_jacobian_rows(chain, n, p))
+        dq = dls_solve_fast(jac, np.array(e), eps, lambda_max)
+        step = float(np.linalg.norm(dq))
         if step > 0.5:  # keep Newton steps inside the linear region
             dq *= 0.5 / step
         q = q + dq
     return q, False
+
+
+def ur_ik_solutions(
+    kin: Kinematics, flange: np.ndarray, q6_singular: float = 0.0
+) -> list[np.ndarray]:
+    """Every closed-form solution (up to 8) for a flange pose of a UR-type arm.
+
+    The arm must have the structure of Universal Robots' DH table (a_1 = a_4 = a_5 = a_6
+    = 0, d_2 = d_3 = 0, alpha = (pi/2, 0, 0, pi/2, -pi/2, 0)); otherwise, or for an
+    unreachable pose, the list is empty. Derivation in the standard DH frames
+    (the method of Hawkins, "Analytic inverse kinematics for the Universal Robots UR-5/
+    UR-10 arms", 2013): with z_1 = (sin q1, -cos q1, 0), joints 2-4 move in the plane
+    normal to z_1, so the wrist centre p_5 = p - d6 a has p_5 . z_1 = d4 (q1, two
+    values); z_1 in the flange frame is (sin q5 cos q6, -sin q5 sin q6, cos q5), which
+    gives q5 (two values) and q6; A1^-1 T A6^-1 A5^-1 = A2 A3 A4 is a planar 2R arm with
+    the elbow's cosine law for q3 (two values), q2, and q2 + q3 + q4 from its x axis.
+    Where sin q5 = 0 exactly (wrist singularity: axes 4 and 6 aligned, a one-parameter
+    family of solutions) q6 is taken as `q6_singular`, which may leave that branch
+    unreachable.
+    """
+    rob = kin.robot
+    ideal = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
+    a, d = rob.dh_a_m, rob.dh_d_m
+    if (
+        rob.n_joints != 6
+        or any(abs(x - y) > 1e-12 for x, y in zip(rob.dh_alpha_rad, ideal, strict=True))
+        or any(abs(a[i]) > 0.0 for i in (0, 3, 4, 5))
+        or d[1] != 0.0
+        or d[2] != 0.0
+    ):
+        return []
+    a2, a3, d4, d6 = a[1], a[2], d[3], d[5]
+    rot, p = flange[:3, :3], flange[:3, 3]
+    n_ax, s_ax, a_ax = rot[:, 0], rot[:, 1], rot[:, 2]
+    p5 = p - d6 * a_ax
+    r = math.hypot(p5[0], p5[1])
+    if r < abs(d4) or r == 0.0:
+        return []  # the wrist centre inside the cylinder of radius d4 about the base axis
+    psi = math.atan2(p5[1], p5[0])
+    phi = math.asin(d4 / r)
+    out: list[np.ndarray] = []
+    for q1 in (psi + phi, psi + math.pi - phi):
+        s1, c1 = math.sin(q1), math.cos(q1)
+        # z_1 in the flange frame: (sin q5 cos q6, -sin q5 sin q6, cos q5).
+        c5 = float(a_ax[0] * s1 - a_ax[1] * c1)
+        nz = float(n_ax[0] * s1 - n_ax[1] * c1)
+        sz = float(s_ax[0] * s1 - s_ax[1] * c1)
+        s5_abs = math.hypot(nz, sz)  # atan2, not acos(c5): exact near the wrist singularity
+        for q5 in (math.atan2(s5_abs, c5), math.atan2(-s5_abs, c5)):
+            s5 = math.sin(q5)
+            q6 = math.atan2(-sz / s5, nz / s5) if abs(s5) > 1e-12 else q6_singular
+            t14 = (
+                _inverse(kin.link_transform(0, q1))
+                @ flange
+                @ _inverse(kin.link_transform(5, q6))
+                @ _inverse(kin.link_transform(4, q5))
+            )
+            x, y = float(t14[0, 3]), float(t14[1, 3])
+            c3 = (x * x + y * y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
+            if abs(c3) > 1.0 + 1e-9:  # rounding at the stretched or folded elbow
+                continue
+            acos3 = math.acos(max(-1.0, min(1.0, c3)))
+            for q3 in (acos3, -acos3):
+                q2 = math.atan2(y, x) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
+                q234 = math.atan2(float(t14[1, 0]), float(t14[0, 0]))
+                q4 = q234 - q2 - q3
+                out.append(np.array([q1, q2, q3, q4, q5, q6]))
+    return out
+
+
+def _inverse(t: np.ndarray) -> np.ndarray:
+    """Inverse of a homogeneous transform: [R^T, -R^T p]."""
+    out = np.eye(4)
+    out[:3, :3] = t[:3, :3].T
+    out[:3, 3] = -(t[:3, :3].T @ t[:3, 3])
+    return out
+
+
+def _wrap_near(q: np.ndarray, q_ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray):
+    """Each angle moved by whole turns to the value nearest q_ref inside [q_min, q_max];
+    None where no turn of an angle fits its range."""
+    k = np.round((q_ref - q) / (2.0 * math.pi))
+    w = q + 2.0 * math.pi * k
+    # Rounding may leave the nearest turn just outside the range: try one turn back in.
+    w = np.where(w > q_max, w - 2.0 * math.pi, w)
+    w = np.where(w < q_min, w + 2.0 * math.pi, w)
+    if np.any(w > q_max) or np.any(w < q_min):
+        return None
+    return w
+
+
+def ik_nearest(
+    kin: Kinematics,
+    target: np.ndarray,
+    q_ref: np.ndarray,
+    tcp_m: np.ndarray,
+    *,
+    tol_m: float = 1e-6,
+    tol_rad: float = 1e-6,
+) -> tuple[np.ndarray, bool]:
+    """The IK solution nearest `q_ref` (Euclidean in joint space), within the joint limits.
+
+    Every closed-form branch (`ur_ik_solutions`), each angle taken at the whole turn
+    nearest q_ref, then the closest one, refined by `ik_pose` (damped Newton, which
+    stays on that branch). A Newton iteration from q_ref alone lands on whichever
+    branch its steps lead to: from start poses ±0.5 rad away it sometimes chose a
+    configuration with the base turned by 1.5-2.6 rad, and the arm swung round. Arms
+    without the UR structure and unreachable targets fall back to `ik_pose` from q_ref.
+    """
+    q_ref = np.asarray(q_ref, dtype=float)
+    tcp = np.asarray(tcp_m, dtype=float)
+    flange = target.copy()
+    flange[:3, 3] = target[:3, 3] - target[:3, :3] @ tcp
+    q_min, q_max = np.asarray(kin.robot.q_min_rad), np.asarray(kin.robot.q_max_rad)
+    best, best_d = None, math.inf
+    for sol in ur_ik_solutions(kin, flange, float(q_ref[5])):
+        w = _wrap_near(sol, q_ref, q_min, q_max)
+        if w is None:
+            continue
+        dist = float(np.linalg.norm(w - q_ref))
+        if dist < best_d:
+            best, best_d = w, dist
+    if best is None:
+        return ik_pose(kin, target, q_ref, tcp, tol_m=tol_m, tol_rad=tol_rad)
+    return ik_pose(kin, target, best, tcp, max_iter=20, tol_m=tol_m, tol_rad=tol_rad)

@@ -46,7 +46,7 @@ from controller.kinematics import (
     Vec3,
     dls_solve_fast,
     frame_matrix,
-    ik_pose,
+    ik_nearest,
     point_in_frame,
     point_jacobian_rows,
     point_velocity,
@@ -241,11 +241,12 @@ class HandoverController:
     # ---- planning ----------------------------------------------------------------------
     def _target_q(self, hand: np.ndarray, q_seed: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """Joint angles putting the tool point at the hand (plus the configured offset),
-        keeping the flange orientation `rot` (the one at the request)."""
+        keeping the flange orientation `rot` (the one at the request): of all IK
+        solutions the one nearest `q_seed` (`ik_nearest`), so the arm takes the short way."""
         target = np.eye(4)
         target[:3, :3] = rot
         target[:3, 3] = hand + np.asarray(self.cfg.sequence.handover_offset_m)
-        q, ok = ik_pose(self.kin, target, q_seed, self.tcp_m)
+        q, ok = ik_nearest(self.kin, target, q_seed, self.tcp_m)
         if not ok:
             log.debug("handover pose not reached exactly by IK; using the closest one")
         return q
@@ -376,8 +377,9 @@ class HandoverController:
             and inp.t_s - self._replan_t >= tr.replan_min_interval_s
             and math.dist(hand, self._hand_plan) > tr.replan_distance_m
         ):
-            q_seed = self._q_target if self._q_target is not None else np.array(q)
-            self._replan(self._target_q(np.array(hand), q_seed, frame_matrix(flange)[:3, :3]))
+            # The IK branch nearest where the arm is now: a target first planned for the
+            # hand far away (at the start of its reach) does not fix the branch for good.
+            self._replan(self._target_q(np.array(hand), np.array(q), frame_matrix(flange)[:3, :3]))
             self._hand_plan = hand
             self._replan_t = inp.t_s
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
@@ -14,6 +14,7 @@ from controller.kinematics import (
     dls_solve,
     dls_solve_fast,
     frame_matrix,
+    ik_nearest,
     ik_pose,
     point_in_frame,
     point_jacobian_rows,
@@ -23,6 +24,7 @@ from controller.kinematics import (
     quaternion_from_axes,
     rotation_to_quaternion,
     twist_sums,
+    ur_ik_solutions,
 )
 from controller.robot import UR10E
 
@@ -211,3 +213,81 @@ def test_ik_recovers_a_nearby_pose(dq):
     t = KIN.fk(q)
     np.testing.assert_allclose(t[:3, :3] @ tcp + t[:3, 3], target[:3, 3], atol=1e-6)
     np.testing.assert_allclose(t[:3, :3], target[:3, :3], atol=1e-5)
+
+
+def _wrapped_distance(q, q_ref):
+    return float(np.linalg.norm((q - q_ref + np.pi) % (2 * np.pi) - np.pi))
+
+
+@settings(max_examples=100, deadline=None)
+@given(joint_angles)
+def test_closed_form_ik_finds_every_branch(q):
+    t = KIN.fk(q)
+    sols = ur_ik_solutions(KIN, t, q6_singular=float(q[5]))
+    assert len(sols) <= 8
+    for s in sols:
+        np.testing.assert_allclose(KIN.fk(s), t, atol=1e-9)
+    # The configuration the pose came from is one of them (up to whole turns), away from
+    # the elbow and wrist singularities (there the angles are ill-conditioned, or q6 free).
+    if abs(np.sin(q[2])) > 1e-3 and abs(np.sin(q[4])) > 1e-3:
+        assert 1 <= len(sols)
+        assert min(_wrapped_distance(s, q) for s in sols) < 1e-7
+
+
+@settings(max_examples=60, deadline=None)
+@given(joint_angles, arrays(np.float64, 6, elements=st.floats(-1.2, 1.2)))
+def test_ik_nearest_is_never_farther_than_newton(q_true, dq):
+    # The tool point and orientation of q_true, asked for from q_ref = q_true + dq: the
+    # nearest branch is at most as far as q_true itself (usually q_true), and never
+    # farther than the branch the Newton iteration from q_ref lands on. (Away from the
+    # elbow and wrist singularities, where solutions form continuous families.)
+    assume(abs(np.sin(q_true[2])) > 0.05 and abs(np.sin(q_true[4])) > 0.05)
+    tcp = np.array([0.0, 0.0, 0.17])
+    q_ref = q_true + dq
+    fr = KIN.frames(q_true)
+    target = fr[-1].copy()
+    target[:3, 3] = target[:3, :3] @ tcp + target[:3, 3]
+    q, ok = ik_nearest(KIN, target, q_ref, tcp)
+    assert ok
+    t = KIN.fk(q)
+    np.testing.assert_allclose(t[:3, :3] @ tcp + t[:3, 3], target[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(t[:3, :3], target[:3, :3], atol=1e-5)
+    assert np.all(q >= np.asarray(UR10E.q_min_rad)) and np.all(q <= np.asarray(UR10E.q_max_rad))
+    d = float(np.linalg.norm(q - q_ref))
+    assert d <= _wrapped_distance(q_true, q_ref) + 1e-6
+    q_newton, ok_newton = ik_pose(KIN, target, q_ref, tcp)
+    if ok_newton:
+        assert d <= _wrapped_distance(q_newton, q_ref) + 1e-4  # Newton: 1e-6 m, 1e-6 rad
+
+
+def test_ik_nearest_avoids_the_base_swing():
+    # A target 0.5-0.9 rad away on each joint from the request pose: the damped Newton
+    # iteration from there ends with the base turned by over 1 rad, the nearest branch
+    # is the configuration the target came from.
+    tcp = np.array([0.0, 0.0, 0.17])
+    rng = np.random.default_rng(7)
+    home = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
+    swings = 0
+    for _ in range(40):
+        q_true = home + rng.uniform(-0.25, 0.25, 6)
+        q_ref = q_true + rng.choice([-1, 1], 6) * rng.uniform(0.5, 0.9, 6)
+        fr = KIN.frames(q_true)
+        target = fr[-1].copy()
+        target[:3, 3] = target[:3, :3] @ tcp + target[:3, 3]
+        q, ok = ik_nearest(KIN, target, q_ref, tcp)
+        assert ok
+        q_newton, _ = ik_pose(KIN, target, q_ref, tcp)
+        swings += abs(q_newton[0] - q_ref[0]) > 1.0
+        assert np.linalg.norm(q - q_ref) <= np.linalg.norm(q_newton - q_ref) + 1e-6
+        assert abs(q[0] - q_ref[0]) <= 0.9 + 1e-6
+    assert swings > 0  # the case this guards against occurs
+
+
+def test_closed_form_ik_needs_the_ur_structure():
+    from dataclasses import replace
+
+    other = Kinematics(replace(UR10E, dh_alpha_rad=(0.0,) * 6))
+    assert ur_ik_solutions(other, other.fk(np.zeros(6))) == []
+    far = np.eye(4)
+    far[:3, 3] = [5.0, 0.0, 0.0]  # out of reach
+    assert ur_ik_solutions(KIN, far) == []
