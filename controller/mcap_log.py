@@ -170,29 +170,43 @@ class EpisodeMcap:
         gripper_open: bool,
         hand_pos_m: np.ndarray | None,
     ) -> None:
-        """All four channels at one control tick (the hand only when tracked)."""
+        """All four channels at one control tick (the hand only when tracked).
+
+        Per tick only the numbers are packed into copies of the message templates, with
+        precompiled structs; the `mcap` writer's `add_message` (pure Python, ~8 us a
+        message) is most of the remaining cost."""
         if self._tpl is None:
             self._tpl = self._templates()
         ns = self.t0_ns + round(t_s * 1e9)
-        stamp = (ns // 10**9, ns % 10**9)
+        sec, nsec = divmod(ns, 10**9)
         tpl, (at,) = self._tpl["wrench"]
         m = bytearray(tpl)
-        struct.pack_into("<iI", m, 4, *stamp)
-        struct.pack_into("<6d", m, at, *np.asarray(wrench, dtype=float).tolist())
+        _STAMP.pack_into(m, 4, sec, nsec)
+        _SIX.pack_into(m, at, *_floats(wrench))
         self._write("wrench", ns, bytes(m))
         tpl, (at_q, at_qd) = self._tpl["joints"]
         m = bytearray(tpl)
-        struct.pack_into("<iI", m, 4, *stamp)
-        struct.pack_into("<6d", m, at_q, *np.asarray(q, dtype=float).tolist())
-        struct.pack_into("<6d", m, at_qd, *np.asarray(qdot, dtype=float).tolist())
+        _STAMP.pack_into(m, 4, sec, nsec)
+        _SIX.pack_into(m, at_q, *_floats(q))
+        _SIX.pack_into(m, at_qd, *_floats(qdot))
         self._write("joints", ns, bytes(m))
-        self._write(
-            "gripper", ns, b"\x00\x01\x00\x00\x01" if gripper_open else b"\x00\x01\x00\x00\x00"
-        )
+        self._write("gripper", ns, _BOOL_TRUE if gripper_open else _BOOL_FALSE)
         if hand_pos_m is not None:
             tpl, (at,) = self._tpl["hand"]
             m = bytearray(tpl)
-            struct.pack_into("<iI", m, 4, *stamp)
-            p = np.asarray(hand_pos_m, dtype=float).tolist()
-            struct.pack_into("<7d", m, at, *p, 0.0, 0.0, 0.0, 1.0)
+            _STAMP.pack_into(m, 4, sec, nsec)
+            _SEVEN.pack_into(m, at, *_floats(hand_pos_m), 0.0, 0.0, 0.0, 1.0)
             self._write("hand", ns, bytes(m))
+
+
+# Precompiled packers of the per-tick numbers (little-endian CDR).
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
+_SIX = struct.Struct("<6d")
+_SEVEN = struct.Struct("<7d")
+# std_msgs/Bool after the CDR encapsulation header.
+_BOOL_TRUE = b"\x00\x01\x00\x00\x01"
+_BOOL_FALSE = b"\x00\x01\x00\x00\x00"
+
+
+def _floats(x: np.ndarray) -> list[float]:
+    return x.tolist() if type(x) is np.ndarray else np.asarray(x, dtype=float).tolist()

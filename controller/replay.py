@@ -170,7 +170,8 @@ def run_episode(
 
     hand_pos, hand_t = None, -math.inf
     step_us: list[float] = []
-    peak_ft = peak_hand = 0.0
+    peak_ft2 = peak_hand = 0.0  # peak_ft2: the largest |F - F(0)|^2
+    f00, f01, f02 = f0.tolist()
     worst = (-math.inf, 0.0, 0.0)  # (excess, speed, limit)
     worst_cmd = -math.inf
     n_viol = n_infeasible = n_watchdog = 0
@@ -179,23 +180,17 @@ def run_episode(
     pulling_s = 0.0
     gripper_open = False
     n_ticks = round(replay_cfg.max_duration_s / world.dt_s)
+    clock = time.perf_counter
     try:
         for _ in range(n_ticks):
             if obs.hand_tracked:
                 hand_pos, hand_t = obs.hand_pos_m, obs.t_s
             inp = ControllerInput(
-                t_s=obs.t_s,
-                q=obs.q,
-                qdot=obs.qdot,
-                wrench=obs.wrench,
-                wrench_t_s=obs.t_s,
-                hand_pos_m=hand_pos,
-                hand_t_s=hand_t,
-                request=obs.phase != "idle",
+                obs.t_s, obs.q, obs.qdot, obs.wrench, obs.t_s, hand_pos, hand_t, obs.phase != "idle"
             )
-            t0 = time.perf_counter()
+            t0 = clock()
             out = ctrl.step(inp)
-            step_us.append((time.perf_counter() - t0) * 1e6)
+            step_us.append((clock() - t0) * 1e6)
             if writer is not None:
                 writer.tick(
                     obs.t_s,
@@ -205,20 +200,23 @@ def run_episode(
                     out.gripper_open,
                     obs.hand_pos_m if obs.hand_tracked else None,
                 )
+            # The ISO check on floats (a handful of points: cheaper than numpy calls).
+            k_worst = -1
             if out.v_max_m_s.size:
-                exc = out.v_meas_toward_m_s - out.v_max_m_s
-                i = int(np.argmax(exc))
-                if exc[i] > worst[0]:
-                    worst = (
-                        float(exc[i]),
-                        float(out.v_meas_toward_m_s[i]),
-                        float(out.v_max_m_s[i]),
-                    )
-                worst_cmd = max(worst_cmd, float(np.max(out.v_cmd_toward_m_s - out.v_max_m_s)))
-                n_viol += int(exc[i] > tol)
-            n_infeasible += int(not out.lp_feasible)
-            n_watchdog += int(bool(out.watchdog))
-            peak_ft = max(peak_ft, float(np.linalg.norm(obs.wrench_true[:3] - f0)))
+                v_max = out.v_max_m_s.tolist()
+                v_meas = out.v_meas_toward_m_s.tolist()
+                exc = [a - b for a, b in zip(v_meas, v_max, strict=True)]
+                k_worst = max(range(len(exc)), key=exc.__getitem__)  # first of the largest
+                e = exc[k_worst]
+                if e > worst[0]:
+                    worst = (e, v_meas[k_worst], v_max[k_worst])
+                v_cmd = out.v_cmd_toward_m_s.tolist()
+                worst_cmd = max(worst_cmd, *(a - b for a, b in zip(v_cmd, v_max, strict=True)))
+                n_viol += e > tol
+            n_infeasible += not out.lp_feasible
+            n_watchdog += bool(out.watchdog)
+            w0, w1, w2 = obs.wrench_true[:3].tolist()
+            peak_ft2 = max(peak_ft2, (w0 - f00) ** 2 + (w1 - f01) ** 2 + (w2 - f02) ** 2)
             if not gripper_open:
                 peak_hand = max(peak_hand, obs.hand_force_n)
             if out.gripper_open and t_open is None:
@@ -226,13 +224,12 @@ def run_episode(
             gripper_open = out.gripper_open
             if tr is not None:
                 tr.t_s.append(obs.t_s)
-                tr.force_n.append(float(np.linalg.norm(obs.wrench[:3])))
+                tr.force_n.append(math.hypot(*obs.wrench[:3].tolist()))
                 tr.probability.append(out.probability)
                 tr.alpha.append(out.alpha)
-                if out.v_max_m_s.size:
-                    k = int(np.argmax(out.v_meas_toward_m_s - out.v_max_m_s))
-                    tr.speed_toward_m_s.append(float(out.v_meas_toward_m_s[k]))
-                    tr.limit_m_s.append(float(out.v_max_m_s[k]))
+                if k_worst >= 0:
+                    tr.speed_toward_m_s.append(v_meas[k_worst])
+                    tr.limit_m_s.append(v_max[k_worst])
                 else:
                     tr.speed_toward_m_s.append(float("nan"))
                     tr.limit_m_s.append(float("nan"))
@@ -263,6 +260,7 @@ def run_episode(
     finally:
         if writer is not None:
             writer.__exit__(None, None, None)
+    peak_ft = math.sqrt(peak_ft2)
 
     if ctrl.phase is Phase.DONE and completion is None:
         completion = obs.t_s

@@ -28,7 +28,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -89,9 +89,9 @@ class Phase(str, enum.Enum):
     FAULT = "fault"
 
 
-@dataclass(frozen=True, slots=True)
-class ControllerInput:
-    """What the robot and the cell give the controller at one tick.
+class ControllerInput(NamedTuple):
+    """What the robot and the cell give the controller at one tick (immutable; a
+    NamedTuple: one is built every 2 ms, and a frozen dataclass costs several us).
 
     `wrench` is the latest FT reading (sensor = flange frame, sensor convention) taken at
     `wrench_t_s`; `hand_pos_m` the tracked hand (base frame) seen at `hand_t_s`, or None.

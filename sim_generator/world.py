@@ -17,7 +17,7 @@ API (stable; the controller of `controller/` and the episode generator both use 
   ur_rtde speedJ; clipped to the UR10e speed limits), `gripper_open` True commands the
   fingers open (False: closed, squeezing with the scenario's grip force). NaN/inf or a
   wrong shape raises `SimulationError`.
-- `Observation` (frozen): `t_s`; `q`, `qdot` (6,) rad, rad/s; `wrench` (6,) FT
+- `Observation` (immutable, a NamedTuple): `t_s`; `q`, `qdot` (6,) rad, rad/s; `wrench` (6,) FT
   reading through the sensor model (fx fy fz N, tx ty tz N·m, flange frame = DH frame
   6, the load the tool exerts on the flange: at rest +z carries the tool's weight when
   the flange points down); `wrench_true` (6,) the same without the sensor model;
@@ -51,8 +51,9 @@ instant matched to the force change at the key press in the real recordings.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import mujoco
 import numpy as np
@@ -94,8 +95,13 @@ class SimulationError(HandoverMLError):
     """A bad command to the simulated world (wrong shape, NaN) or a broken scenario."""
 
 
-@dataclass(frozen=True)
-class Observation:
+class Observation(NamedTuple):
+    """What the robot and the cell report after a control period (see the module doc).
+
+    A NamedTuple rather than a frozen dataclass: built once per 2 ms tick, and a frozen
+    dataclass of 15 fields costs ~5-10 us to construct (one object.__setattr__ each).
+    """
+
     t_s: float
     q: np.ndarray
     qdot: np.ndarray
@@ -168,6 +174,7 @@ class HandoverWorld:
         self.dt_s = cfg.physics.control_dt_s
         self.substeps = cfg.physics.substeps
         self._qd_max = np.array(UR10E.qd_max_rad_s)
+        self._qd_max_l: list[float] = self._qd_max.tolist()
         self._obj_body = m.body("object").id
         self._tool_body = m.body("tool").id
         self._hand_mocap = int(m.body_mocapid[m.body("hand").id])
@@ -178,6 +185,7 @@ class HandoverWorld:
         self._fingers = np.array(
             [m.joint("finger_left").qposadr[0], m.joint("finger_right").qposadr[0]]
         )
+        self._finger0 = int(self._fingers[0])
         self._finger_act = m.actuator("finger_left").id
         self._point_ids = np.array([m.body(n).id for n in LINK_POINTS])
         self._half_stroke = ROBOTIQ_2F85.stroke_m / 2
@@ -275,12 +283,18 @@ class HandoverWorld:
         qdot = np.asarray(qdot_cmd, dtype=np.float64)
         if qdot.shape != (6,):
             raise SimulationError(f"qdot_cmd: expected shape (6,), got {qdot.shape}")
-        if not np.isfinite(qdot).all():
+        # On six floats: the same checks and clip as np.isfinite / np.clip, without their
+        # per-call cost (~15 us a tick together).
+        vals = qdot.tolist()
+        if not all(map(math.isfinite, vals)):
             raise SimulationError(f"qdot_cmd: not finite at t = {self.t_s:.3f} s: {qdot}")
-        self.advance(np.clip(qdot, -self._qd_max, self._qd_max), bool(gripper_open))
+        clipped = [
+            -m if v < -m else (m if v > m else v) for v, m in zip(vals, self._qd_max_l, strict=True)
+        ]
+        self.advance(clipped, bool(gripper_open))
         return self._observe()
 
-    def advance(self, qdot_cmd: np.ndarray | None, gripper_open: bool) -> None:
+    def advance(self, qdot_cmd: np.ndarray | list[float] | None, gripper_open: bool) -> None:
         """`step` without validation or an observation (`None`: keep the last command).
 
         The episode generator drives the world through this and reads `wrench_true`
@@ -620,7 +634,7 @@ class HandoverWorld:
             impact_force_n=self._impact_force_n,
             person_pulling_s=pulling,
             phase=self.phase,
-            gripper_opening_m=float(2 * d.qpos[self._fingers[0]]),
+            gripper_opening_m=2.0 * float(d.qpos[self._finger0]),
         )
 
     @property
