@@ -429,6 +429,7 @@ def ur_ik_solutions(
     out: list[np.ndarray] = []
     for q1 in (psi + phi, psi + math.pi - phi):
         s1, c1 = math.sin(q1), math.cos(q1)
+        t1_inv_flange = _inverse(kin.link_transform(0, q1)) @ flange
         # z_1 in the flange frame: (sin q5 cos q6, -sin q5 sin q6, cos q5).
         c5 = float(a_ax[0] * s1 - a_ax[1] * c1)
         nz = float(n_ax[0] * s1 - n_ax[1] * c1)
@@ -438,8 +439,7 @@ def ur_ik_solutions(
             s5 = math.sin(q5)
             q6 = math.atan2(-sz / s5, nz / s5) if abs(s5) > 1e-12 else q6_singular
             t14 = (
-                _inverse(kin.link_transform(0, q1))
-                @ flange
+                t1_inv_flange
                 @ _inverse(kin.link_transform(5, q6))
                 @ _inverse(kin.link_transform(4, q5))
             )
@@ -464,17 +464,24 @@ def _inverse(t: np.ndarray) -> np.ndarray:
     return out
 
 
-def _wrap_near(q: np.ndarray, q_ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray):
+def _wrap_near(
+    q: Sequence[float], q_ref: Sequence[float], q_min: Sequence[float], q_max: Sequence[float]
+) -> list[float] | None:
     """Each angle moved by whole turns to the value nearest q_ref inside [q_min, q_max];
     None where no turn of an angle fits its range."""
-    k = np.round((q_ref - q) / (2.0 * math.pi))
-    w = q + 2.0 * math.pi * k
-    # Rounding may leave the nearest turn just outside the range: try one turn back in.
-    w = np.where(w > q_max, w - 2.0 * math.pi, w)
-    w = np.where(w < q_min, w + 2.0 * math.pi, w)
-    if np.any(w > q_max) or np.any(w < q_min):
-        return None
-    return w
+    out = []
+    two_pi = 2.0 * math.pi
+    for x, r, lo, hi in zip(q, q_ref, q_min, q_max, strict=True):
+        w = x + two_pi * round((r - x) / two_pi)
+        # The nearest turn may lie just outside the range: one turn back in.
+        if w > hi:
+            w -= two_pi
+        elif w < lo:
+            w += two_pi
+        if not lo <= w <= hi:
+            return None
+        out.append(w)
+    return out
 
 
 def ik_nearest(
@@ -499,15 +506,16 @@ def ik_nearest(
     tcp = np.asarray(tcp_m, dtype=float)
     flange = target.copy()
     flange[:3, 3] = target[:3, 3] - target[:3, :3] @ tcp
-    q_min, q_max = np.asarray(kin.robot.q_min_rad), np.asarray(kin.robot.q_max_rad)
+    q_min, q_max = kin.robot.q_min_rad, kin.robot.q_max_rad
+    ref = q_ref.tolist()
     best, best_d = None, math.inf
-    for sol in ur_ik_solutions(kin, flange, float(q_ref[5])):
-        w = _wrap_near(sol, q_ref, q_min, q_max)
+    for sol in ur_ik_solutions(kin, flange, ref[5]):
+        w = _wrap_near(sol.tolist(), ref, q_min, q_max)
         if w is None:
             continue
-        dist = float(np.linalg.norm(w - q_ref))
+        dist = math.dist(w, ref)
         if dist < best_d:
             best, best_d = w, dist
     if best is None:
         return ik_pose(kin, target, q_ref, tcp, tol_m=tol_m, tol_rad=tol_rad)
-    return ik_pose(kin, target, best, tcp, max_iter=20, tol_m=tol_m, tol_rad=tol_rad)
+    return ik_pose(kin, target, np.array(best), tcp, max_iter=20, tol_m=tol_m, tol_rad=tol_rad)

@@ -1,15 +1,26 @@
-"""Benchmark of the handover controller (figures for the README).
+"""Benchmark of the handover controller (the figures of docs/controller.md and the README).
 
-1. Controller step: one `HandoverController.step` (kinematics + admittance + safety +
-   detector) per 2 ms tick through a whole handover on an ideal velocity-controlled
-   arm (q <- q + u T_r): approach to a moving hand, contact with a push, release,
-   retreat. Reports p50/p99/max of the step and, separately, of the detector's `push`.
-2. The safety scaling alpha: the closed form (`velocity_scaling`) against the same LP
-   through `scipy.optimize.linprog` (HiGHS) as the published code solved it at every
-   tick, on the same random cases; median time per call of `--repeats` runs and the
-   ratio.
+The machine this runs on is shared, so every figure is repeated (`--runs`) and reported
+as the median over the runs, next to the load average; comparisons are ratios of two
+things timed in the same run, interleaved, so that a change of load affects both.
 
-    .venv/bin/python scripts/bench_controller.py [--detector fz-threshold|PATH] [--out F.json]
+1. Controller step: one `HandoverController.step` per 2 ms tick through a whole
+   handover on an ideal velocity-controlled arm (q <- q + u T_r): approach to a
+   moving hand, contact with a push, release, retreat. p50/p99/max of the step with the
+   detector, without it (the step minus that tick's `push`), and of the `push` alone.
+2. Pieces of the 500 Hz path against the array functions they replace, timed on the
+   same inputs in one run: the float FK (`Kinematics.chain`) against `frames`,
+   `dls_solve_fast` against `dls_solve`, `ik_nearest` against the damped Newton
+   `ik_pose`.
+3. The safety scaling alpha: the closed form (`velocity_scaling`) against the same LP
+   through `scipy.optimize.linprog` (HiGHS), as the published code solved it at every
+   tick, on the same random cases; time per call and the ratio.
+4. Closed loop (`--episodes` > 0): `controller.replay.run_closed_loop` against the
+   simulator, with and without the MCAP files, alternating; the real-time factor
+   (simulated / wall time) of each.
+
+    .venv/bin/python scripts/bench_controller.py [--detector force-threshold|PATH]
+        [--mode compliant|stiff] [--runs 5] [--episodes 3] [--out F.json]
 """
 
 from __future__ import annotations
@@ -17,11 +28,22 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-from controller.config import ControllerConfig
+from controller.config import ControllerConfig, ReplayConfig
+from controller.kinematics import (
+    Kinematics,
+    dls_solve,
+    dls_solve_fast,
+    ik_nearest,
+    ik_pose,
+)
+from controller.robot import UR10E
 from controller.safety import velocity_scaling, velocity_scaling_linprog
 from controller.sequence import ControllerInput, HandoverController
 
@@ -30,11 +52,11 @@ DT = 0.002
 
 
 class TimedDetector:
-    """Wraps a detector and records the time of every `push`."""
+    """Wraps a detector and records the time of every `push` (the last one in `last_us`)."""
 
     def __init__(self, inner) -> None:
         self.inner = inner
-        self.push_us: list[float] = []
+        self.last_us = 0.0
 
     @property
     def probability(self) -> float:
@@ -46,16 +68,22 @@ class TimedDetector:
     def push(self, wrench: np.ndarray) -> bool:
         t0 = time.perf_counter()
         out = self.inner.push(wrench)
-        self.push_us.append((time.perf_counter() - t0) * 1e6)
+        self.last_us = (time.perf_counter() - t0) * 1e6
         return out
 
 
-def bench_step(detector_name: str, mode: str, ticks: int) -> dict[str, float]:
-    from controller.replay import single_thread_inference
-    from handover_ml.detector import Detector
+def _percentiles(x: list[float]) -> dict[str, float]:
+    a = np.asarray(x)
+    return {
+        "p50_us": float(np.percentile(a, 50)),
+        "p99_us": float(np.percentile(a, 99)),
+        "max_us": float(a.max()),
+    }
 
-    single_thread_inference()  # as `handover-ml replay` runs it
-    det = TimedDetector(Detector.load(detector_name))
+
+def bench_step(detector, mode: str, ticks: int) -> dict[str, object]:
+    """One handover of `ticks` ticks; step times with and without the detector."""
+    det = TimedDetector(detector)
     cfg = ControllerConfig.model_validate({"mode": mode})
     ctrl = HandoverController(cfg, det)
     q = np.asarray(cfg.sequence.home_q_rad, dtype=float)
@@ -63,7 +91,8 @@ def bench_step(detector_name: str, mode: str, ticks: int) -> dict[str, float]:
     t_home = ctrl.kin.fk(q)
     tcp0 = t_home[:3, :3] @ ctrl.tcp_m + t_home[:3, 3]
     rng = np.random.default_rng(0)
-    step_us = []
+    step_us, no_det_us, push_us = [], [], []
+    phases = set()
     for k in range(ticks):
         t = k * DT
         # The hand reaches over 1 s to 0.3 m from the tool, then waits; a load and
@@ -75,21 +104,57 @@ def bench_step(detector_name: str, mode: str, ticks: int) -> dict[str, float]:
         f = rot.T @ f_world + rng.normal(0, 0.1, 3)
         w = np.concatenate((f, np.cross(ctrl.tcp_m, f)))
         inp = ControllerInput(t, q.copy(), qd.copy(), w, t, hand, t)
+        det.last_us = 0.0
         t0 = time.perf_counter()
         out = ctrl.step(inp)
-        step_us.append((time.perf_counter() - t0) * 1e6)
+        dt_us = (time.perf_counter() - t0) * 1e6
+        step_us.append(dt_us)
+        no_det_us.append(dt_us - det.last_us)
+        push_us.append(det.last_us)
+        phases.add(out.phase.value)
         qd = out.qdot_cmd
         q = q + qd * DT
-    s, p = np.asarray(step_us), np.asarray(det.push_us)
     return {
-        "ticks": ticks,
-        "step_p50_us": float(np.percentile(s, 50)),
-        "step_p99_us": float(np.percentile(s, 99)),
-        "step_max_us": float(s.max()),
-        "detector_push_p50_us": float(np.percentile(p, 50)),
-        "detector_push_p99_us": float(np.percentile(p, 99)),
-        "final_phase": out.phase.value,
+        "step": _percentiles(step_us),
+        "step_without_detector": _percentiles(no_det_us),
+        "detector_push": _percentiles(push_us),
+        "phases": sorted(phases),
     }
+
+
+def _per_call_us(fn, args_list: list[tuple], repeats: int = 1) -> float:
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        for args in args_list:
+            fn(*args)
+    return (time.perf_counter() - t0) / (repeats * len(args_list)) * 1e6
+
+
+def bench_pieces(n: int, seed: int) -> dict[str, float]:
+    """The float path's pieces against the array functions, same inputs, one run."""
+    kin = Kinematics(UR10E)
+    rng = np.random.default_rng(seed)
+    home = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
+    qs = [home + rng.uniform(-0.5, 0.5, 6) for _ in range(n)]
+    tcp = np.array([0.0, 0.0, 0.17])
+    jacs = [(kin.tool_jacobian(kin.frames(q), tcp), rng.normal(size=6), 0.04, 0.08) for q in qs]
+    targets = []
+    for q in qs[: max(1, n // 10)]:
+        t = kin.fk(q + rng.uniform(-0.3, 0.3, 6))
+        t[:3, 3] = t[:3, :3] @ tcp + t[:3, 3]
+        targets.append((kin, t, q, tcp))
+    out = {
+        "chain_us": _per_call_us(kin.chain, [(q.tolist(),) for q in qs], 5),
+        "frames_us": _per_call_us(kin.frames, [(q,) for q in qs], 5),
+        "dls_solve_fast_us": _per_call_us(dls_solve_fast, jacs, 5),
+        "dls_solve_us": _per_call_us(dls_solve, jacs, 5),
+        "ik_nearest_us": _per_call_us(ik_nearest, targets),
+        "ik_pose_us": _per_call_us(ik_pose, targets),
+    }
+    out["frames_over_chain"] = out["frames_us"] / out["chain_us"]
+    out["dls_over_fast"] = out["dls_solve_us"] / out["dls_solve_fast_us"]
+    out["ik_pose_over_nearest"] = out["ik_pose_us"] / out["ik_nearest_us"]
+    return out
 
 
 def _lp_cases(n: int, seed: int) -> list[tuple]:
@@ -104,32 +169,58 @@ def _lp_cases(n: int, seed: int) -> list[tuple]:
     return cases
 
 
-def bench_alpha(n_cases: int, repeats: int) -> dict[str, float]:
+def bench_alpha(n_cases: int) -> dict[str, float]:
+    """Closed form against linprog on the same cases, timed back to back."""
     cases = _lp_cases(n_cases, 1)
-    agree = max(
-        abs(velocity_scaling(*c) - (velocity_scaling_linprog(*c) or 0.0))
-        for c in cases
-        if velocity_scaling_linprog(*c) is not None
-    )
-    runs_cf, runs_lp = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for c in cases:
-            velocity_scaling(*c)
-        runs_cf.append((time.perf_counter() - t0) / n_cases * 1e6)
-        t0 = time.perf_counter()
-        for c in cases:
-            velocity_scaling_linprog(*c)
-        runs_lp.append((time.perf_counter() - t0) / n_cases * 1e6)
-    cf, lp = float(np.median(runs_cf)), float(np.median(runs_lp))
+    diffs = []
+    for c in cases:
+        ref = velocity_scaling_linprog(*c)
+        if ref is not None:
+            diffs.append(abs(velocity_scaling(*c) - ref))
+    cf = _per_call_us(velocity_scaling, cases, 5)
+    lp = _per_call_us(velocity_scaling_linprog, cases)
     return {
-        "cases": n_cases,
-        "repeats": repeats,
         "closed_form_us": cf,
         "linprog_us": lp,
         "linprog_over_closed_form": lp / cf,
-        "max_abs_difference": float(agree),
+        "max_abs_difference": float(max(diffs, default=0.0)),
+        "feasible_cases": len(diffs),
     }
+
+
+def bench_closed_loop(detector, detector_name: str, mode: str, episodes: int) -> dict:
+    """Real-time factor of `run_closed_loop`, with the MCAP files and without."""
+    from controller.replay import run_closed_loop
+    from sim_generator.config import SimConfig
+
+    cfg = ControllerConfig.model_validate({"mode": mode})
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for mcap in (True, False):
+            rcfg = ReplayConfig(mcap=mcap, plot_episodes=0)
+            run = run_closed_loop(
+                cfg, rcfg, SimConfig(), detector, detector_name, episodes, 1, True, Path(tmp)
+            )
+            s = run.summary
+            key = "with_mcap" if mcap else "without_mcap"
+            out[key] = {
+                "realtime_factor": s["realtime_factor"],
+                "simulated_s": s["simulated_s"],
+                "wall_s": s["wall_s"],
+                "step_p50_us": s["step_p50_us"],
+                "step_p99_us": s["step_p99_us"],
+                "outcomes": {k: s[k] for k in ("success", "drop", "failed_release", "timeout")},
+            }
+    return out
+
+
+def _median(runs: list[dict], *path: str) -> float:
+    vals = []
+    for r in runs:
+        for p in path:
+            r = r[p]
+        vals.append(r)
+    return float(np.median(vals))
 
 
 def main() -> None:
@@ -137,22 +228,67 @@ def main() -> None:
     ap.add_argument("--detector", default="force-threshold")
     ap.add_argument("--mode", default="compliant", choices=["compliant", "stiff"])
     ap.add_argument("--ticks", type=int, default=5000)
+    ap.add_argument("--runs", type=int, default=5, help="repeats of every measurement")
     ap.add_argument("--lp-cases", type=int, default=300)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--episodes", type=int, default=3, help="closed-loop episodes (0: skip)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+
+    from controller.replay import single_thread_inference
+    from handover_ml.detector import Detector
+
+    single_thread_inference()  # as `handover-ml replay` runs it
+    detector = Detector.load(args.detector)
+    load_before = os.getloadavg()
+    steps, pieces, alphas, loops = [], [], [], []
+    for r in range(args.runs):
+        steps.append(bench_step(detector, args.mode, args.ticks))
+        pieces.append(bench_pieces(200, r))
+        alphas.append(bench_alpha(args.lp_cases))
+        if args.episodes > 0:
+            loops.append(bench_closed_loop(detector, args.detector, args.mode, args.episodes))
+        log.info(
+            "run %d/%d: step p50 %.0f us (without the detector %.0f us), p99 %.0f us",
+            r + 1,
+            args.runs,
+            steps[-1]["step"]["p50_us"],
+            steps[-1]["step_without_detector"]["p50_us"],
+            steps[-1]["step"]["p99_us"],
+        )
+    load_after = os.getloadavg()
+    summary: dict[str, object] = {
+        "step_p50_us": _median(steps, "step", "p50_us"),
+        "step_p99_us": _median(steps, "step", "p99_us"),
+        "step_without_detector_p50_us": _median(steps, "step_without_detector", "p50_us"),
+        "step_without_detector_p99_us": _median(steps, "step_without_detector", "p99_us"),
+        "detector_push_p50_us": _median(steps, "detector_push", "p50_us"),
+        "detector_push_p99_us": _median(steps, "detector_push", "p99_us"),
+        "alpha_closed_form_us": _median(alphas, "closed_form_us"),
+        "alpha_linprog_us": _median(alphas, "linprog_us"),
+        "alpha_linprog_over_closed_form": _median(alphas, "linprog_over_closed_form"),
+        "alpha_max_abs_difference": max(a["max_abs_difference"] for a in alphas),
+        **{k: _median(pieces, k) for k in pieces[0]},
+    }
+    if loops:
+        for key in ("with_mcap", "without_mcap"):
+            summary[f"realtime_factor_{key}"] = _median(loops, key, "realtime_factor")
     result = {
         "detector": args.detector,
         "mode": args.mode,
-        "step": bench_step(args.detector, args.mode, args.ticks),
-        "alpha": bench_alpha(args.lp_cases, args.repeats),
+        "runs": args.runs,
+        "ticks": args.ticks,
+        "episodes": args.episodes,
+        "load_average_1_5_15_before": load_before,
+        "load_average_1_5_15_after": load_after,
+        "median": summary,
+        "per_run": {"step": steps, "pieces": pieces, "alpha": alphas, "closed_loop": loops},
     }
     text = json.dumps(result, indent=2)
     if args.out:
         with open(args.out, "w") as fh:
             fh.write(text + "\n")
-    log.info("%s", text)
+    log.info("%s", json.dumps({"load_before": load_before, "median": summary}, indent=2))
 
 
 if __name__ == "__main__":
