@@ -27,6 +27,7 @@ release is compared with the recorded one and plotted on the load curve.
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import math
@@ -636,6 +637,10 @@ def replay_closed_loop(
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
     single_thread_inference()
     detectors = {name: Detector.load(name) for _, name in pairs}  # fail before any work
+    # Everything loaded so far (torch, MuJoCo, the detectors: ~250k objects) lives until
+    # the process ends; frozen, the cyclic GC no longer walks it on every full
+    # collection (one cost ~140 ms, ~3% of a closed-loop run's wall time, measured).
+    gc.freeze()
     runs: list[ReplayRun] = []
     with progress_bar(progress) as bar:
         for mode, name in pairs:

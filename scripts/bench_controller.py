@@ -26,6 +26,7 @@ things timed in the same run, interleaved, so that a change of load affects both
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -240,6 +241,7 @@ def main() -> None:
 
     single_thread_inference()  # as `handover-ml replay` runs it
     detector = Detector.load(args.detector)
+    gc.freeze()  # as `handover-ml replay` does after loading (controller.replay)
     load_before = os.getloadavg()
     steps, pieces, alphas, loops = [], [], [], []
     for r in range(args.runs):
