@@ -46,6 +46,7 @@ train:
   tuning:
     early_tol: 250
     premature_cost: 1000.0
+    premature_budget: 0.02   # the premature rate the evaluation accepts (docs/detectors.md)
     hold_grid: [1, 2, 3, 5, 8]
     impact_copies: 2
   published_threshold: 0.9

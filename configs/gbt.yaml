@@ -1,4 +1,4 @@
-# gbt-features: HistGradientBoostingClassifier on 44 hand-made window features.
+# gbt-features: HistGradientBoostingClassifier on 58 hand-made window features.
 detector: gbt-features
 name: gbt-features
 window: {sequence_length: 500, stride: 10}
@@ -7,4 +7,4 @@ baseline_readings: 50
 features: {spans: [25, 100, 250], levels_n: [2.0, 5.0, 10.0]}
 gbt: {max_iter: 300, learning_rate: 0.1, max_leaf_nodes: 31, augmented_windows: 20000}
 augment: {impacts: true, probability: 0.5, scale_range: [0.5, 1.5], rotate: true, stretch_range: [0.7, 1.5], synthetic: 200}
-tuning: {early_tol: 250, premature_cost: 1000.0, hold_grid: [1, 2, 3, 5, 8], impact_copies: 2}
+tuning: {early_tol: 250, premature_cost: 1000.0, premature_budget: 0.02, hold_grid: [1, 2, 3, 5, 8], impact_copies: 2}

@@ -6,8 +6,9 @@ one-hot [do not open, open] with binary cross-entropy. The module returns the tw
 logits; `probability_open` applies the Sigmoid, and training uses
 `BCEWithLogitsLoss`, which is the paper's Sigmoid + BCE computed stably.
 
-The input is the raw window in N and N·m. Inside the module it is referenced
-(optionally minus the episode's starting wrench, given as `reference`), normalized with
+The input is the raw window in N and N·m. Inside the module it is referenced (minus
+the episode's starting wrench, given as `reference`, or minus the mean of the window's
+own first readings), normalized with
 per-channel statistics fitted on the training split (stored as buffers, so they travel
 with the weights) and, for the CPU variant, average-pooled in time (500 readings at
 500 Hz → 50 steps at 50 Hz).
@@ -33,14 +34,28 @@ class LSTMConfig(StrictModel):
     num_layers: int = Field(1, ge=1, description="stacked LSTM layers (paper: 1)")
     head_size: int = Field(256, ge=1, description="hidden units of the head (paper: 256)")
     pool: int = Field(10, ge=1, description="readings averaged per LSTM step (paper: 1)")
-    reference: Literal["none", "episode_start"] = Field(
+    reference: Literal["none", "episode_start", "window_start"] = Field(
         "episode_start",
-        description="subtract the episode's starting wrench from the input (paper: none)",
+        description=(
+            "subtract from the input the episode's starting wrench (episode_start), the "
+            "mean of the window's first `reference_readings` (window_start) or nothing "
+            "(none, the paper)"
+        ),
+    )
+    reference_readings: int = Field(
+        50, ge=1, description="readings averaged into the window_start reference"
     )
 
     def build(self, sequence_length: int) -> ReleaseLSTM:
+        if self.reference == "window_start" and self.reference_readings > sequence_length:
+            raise ValueError("reference_readings must not exceed the window")
         return ReleaseLSTM(
-            self.hidden_size, self.num_layers, self.head_size, self.pool, sequence_length
+            self.hidden_size,
+            self.num_layers,
+            self.head_size,
+            self.pool,
+            sequence_length,
+            self.reference_readings if self.reference == "window_start" else 0,
         )
 
 
@@ -54,12 +69,18 @@ class ReleaseLSTM(nn.Module):
         head_size: int,
         pool: int,
         sequence_length: int,
+        window_reference: int = 0,
     ) -> None:
         super().__init__()
         if sequence_length % pool:
             raise ValueError(f"sequence_length {sequence_length} is not a multiple of pool {pool}")
         self.pool = pool
         self.sequence_length = sequence_length
+        # > 0: the window minus the mean of its first `window_reference` readings. The
+        # wrist offset drifts by several newtons over a recording (median 2.8 N from the
+        # episode start in the shared set) while a pull changes the force by ~10 N in
+        # 0.2-0.3 s, so a reference 1 s back sees the pull and not the drift.
+        self.window_reference = window_reference
         self.register_buffer("norm_mean", torch.zeros(N_CHANNELS))
         self.register_buffer("norm_std", torch.ones(N_CHANNELS))
         self.lstm = nn.LSTM(N_CHANNELS, hidden_size, num_layers=num_layers, batch_first=True)
@@ -74,7 +95,9 @@ class ReleaseLSTM(nn.Module):
     def forward(self, window: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
         """`window` (B, L, 6) raw readings; `reference` (B, 6) subtracted first → logits (B, 2)."""
         x = window
-        if reference is not None:
+        if self.window_reference:
+            x = x - x[:, : self.window_reference].mean(dim=1, keepdim=True)
+        elif reference is not None:
             x = x - reference[:, None, :]
         x = (x - self.norm_mean) / self.norm_std
         if self.pool > 1:

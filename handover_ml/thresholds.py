@@ -10,8 +10,16 @@ Tuning works on events, not windows: for each episode, `pre` is the highest scor
 before the on-time window (a release there is premature; on a disturbance episode
 every reading counts) and `win` the highest score inside it. A threshold θ releases
 an episode prematurely when pre > θ and on time when pre ≤ θ < win. The tuner picks
-the θ that maximizes on_time − premature_cost · premature and, among the equally good
-ones, the middle of the plateau in score space (the largest margin either side).
+the θ that maximizes on_time − premature_cost · max(0, premature − budget), with
+budget = ⌊premature_budget · episodes⌋ (ties broken towards fewer premature ones) and,
+among the equally good ones, the middle of the plateau in score space (the largest
+margin either side).
+
+Why a budget: the labels are a key press. In some of the shared recordings the
+person pulls for more than 0.7 s before the operator pressed (see docs/detectors.md),
+so no release keyed to the pull can be on time there; with a zero budget a single such
+tuning episode lifts the threshold above its whole pull and costs the detector many
+on-time releases elsewhere. The budget is the premature rate the evaluation accepts.
 """
 
 from __future__ import annotations
@@ -57,6 +65,12 @@ class TuningConfig(StrictModel):
     impact_copies: int = Field(
         1, ge=0, description="copies of each tuning handover with a different impact"
     )
+    premature_budget: float = Field(
+        0.0,
+        ge=0.0,
+        lt=1.0,
+        description="fraction of tuning episodes that may release prematurely at no cost",
+    )
     min_threshold: float | None = Field(None, description="lowest threshold considered")
     max_threshold: float | None = Field(None, description="highest threshold considered")
 
@@ -86,12 +100,27 @@ def event_extremes(
     return pre, win
 
 
+def tuning_objective(
+    on_time: np.ndarray | int,
+    premature: np.ndarray | int,
+    episodes: int,
+    premature_cost: float,
+    premature_budget: float = 0.0,
+) -> np.ndarray:
+    """on_time − cost · (premature beyond the budget), a hair less per premature one."""
+    budget = np.floor(premature_budget * episodes + 1e-9)
+    prem = np.asarray(premature, dtype=np.float64)
+    over = np.maximum(0.0, prem - budget)
+    return np.asarray(on_time, dtype=np.float64) - premature_cost * over - 1e-6 * prem
+
+
 def tune_threshold(
     pre: Sequence[float],
     win: Sequence[float],
     premature_cost: float,
     min_threshold: float | None = None,
     max_threshold: float | None = None,
+    premature_budget: float = 0.0,
 ) -> Tuned:
     """Best event-level threshold for the given per-episode extremes (module docstring)."""
     pre_a = np.asarray(pre, dtype=np.float64)
@@ -105,7 +134,7 @@ def tune_threshold(
     starts = edges[:-1]
     prem = (pre_a[None, :] > starts[:, None]).sum(axis=1)
     on = ((pre_a[None, :] <= starts[:, None]) & (win_a[None, :] > starts[:, None])).sum(axis=1)
-    obj = on - premature_cost * prem
+    obj = tuning_objective(on, prem, len(pre_a), premature_cost, premature_budget)
     best = obj.max()
     # Merge neighbouring intervals of the best objective into runs; take the widest.
     good = obj == best

@@ -68,6 +68,7 @@ from handover_ml.thresholds import (
     event_extremes,
     hold_scores,
     tune_threshold,
+    tuning_objective,
 )
 from handover_ml.trees import TreeEnsemble
 from handover_ml.windowing import (
@@ -340,11 +341,20 @@ def _train_force(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainR
             p, q = event_extremes(s, r, open_len, cfg.tuning.early_tol)
             pre.append(p)
             win.append(q)
+        tc = cfg.tuning
         t = tune_threshold(
-            pre, win, cfg.tuning.premature_cost, cfg.tuning.min_threshold, cfg.tuning.max_threshold
+            pre,
+            win,
+            tc.premature_cost,
+            tc.min_threshold,
+            tc.max_threshold,
+            tc.premature_budget,
         )
         per_hold[str(hold)] = {"tau_n": t.threshold, "on_time": t.on_time, "premature": t.premature}
-        key = (t.on_time - cfg.tuning.premature_cost * t.premature, -hold)
+        obj = tuning_objective(
+            t.on_time, t.premature, t.episodes, tc.premature_cost, tc.premature_budget
+        )
+        key = (float(obj), -hold)
         if best is None or key > best[0]:
             best = (key, hold, t)
     assert best is not None
@@ -426,13 +436,17 @@ def _finish_learned(
             t.premature_cost,
             0.0 if t.min_threshold is None else t.min_threshold,
             1.0 if t.max_threshold is None else t.max_threshold,
+            t.premature_budget,
         )
         per_hold[str(hold)] = {
             "threshold": tuned.threshold,
             "on_time": tuned.on_time,
             "premature": tuned.premature,
         }
-        key = (tuned.on_time - t.premature_cost * tuned.premature, -hold)
+        obj = tuning_objective(
+            tuned.on_time, tuned.premature, tuned.episodes, t.premature_cost, t.premature_budget
+        )
+        key = (float(obj), -hold)
         if best is None or key > best[0]:
             best = (key, hold, tuned)
         if hold == 1:
@@ -589,11 +603,18 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
     use_ref = cfg.lstm.reference == "episode_start"
 
     # Normalization from the training episodes only (readings, after the reference).
-    parts = []
-    for i in train_pos:
-        w = _episode_wrench(data, int(i)).astype(np.float64)
-        parts.append(w - data.baseline[i] if use_ref else w)
-    allw = np.concatenate(parts)
+    if cfg.lstm.reference == "window_start":
+        # The reference moves with the window: statistics of referenced training windows.
+        k = cfg.lstm.reference_readings
+        pick = np.unique(np.linspace(0, len(tr) - 1, min(len(tr), 4096)).round().astype(int))
+        allw = _gather(data, tr, pick, L).astype(np.float64)
+        allw = (allw - allw[:, :k].mean(axis=1, keepdims=True)).reshape(-1, allw.shape[-1])
+    else:
+        parts = []
+        for i in train_pos:
+            w = _episode_wrench(data, int(i)).astype(np.float64)
+            parts.append(w - data.baseline[i] if use_ref else w)
+        allw = np.concatenate(parts)
     mean, std = allw.mean(axis=0), allw.std(axis=0)
     std = np.where(std < 1e-6, 1.0, std)
 

@@ -95,6 +95,9 @@ def main() -> None:
         help="torch threads (overrides the configs' torch_threads)",
     )
     ap.add_argument(
+        "--save-models", action="store_true", help="write each fold's artifacts to OUT/models"
+    )
+    ap.add_argument(
         "--merge",
         type=Path,
         nargs="*",

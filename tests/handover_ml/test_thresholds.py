@@ -27,6 +27,28 @@ def test_tune_trades_premature_by_its_cost() -> None:
     assert (dear.threshold, dear.on_time, dear.premature) == (4.5, 1, 0)
 
 
+def test_premature_budget_buys_on_time_releases() -> None:
+    # Episode 3 is the slow key press: its pull (score 4) comes before its on-time
+    # window. Zero budget: only θ in [4, 5) avoids it (1 on time). A budget of one in
+    # four episodes frees it: θ in [1, 3) has 3 on time for that one premature release.
+    pre, win = [1.0, 1.0, 1.0, 4.0], [3.0, 3.0, 3.0, 5.0]
+    none = tune_threshold(pre, win, 1000.0, premature_budget=0.0)
+    assert (none.threshold, none.on_time, none.premature) == (4.5, 1, 0)
+    one = tune_threshold(pre, win, 1000.0, premature_budget=0.25)
+    assert (one.threshold, one.on_time, one.premature) == (2.0, 3, 1)
+    # ⌊0.24 · 4⌋ = 0: below one episode the budget buys nothing.
+    assert tune_threshold(pre, win, 1000.0, premature_budget=0.24).threshold == 4.5
+
+
+def test_budget_is_not_spent_for_nothing() -> None:
+    # Both plateaus release the two episodes on time; the one without a premature
+    # release wins although the budget would allow one.
+    # θ in [1, 3): 2 on time, episode 2 premature; θ in [3, 5): 2 on time, none.
+    pre, win = [1.0, 1.0, 3.0], [5.0, 5.0, 2.0]
+    t = tune_threshold(pre, win, 1000.0, premature_budget=0.5)
+    assert (t.threshold, t.on_time, t.premature) == (4.0, 2, 0)
+
+
 def test_tune_respects_bounds() -> None:
     t = tune_threshold([-np.inf, -np.inf], [0.7, 0.8], 1000.0, min_threshold=0.5)
     assert t.threshold == pytest.approx(0.6) and t.on_time == 2
