@@ -76,6 +76,7 @@ class EpisodeResult:
     step_p50_us: float
     step_p99_us: float
     wall_s: float
+    cpu_s: float  # CPU time of this process over the episode (load-independent-ish)
 
 
 @dataclass
@@ -154,6 +155,7 @@ def run_episode(
     from sim_generator.world import HandoverWorld
 
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
     sc = sample_scenario(sim_cfg, seed, index, mode="closed_loop")
     world = HandoverWorld(sim_cfg, sc)
     obs = world.reset()
@@ -293,6 +295,7 @@ def run_episode(
         step_p50_us=float(np.percentile(steps, 50)),
         step_p99_us=float(np.percentile(steps, 99)),
         wall_s=time.perf_counter() - wall0,
+        cpu_s=time.process_time() - cpu0,
     )
     return res, tr
 
@@ -303,6 +306,7 @@ def summarize(results: Sequence[EpisodeResult], step_us_p: dict[str, float]) -> 
     counts = {k: sum(r.outcome == k for r in results) for k in OUTCOMES}
     sim_s = sum(r.duration_s for r in results)
     wall_s = sum(r.wall_s for r in results)
+    cpu_s = sum(r.cpu_s for r in results)
     delays = [r.release_delay_s for r in results if r.outcome == "success"]
     return {
         "episodes": n,
@@ -313,8 +317,12 @@ def summarize(results: Sequence[EpisodeResult], step_us_p: dict[str, float]) -> 
         "max_iso_excess_m_s": max((r.max_iso_excess_m_s for r in results), default=float("nan")),
         "max_cmd_excess_m_s": max((r.max_cmd_excess_m_s for r in results), default=float("nan")),
         "realtime_factor": sim_s / wall_s if wall_s > 0 else float("nan"),
+        # Simulated time over the CPU time the process got: what one free core would
+        # run at; on a shared machine the wall-clock factor is mostly the others' load.
+        "realtime_factor_cpu": sim_s / cpu_s if cpu_s > 0 else float("nan"),
         "simulated_s": sim_s,
         "wall_s": wall_s,
+        "cpu_s": cpu_s,
         "median_release_delay_s": float(np.median(delays)) if delays else float("nan"),
         "median_peak_ft_change_n": float(np.median([r.peak_ft_change_n for r in results]))
         if results
@@ -406,6 +414,7 @@ def write_comparison(runs: Sequence[ReplayRun], out_dir: Path) -> Path:
         "failures",
         "iso_violations",
         "realtime_factor",
+        "realtime_factor_cpu",
         "median_release_delay_s",
         "median_peak_ft_change_n",
         "step_p99_us",
@@ -669,7 +678,7 @@ def replay_closed_loop(
             s = run.summary
             log.info(
                 "%s: %d episodes: %d success, %d drop, %d failed_release, %d timeout, "
-                "%d fault; ISO violations in %d; %.1fx real time",
+                "%d fault; ISO violations in %d; %.1fx real time (%.1fx per CPU second)",
                 label,
                 s["episodes"],
                 s["success"],
@@ -679,6 +688,7 @@ def replay_closed_loop(
                 s["fault"],
                 s["iso_violations"],
                 s["realtime_factor"],
+                s["realtime_factor_cpu"],
             )
     if len(runs) > 1:
         write_comparison(runs, out_dir)
