@@ -237,6 +237,8 @@ class HandoverController:
         self._xdot_des_prev: tuple[float, list[float]] | None = None
         self._xddot_des = [0.0] * 6
         self._xdot_adm: list[float] | None = None  # admittance velocity state (tool twist)
+        # (q_des, q'_des, (frames, tool point, quaternion, twist)) of the last desired pose.
+        self._desired: tuple[list[float], list[float], tuple] | None = None
 
     # ---- planning ----------------------------------------------------------------------
     def _target_q(self, hand: np.ndarray, q_seed: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -504,11 +506,19 @@ class HandoverController:
             self._xdot_adm = [*point_velocity(sums_tool, tcp), *sums_tool[:3]]
         xdot = self._xdot_adm
 
-        fr_des = kin.chain(q_des)
-        fl_des = fr_des[-1]
-        tcp_des = point_in_frame(fl_des, tcp_off)
-        sd = twist_sums(fr_des, qd_des)[n]
-        xdot_des = [*point_velocity(sd, tcp_des), *sd[:3]]
+        # The desired tool pose and twist; while the path stands still (arrived, holding
+        # at the hand: most of a handover) q_des and q'_des repeat, and so do they.
+        cached = self._desired
+        if cached is not None and cached[0] == q_des and cached[1] == qd_des:
+            fr_des, tcp_des, quat_des, xdot_des = cached[2]
+        else:
+            fr_des = kin.chain(q_des)
+            fl_des = fr_des[-1]
+            tcp_des = point_in_frame(fl_des, tcp_off)
+            quat_des = quaternion_from_axes(*fl_des[:3])
+            sd = twist_sums(fr_des, qd_des)[n]
+            xdot_des = [*point_velocity(sd, tcp_des), *sd[:3]]
+            self._desired = (q_des, qd_des, (fr_des, tcp_des, quat_des, xdot_des))
         # x_ddot_des = J q''_des + J_dot q'_des = d(J q'_des)/ds (s_ddot = 0, s_dot = 1): the
         # difference of x_dot_des between the last two values of s; on the first tick of
         # a path only J q''_des is known, and where s did not move the last value holds.
@@ -533,9 +543,7 @@ class HandoverController:
             adm = self.cfg.admittance
             f_ext = dead_zone_values(f_base, adm.dead_zone_force_n, adm.dead_zone_torque_nm)
         err = [tcp_des[0] - tcp[0], tcp_des[1] - tcp[1], tcp_des[2] - tcp[2]]
-        err += quaternion_error_values(
-            quaternion_from_axes(*fl_des[:3]), quaternion_from_axes(x_ax, y_ax, z_ax)
-        )
+        err += quaternion_error_values(quat_des, quaternion_from_axes(x_ax, y_ax, z_ax))
         xddot = admittance_acceleration_values(
             *self._gains_l, err, xdot, xdot_des, self._xddot_des, f_ext
         )

@@ -12,12 +12,15 @@ things timed in the same run, interleaved, so that a change of load affects both
    same inputs in one run: the float FK (`Kinematics.chain`) against `frames`,
    `dls_solve_fast` against `dls_solve`, `ik_nearest` against the damped Newton
    `ik_pose`.
-3. The safety scaling alpha: the closed form (`velocity_scaling`) against the same LP
-   through `scipy.optimize.linprog` (HiGHS), as the published code solved it at every
-   tick, on the same random cases; time per call and the ratio.
+3. The safety scaling alpha: the closed form (`velocity_scaling`, and its float core
+   `velocity_scaling_values` that the controller calls) against the same LP through
+   `scipy.optimize.linprog` (HiGHS), as the published code solved it at every tick, on
+   the same random cases; time per call and the ratios.
 4. Closed loop (`--episodes` > 0): `controller.replay.run_closed_loop` against the
    simulator, with and without the MCAP files, alternating; the real-time factor
-   (simulated / wall time) of each.
+   (simulated / wall time) of each, and simulated time per CPU second of the process
+   (what a free core would give; on a shared machine the wall clock mostly measures
+   the others' load).
 
     .venv/bin/python scripts/bench_controller.py [--detector force-threshold|PATH]
         [--mode compliant|stiff] [--runs 5] [--episodes 3] [--out F.json]
@@ -45,7 +48,11 @@ from controller.kinematics import (
     ik_pose,
 )
 from controller.robot import UR10E
-from controller.safety import velocity_scaling, velocity_scaling_linprog
+from controller.safety import (
+    velocity_scaling,
+    velocity_scaling_linprog,
+    velocity_scaling_values,
+)
 from controller.sequence import ControllerInput, HandoverController
 
 log = logging.getLogger("bench_controller")
@@ -179,11 +186,20 @@ def bench_alpha(n_cases: int) -> dict[str, float]:
         if ref is not None:
             diffs.append(abs(velocity_scaling(*c) - ref))
     cf = _per_call_us(velocity_scaling, cases, 5)
+    # The float core the controller calls at each tick (inputs already lists, limits
+    # checked once at start-up).
+    core_cases = [
+        (a.tolist(), v.tolist(), b.tolist(), qd.tolist(), qm.tolist(), (qa * dt).tolist())
+        for a, v, b, qd, qm, qa, dt in cases
+    ]
+    core = _per_call_us(velocity_scaling_values, core_cases, 5)
     lp = _per_call_us(velocity_scaling_linprog, cases)
     return {
         "closed_form_us": cf,
+        "closed_form_core_us": core,
         "linprog_us": lp,
         "linprog_over_closed_form": lp / cf,
+        "linprog_over_core": lp / core,
         "max_abs_difference": float(max(diffs, default=0.0)),
         "feasible_cases": len(diffs),
     }
@@ -206,6 +222,7 @@ def bench_closed_loop(detector, detector_name: str, mode: str, episodes: int) ->
             key = "with_mcap" if mcap else "without_mcap"
             out[key] = {
                 "realtime_factor": s["realtime_factor"],
+                "realtime_factor_cpu": s["realtime_factor_cpu"],
                 "simulated_s": s["simulated_s"],
                 "wall_s": s["wall_s"],
                 "step_p50_us": s["step_p50_us"],
@@ -269,12 +286,15 @@ def main() -> None:
         "alpha_closed_form_us": _median(alphas, "closed_form_us"),
         "alpha_linprog_us": _median(alphas, "linprog_us"),
         "alpha_linprog_over_closed_form": _median(alphas, "linprog_over_closed_form"),
+        "alpha_closed_form_core_us": _median(alphas, "closed_form_core_us"),
+        "alpha_linprog_over_core": _median(alphas, "linprog_over_core"),
         "alpha_max_abs_difference": max(a["max_abs_difference"] for a in alphas),
         **{k: _median(pieces, k) for k in pieces[0]},
     }
     if loops:
         for key in ("with_mcap", "without_mcap"):
             summary[f"realtime_factor_{key}"] = _median(loops, key, "realtime_factor")
+            summary[f"realtime_factor_cpu_{key}"] = _median(loops, key, "realtime_factor_cpu")
     result = {
         "detector": args.detector,
         "mode": args.mode,
