@@ -417,9 +417,6 @@ class HandoverController:
         # Safety layer: speeds towards the person of the admittance command and of the
         # measured motion, v_max per point (paper eq. 4), alpha from the LP (eq. 7).
         sums_adm = twist_sums(frames, qdot_adm)
-        links = self._pt_links_l
-        v_adm = [point_velocity(sums_adm[k], p) for k, p in zip(links, pts, strict=True)]
-        v_meas = [point_velocity(sums_meas[k], p) for k, p in zip(links, pts, strict=True)]
         if hand is not None:
             dirs, _, v_max = point_limits_values(
                 pts,
@@ -433,12 +430,17 @@ class HandoverController:
         else:
             dirs = [(0.0, 0.0, 0.0)] * len(pts)
             v_max = [math.inf] * len(pts)
-        toward_adm = [_towards(d, v) for d, v in zip(dirs, v_adm, strict=True)]
-        toward_meas = [_towards(d, v) for d, v in zip(dirs, v_meas, strict=True)]
-        iso = [(a, v) for a, v in zip(toward_adm, v_max, strict=True) if math.isfinite(v)]
+        toward_adm, toward_meas, iso_a, iso_v = [], [], [], []
+        for k, p, d, vm in zip(self._pt_links_l, pts, dirs, v_max, strict=True):
+            a = _towards(d, point_velocity(sums_adm[k], p))
+            toward_adm.append(a)
+            toward_meas.append(_towards(d, point_velocity(sums_meas[k], p)))
+            if math.isfinite(vm):
+                iso_a.append(a)
+                iso_v.append(vm)
         alpha, feasible = velocity_scaling_values(
-            [a for a, _ in iso],
-            [v for _, v in iso],
+            iso_a,
+            iso_v,
             qdot_adm,
             qdot,
             self._qd_max_l,
