@@ -7,7 +7,8 @@ things timed in the same run, interleaved, so that a change of load affects both
 1. Controller step: one `HandoverController.step` per 2 ms tick through a whole
    handover on an ideal velocity-controlled arm (q <- q + u T_r): approach to a
    moving hand, contact with a push, release, retreat. p50/p99/max of the step with the
-   detector, without it (the step minus that tick's `push`), and of the `push` alone.
+   detector, without it (the step minus that tick's `push`), of the `push` alone, and
+   of the step's thread CPU time (its cost without the other processes' time slices).
 2. Pieces of the 500 Hz path against the array functions they replace, timed on the
    same inputs in one run: the float FK (`Kinematics.chain`) against `frames`,
    `dls_solve_fast` against `dls_solve`, `ik_nearest` against the damped Newton
@@ -99,7 +100,7 @@ def bench_step(detector, mode: str, ticks: int) -> dict[str, object]:
     t_home = ctrl.kin.fk(q)
     tcp0 = t_home[:3, :3] @ ctrl.tcp_m + t_home[:3, 3]
     rng = np.random.default_rng(0)
-    step_us, no_det_us, push_us = [], [], []
+    step_us, no_det_us, push_us, cpu_us = [], [], [], []
     phases = set()
     for k in range(ticks):
         t = k * DT
@@ -113,9 +114,11 @@ def bench_step(detector, mode: str, ticks: int) -> dict[str, object]:
         w = np.concatenate((f, np.cross(ctrl.tcp_m, f)))
         inp = ControllerInput(t, q.copy(), qd.copy(), w, t, hand, t)
         det.last_us = 0.0
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         out = ctrl.step(inp)
         dt_us = (time.perf_counter() - t0) * 1e6
+        cpu_us.append((time.thread_time() - c0) * 1e6)
         step_us.append(dt_us)
         no_det_us.append(dt_us - det.last_us)
         push_us.append(det.last_us)
@@ -126,6 +129,9 @@ def bench_step(detector, mode: str, ticks: int) -> dict[str, object]:
         "step": _percentiles(step_us),
         "step_without_detector": _percentiles(no_det_us),
         "detector_push": _percentiles(push_us),
+        # CPU time of the thread: the step's own cost, without the time the scheduler
+        # gave to other processes (the wall-clock p99 on a loaded machine is that).
+        "step_cpu": _percentiles(cpu_us),
         "phases": sorted(phases),
     }
 
@@ -281,6 +287,8 @@ def main() -> None:
         "step_p99_us": _median(steps, "step", "p99_us"),
         "step_without_detector_p50_us": _median(steps, "step_without_detector", "p50_us"),
         "step_without_detector_p99_us": _median(steps, "step_without_detector", "p99_us"),
+        "step_cpu_p50_us": _median(steps, "step_cpu", "p50_us"),
+        "step_cpu_p99_us": _median(steps, "step_cpu", "p99_us"),
         "detector_push_p50_us": _median(steps, "detector_push", "p50_us"),
         "detector_push_p99_us": _median(steps, "detector_push", "p99_us"),
         "alpha_closed_form_us": _median(alphas, "closed_form_us"),
