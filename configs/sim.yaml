@@ -81,7 +81,7 @@ sim:
     pull_rise_s_range: [0.1, 0.4]
     pull_force_max_n_range: [8.0, 19.0]
     release_delay_s_range: [0.2, 0.7]
-    pull_deviation_deg: 30.0
+    pull_yaw_deg_range: [-50.0, 20.0]
     pull_up_fraction_range: [-0.4, 0.2]
     hand_stiffness_n_per_m: 400.0
     hand_damping_ns_per_m: 15.0
@@ -101,10 +101,13 @@ sim:
     force_n_range: [5.0, 40.0]
     on_object_fraction: 0.6
     lead_s: 1.5
+    from_person_fraction: 0.9
+    from_person_spread_deg: 65.0
+    from_person_vertical: 0.15
     distribution: log_normal
     typical_force_n: 13.0
     typical_duration_s: 0.2
-    log_spread: 0.4
+    log_spread: 0.3
   sensor:
     noise_std: [0.1116, 0.1141, 0.076, 0.00413, 0.0042, 0.00203]
     noise_ar1: [0.249, 0.14, 0.107, 0.398, 0.391, 0.082]
@@ -121,6 +124,8 @@ sim:
     disturbance_duration_s_range: [8.0, 14.0]
     tail_s: 0.0
     store_frame: recordings
+    torque_point_z_m_range: [0.0, 0.12]
+    torque_point_xy_m: 0.05
     max_duration_s: 30.0
   label:
     open_len: 100

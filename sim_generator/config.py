@@ -254,7 +254,10 @@ class PersonConfig(RangeModel):
     # began, whether or not the pull has levelled off by then (the operator reacts to
     # a pull he sees; 0.2 s is about the fastest human reaction to a visual cue).
     release_delay_s_range: Range = (0.2, 0.7)
-    pull_deviation_deg: float = Field(30.0, ge=0, le=90)
+    # Horizontal direction of the pull from the tool's axis, about the tool axis in the
+    # object's (= flange) frame. The recordings' pulls point -11..47° (5-95%, median
+    # 13°, the box up to 56°) from their x axis; their y axis is the flange's -y.
+    pull_yaw_deg_range: Range = (-50.0, 20.0)
     # Up (+) or down (-) part of the pull, relative to its horizontal part: the
     # recordings' vertical force change at the key press is small (median +0.6 N,
     # 10-90% -2.6..+4.7 N) although the hand carries the tool's weight, so people pull
@@ -275,6 +278,9 @@ class PersonConfig(RangeModel):
 
     @model_validator(mode="after")
     def _pull_fits(self) -> PersonConfig:
+        lo, hi = self.pull_yaw_deg_range
+        if lo < -90 or hi > 90:
+            raise ValueError("pull_yaw_deg_range must lie within [-90, 90]")
         for name in ("pull_rise_s_range", "release_delay_s_range", "pull_force_max_n_range"):
             if getattr(self, name)[0] <= 0:
                 raise ValueError(f"{name} must start above 0")
@@ -307,10 +313,19 @@ class ImpactConfig(RangeModel):
     force_n_range: Range = (5.0, 40.0)
     on_object_fraction: float = Field(0.6, ge=0, le=1, description="else on the gripper")
     lead_s: float = Field(1.5, ge=0, description="earliest impact before the hand arrives")
+    # Where the hits come from. The recorded impacts are the person's hand bumping the
+    # tool: all five push horizontally away from the person (x < 0 in the recordings'
+    # frame, within ±62° of -x, vertical part ≤ 14% of the force). This fraction of
+    # the impacts does the same (horizontal azimuth within ±`from_person_spread_deg` of
+    # the push away from the person, vertical part up to ±`from_person_vertical`); the
+    # rest have a direction uniform on the sphere.
+    from_person_fraction: float = Field(0.9, ge=0, le=1)
+    from_person_spread_deg: float = Field(65.0, ge=0, le=180)
+    from_person_vertical: float = Field(0.15, ge=0)
     distribution: ImpactDistribution = "log_normal"
     typical_force_n: float = Field(13.0, gt=0, description="log_normal: median peak force")
     typical_duration_s: float = Field(0.2, gt=0, description="log_normal: median duration")
-    log_spread: float = Field(0.4, gt=0, description="log_normal: std of the log")
+    log_spread: float = Field(0.3, gt=0, description="log_normal: std of the log")
 
     @model_validator(mode="after")
     def _positive_for_log(self) -> ImpactConfig:
@@ -434,6 +449,25 @@ class EpisodeMixConfig(StrictModel):
     # gives a negative ty (a lever pointing down, -z). "flange": DH frame 6 as
     # `HandoverWorld.step` reports it (the controller's closed loop).
     store_frame: StoreFrame = "recordings"
+    # The point the stored torques are taken about, in the flange frame (drawn per
+    # episode: z from `torque_point_z_m_range` along the tool axis, x and y within
+    # ±`torque_point_xy_m`; all 0: the flange). In the recordings a pull's torque has
+    # the lever of a point 0.10 m from the force's line (0.04 m for the box), where the
+    # flange-referenced simulation gives 0.14-0.17 m, and the twist (tz per N of
+    # sideways pull) differs by up to ±0.05 m between tools: the recorded torques are
+    # about a point between the flange and the pads (a tool-centre-point wrench), and
+    # the hand grasps the tool at different places. Drawing the point per episode
+    # covers both, and keeps a detector from relying on one tool geometry.
+    torque_point_z_m_range: tuple[float, float] = (0.0, 0.12)
+    torque_point_xy_m: float = Field(0.05, ge=0)
+
+    @field_validator("torque_point_z_m_range")
+    @classmethod
+    def _point(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not v[0] <= v[1]:
+            raise ValueError("torque_point_z_m_range: low exceeds high")
+        return v
+
     disturbance_duration_s_range: Range = (8.0, 14.0)
     tail_s: float = Field(0.0, ge=0, description="readings kept after the release")
     max_duration_s: float = Field(30.0, gt=0)

@@ -49,6 +49,14 @@ NAN = float("nan")
 MAX_ATTEMPTS = 5
 
 
+def torque_about(wrench: np.ndarray, point_m: tuple[float, float, float]) -> np.ndarray:
+    """Flange-frame readings (n, 6) with the torque about the point `point_m` (flange
+    frame) instead of the flange origin: τ' = τ - p × F."""
+    out = np.array(wrench, dtype=np.float64)
+    out[:, 3:] -= np.cross(np.asarray(point_m, dtype=np.float64), out[:, :3])
+    return out
+
+
 def episode_id(seed: int, index: int) -> str:
     return f"sim-s{seed}-{index:06d}"
 
@@ -173,7 +181,10 @@ def simulate_episode(
             + "; ".join(problems)
             + "): check the config (impact forces, grip force, the person's timings)"
         )
-    wrench = world.sensor.apply(raw).astype(np.float32)
+    wrench = world.sensor.apply(raw)
+    if any(scenario.torque_point_m):
+        wrench = torque_about(wrench, scenario.torque_point_m)
+    wrench = wrench.astype(np.float32)
     if cfg.episodes.store_frame == "recordings":
         wrench *= RECORDINGS_SIGN
     tr = world.truth
@@ -185,6 +196,7 @@ def simulate_episode(
         "attempt": int(scenario.attempt),
         "object_mass_kg": float(sc.obj.mass_kg),
         "grip_force_n": float(sc.grip_force_n),
+        **{f"torque_point_{a}_m": float(v) for a, v in zip("xyz", sc.torque_point_m, strict=True)},
         "moving": bool(sc.moving),
         "n_impacts": len(sc.impacts),
         "n_bumps": len(sc.bumps) if tr.arrival_s is not None else 0,

@@ -19,8 +19,9 @@ from typing import Literal
 import numpy as np
 from scipy.special import ndtr, ndtri
 
+from controller.robot import UR10E, RobotParams
 from sim_generator.config import ImpactConfig, SimConfig
-from sim_generator.model import ObjectGeometry
+from sim_generator.model import ObjectGeometry, dh_fixed
 
 ScenarioKind = Literal["handover", "no_grasp", "disturbance"]
 Mode = Literal["episode", "closed_loop"]
@@ -83,6 +84,8 @@ class Scenario:
     duration_s: float  # disturbance and no-grasp episodes: how long to record
     attempt: int
     sensor_seed: int
+    # Stored torques are about this point of the flange frame (m).
+    torque_point_m: Vec3 = (0.0, 0.0, 0.0)
 
     @property
     def moving(self) -> bool:
@@ -122,6 +125,33 @@ def _log_u(rng: np.random.Generator, r: tuple[float, float]) -> float:
 
 def _unit(rng: np.random.Generator) -> Vec3:
     v = rng.normal(size=3)
+    v /= np.linalg.norm(v)
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def flange_x_world(robot: RobotParams, q: np.ndarray) -> np.ndarray:
+    """The flange's x axis (the tool's, towards the person) in the world at joints `q`:
+    the product of the standard DH transforms Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)."""
+    r = np.eye(3)
+    for i in range(robot.n_joints):
+        c, s = np.cos(q[i]), np.sin(q[i])
+        rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        r = r @ rz @ dh_fixed(robot.dh_a_m[i], robot.dh_d_m[i], robot.dh_alpha_rad[i])[:3, :3]
+    return r[:, 0]
+
+
+def _impact_direction(
+    rng: np.random.Generator, imp: ImpactConfig, towards_person: np.ndarray
+) -> Vec3:
+    """A hit's direction (world): from the person's side (`imp.from_person_fraction`)
+    or uniform on the sphere."""
+    if rng.uniform() >= imp.from_person_fraction:
+        return _unit(rng)
+    az = np.deg2rad(rng.uniform(-imp.from_person_spread_deg, imp.from_person_spread_deg))
+    up = rng.uniform(-imp.from_person_vertical, imp.from_person_vertical)
+    away = -towards_person
+    side = np.array([-away[1], away[0], 0.0])  # world z × away
+    v = np.cos(az) * away + np.sin(az) * side + np.array([0.0, 0.0, up])
     v /= np.linalg.norm(v)
     return (float(v[0]), float(v[1]), float(v[2]))
 
@@ -221,7 +251,7 @@ def sample_scenario(
     pull_max = _u(rng, person.pull_force_max_n_range)
     pull_rate = pull_max / _u(rng, person.pull_rise_s_range)
     release_delay = _u(rng, person.release_delay_s_range)
-    yaw = np.deg2rad(rng.uniform(-person.pull_deviation_deg, person.pull_deviation_deg))
+    yaw = np.deg2rad(_u(rng, person.pull_yaw_deg_range))
     up = _u(rng, person.pull_up_fraction_range)
     d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     # Object frame z is the tool axis (down at the handover pose): "up" is -z.
@@ -253,6 +283,9 @@ def sample_scenario(
 
     imp = cfg.impacts
     impacts = []
+    # Towards the person: the tool's axis at the handover pose, made horizontal.
+    towards = flange_x_world(UR10E, q_h) * np.array([1.0, 1.0, 0.0])
+    towards /= max(float(np.linalg.norm(towards)), 1e-9)
     duration = _u(rng, mix.disturbance_duration_s_range)
     if kind == "disturbance":
         n = int(rng.integers(imp.per_disturbance_range[0], imp.per_disturbance_range[1] + 1))
@@ -267,6 +300,7 @@ def sample_scenario(
                     imp.duration_s_range,
                     imp.force_n_range,
                     target,
+                    direction=_impact_direction(rng, imp, towards),
                     impacts=imp,
                 )
             )
@@ -283,6 +317,7 @@ def sample_scenario(
                     imp.duration_s_range,
                     imp.force_n_range,
                     target,
+                    direction=_impact_direction(rng, imp, towards),
                     impacts=imp,
                 )
             )
@@ -307,6 +342,9 @@ def sample_scenario(
 
     if kind == "no_grasp":
         duration = reach_start + reach_duration + fumble + reach_duration + linger
+    # Drawn last: the draws above are those of the scenarios before it was added.
+    xy = rng.uniform(-mix.torque_point_xy_m, mix.torque_point_xy_m, size=2)
+    torque_point = (float(xy[0]), float(xy[1]), _u(rng, mix.torque_point_z_m_range))
 
     return Scenario(
         seed=int(seed),
@@ -335,6 +373,7 @@ def sample_scenario(
         impacts=tuple(impacts),
         duration_s=float(duration),
         attempt=int(attempt),
+        torque_point_m=torque_point,
         sensor_seed=int(
             np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0]
         ),

@@ -245,13 +245,26 @@ def test_generator_equals_the_closed_loop_world(fast_cfg: SimConfig) -> None:
     obs = [world.reset()]
     while len(obs) < e.n_samples:
         obs.append(world.step(np.zeros(6), False))
-    flange = np.array([o.wrench for o in obs], dtype=np.float32)
-    # Stored in the recordings' frame: the flange frame turned 180° about x.
-    turned = flange * np.array([1, -1, -1, 1, -1, -1], dtype=np.float32)
+    flange = np.array([o.wrench for o in obs], dtype=np.float64)
+    # Stored with the torques about the scenario's point, in the recordings' frame
+    # (the flange frame turned 180° about x).
+    p = np.array([e.extra[f"torque_point_{a}_m"] for a in "xyz"])
+    assert np.abs(p).max() > 0
+    moved = flange.copy()
+    moved[:, 3:] -= np.cross(p, flange[:, :3])
+    turned = moved * np.array([1, -1, -1, 1, -1, -1])
     np.testing.assert_allclose(turned, e.wrench, rtol=0, atol=2e-6)
     assert world.truth.release_ideal_s == e.extra["t_release_ideal_s"]
     as_flange = fast_cfg.model_copy(
-        update={"episodes": fast_cfg.episodes.model_copy(update={"store_frame": "flange"})}
+        update={
+            "episodes": fast_cfg.episodes.model_copy(
+                update={
+                    "store_frame": "flange",
+                    "torque_point_z_m_range": (0.0, 0.0),
+                    "torque_point_xy_m": 0.0,
+                }
+            )
+        }
     )
     np.testing.assert_allclose(
         simulate_episode(as_flange, SEED, i).wrench, flange, rtol=0, atol=2e-6
