@@ -230,7 +230,7 @@ def test_closed_form_ik_finds_every_branch(q):
     # The configuration the pose came from is one of them (up to whole turns), away from
     # the elbow and wrist singularities (there the angles are ill-conditioned, or q6 free).
     if abs(np.sin(q[2])) > 1e-3 and abs(np.sin(q[4])) > 1e-3:
-        assert 1 <= len(sols)
+        assert len(sols) >= 1
         assert min(_wrapped_distance(s, q) for s in sols) < 1e-7
 
 
