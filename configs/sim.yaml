@@ -124,7 +124,7 @@ sim:
     disturbance_duration_s_range: [8.0, 14.0]
     tail_s: 0.0
     store_frame: recordings
-    torque_point_z_m_range: [0.0, 0.12]
+    torque_point_z_m_range: [0.0, 0.16]
     torque_point_xy_m: 0.05
     max_duration_s: 30.0
   label:

@@ -458,7 +458,7 @@ class EpisodeMixConfig(StrictModel):
     # about a point between the flange and the pads (a tool-centre-point wrench), and
     # the hand grasps the tool at different places. Drawing the point per episode
     # covers both, and keeps a detector from relying on one tool geometry.
-    torque_point_z_m_range: tuple[float, float] = (0.0, 0.12)
+    torque_point_z_m_range: tuple[float, float] = (0.0, 0.16)
     torque_point_xy_m: float = Field(0.05, ge=0)
 
     @field_validator("torque_point_z_m_range")
