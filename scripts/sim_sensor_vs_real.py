@@ -10,6 +10,18 @@ the default config's, seeded `--seed`; only handovers without an impact in the f
 3 s are used.
 
     .venv/bin/python scripts/sim_sensor_vs_real.py --data ../shared/datasets/blind_handover
+
+`--signature REAL_STORE SIM_STORE` compares instead what happens before the release
+in two episode stores (e.g. `data/processed/real` and a `handover-ml simulate` store):
+per handover, the force change |F(t) - F_ref| (F_ref: mean of the readings 3-2 s
+before the release) at 350 ... 50 readings before the release (percentiles), the
+largest change in the last 350 readings and before them (from the first 50
+readings), the per-channel change at the release, the pull's horizontal direction
+and the lever of its torque; and the impacts of the disturbance episodes (peak, time
+above 30% of the peak, direction), found as training finds them
+(`handover_ml.augment.find_impacts`).
+
+    .venv/bin/python scripts/sim_sensor_vs_real.py --signature data/processed/real sim300
 """
 
 from __future__ import annotations
@@ -26,10 +38,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy.signal import welch  # noqa: E402
 
+from handover_ml.augment import ImpactConfig, find_impacts  # noqa: E402
 from handover_ml.config import IngestConfig, WindowConfig  # noqa: E402
 from handover_ml.ingest import ingest  # noqa: E402
 from handover_ml.progress import progress_bar  # noqa: E402
-from handover_ml.store import WRENCH_CHANNELS  # noqa: E402
+from handover_ml.store import WRENCH_CHANNELS, EpisodeStore, read_store  # noqa: E402
 from sim_generator.config import load_sim_config  # noqa: E402
 from sim_generator.generate import simulate_episode  # noqa: E402
 
@@ -139,6 +152,82 @@ def figure(real: dict[str, np.ndarray], sim: dict[str, np.ndarray], out: Path) -
     plt.close(fig)
 
 
+SIGNATURE_AT = (350, 250, 200, 150, 100, 50)
+
+
+def _pct(x: list[float] | np.ndarray, q: tuple[int, ...] = (10, 50, 90)) -> str:
+    return "/".join(f"{v:.1f}" for v in np.percentile(np.asarray(x, dtype=float), q))
+
+
+def release_signature(store: EpisodeStore) -> dict[str, str]:
+    """What the force does before the release, over the store's handovers (see module
+    docstring); values are "p10/p50/p90" strings (p5/p50/p95 for directions)."""
+    w = store.wrench().astype(np.float64)
+    offs = store.offsets
+    at: dict[int, list[float]] = {k: [] for k in SIGNATURE_AT}
+    out: dict[str, list] = {k: [] for k in ("final", "max350", "before", "end", "yaw", "lever")}
+    for i, kind in enumerate(store.episodes["kind"]):
+        e = w[offs[i] : offs[i + 1]]
+        n = len(e)
+        if kind != "handover" or n < 1600:
+            continue
+        ref = e[n - 1500 : n - 1000].mean(axis=0)
+        d = np.linalg.norm(e[:, :3] - ref[:3], axis=1)
+        for k in SIGNATURE_AT:
+            at[k].append(d[n - 1 - k])
+        out["final"].append(d[-1])
+        out["max350"].append(d[n - 350 :].max())
+        out["before"].append(np.linalg.norm(e[: n - 350, :3] - e[:50, :3].mean(0), axis=1).max())
+        dv = e[-100:].mean(axis=0) - ref
+        out["end"].append(dv)
+        out["yaw"].append(np.degrees(np.arctan2(dv[1], dv[0])))
+        f, t = dv[:3], dv[3:]
+        # The point r (least squares) whose r × F gives the torque change.
+        skew = np.array([[0, -f[2], f[1]], [f[2], 0, -f[0]], [-f[1], f[0], 0]])
+        out["lever"].append(np.linalg.lstsq(-skew, t, rcond=None)[0])
+    rows = {f"|dF| at -{k}": _pct(v) for k, v in at.items()}
+    rows["|dF| at the release"] = _pct(out["final"])
+    rows["max |dF|, last 350"] = _pct(out["max350"])
+    rows["max change from the start, before -350"] = _pct(out["before"])
+    end = np.array(out["end"])
+    for j, c in enumerate(WRENCH_CHANNELS):
+        rows[f"{c} change at the release"] = _pct(end[:, j])
+    rows["pull direction (deg from +x, p5/50/95)"] = _pct(out["yaw"], (5, 50, 95))
+    lever = np.array(out["lever"])
+    rows["torque lever z (m, p5/50/95)"] = "/".join(
+        f"{v:.3f}" for v in np.percentile(lever[:, 2], (5, 50, 95))
+    )
+    peaks, spans, horiz, back = [], [], [], []
+    for i, kind in enumerate(store.episodes["kind"]):
+        if kind != "disturbance":
+            continue
+        for imp in find_impacts(w[offs[i] : offs[i + 1]], ImpactConfig()):
+            f = imp.delta[:, :3].astype(np.float64)
+            mag = np.linalg.norm(f, axis=1)
+            above = np.flatnonzero(mag > 0.3 * mag.max())
+            peaks.append(mag.max())
+            spans.append((above[-1] - above[0]) * 1000.0 / store.rate_hz)
+            top = f[int(np.argmax(mag))]
+            horiz.append(abs(top[2]) / np.linalg.norm(top))
+            back.append(float(top[0] < 0))
+    if peaks:
+        rows["impacts: count"] = str(len(peaks))
+        rows["impacts: peak N"] = _pct(peaks)
+        rows["impacts: time above 30% of peak, ms"] = _pct(spans)
+        rows["impacts: |z| / |F| at the peak"] = _pct(horiz)
+        rows["impacts: pushing -x (away from the person)"] = f"{np.mean(back):.0%}"
+    return rows
+
+
+def signature_report(real: EpisodeStore, sim: EpisodeStore) -> str:
+    a, b = release_signature(real), release_signature(sim)
+    keys = list(dict.fromkeys([*a, *b]))
+    width = max(len(k) for k in keys)
+    lines = [f"{'':{width}s}  {'real':>22s}  {'simulated':>22s}"]
+    lines += [f"{k:{width}s}  {a.get(k, '-'):>22s}  {b.get(k, '-'):>22s}" for k in keys]
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, default=Path("../shared/datasets/blind_handover"))
@@ -147,8 +236,21 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=40, help="simulated still segments")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--figure", type=Path, default=Path("docs/figures/sim_sensor_psd.png"))
+    p.add_argument(
+        "--signature",
+        type=Path,
+        nargs=2,
+        metavar=("REAL_STORE", "SIM_STORE"),
+        help="compare the last second before the release of two episode stores instead",
+    )
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    if args.signature:
+        real_store, sim_store = (read_store(x) for x in args.signature)
+        log.info(
+            "before the release, real vs simulated\n%s", signature_report(real_store, sim_store)
+        )
+        return
     real = segment_stats(*real_segments(args.data, args.every))
     sim = segment_stats(*sim_segments(args.config, args.episodes, args.seed))
     log.info("still segments: sensor noise and spectra, real vs simulated\n%s", report(real, sim))
