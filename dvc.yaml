@@ -47,6 +47,31 @@ stages:
       - configs/force-threshold.yaml:
     outs: [models/force-threshold]
 
+  # The closed loop runs against the simulator, so its detectors are trained on
+  # simulated episodes with the same configs: detectors trained on the real recordings
+  # do not transfer to the simulator's signals (docs/simulator.md).
+  train_sim:
+    cmd: >-
+      handover-ml train --data data/processed/sim --config params.yaml
+      --section train --seed ${seed} --out models/lstm-sim
+    deps: [data/processed/sim, handover_ml/train.py, handover_ml/nets.py,
+           handover_ml/detector.py, handover_ml/artifact.py, handover_ml/augment.py,
+           handover_ml/features.py, handover_ml/thresholds.py, handover_ml/trees.py,
+           handover_ml/windowing.py, handover_ml/events.py]
+    params: [train, seed]
+    outs: [models/lstm-sim]
+
+  train_force_threshold_sim:
+    cmd: >-
+      handover-ml train --data data/processed/sim
+      --config configs/force-threshold.yaml --seed ${seed} --out models/force-threshold-sim
+    deps: [data/processed/sim, handover_ml/train.py, handover_ml/thresholds.py,
+           handover_ml/detector.py, handover_ml/artifact.py, handover_ml/augment.py]
+    params:
+      - seed
+      - configs/force-threshold.yaml:
+    outs: [models/force-threshold-sim]
+
   eval:
     cmd: >-
       handover-ml eval --detector models/lstm --detector models/force-threshold
@@ -88,21 +113,21 @@ stages:
   replay:
     cmd: >-
       handover-ml replay --config params.yaml --sim-config params.yaml
-      --controller compliant --detector models/lstm
+      --controller compliant --detector models/lstm-sim
       --controller stiff --detector fz-threshold
-      --controller stiff --detector models/force-threshold
+      --controller stiff --detector models/force-threshold-sim
       --episodes ${closed_loop.episodes} --seed ${closed_loop.seed} --impacts
       --out results/replay
-    deps: [models/lstm, models/force-threshold, controller, sim_generator]
+    deps: [models/lstm-sim, models/force-threshold-sim, controller, sim_generator]
     params: [controller, replay, sim, closed_loop]
-    outs: [results/replay/compliant-lstm/mcap, results/replay/stiff-fz-threshold/mcap,
-           results/replay/stiff-force-threshold/mcap]
+    outs: [results/replay/compliant-lstm-sim/mcap, results/replay/stiff-fz-threshold/mcap,
+           results/replay/stiff-force-threshold-sim/mcap]
     metrics:
-      - results/replay/compliant-lstm/summary.json:
+      - results/replay/compliant-lstm-sim/summary.json:
           cache: false
       - results/replay/stiff-fz-threshold/summary.json:
           cache: false
-      - results/replay/stiff-force-threshold/summary.json:
+      - results/replay/stiff-force-threshold-sim/summary.json:
           cache: false
     plots:
       - results/replay/comparison.png:
@@ -113,15 +138,16 @@ stages:
       handover-ml report --out results/report.html
       --store real=data/processed/real --store sim=data/processed/sim
       --train lstm=models/lstm --train force-threshold=models/force-threshold
+      --train lstm-sim=models/lstm-sim
       --eval real-held-out=results/eval_real --eval simulated=results/eval_sim
-      --replay compliant+LSTM=results/replay/compliant-lstm
+      --replay compliant+LSTM=results/replay/compliant-lstm-sim
       --replay stiff+fz-threshold=results/replay/stiff-fz-threshold
-      --replay stiff+force-threshold=results/replay/stiff-force-threshold
+      --replay stiff+force-threshold=results/replay/stiff-force-threshold-sim
     deps: [data/processed/real, data/processed/sim, models/lstm, models/force-threshold,
-           results/eval_real/metrics.json, results/eval_sim/metrics.json,
-           results/replay/compliant-lstm/summary.json,
+           models/lstm-sim, results/eval_real/metrics.json, results/eval_sim/metrics.json,
+           results/replay/compliant-lstm-sim/summary.json,
            results/replay/stiff-fz-threshold/summary.json,
-           results/replay/stiff-force-threshold/summary.json, handover_ml/report.py]
+           results/replay/stiff-force-threshold-sim/summary.json, handover_ml/report.py]
     outs:
       - results/report.html:
           cache: false

@@ -64,7 +64,7 @@ def test_smoke_pipeline_produces_the_report(workspace) -> None:
         assert f"<h2>{heading}</h2>" in page
     assert "<td>real</td><td>251</td><td>250</td><td>1</td>" in page
     assert page.count("data:image/png;base64,") >= 5
-    for run in ("compliant-lstm", "stiff-fz-threshold", "stiff-force-threshold"):
+    for run in ("compliant-lstm-sim", "stiff-fz-threshold", "stiff-force-threshold-sim"):
         summary = yaml.safe_load(
             (workspace / "results" / "replay" / run / "summary.json").read_text()
         )
@@ -88,6 +88,7 @@ def test_second_repro_does_nothing_and_train_param_reruns_train_onwards(workspac
             for line in status.splitlines()
             if line and not line.startswith((" ", "\t"))
         }
-        assert changed == {"train"}, status
+        # The real and the simulated detector share the training config.
+        assert changed == {"train", "train_sim"}, status
     finally:
         params.write_text(original)
