@@ -175,13 +175,12 @@ def _pulse(
 ) -> Pulse:
     """A pulse with uniform duration and force (bumps), or drawn as `impacts` says."""
     off = rng.uniform(-spread_m, spread_m, size=3)
-    how = "uniform" if impacts is None else impacts.distribution
-    if how == "log_normal":
-        assert impacts is not None
+    if impacts is not None and impacts.distribution == "log_normal":
         dur = _log_n(rng, duration, impacts.typical_duration_s, impacts.log_spread)
         peak = _log_n(rng, force, impacts.typical_force_n, impacts.log_spread)
     else:
-        draw = _log_u if how == "log_uniform" else _u
+        log_scale = impacts is not None and impacts.distribution == "log_uniform"
+        draw = _log_u if log_scale else _u
         dur, peak = draw(rng, duration), draw(rng, force)
     return Pulse(
         start_s=float(start_s),

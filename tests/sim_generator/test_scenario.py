@@ -1,0 +1,107 @@
+"""Scenario draws: the person's pull and release, impacts, the torque point."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from controller.robot import UR10E
+from handover_ml.errors import ConfigError
+from sim_generator.config import ImpactConfig, SimConfig
+from sim_generator.scenario import flange_x_world, sample_scenario
+from sim_generator.world import HandoverWorld
+
+N = 400
+
+
+def test_release_comes_release_delay_after_the_pull_began() -> None:
+    cfg = SimConfig()
+    p = cfg.person
+    for i in range(N):
+        sc = sample_scenario(cfg, 5, i)
+        rise_s = sc.pull_force_max_n / sc.pull_rate_n_per_s
+        assert p.pull_rise_s_range[0] - 1e-12 <= rise_s <= p.pull_rise_s_range[1] + 1e-12
+        lo, hi = p.release_delay_s_range
+        assert lo <= sc.release_delay_s <= hi
+        # The world's trigger gives t_pull + release_delay_s.
+        assert sc.release_pull_force_n / sc.pull_rate_n_per_s == pytest.approx(sc.release_delay_s)
+        assert sc.release_force_n == pytest.approx(
+            min(sc.pull_force_max_n, sc.pull_rate_n_per_s * sc.release_delay_s)
+        )
+
+
+def _impacts(cfg: SimConfig) -> list:
+    return [p for i in range(N) for p in sample_scenario(cfg, 2, i).impacts]
+
+
+def test_log_normal_impacts_stay_in_range_around_the_typical_values() -> None:
+    cfg = SimConfig()
+    imp = cfg.impacts
+    pulses = _impacts(cfg)
+    assert len(pulses) > 300
+    force = np.array([p.force_n for p in pulses])
+    dur = np.array([p.duration_s for p in pulses])
+    assert force.min() >= imp.force_n_range[0] and force.max() <= imp.force_n_range[1]
+    assert dur.min() >= imp.duration_s_range[0] and dur.max() <= imp.duration_s_range[1]
+    assert np.median(force) == pytest.approx(imp.typical_force_n, rel=0.1)
+    assert np.median(dur) == pytest.approx(imp.typical_duration_s, rel=0.1)
+    # The log-std of the draws is the configured spread (the truncation barely cuts).
+    assert np.log(force).std() == pytest.approx(imp.log_spread, rel=0.15)
+
+
+def test_impacts_from_the_person_push_away_from_the_person() -> None:
+    cfg = SimConfig.model_validate({"impacts": {"from_person_fraction": 1.0}})
+    for i in range(60):
+        sc = sample_scenario(cfg, 4, i)
+        towards = flange_x_world(UR10E, np.array(sc.q_handover_rad)) * np.array([1, 1, 0])
+        towards /= np.linalg.norm(towards)
+        for p in sc.impacts:
+            d = np.array(p.direction)
+            assert np.linalg.norm(d) == pytest.approx(1.0)
+            horiz = d * np.array([1, 1, 0])
+            cos = -(horiz @ towards) / np.linalg.norm(horiz)
+            assert cos >= np.cos(np.deg2rad(cfg.impacts.from_person_spread_deg)) - 1e-9
+            assert abs(d[2]) <= cfg.impacts.from_person_vertical + 1e-9
+
+
+def test_flange_x_is_the_worlds() -> None:
+    cfg = SimConfig()
+    sc = sample_scenario(cfg, 1, 3)
+    world = HandoverWorld(cfg, sc)
+    m, d = world.model, world.data
+    d.qpos[:6] = sc.q_handover_rad
+    mujoco.mj_kinematics(m, d)
+    r = d.site_xmat[m.site("flange").id].reshape(3, 3)
+    x = flange_x_world(UR10E, np.array(sc.q_handover_rad))
+    np.testing.assert_allclose(x, r[:, 0], atol=1e-12)
+
+
+def test_torque_point_is_drawn_in_its_ranges() -> None:
+    cfg = SimConfig()
+    e = cfg.episodes
+    pts = np.array([sample_scenario(cfg, 6, i).torque_point_m for i in range(N)])
+    assert np.abs(pts[:, :2]).max() <= e.torque_point_xy_m
+    assert e.torque_point_z_m_range[0] <= pts[:, 2].min() <= pts[:, 2].max()
+    assert pts[:, 2].max() <= e.torque_point_z_m_range[1]
+
+
+@pytest.mark.parametrize(
+    ("section", "values", "message"),
+    [
+        ("impacts", {"typical_force_n": 50.0}, "typical_force_n 50.0 outside its range"),
+        ("person", {"release_delay_s_range": (0.0, 0.5)}, "must start above 0"),
+        ("person", {"pull_yaw_deg_range": (-100.0, 0.0)}, "within \\[-90, 90\\]"),
+    ],
+)
+def test_bad_draw_settings_are_rejected(section: str, values: dict, message: str) -> None:
+    with pytest.raises((ConfigError, ValueError), match=message):
+        SimConfig.model_validate({section: values})
+
+
+def test_uniform_impacts_are_still_available() -> None:
+    cfg = SimConfig.model_validate({"impacts": {"distribution": "uniform"}})
+    force = np.array([p.force_n for p in _impacts(cfg)])
+    assert force.min() >= 5.0 and force.max() <= 40.0
+    assert np.median(force) == pytest.approx(22.5, rel=0.15)
+    assert ImpactConfig().distribution == "log_normal"
