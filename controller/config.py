@@ -154,6 +154,15 @@ class SafetyConfig(StrictModel):
     iso_tolerance_m_s: float = Field(
         0.0, ge=0, description="excess over v_max counted as a violation in replay"
     )
+    speed_margin: float = Field(
+        0.05,
+        ge=0.0,
+        lt=1.0,
+        description=(
+            "fraction of v_max the LP keeps in reserve: the measured motion lags the "
+            "command by the velocity loop and one period while v_max moves with the hand"
+        ),
+    )
 
     @field_validator("body_region")
     @classmethod

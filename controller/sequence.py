@@ -206,6 +206,7 @@ class HandoverController:
         self._qd_max_l: list[float] = self.qd_max.tolist()
         # q_ddot_max dt: the acceleration constraint per period (the LP's, paper eq. 7).
         self._acc_l: list[float] = (self.qdd_max * self.dt_s).tolist()
+        self._speed_keep = 1.0 - cfg.safety.speed_margin
         self._gains_l = (
             self.gains.mass.tolist(),
             self.gains.damping.tolist(),
@@ -437,7 +438,7 @@ class HandoverController:
             toward_meas.append(_towards(d, point_velocity(sums_meas[k], p)))
             if math.isfinite(vm):
                 iso_a.append(a)
-                iso_v.append(vm)
+                iso_v.append(vm * self._speed_keep)
         alpha, feasible = velocity_scaling_values(
             iso_a,
             iso_v,

@@ -77,10 +77,13 @@ def test_full_sequence_reaches_releases_and_retreats(mode):
     assert not any(o.gripper_open for o in outs[: first[Phase.OPENING]])
     assert all(o.gripper_open for o in outs[first[Phase.OPENING] :])
     np.testing.assert_allclose(qs[-1], ctrl.cfg.sequence.home_q_rad, atol=1e-3)
-    # ISO: the commanded speed towards the person never exceeds the limit.
+    # ISO: the commanded speed towards the person never exceeds the limit less the
+    # reserve kept for the lag of the measured motion.
+    keep = 1.0 - cfg.safety.speed_margin
+    assert keep == 0.95
     for o in outs:
         if o.v_max_m_s.size:
-            assert np.all(o.v_cmd_toward_m_s <= o.v_max_m_s + 1e-9)
+            assert np.all(o.v_cmd_toward_m_s <= keep * o.v_max_m_s + 1e-9)
     # Joint speed limits hold.
     speeds = np.abs(np.diff(qs, axis=0)) / DT
     assert np.all(speeds <= ctrl.qd_max + 1e-9)
@@ -221,8 +224,9 @@ def test_safety_outputs_equal_the_numpy_reference_at_every_tick(mode):
                 qdot_adm = out.qdot_cmd / out.alpha
                 toward = speeds_towards(lim.directions, jvs @ qdot_adm)
                 np.testing.assert_allclose(out.v_cmd_toward_m_s, out.alpha * toward, atol=1e-12)
+                keep = 1.0 - cfg.safety.speed_margin
                 ref = velocity_scaling_detail(
-                    toward, lim.v_max_m_s, qdot_adm, qd, ctrl.qd_max, ctrl.qdd_max, DT
+                    toward, keep * lim.v_max_m_s, qdot_adm, qd, ctrl.qd_max, ctrl.qdd_max, DT
                 )
                 assert ref.alpha == pytest.approx(out.alpha, abs=1e-12)
                 assert ref.feasible == out.lp_feasible
@@ -232,3 +236,35 @@ def test_safety_outputs_equal_the_numpy_reference_at_every_tick(mode):
         q = q + qd * DT
     assert checked > 1000
     assert {Phase.APPROACH, Phase.CONTACT, Phase.OPENING, Phase.RETREAT} <= phases
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.05, 0.2])
+def test_the_lp_gets_the_iso_limit_less_the_speed_margin(monkeypatch, margin):
+    # The measured motion lags the command (velocity loop, one period) while v_max
+    # moves with the hand: the LP plans against (1 − margin) v_max, replay checks the
+    # measured speed against v_max itself.
+    import controller.sequence as seq
+
+    seen: list[list[float]] = []
+    real = seq.velocity_scaling_values
+
+    def spy(jr, v_max, *args):
+        seen.append(list(v_max))
+        return real(jr, v_max, *args)
+
+    monkeypatch.setattr(seq, "velocity_scaling_values", spy)
+    cfg = parse_config(ControllerConfig, {"safety": {"speed_margin": margin}})
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=100000))
+    hand = _hand_near_home(ctrl)
+    outs, _ = run(ctrl, lambda t: hand, 300)
+    checked = 0
+    for o, v in zip(outs, seen, strict=True):
+        if o.v_max_m_s.size:
+            np.testing.assert_allclose(v, (1.0 - margin) * o.v_max_m_s, rtol=1e-15)
+            checked += 1
+    assert checked == 300
+
+
+def test_speed_margin_is_validated():
+    with pytest.raises(ConfigError, match="speed_margin"):
+        parse_config(ControllerConfig, {"safety": {"speed_margin": 1.0}})
