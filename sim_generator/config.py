@@ -229,7 +229,7 @@ class PersonConfig(RangeModel):
     recordings, where the release is the operator's key press
     (`scripts/sim_sensor_vs_real.py --signature`, docs/simulator.md): the force
     change rises about 10 N within 0.1-0.4 s and levels off at 8-19 N, and the key
-    press comes 0.2-0.8 s after the pull began (median force change 0.8 N 0.7 s before
+    press comes 0.25-0.75 s after the rise began (median force change 0.8 N 0.7 s before
     it, 9.5 N 0.3 s before, 13.4 N 0.1 s before). Before that the recordings move
     little (median largest change 2.8 N over the first ~9 s, drift included): the
     fumbling bumps are light.

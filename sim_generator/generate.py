@@ -39,7 +39,7 @@ PRODUCER = "handover-ml simulate"
 RELEASE_DEFINITION = (
     "release_index = floor(t_release_ideal_s * rate_hz): the last reading at or before "
     "t_pull_s + release_delay_s, the moment the operator of the real recordings pressed "
-    "the key (release_delay_s, 0.2-0.8 s by default, after the person, holding the "
+    "the key (release_delay_s, 0.2-0.7 s by default, after the person, holding the "
     "object's full weight, began to pull; the pull then rises to its plateau "
     "pull_force_max_n in 0.1-0.4 s); the gripper opens right after it."
 )
