@@ -136,6 +136,51 @@ def replay_sim_config(sim_cfg: Any, impacts: bool) -> Any:
     return parse_config(SimConfig, data, "replay simulator config")
 
 
+class StoreFrameDetector:
+    """A detector fed the readings as the simulated episode store holds them.
+
+    The controller's admittance reads the wrench in the flange frame (DH frame 6); a
+    detector trained on simulated episodes learned them in the store's frame
+    (`episodes.store_frame`, torques about the episode's torque point), as one trained
+    on the real robot learned its sensor's frame. Without this the closed loop showed
+    the detector mirrored readings (fy, fz, ty, tz flipped): it never released.
+    """
+
+    def __init__(
+        self,
+        detector: ReleaseDetector,
+        store_frame: str,
+        torque_point_m: tuple[float, float, float],
+    ) -> None:
+        from sim_generator.generate import RECORDINGS_SIGN
+
+        self.detector = detector
+        self._p = tuple(float(x) for x in torque_point_m)
+        self._sign = (
+            tuple(float(x) for x in RECORDINGS_SIGN) if store_frame == "recordings" else (1.0,) * 6
+        )
+
+    @property
+    def probability(self) -> float:
+        return float(getattr(self.detector, "probability", float("nan")))
+
+    def reset(self) -> None:
+        self.detector.reset()
+
+    def push(self, wrench: np.ndarray) -> bool:
+        # τ' = τ − p × F on floats (sim_generator.generate.to_store_frame, per reading).
+        fx, fy, fz, tx, ty, tz = (float(v) for v in wrench)
+        px, py, pz = self._p
+        tx -= py * fz - pz * fy
+        ty -= pz * fx - px * fz
+        tz -= px * fy - py * fx
+        s = self._sign
+        w = np.array(
+            (fx * s[0], fy * s[1], fz * s[2], tx * s[3], ty * s[4], tz * s[5]), dtype=np.float64
+        )
+        return bool(self.detector.push(w))
+
+
 def _nan(x: float | None) -> float:
     return float("nan") if x is None else float(x)
 
@@ -160,7 +205,9 @@ def run_episode(
     world = HandoverWorld(sim_cfg, sc)
     obs = world.reset()
     cfg = with_tool(ctrl_cfg, tool_point_in_flange(world))
-    ctrl = HandoverController(cfg, detector)
+    ctrl = HandoverController(
+        cfg, StoreFrameDetector(detector, sim_cfg.episodes.store_frame, sc.torque_point_m)
+    )
     ctrl.reset(obs.q)
     tol = cfg.safety.iso_tolerance_m_s
     f0 = np.asarray(obs.wrench_true[:3], dtype=float).copy()

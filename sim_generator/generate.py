@@ -57,6 +57,22 @@ def torque_about(wrench: np.ndarray, point_m: tuple[float, float, float]) -> np.
     return out
 
 
+def to_store_frame(
+    wrench: np.ndarray, store_frame: str, torque_point_m: tuple[float, float, float]
+) -> np.ndarray:
+    """Flange-frame readings (n, 6) as the store holds them (`episodes.store_frame`,
+    torques about the episode's `torque_point_m`): what a detector trained on
+    simulated episodes expects, in the generator and in the closed loop alike."""
+    out = (
+        torque_about(wrench, torque_point_m)
+        if any(torque_point_m)
+        else np.array(wrench, dtype=np.float64)
+    )
+    if store_frame == "recordings":
+        out *= RECORDINGS_SIGN
+    return out
+
+
 def episode_id(seed: int, index: int) -> str:
     return f"sim-s{seed}-{index:06d}"
 
@@ -181,12 +197,9 @@ def simulate_episode(
             + "; ".join(problems)
             + "): check the config (impact forces, grip force, the person's timings)"
         )
-    wrench = world.sensor.apply(raw)
-    if any(scenario.torque_point_m):
-        wrench = torque_about(wrench, scenario.torque_point_m)
-    wrench = wrench.astype(np.float32)
-    if cfg.episodes.store_frame == "recordings":
-        wrench *= RECORDINGS_SIGN
+    wrench = to_store_frame(
+        world.sensor.apply(raw), cfg.episodes.store_frame, scenario.torque_point_m
+    ).astype(np.float32)
     tr = world.truth
     sc = scenario
     extra: dict[str, Any] = {

@@ -208,3 +208,39 @@ def test_hand_packed_cdr_equals_rosbags_serializer(tmp_path):
     m = ts.deserialize_cdr(by_topic["/hand/pose"], types["/hand/pose"])
     assert (m.pose.position.x, m.pose.orientation.w, m.header.frame_id) == (hand[0], 1.0, "base")
     assert ts.deserialize_cdr(by_topic["/gripper/command"], types["/gripper/command"]).data is True
+
+
+@pytest.mark.parametrize("store_frame", ["recordings", "flange"])
+def test_closed_loop_detector_reads_the_store_frame(store_frame):
+    # The detector in the closed loop must see what it was trained on: readings
+    # transformed exactly as the episode generator stores them.
+    from controller.replay import StoreFrameDetector
+    from sim_generator.generate import to_store_frame
+
+    class Recorder:
+        probability = 0.25
+
+        def __init__(self) -> None:
+            self.seen: list[np.ndarray] = []
+            self.resets = 0
+
+        def reset(self) -> None:
+            self.resets += 1
+
+        def push(self, wrench: np.ndarray) -> bool:
+            self.seen.append(np.array(wrench))
+            return len(self.seen) == 3
+
+    rec = Recorder()
+    point = (0.01, -0.02, 0.12)
+    det = StoreFrameDetector(rec, store_frame, point)
+    w = np.random.default_rng(0).normal(size=(5, 6)) * 10.0
+    det.reset()
+    fired = [det.push(r) for r in w]
+    assert fired == [False, False, True, False, False] and rec.resets == 1
+    assert det.probability == 0.25
+    np.testing.assert_allclose(
+        np.array(rec.seen), to_store_frame(w, store_frame, point), atol=1e-12
+    )
+    if store_frame == "recordings":
+        assert rec.seen[0][1] == pytest.approx(-w[0, 1]) and rec.seen[0][0] == w[0, 0]
