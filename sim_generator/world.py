@@ -584,8 +584,15 @@ class HandoverWorld:
         mujoco.mju_subQuat(err, self._quat_open, d.xquat[self._obj_body])
         r = d.xmat[self._obj_body].reshape(3, 3)
         w = 2 * np.pi * cfg.hand_rot_bandwidth_hz
-        i_min = float(self.model.body_inertia[self._obj_body].min())
-        torque = c * i_min * (w * w * (r @ err) - 2 * w * vel[:3])
+        # The grip's rotational stiffness per principal axis (I_k w², damping 2 I_k w):
+        # the same bandwidth about every axis. With the smallest moment on all three
+        # axes the hand could not hold a long tool's weight moment about its handle:
+        # the screwdriver pivoted out of every hand and counted as dropped.
+        ri = d.ximat[self._obj_body].reshape(3, 3)  # principal axes in the world
+        inertia = self.model.body_inertia[self._obj_body]
+        e_p = ri.T @ (r @ err)
+        w_p = ri.T @ vel[:3]
+        torque = c * (ri @ (inertia * (w * w * e_p - 2 * w * w_p)))
         arm = pos - d.xipos[self._obj_body]
         self._holding_wrench = np.concatenate([f, torque + _cross(arm, f)])
         # Dropped: fell more than DROP_HEIGHT_M below where the gripper let it go.

@@ -98,6 +98,29 @@ def test_release_after_the_pull_hands_the_object_over(fast_cfg: SimConfig) -> No
     assert obs.object_in_hand
 
 
+def test_the_hand_holds_a_long_heavy_tool_after_the_release(fast_cfg: SimConfig) -> None:
+    # The screwdriver's weight acts far from its handle: the hand's grip must resist
+    # that moment about the tool's transverse axes, not only about its long axis.
+    sc = next(
+        s
+        for i in range(200)
+        if (s := sample_scenario(fast_cfg, seed=3, index=i)).obj.name == "screwdriver"
+        and s.kind == "handover"
+    )
+    world = HandoverWorld(fast_cfg, quiet(sc))
+    while world.truth.release_ideal_s is None or world.t_s < world.truth.release_ideal_s:
+        world.step(np.zeros(6), False)
+    body = world.model.body("object").id
+    z0 = float(world.data.xipos[body, 2])
+    tilt0 = world.data.xmat[body].reshape(3, 3)[:, 2].copy()
+    last = run_until(world, world.t_s + 1.5, gripper_open=True)[-1]
+    assert last.phase == "holding" and not last.object_dropped
+    assert abs(float(world.data.xipos[body, 2]) - z0) < 0.05
+    # It turns by less than 20° in the hand.
+    tilt = world.data.xmat[body].reshape(3, 3)[:, 2]
+    assert float(tilt @ tilt0) > np.cos(np.deg2rad(20.0))
+
+
 def test_opening_without_a_grasp_drops_the_object(fast_cfg: SimConfig) -> None:
     world = HandoverWorld(fast_cfg, handover(fast_cfg, reach_start_s=100.0))
     run_until(world, 0.1)
