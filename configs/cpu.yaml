@@ -12,7 +12,7 @@ data:
   test_fraction: 0.2                       # real episodes held out from training, per kind
   split_seed: 0
 
-simulate: {episodes: 100, seed: 1, workers: 2}
+simulate: {episodes: 300, seed: 1, workers: 2}
 
 # sim_generator.config.SimConfig (configs/sim.yaml documents every key); {} = defaults.
 sim: {}
