@@ -204,14 +204,25 @@ def test_quaternion_error_values():
 @given(arrays(np.float64, 6, elements=st.floats(-0.3, 0.3)))
 def test_ik_recovers_a_nearby_pose(dq):
     q_seed = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
-    tcp = np.array([0.0, 0.0, 0.17])
-    fr = KIN.frames(q_seed + dq)
-    target = fr[-1].copy()
-    target[:3, 3] = target[:3, :3] @ tcp + target[:3, 3]
-    q, ok = ik_pose(KIN, target, q_seed, tcp)
+    target = _tool_pose(q_seed + dq)
+    q, ok = ik_pose(KIN, target, q_seed, TCP)
     assert ok
+    _assert_reaches(q, target)
+
+
+TCP = np.array([0.0, 0.0, 0.17])
+
+
+def _tool_pose(q: np.ndarray) -> np.ndarray:
+    """The 4×4 pose of the tool point TCP (flange frame) at q."""
+    target = KIN.frames(q)[-1].copy()
+    target[:3, 3] = target[:3, :3] @ TCP + target[:3, 3]
+    return target
+
+
+def _assert_reaches(q: np.ndarray, target: np.ndarray) -> None:
     t = KIN.fk(q)
-    np.testing.assert_allclose(t[:3, :3] @ tcp + t[:3, 3], target[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(t[:3, :3] @ TCP + t[:3, 3], target[:3, 3], atol=1e-6)
     np.testing.assert_allclose(t[:3, :3], target[:3, :3], atol=1e-5)
 
 
@@ -242,20 +253,15 @@ def test_ik_nearest_is_never_farther_than_newton(q_true, dq):
     # farther than the branch the Newton iteration from q_ref lands on. (Away from the
     # elbow and wrist singularities, where solutions form continuous families.)
     assume(abs(np.sin(q_true[2])) > 0.05 and abs(np.sin(q_true[4])) > 0.05)
-    tcp = np.array([0.0, 0.0, 0.17])
     q_ref = q_true + dq
-    fr = KIN.frames(q_true)
-    target = fr[-1].copy()
-    target[:3, 3] = target[:3, :3] @ tcp + target[:3, 3]
-    q, ok = ik_nearest(KIN, target, q_ref, tcp)
+    target = _tool_pose(q_true)
+    q, ok = ik_nearest(KIN, target, q_ref, TCP)
     assert ok
-    t = KIN.fk(q)
-    np.testing.assert_allclose(t[:3, :3] @ tcp + t[:3, 3], target[:3, 3], atol=1e-6)
-    np.testing.assert_allclose(t[:3, :3], target[:3, :3], atol=1e-5)
+    _assert_reaches(q, target)
     assert np.all(q >= np.asarray(UR10E.q_min_rad)) and np.all(q <= np.asarray(UR10E.q_max_rad))
     d = float(np.linalg.norm(q - q_ref))
     assert d <= _wrapped_distance(q_true, q_ref) + 1e-6
-    q_newton, ok_newton = ik_pose(KIN, target, q_ref, tcp)
+    q_newton, ok_newton = ik_pose(KIN, target, q_ref, TCP)
     if ok_newton:
         assert d <= _wrapped_distance(q_newton, q_ref) + 1e-4  # Newton: 1e-6 m, 1e-6 rad
 
@@ -264,19 +270,16 @@ def test_ik_nearest_avoids_the_base_swing():
     # A target 0.5-0.9 rad away on each joint from the request pose: the damped Newton
     # iteration from there ends with the base turned by over 1 rad, the nearest branch
     # is the configuration the target came from.
-    tcp = np.array([0.0, 0.0, 0.17])
     rng = np.random.default_rng(7)
     home = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
     swings = 0
     for _ in range(40):
         q_true = home + rng.uniform(-0.25, 0.25, 6)
         q_ref = q_true + rng.choice([-1, 1], 6) * rng.uniform(0.5, 0.9, 6)
-        fr = KIN.frames(q_true)
-        target = fr[-1].copy()
-        target[:3, 3] = target[:3, :3] @ tcp + target[:3, 3]
-        q, ok = ik_nearest(KIN, target, q_ref, tcp)
+        target = _tool_pose(q_true)
+        q, ok = ik_nearest(KIN, target, q_ref, TCP)
         assert ok
-        q_newton, _ = ik_pose(KIN, target, q_ref, tcp)
+        q_newton, _ = ik_pose(KIN, target, q_ref, TCP)
         swings += abs(q_newton[0] - q_ref[0]) > 1.0
         assert np.linalg.norm(q - q_ref) <= np.linalg.norm(q_newton - q_ref) + 1e-6
         assert abs(q[0] - q_ref[0]) <= 0.9 + 1e-6
