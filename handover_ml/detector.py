@@ -94,6 +94,85 @@ class LSTMScorer:
             return probability_open(self.model(x, ref)).double().numpy()
 
 
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+class AmortizedLSTM:
+    """The LSTM's next decision computed a few steps per reading, not all at once.
+
+    When the decision period equals the pooling, the window the next decision scores
+    is this window shifted by one pooled step: its first steps are known a whole
+    period before the decision. `start` takes them at a decision reading, `advance`
+    runs the LSTM cell over a share of them at each reading in between, and `finish`
+    adds the last pooled step and the head at the decision reading. The work of one
+    decision (~0.5-0.8 ms on this CPU) is spread over the period, so no 2 ms tick
+    carries a whole inference. Same weights, float32 numpy instead of torch's fused
+    LSTM: scores agree within 1e-6 (tests/handover_ml/test_detector.py).
+    """
+
+    def __init__(self, scorer: LSTMScorer, period: int) -> None:
+        state = scorer.model.state_dict().items()
+        sd = {k: v.detach().numpy().astype(np.float32) for k, v in state}
+        self.pool = period
+        self.steps = scorer.history // period
+        self.w_ih = sd["lstm.weight_ih_l0"]
+        self.w_hh = sd["lstm.weight_hh_l0"]
+        self.bias = sd["lstm.bias_ih_l0"] + sd["lstm.bias_hh_l0"]
+        self.head = (sd["head.0.weight"], sd["head.0.bias"], sd["head.2.weight"], sd["head.2.bias"])
+        self.mean, self.std = sd["norm_mean"], sd["norm_std"]
+        self.hidden = self.w_hh.shape[1]
+        self.use_reference = scorer.use_reference
+        self.window_reference = scorer.model.window_reference
+        self.pending = False
+
+    def _inputs(self, pooled: np.ndarray) -> np.ndarray:
+        return ((pooled - self._ref - self.mean) / self.std).astype(np.float32)
+
+    def start(self, known: np.ndarray, baseline: np.ndarray) -> None:
+        """`known`: the next window's readings but its last pooled step ((steps-1)·pool, 6)."""
+        if self.window_reference:
+            self._ref = known[: self.window_reference].mean(axis=0, dtype=np.float32)
+        elif self.use_reference:
+            self._ref = baseline.astype(np.float32)
+        else:
+            self._ref = np.zeros(6, dtype=np.float32)
+        pooled = known.reshape(self.steps - 1, self.pool, 6).mean(axis=1, dtype=np.float32)
+        # The input projections of every known step in one product.
+        self._gx = self._inputs(pooled) @ self.w_ih.T + self.bias
+        self._h = np.zeros(self.hidden, dtype=np.float32)
+        self._c = np.zeros(self.hidden, dtype=np.float32)
+        self._j = 0
+        self.pending = True
+
+    def _step(self, gx: np.ndarray) -> None:
+        g = gx + self.w_hh @ self._h
+        n = self.hidden
+        i, f, o = _sigmoid(g[:n]), _sigmoid(g[n : 2 * n]), _sigmoid(g[3 * n :])
+        self._c = f * self._c + i * np.tanh(g[2 * n : 3 * n])
+        self._h = o * np.tanh(self._c)
+
+    def advance(self, readings_left: int) -> None:
+        """Run a fair share of the remaining known steps, `readings_left` to go."""
+        todo = len(self._gx) - self._j
+        k = -(-todo // max(readings_left, 1))
+        for _ in range(min(k, todo)):
+            self._step(self._gx[self._j])
+            self._j += 1
+
+    def finish(self, last: np.ndarray) -> float:
+        """The decision: the remaining known steps, the last pooled step `last`, the head."""
+        while self._j < len(self._gx):
+            self._step(self._gx[self._j])
+            self._j += 1
+        x = self._inputs(last.mean(axis=0, dtype=np.float32))
+        self._step(x @ self.w_ih.T + self.bias)
+        w1, b1, w2, b2 = self.head
+        z = w2 @ np.maximum(w1 @ self._h + b1, 0.0) + b2
+        self.pending = False
+        return float(_sigmoid(np.float64(z[1])))
+
+
 class GBTScorer:
     """Score = P(open) of the tree ensemble on the window's features."""
 
@@ -171,6 +250,16 @@ class Detector:
         self._recent = np.full(self.hold, -np.inf)
         self._buf = np.zeros((2 * self.history, 6), dtype=np.float32)
         self._first = np.zeros((max(self.baseline_readings, 1), 6), dtype=np.float32)
+        self._amortized: AmortizedLSTM | None = None
+        lc = spec.lstm
+        if (
+            isinstance(self.scorer, LSTMScorer)
+            and lc is not None
+            and lc.num_layers == 1
+            and lc.pool > 1
+            and self.decision_period == lc.pool
+        ):
+            self._amortized = AmortizedLSTM(self.scorer, self.decision_period)
         self.reset()
 
     @classmethod
@@ -192,6 +281,8 @@ class Detector:
         self._baseline = np.zeros(6, dtype=np.float64)
         self._recent[:] = -np.inf
         self.probability = float("nan")
+        if self._amortized is not None:
+            self._amortized.pending = False
 
     def push(self, wrench: object) -> bool:
         """Add one reading (fx, fy, fz [N], tx, ty, tz [N·m]); True: open the gripper now."""
@@ -208,10 +299,22 @@ class Detector:
             self._first[n] = self._buf[i]
             if n == b - 1:
                 self._baseline = self._first[:b].astype(np.float64).mean(axis=0)
-        if n + 1 < self.min_readings or (n + 1 - self.min_readings) % self.decision_period:
+        am = self._amortized
+        if n + 1 < self.min_readings:
+            return False
+        phase = (n + 1 - self.min_readings) % self.decision_period
+        if phase:
+            if am is not None and am.pending:
+                am.advance(self.decision_period - phase)
             return False
         window = self._buf[i + 1 : i + 1 + h]
-        score = float(self.scorer.score(window[None], self._baseline[None])[0])
+        if am is not None and am.pending:
+            score = am.finish(window[h - self.decision_period :])
+        else:
+            score = float(self.scorer.score(window[None], self._baseline[None])[0])
+        if am is not None:
+            # The next window: this one without its first pooled step.
+            am.start(window[self.decision_period :], self._baseline)
         self.probability = score
         self._recent[self._k % self.hold] = -np.inf if np.isnan(score) else score
         self._k += 1

@@ -52,7 +52,14 @@ def test_streaming_equals_batch(kind, few_store, lstm_result, gbt_result) -> Non
     if kind in ("lstm", "gbt"):
         w = _episodes(few_store)[0]
         s = det.scores(w)
-        mid = float(np.nanmedian(s))
+        # Between two scores near the median, where they are furthest apart: the
+        # streaming LSTM computes its scores in another order (float32, within 1e-6),
+        # so a threshold equal to a score would test rounding, not the decisions.
+        v = np.unique(s[~np.isnan(s)])
+        lo, hi = int(0.4 * len(v)), max(int(0.6 * len(v)), int(0.4 * len(v)) + 1)
+        k = lo + int(np.argmax(np.diff(v[lo : hi + 1])))
+        assert v[k + 1] - v[k] > 1e-5
+        mid = float(0.5 * (v[k] + v[k + 1]))
         det2 = Detector(
             det.spec, lstm_result.weights if kind == "lstm" else gbt_result.weights, threshold=mid
         )
@@ -123,3 +130,20 @@ def test_nan_reading_never_opens() -> None:
 def test_unknown_builtin_name() -> None:
     with pytest.raises(ArtifactError, match="no such detector artifact"):
         Detector.load("fz-treshold")
+
+
+@pytest.mark.parametrize("reference", ["episode_start", "window_start", "none"])
+def test_amortized_lstm_streams_the_batch_scores(few_store, lstm_result, reference) -> None:
+    # Decision period = pooling: the next window's LSTM steps run between decisions.
+    lstm = lstm_result.spec.lstm.model_copy(update={"reference": reference})
+    spec = lstm_result.spec.model_copy(update={"lstm": lstm})
+    det = Detector(spec, lstm_result.weights)
+    assert det._amortized is not None
+    w = _episodes(few_store)[1]
+    batch = det.raw_scores(w)
+    _, prob = _stream(det, w)
+    at = det.decision_readings(len(w))
+    np.testing.assert_allclose(prob[at], batch[at], rtol=0, atol=1e-6)
+    # A period other than the pooling keeps the whole-window path.
+    other = Detector(spec.model_copy(update={"decision_period": 5}), lstm_result.weights)
+    assert other._amortized is None
