@@ -286,40 +286,26 @@ def sample_scenario(
     towards = flange_x_world(UR10E, q_h) * np.array([1.0, 1.0, 0.0])
     towards /= max(float(np.linalg.norm(towards)), 1e-9)
     duration = _u(rng, mix.disturbance_duration_s_range)
+
+    def impact_at(t: float) -> Pulse:
+        # Draw order (target, direction, then the pulse) is part of the seeded episode.
+        target = "object" if rng.uniform() < imp.on_object_fraction else "gripper"
+        direction = _impact_direction(rng, imp, towards)
+        ranges = (imp.duration_s_range, imp.force_n_range)
+        return _pulse(rng, t, *ranges, target, direction=direction, impacts=imp)
+
     if kind == "disturbance":
         n = int(rng.integers(imp.per_disturbance_range[0], imp.per_disturbance_range[1] + 1))
         # Spread over the recording, never overlapping, half a second from the ends.
         slots = np.sort(rng.uniform(0.5, duration - 0.9, size=n))
         for t in slots:
-            target = "object" if rng.uniform() < imp.on_object_fraction else "gripper"
-            impacts.append(
-                _pulse(
-                    rng,
-                    t,
-                    imp.duration_s_range,
-                    imp.force_n_range,
-                    target,
-                    direction=_impact_direction(rng, imp, towards),
-                    impacts=imp,
-                )
-            )
+            impacts.append(impact_at(t))
     elif rng.uniform() < imp.handover_probability:
         n = int(rng.integers(imp.per_handover_range[0], imp.per_handover_range[1] + 1))
         for _ in range(n):
             # Relative to the hand's arrival; before the grasp, while fumbling.
             t = rng.uniform(-imp.lead_s, fumble)
-            target = "object" if rng.uniform() < imp.on_object_fraction else "gripper"
-            impacts.append(
-                _pulse(
-                    rng,
-                    t,
-                    imp.duration_s_range,
-                    imp.force_n_range,
-                    target,
-                    direction=_impact_direction(rng, imp, towards),
-                    impacts=imp,
-                )
-            )
+            impacts.append(impact_at(t))
     impacts.sort(key=lambda p: p.start_s)
 
     if mode == "closed_loop":
