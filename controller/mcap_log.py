@@ -199,6 +199,74 @@ class EpisodeMcap:
             self._write("hand", ns, bytes(m))
 
 
+Tick = tuple[float, list[float], list[float], list[float], bool, list[float] | None]
+
+
+def write_ticks(path: Path, ticks: list[Tick]) -> Path:
+    """One episode's ticks as an MCAP file (what `EpisodeMcap.tick` writes live)."""
+    with EpisodeMcap(path) as w:
+        for t_s, wrench, q, qdot, gripper_open, hand in ticks:
+            w.tick(t_s, wrench, q, qdot, gripper_open, hand)  # type: ignore[arg-type]
+    return path
+
+
+class McapWriterPool:
+    """Writes episodes' MCAP files in a process of its own, beside the control loop.
+
+    The `mcap` writer is pure Python (~8 us a message, four a tick: about a quarter of
+    the closed loop's CPU time); in another process the next episode runs meanwhile.
+    `close` waits for every file and raises the first writer error.
+    """
+
+    def __init__(self) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn, not fork: the parent holds torch's and MuJoCo's threads.
+        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        self._futures: list[Any] = []
+
+    def submit(self, path: Path, ticks: list[Tick]) -> None:
+        self._futures.append(self._pool.submit(write_ticks, path, ticks))
+
+    def close(self) -> None:
+        try:
+            for f in self._futures:
+                f.result()
+        finally:
+            self._pool.shutdown()
+
+
+class DeferredEpisodeMcap:
+    """`EpisodeMcap`'s interface; collects the ticks and hands them to a
+    `McapWriterPool` when the episode closes (same file, same bytes)."""
+
+    def __init__(self, path: Path, pool: McapWriterPool) -> None:
+        self.path = Path(path)
+        self._pool = pool
+        self._ticks: list[Tick] = []
+
+    def __enter__(self) -> DeferredEpisodeMcap:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._pool.submit(self.path, self._ticks)
+
+    def tick(
+        self,
+        t_s: float,
+        wrench: np.ndarray,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        gripper_open: bool,
+        hand_pos_m: np.ndarray | None,
+    ) -> None:
+        hand = None if hand_pos_m is None else _floats(hand_pos_m)
+        self._ticks.append(
+            (float(t_s), _floats(wrench), _floats(q), _floats(qdot), bool(gripper_open), hand)
+        )
+
+
 # Precompiled packers of the per-tick numbers (little-endian CDR).
 _STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
 _SIX = struct.Struct("<6d")

@@ -33,7 +33,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -194,6 +194,7 @@ def run_episode(
     index: int,
     mcap_path: Path | None = None,
     trace: bool = False,
+    mcap_pool: Any = None,
 ) -> tuple[EpisodeResult, Trace | None]:
     """One closed-loop handover; `sim_cfg` as from `replay_sim_config`."""
     from sim_generator.scenario import sample_scenario
@@ -216,7 +217,12 @@ def run_episode(
     if mcap_path is not None:
         from controller.mcap_log import EpisodeMcap
 
-        writer = EpisodeMcap(mcap_path).__enter__()
+        if mcap_pool is not None:
+            from controller.mcap_log import DeferredEpisodeMcap
+
+            writer = DeferredEpisodeMcap(mcap_path, mcap_pool).__enter__()
+        else:
+            writer = EpisodeMcap(mcap_path).__enter__()
 
     hand_pos, hand_t = None, -math.inf
     step_us: list[float] = []
@@ -399,18 +405,40 @@ def run_closed_loop(
     results: list[EpisodeResult] = []
     traces: dict[int, Trace] = {}
     p50s, p99s = [], []
-    for i in range(episodes):
-        path = mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
-        res, tr = run_episode(
-            ctrl_cfg, replay_cfg, scfg, detector, seed, i, path, trace=i < replay_cfg.plot_episodes
-        )
-        results.append(res)
-        p50s.append(res.step_p50_us)
-        p99s.append(res.step_p99_us)
-        if tr is not None:
-            traces[i] = tr
-        if progress is not None:
-            progress(i, res)
+    pool = None
+    if mcap_dir is not None:
+        from controller.mcap_log import McapWriterPool
+
+        pool = McapWriterPool()
+    try:
+        for i in range(episodes):
+            path = mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
+            res, tr = run_episode(
+                ctrl_cfg,
+                replay_cfg,
+                scfg,
+                detector,
+                seed,
+                i,
+                path,
+                trace=i < replay_cfg.plot_episodes,
+                mcap_pool=pool,
+            )
+            results.append(res)
+            p50s.append(res.step_p50_us)
+            p99s.append(res.step_p99_us)
+            if tr is not None:
+                traces[i] = tr
+            if progress is not None:
+                progress(i, res)
+    finally:
+        t_flush = time.perf_counter()
+        if pool is not None:
+            pool.close()
+        flush_s = time.perf_counter() - t_flush
+    if results:
+        # The wait for the last files counts: the run is not done before they are.
+        results[-1] = replace(results[-1], wall_s=results[-1].wall_s + flush_s)
     summary = summarize(
         results,
         {
