@@ -98,78 +98,129 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
 
-class AmortizedLSTM:
-    """The LSTM's next decision computed a few steps per reading, not all at once.
+_ALL = 1 << 62  # "every window's reference is known"
 
-    When the decision period equals the pooling, the window the next decision scores
-    is this window shifted by one pooled step: its first steps are known a whole
-    period before the decision. `start` takes them at a decision reading, `advance`
-    runs the LSTM cell over a share of them at each reading in between, and `finish`
-    adds the last pooled step and the head at the decision reading. The work of one
-    decision (~0.5-0.8 ms on this CPU) is spread over the period, so no 2 ms tick
-    carries a whole inference. Same weights, float32 numpy instead of torch's fused
-    LSTM: scores agree within 1e-6 (tests/handover_ml/test_detector.py).
+
+class StreamingLSTM:
+    """The LSTM's decisions computed as the readings come, one batched cell step a period.
+
+    When the decision period equals the pooling, consecutive windows are the same
+    pooled steps shifted by one. Every window still starts from a zero state (that is
+    the trained model), but the `steps` windows that contain a pooled step all need
+    their cell step on it when it arrives: one (steps, hidden) batched step per pooled
+    step advances all of them, and at a decision reading the oldest window has seen
+    all its steps and only the head is left. A decision then costs one batched cell
+    step (~40 µs on this CPU) instead of a whole window (`steps` sequential cell steps,
+    ~0.5-0.8 ms through torch), and the readings in between cost nothing.
+
+    A window's first step needs its input reference: the episode's baseline (known
+    after `baseline_readings`), or the mean of the window's own first readings
+    (`window_start`). Pooled steps wait until the references of the windows that
+    start there are known; a decision whose window is then not up to date runs its
+    remaining steps alone. Same weights, float32 numpy instead of torch's fused LSTM:
+    scores agree with the batch path within 1e-6 (tests/handover_ml/test_detector.py).
     """
 
-    def __init__(self, scorer: LSTMScorer, period: int) -> None:
+    def __init__(self, scorer: LSTMScorer, min_readings: int, baseline_readings: int) -> None:
         state = scorer.model.state_dict().items()
         sd = {k: v.detach().numpy().astype(np.float32) for k, v in state}
-        self.pool = period
-        self.steps = scorer.history // period
-        self.w_ih = sd["lstm.weight_ih_l0"]
-        self.w_hh = sd["lstm.weight_hh_l0"]
-        self.bias = sd["lstm.bias_ih_l0"] + sd["lstm.bias_hh_l0"]
+        n = sd["lstm.weight_hh_l0"].shape[1]
+        # torch's gate order is (i, f, g, o); (i, f, o, g) puts the three sigmoids together.
+        order = np.r_[0 : 2 * n, 3 * n : 4 * n, 2 * n : 3 * n]
+        self.w_ih_t = np.ascontiguousarray(sd["lstm.weight_ih_l0"][order].T)
+        self.w_hh_t = np.ascontiguousarray(sd["lstm.weight_hh_l0"][order].T)
+        self.bias = (sd["lstm.bias_ih_l0"] + sd["lstm.bias_hh_l0"])[order]
         self.head = (sd["head.0.weight"], sd["head.0.bias"], sd["head.2.weight"], sd["head.2.bias"])
         self.mean, self.std = sd["norm_mean"], sd["norm_std"]
-        self.hidden = self.w_hh.shape[1]
-        self.use_reference = scorer.use_reference
+        self.hidden = n
+        self.pool = scorer.model.pool
+        self.history = scorer.history
+        self.steps = self.history // self.pool
         self.window_reference = scorer.model.window_reference
-        self.pending = False
+        self.use_baseline = scorer.use_reference and not self.window_reference
+        self.baseline_readings = baseline_readings
+        # The first window starts at reading min_readings - history; pooled step p covers
+        # readings offset + p·pool ... offset + p·pool + pool - 1 (windows are whole steps).
+        first_start = min_readings - self.history
+        self.offset = first_start % self.pool
+        self.first_step = first_start // self.pool
+        ring = 2 * self.steps + 1  # steps wait at most `steps` pooled steps for a reference
+        self._pooled = np.zeros((ring, 6), dtype=np.float32)
+        self._refs = np.zeros((ring, 6), dtype=np.float32)
+        self._h = np.zeros((self.steps, n), dtype=np.float32)
+        self._c = np.zeros((self.steps, n), dtype=np.float32)
+        self._row_ref = np.zeros((self.steps, 6), dtype=np.float32)
+        self.reset()
 
-    def _inputs(self, pooled: np.ndarray) -> np.ndarray:
-        return ((pooled - self._ref - self.mean) / self.std).astype(np.float32)
+    def reset(self) -> None:
+        self._h[:] = 0.0
+        self._c[:] = 0.0
+        self._done = self.first_step - 1  # last pooled step every live window has taken
+        self._ref_known = self.first_step - 1  # last window start whose reference is known
 
-    def start(self, known: np.ndarray, baseline: np.ndarray) -> None:
-        """`known`: the next window's readings but its last pooled step ((steps-1)·pool, 6)."""
-        if self.window_reference:
-            self._ref = known[: self.window_reference].mean(axis=0, dtype=np.float32)
-        elif self.use_reference:
-            self._ref = baseline.astype(np.float32)
-        else:
-            self._ref = np.zeros(6, dtype=np.float32)
-        pooled = known.reshape(self.steps - 1, self.pool, 6).mean(axis=1, dtype=np.float32)
-        # The input projections of every known step in one product.
-        self._gx = self._inputs(pooled) @ self.w_ih.T + self.bias
-        self._h = np.zeros(self.hidden, dtype=np.float32)
-        self._c = np.zeros(self.hidden, dtype=np.float32)
-        self._j = 0
-        self.pending = True
-
-    def _step(self, gx: np.ndarray) -> None:
-        g = gx + self.w_hh @ self._h
+    def _cell(self, h: np.ndarray, c: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One LSTM step of every row of (h, c) on its input row of x (normalized)."""
         n = self.hidden
-        i, f, o = _sigmoid(g[:n]), _sigmoid(g[n : 2 * n]), _sigmoid(g[3 * n :])
-        self._c = f * self._c + i * np.tanh(g[2 * n : 3 * n])
-        self._h = o * np.tanh(self._c)
+        g = x @ self.w_ih_t
+        g += h @ self.w_hh_t
+        g += self.bias
+        s = _sigmoid(g[:, : 3 * n])
+        c = s[:, n : 2 * n] * c + s[:, :n] * np.tanh(g[:, 3 * n :])
+        return s[:, 2 * n :] * np.tanh(c), c
 
-    def advance(self, readings_left: int) -> None:
-        """Run a fair share of the remaining known steps, `readings_left` to go."""
-        todo = len(self._gx) - self._j
-        k = -(-todo // max(readings_left, 1))
-        for _ in range(min(k, todo)):
-            self._step(self._gx[self._j])
-            self._j += 1
+    def _inputs(self, t: int, ref: np.ndarray) -> np.ndarray:
+        return (self._pooled[t % len(self._pooled)] - ref - self.mean) / self.std
 
-    def finish(self, last: np.ndarray) -> float:
-        """The decision: the remaining known steps, the last pooled step `last`, the head."""
-        while self._j < len(self._gx):
-            self._step(self._gx[self._j])
-            self._j += 1
-        x = self._inputs(last.mean(axis=0, dtype=np.float32))
-        self._step(x @ self.w_ih.T + self.bias)
+    def _take(self, t: int) -> None:
+        """Every live window's step on pooled step t; the window starting at t begins."""
+        row, ring = t % self.steps, len(self._refs)
+        self._h[row] = 0.0
+        self._c[row] = 0.0
+        self._row_ref[row] = self._refs[t % ring]
+        self._h, self._c = self._cell(self._h, self._c, self._inputs(t, self._row_ref))
+        self._done = t
+
+    def push(self, n: int, buf: np.ndarray, i: int, baseline: np.ndarray) -> None:
+        """Reading n is in the ring buffer `buf` at i (and i + history)."""
+        h, pool = self.history, self.pool
+        last = buf[i + 1 : i + 1 + h]  # the last `history` readings, oldest first
+        phase = (n - self.offset) % pool
+        if n >= self.offset and phase == pool - 1:
+            t = (n - self.offset) // pool
+            self._pooled[t % len(self._pooled)] = last[h - pool :].mean(axis=0, dtype=np.float32)
+        # References of the windows starting at pooled steps up to r, once known.
+        if self.window_reference:
+            w = self.window_reference
+            if n >= self.offset + w - 1 and (n - self.offset - w + 1) % pool == 0:
+                r = (n - self.offset - w + 1) // pool
+                if r >= self.first_step:
+                    self._refs[r % len(self._refs)] = last[h - w :].mean(axis=0, dtype=np.float32)
+                    self._ref_known = r
+        elif self._ref_known < _ALL and (not self.use_baseline or n + 1 >= self.baseline_readings):
+            self._refs[:] = baseline.astype(np.float32) if self.use_baseline else 0.0
+            self._ref_known = _ALL
+        if n >= self.offset and phase == pool - 1:
+            t = (n - self.offset) // pool
+            for s in range(self._done + 1, min(t, self._ref_known) + 1):
+                self._take(s)
+
+    def decide(self, n: int) -> float:
+        """Score of the window ending at reading n (a decision reading)."""
+        t_end = (n - self.offset) // self.pool
+        start = t_end - self.steps + 1
+        row = start % self.steps
+        if self._done >= t_end:
+            hv = self._h[row]
+        else:  # the window's steps not yet taken, on it alone (its reference is known)
+            hv, cv = self._h[row : row + 1], self._c[row : row + 1]
+            ref = self._refs[start % len(self._refs)]
+            for t in range(max(self._done + 1, start), t_end + 1):
+                if t == start:
+                    hv, cv = np.zeros_like(hv), np.zeros_like(cv)
+                hv, cv = self._cell(hv, cv, self._inputs(t, ref)[None])
+            hv = hv[0]
         w1, b1, w2, b2 = self.head
-        z = w2 @ np.maximum(w1 @ self._h + b1, 0.0) + b2
-        self.pending = False
+        z = w2 @ np.maximum(w1 @ hv + b1, 0.0) + b2
         return float(_sigmoid(np.float64(z[1])))
 
 
@@ -250,7 +301,7 @@ class Detector:
         self._recent = np.full(self.hold, -np.inf)
         self._buf = np.zeros((2 * self.history, 6), dtype=np.float32)
         self._first = np.zeros((max(self.baseline_readings, 1), 6), dtype=np.float32)
-        self._amortized: AmortizedLSTM | None = None
+        self._streaming: StreamingLSTM | None = None
         lc = spec.lstm
         if (
             isinstance(self.scorer, LSTMScorer)
@@ -259,7 +310,7 @@ class Detector:
             and lc.pool > 1
             and self.decision_period == lc.pool
         ):
-            self._amortized = AmortizedLSTM(self.scorer, self.decision_period)
+            self._streaming = StreamingLSTM(self.scorer, self.min_readings, self.baseline_readings)
         self.reset()
 
     @classmethod
@@ -281,8 +332,8 @@ class Detector:
         self._baseline = np.zeros(6, dtype=np.float64)
         self._recent[:] = -np.inf
         self.probability = float("nan")
-        if self._amortized is not None:
-            self._amortized.pending = False
+        if self._streaming is not None:
+            self._streaming.reset()
 
     def push(self, wrench: object) -> bool:
         """Add one reading (fx, fy, fz [N], tx, ty, tz [N·m]); True: open the gripper now."""
@@ -299,22 +350,16 @@ class Detector:
             self._first[n] = self._buf[i]
             if n == b - 1:
                 self._baseline = self._first[:b].astype(np.float64).mean(axis=0)
-        am = self._amortized
-        if n + 1 < self.min_readings:
+        st = self._streaming
+        if st is not None:
+            st.push(n, self._buf, i, self._baseline)
+        if n + 1 < self.min_readings or (n + 1 - self.min_readings) % self.decision_period:
             return False
-        phase = (n + 1 - self.min_readings) % self.decision_period
-        if phase:
-            if am is not None and am.pending:
-                am.advance(self.decision_period - phase)
-            return False
-        window = self._buf[i + 1 : i + 1 + h]
-        if am is not None and am.pending:
-            score = am.finish(window[h - self.decision_period :])
+        if st is not None:
+            score = st.decide(n)
         else:
+            window = self._buf[i + 1 : i + 1 + h]
             score = float(self.scorer.score(window[None], self._baseline[None])[0])
-        if am is not None:
-            # The next window: this one without its first pooled step.
-            am.start(window[self.decision_period :], self._baseline)
         self.probability = score
         self._recent[self._k % self.hold] = -np.inf if np.isnan(score) else score
         self._k += 1

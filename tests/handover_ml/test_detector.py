@@ -133,12 +133,12 @@ def test_unknown_builtin_name() -> None:
 
 
 @pytest.mark.parametrize("reference", ["episode_start", "window_start", "none"])
-def test_amortized_lstm_streams_the_batch_scores(few_store, lstm_result, reference) -> None:
-    # Decision period = pooling: the next window's LSTM steps run between decisions.
+def test_streaming_lstm_gives_the_batch_scores(few_store, lstm_result, reference) -> None:
+    # Decision period = pooling: every window's LSTM steps run as its pooled steps come.
     lstm = lstm_result.spec.lstm.model_copy(update={"reference": reference})
     spec = lstm_result.spec.model_copy(update={"lstm": lstm})
     det = Detector(spec, lstm_result.weights)
-    assert det._amortized is not None
+    assert det._streaming is not None
     w = _episodes(few_store)[1]
     batch = det.raw_scores(w)
     _, prob = _stream(det, w)
@@ -146,4 +146,42 @@ def test_amortized_lstm_streams_the_batch_scores(few_store, lstm_result, referen
     np.testing.assert_allclose(prob[at], batch[at], rtol=0, atol=1e-6)
     # A period other than the pooling keeps the whole-window path.
     other = Detector(spec.model_copy(update={"decision_period": 5}), lstm_result.weights)
-    assert other._amortized is None
+    assert other._streaming is None
+
+
+@pytest.mark.parametrize(
+    ("length", "baseline", "reference", "ref_readings"),
+    [
+        (60, 50, "episode_start", 50),  # the baseline is known after the first windows start
+        (60, 75, "episode_start", 50),  # the baseline needs more readings than a window:
+        (60, 5, "none", 50),  # windows start off the reading grid (offset 5)
+        (60, 50, "window_start", 25),  # a window's reference spans 2.5 pooled steps
+        (60, 50, "window_start", 60),  # ... or the whole window
+        (60, 0, "window_start", 1),
+    ],
+)
+def test_streaming_lstm_for_every_alignment(
+    few_store, lstm_result, length, baseline, reference, ref_readings
+) -> None:
+    # The weights fit any window length; the decision grid, the first window's start
+    # and the reference's delay change with it, and the stream must follow each.
+    lstm = lstm_result.spec.lstm.model_copy(
+        update={"reference": reference, "reference_readings": ref_readings}
+    )
+    window = lstm_result.spec.window.model_copy(update={"sequence_length": length})
+    spec = lstm_result.spec.model_copy(
+        update={"lstm": lstm, "window": window, "baseline_readings": baseline}
+    )
+    det = Detector(spec, lstm_result.weights)
+    assert det._streaming is not None
+    assert det._streaming.offset == max(length, baseline) % 10
+    w = _episodes(few_store)[1][:400].copy()
+    w[230, 4] = np.nan  # the windows that hold it score NaN, the later ones recover
+    batch = det.raw_scores(w)
+    _, prob = _stream(det, w)
+    at = det.decision_readings(len(w))
+    assert np.isnan(batch[at]).sum() == length // 10
+    np.testing.assert_allclose(prob[at], batch[at], rtol=0, atol=1e-6)
+    # Twice: reset forgets the episode.
+    _, again = _stream(det, w)
+    np.testing.assert_array_equal(again, prob)
