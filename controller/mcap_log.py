@@ -210,6 +210,10 @@ def write_ticks(path: Path, ticks: list[Tick]) -> Path:
     return path
 
 
+def _ready() -> bool:
+    return True
+
+
 class McapWriterPool:
     """Writes episodes' MCAP files in a process of its own, beside the control loop.
 
@@ -224,7 +228,9 @@ class McapWriterPool:
 
         # spawn, not fork: the parent holds torch's and MuJoCo's threads.
         self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-        self._futures: list[Any] = []
+        # Start the writer (a new interpreter and its imports, ~0.5 s) while the first
+        # episode runs, not after it: a trivial task now spawns it.
+        self._futures: list[Any] = [self._pool.submit(_ready)]
 
     def submit(self, path: Path, ticks: list[Tick]) -> None:
         self._futures.append(self._pool.submit(write_ticks, path, ticks))

@@ -169,7 +169,9 @@ class StoreFrameDetector:
 
     def push(self, wrench: np.ndarray) -> bool:
         # τ' = τ − p × F on floats (sim_generator.generate.to_store_frame, per reading).
-        fx, fy, fz, tx, ty, tz = (float(v) for v in wrench)
+        fx, fy, fz, tx, ty, tz = (
+            wrench.tolist() if type(wrench) is np.ndarray else [float(v) for v in wrench]
+        )
         px, py, pz = self._p
         tx -= py * fz - pz * fy
         ty -= pz * fx - px * fz

@@ -234,6 +234,7 @@ class HandoverController:
         self._held = False  # a watchdog held the arm: re-plan from rest when it clears
         self._q_target: np.ndarray | None = None
         self._q_request = np.array(q0, dtype=float)  # where the arm was at the request
+        self._rot_request = np.eye(3)  # the flange orientation there: kept by every plan
         self._replan_t = -math.inf
         self._xdot_des_prev: tuple[float, list[float]] | None = None
         self._xddot_des = [0.0] * 6
@@ -317,6 +318,7 @@ class HandoverController:
                 )
                 q_arr = np.array(q)
                 self._q_request = q_arr.copy()
+                self._rot_request = rot.copy()
                 q_to = self._target_q(np.array(hand), q_arr, rot)
                 self._plan(q_arr, q_to)
                 self._hand_plan = hand
@@ -382,7 +384,9 @@ class HandoverController:
         ):
             # The IK branch nearest where the arm is now: a target first planned for the
             # hand far away (at the start of its reach) does not fix the branch for good.
-            self._replan(self._target_q(np.array(hand), np.array(q), frame_matrix(flange)[:3, :3]))
+            # The orientation is the request's: mid-path the flange's own is the joint
+            # path's blend, and re-planning to it would keep that detour.
+            self._replan(self._target_q(np.array(hand), np.array(q), self._rot_request))
             self._hand_plan = hand
             self._replan_t = inp.t_s
 

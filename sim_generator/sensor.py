@@ -45,6 +45,8 @@ class SensorModel:
         self.sigma_s = np.array(cfg.noise_slow_std, dtype=np.float64)
         self.innov_s = self.sigma_s * np.sqrt(1 - self.rho_s**2)
         self.rw_step = np.array(cfg.random_walk_std_per_sqrt_s) * np.sqrt(1 / self.rate_hz)
+        self._rho_l, self._innov_l = self.rho.tolist(), self.innov.tolist()
+        self._innov_s_l, self._rw_l = self.innov_s.tolist(), self.rw_step.tolist()
         # Repeat when a standard normal falls below this quantile.
         p = cfg.repeat_probability
         self.repeat_below = float(norm.ppf(p)) if p > 0 else -np.inf
@@ -55,14 +57,16 @@ class SensorModel:
         self._rng = rng
         self.bias = rng.normal(size=6) * np.array(self.cfg.bias_std)
         self.drift_per_s = rng.normal(size=6) * np.array(self.cfg.drift_rate_std_per_s)
+        self._bias_l, self._drift_l = self.bias.tolist(), self.drift_per_s.tolist()
         self._blocks: list[np.ndarray] = []
         self.k = 0
-        self._y = np.zeros(6)
-        self._n = np.zeros(6)
-        self._s = np.zeros(6)
-        self._r = np.zeros(6)
-        self._tare = np.zeros(6)
-        self._out = np.zeros(6)
+        # The streaming state, per channel as floats (`step`).
+        self._y = [0.0] * 6
+        self._n = [0.0] * 6
+        self._s = [0.0] * 6
+        self._r = [0.0] * 6
+        self._tare = [0.0] * 6
+        self._out = [0.0] * 6
 
     def _draws(self, k0: int, k1: int) -> np.ndarray:
         """Standard normals (k1 - k0, COLUMNS) of readings k0..k1-1."""
@@ -79,26 +83,47 @@ class SensorModel:
         b, off = divmod(k, BLOCK)
         if b >= len(self._blocks):
             self._draws(k, k + 1)
-        z = self._blocks[b][off]
         if k == 0:
-            self._y = wrench.astype(np.float64).copy()
-            self._n = self.sigma * z[:6]
-            self._s = self.sigma_s * z[13:19]
-            self._r = np.zeros(6)
-            self._tare = self._y.copy() if self.cfg.tare else np.zeros(6)
+            z = self._blocks[b][off]
+            self._y = wrench.astype(np.float64).tolist()
+            self._n = (self.sigma * z[:6]).tolist()
+            self._s = (self.sigma_s * z[13:19]).tolist()
+            self._r = [0.0] * 6
+            self._tare = list(self._y) if self.cfg.tare else [0.0] * 6
         else:
-            self._y = self.a * self._y + (1 - self.a) * wrench
-            self._n = self.rho * self._n + self.innov * z[:6]
-            self._s = self.rho_s * self._s + self.innov_s * z[13:19]
-            self._r = self._r + self.rw_step * z[6:12]
+            # On floats, in the numpy expressions' order: bit-identical to the array
+            # version and faster on six channels (a third less time a reading).
+            z = self._blocks[b][off].tolist()
+            e_n, e_r, e_s = z[:6], z[6:12], z[13:19]
+            a, a1, rho_s = self.a, 1 - self.a, self.rho_s
+            self._y = [a * y + a1 * w for y, w in zip(self._y, wrench.tolist(), strict=True)]
+            self._n = [
+                r * n + i * e
+                for r, n, i, e in zip(self._rho_l, self._n, self._innov_l, e_n, strict=True)
+            ]
+            self._s = [
+                rho_s * s + i * e for s, i, e in zip(self._s, self._innov_s_l, e_s, strict=True)
+            ]
+            self._r = [r + st * e for r, st, e in zip(self._r, self._rw_l, e_r, strict=True)]
+            if z[12] < self.repeat_below:
+                self.k = k + 1
+                return np.array(self._out)
         self.k = k + 1
-        if k > 0 and z[12] < self.repeat_below:
-            return self._out.copy()
         t = k / self.rate_hz
-        self._out = (
-            self._y - self._tare + self.bias + self.drift_per_s * t + self._r + self._n + self._s
-        )
-        return self._out.copy()
+        self._out = [
+            y - ta + bi + c * t + r + n + s
+            for y, ta, bi, c, r, n, s in zip(
+                self._y,
+                self._tare,
+                self._bias_l,
+                self._drift_l,
+                self._r,
+                self._n,
+                self._s,
+                strict=True,
+            )
+        ]
+        return np.array(self._out)
 
     def apply(self, wrench: np.ndarray) -> np.ndarray:
         """Readings of a whole episode from its first reading: (n, 6) -> (n, 6) float64."""
@@ -130,9 +155,9 @@ class SensorModel:
         t = np.arange(n)[:, None] / self.rate_hz
         tare = y[0] if self.cfg.tare else np.zeros(6)
         self.k = n
-        self._y, self._r = y[-1].copy(), walk[-1].copy()
-        self._n, self._s = fast[-1].copy(), slow[-1].copy()
-        self._tare = np.array(tare, dtype=np.float64)
+        self._y, self._r = y[-1].tolist(), walk[-1].tolist()
+        self._n, self._s = fast[-1].tolist(), slow[-1].tolist()
+        self._tare = np.asarray(tare, dtype=np.float64).tolist()
         out = y - tare + self.bias + self.drift_per_s * t + walk + noise
         repeat = z[:, 12] < self.repeat_below
         repeat[0] = False
@@ -140,5 +165,5 @@ class SensorModel:
             # Each repeated reading copies the last one that was not repeated.
             last = np.maximum.accumulate(np.where(repeat, 0, np.arange(n)))
             out = out[last]
-        self._out = out[-1].copy()
+        self._out = out[-1].tolist()
         return out

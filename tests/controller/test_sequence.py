@@ -144,6 +144,10 @@ def test_replans_when_the_hand_moves():
     h1 = h0 + np.array([-0.1, 0.05, 0.05])
     outs, qs = run(ctrl, lambda t: h0 if t < 0.8 else h1, 4000)
     assert np.linalg.norm(_tcp(ctrl, qs[-1]) - h1) < 0.005
+    # The new target keeps the flange orientation of the request, not the one the joint
+    # path passed through when the hand moved (that detour left 3e-5 rad here).
+    r = ctrl.kin.fk(qs[0])[:3, :3].T @ ctrl.kin.fk(qs[-1])[:3, :3]
+    assert np.arccos(min(1.0, (np.trace(r) - 1) / 2)) < 5e-6
     # No jump in the command at the re-plan (acceleration limits hold every tick).
     acc = np.abs(np.diff(np.array([o.qdot_cmd for o in outs]), axis=0)) / DT
     assert np.max(acc) <= max(cfg.limits.qdd_max_rad_s2) + 1e-6
