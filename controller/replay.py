@@ -258,18 +258,17 @@ def run_episode(
                     out.gripper_open,
                     obs.hand_pos_m if obs.hand_tracked else None,
                 )
-            # The ISO check on floats (a handful of points: cheaper than numpy calls).
-            k_worst = -1
-            if out.v_max_m_s.size:
-                v_max = out.v_max_m_s.tolist()
-                v_meas = out.v_meas_toward_m_s.tolist()
-                exc = [a - b for a, b in zip(v_meas, v_max, strict=True)]
-                k_worst = max(range(len(exc)), key=exc.__getitem__)  # first of the largest
-                e = exc[k_worst]
+            # The ISO check: the controller's largest excess at this tick.
+            k_worst = out.iso_point
+            if k_worst >= 0:
+                e = out.iso_excess_m_s
                 if e > worst[0]:
-                    worst = (e, v_meas[k_worst], v_max[k_worst])
-                v_cmd = out.v_cmd_toward_m_s.tolist()
-                worst_cmd = max(worst_cmd, *(a - b for a, b in zip(v_cmd, v_max, strict=True)))
+                    worst = (
+                        e,
+                        float(out.v_meas_toward_m_s[k_worst]),
+                        float(out.v_max_m_s[k_worst]),
+                    )
+                worst_cmd = max(worst_cmd, out.cmd_excess_m_s)
                 n_viol += e > tol
             n_infeasible += not out.lp_feasible
             n_watchdog += bool(out.watchdog)
@@ -286,8 +285,8 @@ def run_episode(
                 tr.probability.append(out.probability)
                 tr.alpha.append(out.alpha)
                 if k_worst >= 0:
-                    tr.speed_toward_m_s.append(v_meas[k_worst])
-                    tr.limit_m_s.append(v_max[k_worst])
+                    tr.speed_toward_m_s.append(float(out.v_meas_toward_m_s[k_worst]))
+                    tr.limit_m_s.append(float(out.v_max_m_s[k_worst]))
                 else:
                     tr.speed_toward_m_s.append(float("nan"))
                     tr.limit_m_s.append(float("nan"))

@@ -123,6 +123,11 @@ class StepOutput:
     v_max_m_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v_cmd_toward_m_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v_meas_toward_m_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # Their largest excesses (speed towards the person minus its limit; -inf: no point
+    # checked): measured, at `iso_point` (the first of the largest), and commanded.
+    iso_excess_m_s: float = -math.inf
+    iso_point: int = -1
+    cmd_excess_m_s: float = -math.inf
     f_ext_n: float = 0.0
     tcp_to_hand_m: float = float("nan")
 
@@ -234,7 +239,6 @@ class HandoverController:
         self._held = False  # a watchdog held the arm: re-plan from rest when it clears
         self._q_target: np.ndarray | None = None
         self._q_request = np.array(q0, dtype=float)  # where the arm was at the request
-        self._rot_request = np.eye(3)  # the flange orientation there: kept by every plan
         self._replan_t = -math.inf
         self._xdot_des_prev: tuple[float, list[float]] | None = None
         self._xddot_des = [0.0] * 6
@@ -245,8 +249,9 @@ class HandoverController:
     # ---- planning ----------------------------------------------------------------------
     def _target_q(self, hand: np.ndarray, q_seed: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """Joint angles putting the tool point at the hand (plus the configured offset),
-        keeping the flange orientation `rot` (the one at the request): of all IK
-        solutions the one nearest `q_seed` (`ik_nearest`), so the arm takes the short way."""
+        keeping the flange orientation `rot`: of all IK solutions the one nearest `q_seed`
+        (`ik_nearest`), so the arm takes the short way. The first plan keeps the
+        orientation at the request, a re-plan the one the flange has then."""
         target = np.eye(4)
         target[:3, :3] = rot
         target[:3, 3] = hand + np.asarray(self.cfg.sequence.handover_offset_m)
@@ -318,7 +323,6 @@ class HandoverController:
                 )
                 q_arr = np.array(q)
                 self._q_request = q_arr.copy()
-                self._rot_request = rot.copy()
                 q_to = self._target_q(np.array(hand), q_arr, rot)
                 self._plan(q_arr, q_to)
                 self._hand_plan = hand
@@ -384,9 +388,10 @@ class HandoverController:
         ):
             # The IK branch nearest where the arm is now: a target first planned for the
             # hand far away (at the start of its reach) does not fix the branch for good.
-            # The orientation is the request's: mid-path the flange's own is the joint
-            # path's blend, and re-planning to it would keep that detour.
-            self._replan(self._target_q(np.array(hand), np.array(q), self._rot_request))
+            # The orientation is the flange's now: a re-plan moves the tool, it does not
+            # turn it back (tried: keeping the request's, 165 against 169 successes in 180
+            # closed-loop handovers).
+            self._replan(self._target_q(np.array(hand), np.array(q), frame_matrix(flange)[:3, :3]))
             self._hand_plan = hand
             self._replan_t = inp.t_s
 
@@ -436,10 +441,14 @@ class HandoverController:
             dirs = [(0.0, 0.0, 0.0)] * len(pts)
             v_max = [math.inf] * len(pts)
         toward_adm, toward_meas, iso_a, iso_v = [], [], [], []
-        for k, p, d, vm in zip(self._pt_links_l, pts, dirs, v_max, strict=True):
+        worst, worst_i = -math.inf, -1
+        for i, (k, p, d, vm) in enumerate(zip(self._pt_links_l, pts, dirs, v_max, strict=True)):
             a = _towards(d, point_velocity(sums_adm[k], p))
             toward_adm.append(a)
-            toward_meas.append(_towards(d, point_velocity(sums_meas[k], p)))
+            m = _towards(d, point_velocity(sums_meas[k], p))
+            toward_meas.append(m)
+            if m - vm > worst or worst_i < 0:
+                worst, worst_i = m - vm, i
             if math.isfinite(vm):
                 iso_a.append(a)
                 iso_v.append(vm * self._speed_keep)
@@ -456,6 +465,8 @@ class HandoverController:
             self._set_phase(Phase.FAULT, inp.t_s)
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
         self.alpha = alpha
+        v_cmd = [alpha * x for x in toward_adm]
+        cmd_excess = max([c - vm for c, vm in zip(v_cmd, v_max, strict=True)], default=-math.inf)
         return StepOutput(
             np.array(u),
             self._gripper_open,
@@ -465,8 +476,11 @@ class HandoverController:
             probability=prob,
             release_decision=decision,
             v_max_m_s=np.array(v_max),
-            v_cmd_toward_m_s=np.array([alpha * x for x in toward_adm]),
+            v_cmd_toward_m_s=np.array(v_cmd),
             v_meas_toward_m_s=np.array(toward_meas),
+            iso_excess_m_s=worst,
+            iso_point=worst_i,
+            cmd_excess_m_s=cmd_excess,
             f_ext_n=math.hypot(f_ext[0], f_ext[1], f_ext[2]),
             tcp_to_hand_m=dist,
         )

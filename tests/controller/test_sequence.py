@@ -144,9 +144,9 @@ def test_replans_when_the_hand_moves():
     h1 = h0 + np.array([-0.1, 0.05, 0.05])
     outs, qs = run(ctrl, lambda t: h0 if t < 0.8 else h1, 4000)
     assert np.linalg.norm(_tcp(ctrl, qs[-1]) - h1) < 0.005
-    # The new target keeps the flange orientation of the request, not the one the joint
-    # path passed through when the hand moved (that detour left 3e-5 rad here).
-    r = ctrl.kin.fk(qs[0])[:3, :3].T @ ctrl.kin.fk(qs[-1])[:3, :3]
+    # The new target keeps the flange orientation at the re-plan (t = 0.8 s), which the
+    # joint path to the first target had turned by 7e-5 rad from the request's.
+    r = ctrl.kin.fk(qs[400])[:3, :3].T @ ctrl.kin.fk(qs[-1])[:3, :3]
     assert np.arccos(min(1.0, (np.trace(r) - 1) / 2)) < 5e-6
     # No jump in the command at the re-plan (acceleration limits hold every tick).
     acc = np.abs(np.diff(np.array([o.qdot_cmd for o in outs]), axis=0)) / DT
@@ -224,6 +224,10 @@ def test_safety_outputs_equal_the_numpy_reference_at_every_tick(mode):
             np.testing.assert_allclose(
                 out.v_meas_toward_m_s, speeds_towards(lim.directions, jvs @ qd), atol=1e-12
             )
+            excess = out.v_meas_toward_m_s - out.v_max_m_s
+            assert out.iso_point == int(np.argmax(excess))
+            assert out.iso_excess_m_s == excess[out.iso_point]
+            assert out.cmd_excess_m_s == np.max(out.v_cmd_toward_m_s - out.v_max_m_s)
             if out.alpha > 0.0:
                 qdot_adm = out.qdot_cmd / out.alpha
                 toward = speeds_towards(lim.directions, jvs @ qdot_adm)
