@@ -13,6 +13,7 @@ typestore so the definitions are the ROS 2 Humble ones):
 from __future__ import annotations
 
 import struct
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -199,14 +200,27 @@ class EpisodeMcap:
             self._write("hand", ns, bytes(m))
 
 
-Tick = tuple[float, list[float], list[float], list[float], bool, list[float] | None]
+# One tick as 24 doubles in a flat buffer: t, wrench (6), q (6), q_dot (6), gripper open
+# (0/1), hand tracked (0/1), hand position (3). A flat array, not a tuple of lists per
+# tick: no six new containers a tick for the cyclic garbage collector to count and walk
+# (~18 collections fewer an episode), and it goes to the writer process as one buffer.
+TICK_DOUBLES = 24
 
 
-def write_ticks(path: Path, ticks: list[Tick]) -> Path:
-    """One episode's ticks as an MCAP file (what `EpisodeMcap.tick` writes live)."""
+def write_ticks(path: Path, ticks: array) -> Path:
+    """One episode's ticks (`TICK_DOUBLES` a tick) as an MCAP file (what
+    `EpisodeMcap.tick` writes live: the same bytes)."""
     with EpisodeMcap(path) as w:
-        for t_s, wrench, q, qdot, gripper_open, hand in ticks:
-            w.tick(t_s, wrench, q, qdot, gripper_open, hand)  # type: ignore[arg-type]
+        for k in range(0, len(ticks), TICK_DOUBLES):
+            r = ticks[k : k + TICK_DOUBLES].tolist()
+            w.tick(
+                r[0],
+                r[1:7],  # type: ignore[arg-type]
+                r[7:13],  # type: ignore[arg-type]
+                r[13:19],  # type: ignore[arg-type]
+                r[19] != 0.0,
+                r[21:24] if r[20] != 0.0 else None,  # type: ignore[arg-type]
+            )
     return path
 
 
@@ -232,7 +246,7 @@ class McapWriterPool:
         # episode runs, not after it: a trivial task now spawns it.
         self._futures: list[Any] = [self._pool.submit(_ready)]
 
-    def submit(self, path: Path, ticks: list[Tick]) -> None:
+    def submit(self, path: Path, ticks: array) -> None:
         self._futures.append(self._pool.submit(write_ticks, path, ticks))
 
     def close(self) -> None:
@@ -250,7 +264,7 @@ class DeferredEpisodeMcap:
     def __init__(self, path: Path, pool: McapWriterPool) -> None:
         self.path = Path(path)
         self._pool = pool
-        self._ticks: list[Tick] = []
+        self._ticks = array("d")
 
     def __enter__(self) -> DeferredEpisodeMcap:
         return self
@@ -267,12 +281,20 @@ class DeferredEpisodeMcap:
         gripper_open: bool,
         hand_pos_m: np.ndarray | None,
     ) -> None:
-        hand = None if hand_pos_m is None else _floats(hand_pos_m)
-        self._ticks.append(
-            (float(t_s), _floats(wrench), _floats(q), _floats(qdot), bool(gripper_open), hand)
-        )
+        b = self._ticks
+        b.append(float(t_s))
+        b.extend(_floats(wrench))
+        b.extend(_floats(q))
+        b.extend(_floats(qdot))
+        b.append(1.0 if gripper_open else 0.0)
+        if hand_pos_m is None:
+            b.extend(_NO_HAND)
+        else:
+            b.append(1.0)
+            b.extend(_floats(hand_pos_m))
 
 
+_NO_HAND = (0.0, 0.0, 0.0, 0.0)  # not tracked, no position
 # Precompiled packers of the per-tick numbers (little-endian CDR).
 _STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
 _SIX = struct.Struct("<6d")

@@ -11,6 +11,8 @@ def _ticks(n: int):
     rng = np.random.default_rng(0)
     for k in range(n):
         hand = rng.normal(size=3) if k % 3 else None  # tracking lost now and then
+        if k == 7:
+            hand = np.full(3, np.nan)  # tracked, but no number: written as it came
         yield k * 0.002, rng.normal(size=6), rng.normal(size=6), rng.normal(size=6), k > 40, hand
 
 
