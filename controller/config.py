@@ -254,6 +254,12 @@ class ReplayConfig(StrictModel):
     )
     mcap: bool = Field(True, description="write one MCAP per episode")
     plot_episodes: int = Field(3, ge=0, description="episodes with a time-series plot")
+    workers: int = Field(
+        1,
+        ge=1,
+        description="episodes run side by side in this many processes (1: one loop, with "
+        "the MCAP files written by a writer process beside it); same results",
+    )
 
 
 def load_replay_config(path: Path | None) -> ReplayConfig:

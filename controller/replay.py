@@ -403,50 +403,34 @@ def run_closed_loop(
     if out_dir is not None and replay_cfg.mcap:
         mcap_dir = out_dir / "mcap"
         mcap_dir.mkdir(parents=True, exist_ok=True)
-    results: list[EpisodeResult] = []
-    traces: dict[int, Trace] = {}
-    p50s, p99s = [], []
-    pool = None
-    if mcap_dir is not None:
-        from controller.mcap_log import McapWriterPool
 
-        pool = McapWriterPool()
-    try:
-        for i in range(episodes):
-            path = mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
-            res, tr = run_episode(
-                ctrl_cfg,
-                replay_cfg,
-                scfg,
-                detector,
-                seed,
-                i,
-                path,
-                trace=i < replay_cfg.plot_episodes,
-                mcap_pool=pool,
-            )
-            results.append(res)
-            p50s.append(res.step_p50_us)
-            p99s.append(res.step_p99_us)
-            if tr is not None:
-                traces[i] = tr
-            if progress is not None:
-                progress(i, res)
-    finally:
-        t_flush = time.perf_counter()
-        if pool is not None:
-            pool.close()
-        flush_s = time.perf_counter() - t_flush
-    if results:
-        # The wait for the last files counts: the run is not done before they are.
-        results[-1] = replace(results[-1], wall_s=results[-1].wall_s + flush_s)
+    def mcap_path(i: int) -> Path | None:
+        return mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
+
+    t_run = time.perf_counter()
+    if replay_cfg.workers > 1 and episodes > 1:
+        found = _run_side_by_side(
+            ctrl_cfg, replay_cfg, scfg, detector, seed, episodes, mcap_path, progress
+        )
+    else:
+        found = _run_one_loop(
+            ctrl_cfg, replay_cfg, scfg, detector, seed, episodes, mcap_path, progress
+        )
+    run_wall_s = time.perf_counter() - t_run
+    results = [res for res, _ in found]
+    traces = {r.episode: tr for r, tr in found if tr is not None}
     summary = summarize(
         results,
         {
-            "step_p50_us": float(np.median(p50s)) if p50s else float("nan"),
-            "step_p99_us": float(np.median(p99s)) if p99s else float("nan"),
+            "step_p50_us": float(np.median([r.step_p50_us for r in results])),
+            "step_p99_us": float(np.median([r.step_p99_us for r in results])),
         },
     )
+    # The loop's own speed is `realtime_factor` (its episodes' wall time); with workers
+    # the run as a whole takes less: simulated time over the run's wall time.
+    summary["workers"] = replay_cfg.workers
+    summary["run_wall_s"] = run_wall_s
+    summary["throughput_factor"] = summary["simulated_s"] / run_wall_s
     summary.update(
         detector=detector_name,
         controller=ctrl_cfg.mode,
@@ -466,6 +450,114 @@ def run_closed_loop(
         traces,
         summary,
     )
+
+
+Found = list[tuple[EpisodeResult, "Trace | None"]]
+
+
+def _run_one_loop(
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    scfg: Any,
+    detector: ReleaseDetector,
+    seed: int,
+    episodes: int,
+    mcap_path: Callable[[int], Path | None],
+    progress: Callable[[int, EpisodeResult], None] | None,
+) -> Found:
+    """The episodes one after the other in this process; MCAP files by a writer process."""
+    found: Found = []
+    pool = None
+    if mcap_path(0) is not None:
+        from controller.mcap_log import McapWriterPool
+
+        pool = McapWriterPool()
+    try:
+        for i in range(episodes):
+            res, tr = run_episode(
+                ctrl_cfg,
+                replay_cfg,
+                scfg,
+                detector,
+                seed,
+                i,
+                mcap_path(i),
+                trace=i < replay_cfg.plot_episodes,
+                mcap_pool=pool,
+            )
+            found.append((res, tr))
+            if progress is not None:
+                progress(i, res)
+    finally:
+        t_flush = time.perf_counter()
+        if pool is not None:
+            pool.close()
+        flush_s = time.perf_counter() - t_flush
+    if found:
+        # The wait for the last files counts: the run is not done before they are.
+        res, tr = found[-1]
+        found[-1] = (replace(res, wall_s=res.wall_s + flush_s), tr)
+    return found
+
+
+# The detector of a `_run_side_by_side` worker process (set once by its initializer).
+_worker_detector: ReleaseDetector | None = None
+
+
+def _init_worker(detector: ReleaseDetector) -> None:
+    global _worker_detector
+    single_thread_inference()
+    _worker_detector = detector
+
+
+def _worker_episode(
+    args: tuple[ControllerConfig, ReplayConfig, Any, int, int, Path | None],
+) -> tuple[EpisodeResult, Trace | None]:
+    ctrl_cfg, replay_cfg, scfg, seed, i, path = args
+    assert _worker_detector is not None  # set by _init_worker
+    return run_episode(
+        ctrl_cfg,
+        replay_cfg,
+        scfg,
+        _worker_detector,
+        seed,
+        i,
+        path,
+        trace=i < replay_cfg.plot_episodes,
+    )
+
+
+def _run_side_by_side(
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    scfg: Any,
+    detector: ReleaseDetector,
+    seed: int,
+    episodes: int,
+    mcap_path: Callable[[int], Path | None],
+    progress: Callable[[int, EpisodeResult], None] | None,
+) -> Found:
+    """The episodes in `replay_cfg.workers` processes, each with its own copy of the
+    detector (reset at every episode, as in one loop: the same results), each writing
+    its episodes' MCAP files itself."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    jobs = [(ctrl_cfg, replay_cfg, scfg, seed, i, mcap_path(i)) for i in range(episodes)]
+    found: dict[int, tuple[EpisodeResult, Trace | None]] = {}
+    with ProcessPoolExecutor(
+        min(replay_cfg.workers, episodes),
+        mp_context=multiprocessing.get_context("spawn"),  # the parent holds torch threads
+        initializer=_init_worker,
+        initargs=(detector,),
+    ) as pool:
+        futures = {pool.submit(_worker_episode, job): job[4] for job in jobs}
+        for f in as_completed(futures):
+            res, tr = f.result()
+            found[futures[f]] = (res, tr)
+            if progress is not None:
+                progress(futures[f], res)
+    return [found[i] for i in range(episodes)]
 
 
 def write_closed_loop(run: ReplayRun, out_dir: Path) -> None:
@@ -754,7 +846,8 @@ def replay_closed_loop(
             s = run.summary
             log.info(
                 "%s: %d episodes: %d success, %d drop, %d failed_release, %d timeout, "
-                "%d fault; ISO violations in %d; %.1fx real time (%.1fx per CPU second)",
+                "%d fault; ISO violations in %d; %.1fx real time (%.1fx per CPU second; "
+                "the run %.1fx with %d worker(s))",
                 label,
                 s["episodes"],
                 s["success"],
@@ -765,6 +858,8 @@ def replay_closed_loop(
                 s["iso_violations"],
                 s["realtime_factor"],
                 s["realtime_factor_cpu"],
+                s["throughput_factor"],
+                s["workers"],
             )
     if len(runs) > 1:
         write_comparison(runs, out_dir)

@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 import typer
 
-from handover_ml.config import with_overrides
+from handover_ml.config import parse_config, with_overrides
 from handover_ml.errors import HandoverMLError
 
 log = logging.getLogger("handover_ml")
@@ -442,6 +442,9 @@ def replay(
         None, "--config", help="YAML with `controller` and `replay` sections."
     ),
     sim_config: Path | None = typer.Option(None, "--sim-config", help="Simulator YAML."),
+    workers: int | None = typer.Option(
+        None, "--workers", help="Episodes side by side in this many processes (replay.workers)."
+    ),
 ) -> None:
     """Run the handover controller against the simulated person, or a detector on a log."""
     from controller.config import load_controller_config, load_replay_config
@@ -449,6 +452,9 @@ def replay(
 
     ctrl_cfg = load_controller_config(config)
     replay_cfg = load_replay_config(config)
+    if workers is not None:
+        update = replay_cfg.model_dump() | {"workers": workers}
+        replay_cfg = parse_config(type(replay_cfg), update, "--workers")
     pairs = parse_pairs(detector, controller)
     if log_path is not None:
         from handover_ml.detector import Detector

@@ -151,6 +151,35 @@ def test_closed_loop_episode_outputs(tmp_path):
     assert msg.header.frame_id == "tool0"
 
 
+def test_workers_give_the_results_of_one_loop(tmp_path):
+    # Each episode depends only on (seed, index) and the detector is reset at each one:
+    # two processes side by side give the same episodes, files and summary.
+    timing = ("step_p50_us", "step_p99_us", "wall_s", "cpu_s")
+    out = {}
+    for workers in (1, 2):
+        d = tmp_path / f"w{workers}"
+        (run,) = replay_closed_loop(
+            [("stiff", "force-threshold")],
+            ControllerConfig(),
+            ReplayConfig(plot_episodes=1, workers=workers),
+            SimConfig(),
+            episodes=3,
+            seed=4,
+            impacts=True,
+            out_dir=d,
+            progress=False,
+        )
+        out[workers] = (run, pd.read_csv(d / "episodes.csv").drop(columns=list(timing)), d)
+    (r1, rows1, d1), (r2, rows2, d2) = out[1], out[2]
+    pd.testing.assert_frame_equal(rows1, rows2)
+    assert r2.summary["workers"] == 2 and r2.summary["success"] == r1.summary["success"]
+    assert r2.traces.keys() == r1.traces.keys() == {0}
+    assert r2.traces[0].force_n == r1.traces[0].force_n
+    for i in range(3):
+        name = f"mcap/episode_{i:03d}.mcap"
+        assert (d2 / name).read_bytes() == (d1 / name).read_bytes()
+
+
 def test_open_loop_on_a_real_recording(tmp_path):
     tests = sorted(p for p in SHARED.glob("Test 1 - *") if p.is_dir())
     if not tests:
