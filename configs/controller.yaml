@@ -69,3 +69,4 @@ replay:
   settle_s: 1.0               # after the release: does the object fall?
   mcap: true                  # one MCAP per episode
   plot_episodes: 3            # time-series plots of the first episodes
+  workers: 1                  # episodes side by side in processes (same results)
