@@ -408,7 +408,8 @@ def run_closed_loop(
         return mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
 
     t_run = time.perf_counter()
-    if replay_cfg.workers > 1 and episodes > 1:
+    workers = min(replay_cfg.workers, episodes)
+    if workers > 1:
         found = _run_side_by_side(
             ctrl_cfg, replay_cfg, scfg, detector, seed, episodes, mcap_path, progress
         )
@@ -428,7 +429,7 @@ def run_closed_loop(
     )
     # The loop's own speed is `realtime_factor` (its episodes' wall time); with workers
     # the run as a whole takes less: simulated time over the run's wall time.
-    summary["workers"] = replay_cfg.workers
+    summary["workers"] = workers
     summary["run_wall_s"] = run_wall_s
     summary["throughput_factor"] = summary["simulated_s"] / run_wall_s
     summary.update(
@@ -552,11 +553,15 @@ def _run_side_by_side(
         initargs=(detector,),
     ) as pool:
         futures = {pool.submit(_worker_episode, job): job[4] for job in jobs}
-        for f in as_completed(futures):
-            res, tr = f.result()
-            found[futures[f]] = (res, tr)
-            if progress is not None:
-                progress(futures[f], res)
+        try:
+            for f in as_completed(futures):
+                found[futures[f]] = f.result()
+                if progress is not None:
+                    progress(futures[f], found[futures[f]][0])
+        except BaseException:
+            for f in futures:  # an episode failed (or ^C): do not start the rest
+                f.cancel()
+            raise
     return [found[i] for i in range(episodes)]
 
 
