@@ -489,11 +489,17 @@ def _run_one_loop(
             found.append((res, tr))
             if progress is not None:
                 progress(i, res)
-    finally:
-        t_flush = time.perf_counter()
+    except BaseException:
         if pool is not None:
-            pool.close()
-        flush_s = time.perf_counter() - t_flush
+            try:
+                pool.close()  # the files of the episodes before
+            except Exception as err:  # the episode's error is the one to report
+                log.warning("MCAP writer failed too: %s", err)
+        raise
+    t_flush = time.perf_counter()
+    if pool is not None:
+        pool.close()
+    flush_s = time.perf_counter() - t_flush
     if found:
         # The wait for the last files counts: the run is not done before they are.
         res, tr = found[-1]

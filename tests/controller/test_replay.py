@@ -180,6 +180,39 @@ def test_workers_give_the_results_of_one_loop(tmp_path):
         assert (d2 / name).read_bytes() == (d1 / name).read_bytes()
 
 
+class _FailingDetector:
+    """Raises at the 300th reading of its second episode, as a broken detector would."""
+
+    probability = float("nan")
+
+    def __init__(self) -> None:
+        self.episodes = self.n = 0
+
+    def reset(self) -> None:
+        self.episodes += 1
+        self.n = 0
+
+    def push(self, wrench) -> bool:
+        self.n += 1
+        if self.episodes == 2 and self.n == 300:
+            raise RuntimeError("detector broke")
+        return False
+
+
+def test_an_episode_error_is_the_one_reported(tmp_path, caplog):
+    # The writer process fails as well (the first episode's file cannot be written):
+    # the episode's error, not the writer's, reaches the caller; the writer's is logged.
+    from controller.replay import run_closed_loop
+
+    (tmp_path / "mcap" / "episode_000.mcap").mkdir(parents=True)
+    cfg = ReplayConfig(plot_episodes=0)
+    with pytest.raises(RuntimeError, match="detector broke"):
+        run_closed_loop(
+            ControllerConfig(), cfg, SimConfig(), _FailingDetector(), "x", 3, 0, False, tmp_path
+        )
+    assert "MCAP writer failed too" in caplog.text
+
+
 def test_open_loop_on_a_real_recording(tmp_path):
     tests = sorted(p for p in SHARED.glob("Test 1 - *") if p.is_dir())
     if not tests:
