@@ -110,8 +110,9 @@ class StreamingLSTM:
     their cell step on it when it arrives: one (steps, hidden) batched step per pooled
     step advances all of them, and at a decision reading the oldest window has seen
     all its steps and only the head is left. A decision then costs one batched cell
-    step (~40 µs on this CPU) instead of a whole window (`steps` sequential cell steps,
-    ~0.5-0.8 ms through torch), and the readings in between cost nothing.
+    step and the head (~130 µs on this CPU, `scripts/bench_detector.py`) instead of a
+    whole window (`steps` sequential cell steps, ~0.5-0.8 ms through torch), and the
+    readings in between ~3 µs.
 
     A window's first step needs its input reference: the episode's baseline (known
     after `baseline_readings`), or the mean of the window's own first readings
