@@ -230,6 +230,19 @@ class HandoverWorld:
         self._away = away
         self.hand_rest_m = self.hand_target_m + 0.4 * away - np.array([0.0, 0.0, 0.3])
 
+    def _pull_from_object(self) -> None:
+        """The pull along the scenario's object-frame direction at the object's pose now.
+
+        The person pulls the object out of the gripper along its own axes (the
+        scenario's `pull_direction_obj`). In the episode generator the arm is at the
+        scenario's handover pose when the hand closes, where `_handover_geometry` put
+        that direction into the world; in the closed loop the controller chose the pose
+        (the request's orientation), so the direction is taken from the object as the
+        hand closes on it."""
+        r_obj = self.data.site_xmat[self._pad_site].reshape(3, 3)
+        pull = r_obj @ np.array(self.scenario.pull_direction_obj)
+        self.pull_dir_world = pull / np.linalg.norm(pull)
+
     def reset(self) -> Observation:
         """Back to t = 0: the arm at the scenario's start pose, holding the object."""
         sc = self.scenario
@@ -417,6 +430,8 @@ class HandoverWorld:
                     self.truth.grasp_s = t
                     if self.truth.first_contact_s is None:
                         self.truth.first_contact_s = t
+                    if sc.mode == "closed_loop":
+                        self._pull_from_object()
                     self._enter("transfer")
         if self.phase == "withdrawing" and t - self._t_phase >= sc.reach_duration_s:
             self._enter("gone")

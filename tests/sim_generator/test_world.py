@@ -221,3 +221,25 @@ def test_reset_replays_the_episode_exactly(fast_cfg: SimConfig) -> None:
     world.reset()
     b = [world.step(np.zeros(6), False).wrench for _ in range(600)]
     np.testing.assert_array_equal(np.array(a), np.array(b))
+
+
+@pytest.mark.parametrize("mode", ["episode", "closed_loop"])
+def test_the_pull_follows_the_object_in_the_closed_loop(fast_cfg: SimConfig, mode: str) -> None:
+    # The arm holds the object turned 0.3 rad about the flange axis from the scenario's
+    # handover pose. In the closed loop (the controller chose that pose) the person pulls
+    # along the scenario's object-frame direction at the object's pose when the hand
+    # closes; the episode generator keeps the direction of the handover pose.
+    sc = handover(fast_cfg)
+    q = np.array(sc.q_handover_rad)
+    q[5] += 0.3
+    world = HandoverWorld(fast_cfg, replace(sc, mode=mode, q_start_rad=tuple(q)))
+    world.reset()
+    run_until(world, sc.reach_start_s + sc.reach_duration_s + sc.fumble_duration_s + 0.1)
+    assert world.truth.grasp_s is not None
+    r_obj = world.data.site_xmat[world.model.site("pad_centre").id].reshape(3, 3)
+    want = np.array(sc.pull_direction_obj) / np.linalg.norm(sc.pull_direction_obj)
+    got = r_obj.T @ world.pull_dir_world
+    if mode == "closed_loop":
+        np.testing.assert_allclose(got, want, atol=2e-3)
+    else:  # turned by the 0.3 rad the arm is off its handover pose
+        assert np.degrees(np.arccos(np.clip(got @ want, -1, 1))) > 5.0
