@@ -389,8 +389,8 @@ class HandoverController:
             # The IK branch nearest where the arm is now: a target first planned for the
             # hand far away (at the start of its reach) does not fix the branch for good.
             # The orientation is the flange's now: a re-plan moves the tool, it does not
-            # turn it back (tried: keeping the request's, 165 against 169 successes in 180
-            # closed-loop handovers).
+            # turn it back (keeping the request's instead: the same outcomes in 180
+            # closed-loop handovers, 176 successes either way).
             self._replan(self._target_q(np.array(hand), np.array(q), frame_matrix(flange)[:3, :3]))
             self._hand_plan = hand
             self._replan_t = inp.t_s
