@@ -407,16 +407,13 @@ def run_closed_loop(
     def mcap_path(i: int) -> Path | None:
         return mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
 
+    jobs = [EpisodeJob(ctrl_cfg, replay_cfg, scfg, seed, i, mcap_path(i)) for i in range(episodes)]
     t_run = time.perf_counter()
     workers = min(replay_cfg.workers, episodes)
     if workers > 1:
-        found = _run_side_by_side(
-            ctrl_cfg, replay_cfg, scfg, detector, seed, episodes, mcap_path, progress
-        )
+        found = _run_side_by_side(jobs, detector, workers, progress)
     else:
-        found = _run_one_loop(
-            ctrl_cfg, replay_cfg, scfg, detector, seed, episodes, mcap_path, progress
-        )
+        found = _run_one_loop(jobs, detector, progress)
     run_wall_s = time.perf_counter() - t_run
     results = [res for res, _ in found]
     traces = {r.episode: tr for r, tr in found if tr is not None}
@@ -453,42 +450,54 @@ def run_closed_loop(
     )
 
 
-Found = list[tuple[EpisodeResult, "Trace | None"]]
+Found = list[tuple[EpisodeResult, Trace | None]]
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode of a run: everything `run_episode` needs but the detector."""
+
+    ctrl_cfg: ControllerConfig
+    replay_cfg: ReplayConfig
+    sim_cfg: Any
+    seed: int
+    index: int
+    mcap_path: Path | None
+
+    def run(
+        self, detector: ReleaseDetector, mcap_pool: Any = None
+    ) -> tuple[EpisodeResult, Trace | None]:
+        return run_episode(
+            self.ctrl_cfg,
+            self.replay_cfg,
+            self.sim_cfg,
+            detector,
+            self.seed,
+            self.index,
+            self.mcap_path,
+            trace=self.index < self.replay_cfg.plot_episodes,
+            mcap_pool=mcap_pool,
+        )
 
 
 def _run_one_loop(
-    ctrl_cfg: ControllerConfig,
-    replay_cfg: ReplayConfig,
-    scfg: Any,
+    jobs: Sequence[EpisodeJob],
     detector: ReleaseDetector,
-    seed: int,
-    episodes: int,
-    mcap_path: Callable[[int], Path | None],
     progress: Callable[[int, EpisodeResult], None] | None,
 ) -> Found:
     """The episodes one after the other in this process; MCAP files by a writer process."""
     found: Found = []
     pool = None
-    if mcap_path(0) is not None:
+    if any(job.mcap_path is not None for job in jobs):
         from controller.mcap_log import McapWriterPool
 
         pool = McapWriterPool()
     try:
-        for i in range(episodes):
-            res, tr = run_episode(
-                ctrl_cfg,
-                replay_cfg,
-                scfg,
-                detector,
-                seed,
-                i,
-                mcap_path(i),
-                trace=i < replay_cfg.plot_episodes,
-                mcap_pool=pool,
-            )
+        for job in jobs:
+            res, tr = job.run(detector, pool)
             found.append((res, tr))
             if progress is not None:
-                progress(i, res)
+                progress(job.index, res)
     except BaseException:
         if pool is not None:
             try:
@@ -517,48 +526,31 @@ def _init_worker(detector: ReleaseDetector) -> None:
     _worker_detector = detector
 
 
-def _worker_episode(
-    args: tuple[ControllerConfig, ReplayConfig, Any, int, int, Path | None],
-) -> tuple[EpisodeResult, Trace | None]:
-    ctrl_cfg, replay_cfg, scfg, seed, i, path = args
+def _worker_episode(job: EpisodeJob) -> tuple[EpisodeResult, Trace | None]:
     assert _worker_detector is not None  # set by _init_worker
-    return run_episode(
-        ctrl_cfg,
-        replay_cfg,
-        scfg,
-        _worker_detector,
-        seed,
-        i,
-        path,
-        trace=i < replay_cfg.plot_episodes,
-    )
+    return job.run(_worker_detector)
 
 
 def _run_side_by_side(
-    ctrl_cfg: ControllerConfig,
-    replay_cfg: ReplayConfig,
-    scfg: Any,
+    jobs: Sequence[EpisodeJob],
     detector: ReleaseDetector,
-    seed: int,
-    episodes: int,
-    mcap_path: Callable[[int], Path | None],
+    workers: int,
     progress: Callable[[int, EpisodeResult], None] | None,
 ) -> Found:
-    """The episodes in `replay_cfg.workers` processes, each with its own copy of the
-    detector (reset at every episode, as in one loop: the same results), each writing
-    its episodes' MCAP files itself."""
+    """The episodes in `workers` processes, each with its own copy of the detector
+    (reset at every episode, as in one loop: the same results), each writing its
+    episodes' MCAP files itself."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    jobs = [(ctrl_cfg, replay_cfg, scfg, seed, i, mcap_path(i)) for i in range(episodes)]
     found: dict[int, tuple[EpisodeResult, Trace | None]] = {}
     with ProcessPoolExecutor(
-        min(replay_cfg.workers, episodes),
+        workers,
         mp_context=multiprocessing.get_context("spawn"),  # the parent holds torch threads
         initializer=_init_worker,
         initargs=(detector,),
     ) as pool:
-        futures = {pool.submit(_worker_episode, job): job[4] for job in jobs}
+        futures = {pool.submit(_worker_episode, job): job.index for job in jobs}
         try:
             for f in as_completed(futures):
                 found[futures[f]] = f.result()
@@ -568,7 +560,7 @@ def _run_side_by_side(
             for f in futures:  # an episode failed (or ^C): do not start the rest
                 f.cancel()
             raise
-    return [found[i] for i in range(episodes)]
+    return [found[job.index] for job in jobs]
 
 
 def write_closed_loop(run: ReplayRun, out_dir: Path) -> None:

@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 import typer
 
-from handover_ml.config import parse_config, with_overrides
+from handover_ml.config import with_overrides
 from handover_ml.errors import HandoverMLError
 
 log = logging.getLogger("handover_ml")
@@ -452,9 +452,7 @@ def replay(
 
     ctrl_cfg = load_controller_config(config)
     replay_cfg = load_replay_config(config)
-    if workers is not None:
-        update = replay_cfg.model_dump() | {"workers": workers}
-        replay_cfg = parse_config(type(replay_cfg), update, "--workers")
+    replay_cfg = with_overrides(replay_cfg, workers=workers)
     pairs = parse_pairs(detector, controller)
     if log_path is not None:
         from handover_ml.detector import Detector
