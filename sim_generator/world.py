@@ -220,28 +220,27 @@ class HandoverWorld:
         """Hand target and the person's frame, from the object at the handover pose."""
         sc = self.scenario
         self._place(np.array(sc.q_handover_rad))
-        r_obj = self.data.site_xmat[self._pad_site].reshape(3, 3).copy()
         handle = self.data.site_xpos[self._handle_site].copy()
         self.hand_target_m = handle + np.array(sc.reach_error_m)
-        pull = r_obj @ np.array(sc.pull_direction_obj)
-        self.pull_dir_world = pull / np.linalg.norm(pull)
+        pull = self._set_pull()
         away = np.array([pull[0], pull[1], 0.0])
         away = away / max(np.linalg.norm(away), 1e-9)
         self._away = away
         self.hand_rest_m = self.hand_target_m + 0.4 * away - np.array([0.0, 0.0, 0.3])
 
-    def _pull_from_object(self) -> None:
-        """The pull along the scenario's object-frame direction at the object's pose now.
+    def _set_pull(self) -> np.ndarray:
+        """`pull_dir_world`: the scenario's object-frame pull direction
+        (`pull_direction_obj`) at the object's pose now; returns it unnormalized.
 
-        The person pulls the object out of the gripper along its own axes (the
-        scenario's `pull_direction_obj`). In the episode generator the arm is at the
-        scenario's handover pose when the hand closes, where `_handover_geometry` put
-        that direction into the world; in the closed loop the controller chose the pose
-        (the request's orientation), so the direction is taken from the object as the
-        hand closes on it."""
+        The person pulls the object out of the gripper along its own axes. In the
+        episode generator the arm is at the scenario's handover pose when the hand
+        closes, where `_handover_geometry` takes it; in the closed loop the controller
+        chose the pose (the request's orientation), so it is taken again as the hand
+        closes on the object."""
         r_obj = self.data.site_xmat[self._pad_site].reshape(3, 3)
         pull = r_obj @ np.array(self.scenario.pull_direction_obj)
         self.pull_dir_world = pull / np.linalg.norm(pull)
+        return pull
 
     def reset(self) -> Observation:
         """Back to t = 0: the arm at the scenario's start pose, holding the object."""
@@ -431,7 +430,7 @@ class HandoverWorld:
                     if self.truth.first_contact_s is None:
                         self.truth.first_contact_s = t
                     if sc.mode == "closed_loop":
-                        self._pull_from_object()
+                        self._set_pull()
                     self._enter("transfer")
         if self.phase == "withdrawing" and t - self._t_phase >= sc.reach_duration_s:
             self._enter("gone")
