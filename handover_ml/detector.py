@@ -185,9 +185,13 @@ class StreamingLSTM:
         """Reading n is in the ring buffer `buf` at i (and i + history)."""
         h, pool = self.history, self.pool
         last = buf[i + 1 : i + 1 + h]  # the last `history` readings, oldest first
-        phase = (n - self.offset) % pool
-        if n >= self.offset and phase == pool - 1:
-            t = (n - self.offset) // pool
+        # t: the pooled step reading n completes (-1: none).
+        t = (
+            (n - self.offset) // pool
+            if n >= self.offset and (n - self.offset) % pool == pool - 1
+            else -1
+        )
+        if t >= 0:
             self._pooled[t % len(self._pooled)] = last[h - pool :].mean(axis=0, dtype=np.float32)
         # References of the windows starting at pooled steps up to r, once known.
         if self.window_reference:
@@ -200,8 +204,7 @@ class StreamingLSTM:
         elif self._ref_known < _ALL and (not self.use_baseline or n + 1 >= self.baseline_readings):
             self._refs[:] = baseline.astype(np.float32) if self.use_baseline else 0.0
             self._ref_known = _ALL
-        if n >= self.offset and phase == pool - 1:
-            t = (n - self.offset) // pool
+        if t >= 0:
             for s in range(self._done + 1, min(t, self._ref_known) + 1):
                 self._take(s)
 
