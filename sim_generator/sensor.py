@@ -90,6 +90,7 @@ class SensorModel:
             self._s = (self.sigma_s * z[13:19]).tolist()
             self._r = [0.0] * 6
             self._tare = list(self._y) if self.cfg.tare else [0.0] * 6
+            repeat = False
         else:
             # On floats, in the numpy expressions' order: bit-identical to the array
             # version and faster on six channels (a third less time a reading).
@@ -105,10 +106,10 @@ class SensorModel:
                 rho_s * s + i * e for s, i, e in zip(self._s, self._innov_s_l, e_s, strict=True)
             ]
             self._r = [r + st * e for r, st, e in zip(self._r, self._rw_l, e_r, strict=True)]
-            if z[12] < self.repeat_below:
-                self.k = k + 1
-                return np.array(self._out)
+            repeat = z[12] < self.repeat_below
         self.k = k + 1
+        if repeat:  # the stream repeats the last reading (`repeat_probability`)
+            return np.array(self._out)
         t = k / self.rate_hz
         self._out = [
             y - ta + bi + c * t + r + n + s
