@@ -19,9 +19,10 @@ from typing import Literal
 import numpy as np
 from scipy.special import ndtr, ndtri
 
+from controller.kinematics import Kinematics
 from controller.robot import UR10E, RobotParams
 from sim_generator.config import ImpactConfig, SimConfig
-from sim_generator.model import ObjectGeometry, dh_fixed
+from sim_generator.model import ObjectGeometry
 
 ScenarioKind = Literal["handover", "no_grasp", "disturbance"]
 Mode = Literal["episode", "closed_loop"]
@@ -130,14 +131,9 @@ def _unit(rng: np.random.Generator) -> Vec3:
 
 
 def flange_x_world(robot: RobotParams, q: np.ndarray) -> np.ndarray:
-    """The flange's x axis (the tool's, towards the person) in the world at joints `q`:
-    the product of the standard DH transforms Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)."""
-    r = np.eye(3)
-    for i in range(robot.n_joints):
-        c, s = np.cos(q[i]), np.sin(q[i])
-        rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        r = r @ rz @ dh_fixed(robot.dh_a_m[i], robot.dh_d_m[i], robot.dh_alpha_rad[i])[:3, :3]
-    return r[:, 0]
+    """The flange's x axis (the tool's, towards the person) in the world at joints `q`
+    (the controller's forward kinematics: one DH chain for the whole project)."""
+    return Kinematics(robot).fk(q)[:3, 0]
 
 
 def _impact_direction(
