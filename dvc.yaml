@@ -19,9 +19,9 @@ stages:
   split:
     cmd: >-
       handover-ml split data/processed/real --test-fraction ${data.test_fraction}
-      --seed ${data.split_seed} --out-train data/processed/real_train
+      --seed ${data.split_seed} --cut-disturbances --out-train data/processed/real_train
       --out-test data/processed/real_test
-    deps: [data/processed/real]
+    deps: [data/processed/real, handover_ml/split.py]
     params: [data]
     outs: [data/processed/real_train, data/processed/real_test]
 
@@ -36,6 +36,16 @@ stages:
                           handover_ml/windowing.py, handover_ml/events.py]
     params: [train, seed]
     outs: [models/lstm]
+
+  train_gbt:
+    cmd: >-
+      handover-ml train --data data/processed/real_train
+      --config configs/gbt.yaml --seed ${seed} --out models/gbt
+    deps: *detector_code
+    params:
+      - seed
+      - configs/gbt.yaml:
+    outs: [models/gbt]
 
   train_force_threshold:
     cmd: >-
@@ -72,14 +82,16 @@ stages:
       - configs/force-threshold.yaml:
     outs: [models/force-threshold-sim]
 
+  # The held-out split holds the part of the disturbance recording that training never
+  # saw (`split --cut-disturbances`): its impacts are the ones injected here.
   eval:
     cmd: >-
-      handover-ml eval --detector models/lstm --detector models/force-threshold
-      --detector fz-threshold --data data/processed/real_test
-      --inject-impacts data/processed/real --seed ${eval.seed}
-      --early-tol ${eval.early_tol} --out results/eval_real
-    deps: [models/lstm, models/force-threshold, data/processed/real_test,
-           data/processed/real, handover_ml/evaluate.py]
+      handover-ml eval --detector models/lstm --detector models/gbt
+      --detector models/force-threshold --detector fz-threshold
+      --data data/processed/real_test --inject-impacts data/processed/real_test
+      --seed ${eval.seed} --early-tol ${eval.early_tol} --out results/eval_real
+    deps: [models/lstm, models/gbt, models/force-threshold, data/processed/real_test,
+           handover_ml/evaluate.py]
     params: [eval]
     metrics:
       - results/eval_real/metrics.json:
@@ -137,13 +149,15 @@ stages:
     cmd: >-
       handover-ml report --out results/report.html
       --store real=data/processed/real --store sim=data/processed/sim
-      --train lstm=models/lstm --train force-threshold=models/force-threshold
+      --train lstm=models/lstm --train gbt-features=models/gbt
+      --train force-threshold=models/force-threshold
       --train lstm-sim=models/lstm-sim
       --eval real-held-out=results/eval_real --eval simulated=results/eval_sim
       --replay compliant+LSTM=results/replay/compliant-lstm-sim
       --replay stiff+fz-threshold=results/replay/stiff-fz-threshold
       --replay stiff+force-threshold=results/replay/stiff-force-threshold-sim
-    deps: [data/processed/real, data/processed/sim, models/lstm, models/force-threshold,
+    deps: [data/processed/real, data/processed/sim, models/lstm, models/gbt,
+           models/force-threshold,
            models/lstm-sim, results/eval_real/metrics.json, results/eval_sim/metrics.json,
            results/replay/compliant-lstm-sim/summary.json,
            results/replay/stiff-fz-threshold/summary.json,

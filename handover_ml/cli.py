@@ -182,24 +182,34 @@ def split(
         help="Share of each kind's episodes held out (a lone episode stays in train).",
     ),
     seed: int = typer.Option(0, "--seed", help="Seeds the episode draw."),
+    cut_disturbances: bool = typer.Option(
+        False,
+        "--cut-disturbances",
+        help="Cut each disturbance recording between its middle impacts: the first part "
+        "trains, the second is held out (its impacts unseen in training).",
+    ),
 ) -> None:
     """Split a store by episode (never by window), stratified by kind, seeded."""
+    from handover_ml.split import split_store
     from handover_ml.store import read_store, write_store
-    from handover_ml.windowing import train_val_split
 
     store = read_store(store_dir)
-    ids = [str(e) for e in store.episodes["episode_id"]]
-    train_pos, test_pos = train_val_split(
-        len(ids), test_fraction, seed, kinds=list(store.episodes["kind"])
-    )
-    for positions, out in ((train_pos, out_train), (test_pos, out_test)):
-        part = store.select([ids[i] for i in positions])
-        meta = {
-            **part.meta,
-            "split": {"of": str(store_dir), "seed": seed, "test_fraction": test_fraction},
-        }
+    parts = split_store(store, test_fraction, seed, cut_disturbances)
+    split_meta = {
+        "of": str(store_dir),
+        "seed": seed,
+        "test_fraction": test_fraction,
+        "cut_disturbances": cut_disturbances,
+    }
+    for part, out in zip(parts, (out_train, out_test), strict=True):
+        meta = {**part.meta, "split": split_meta}
         write_store(type(part)(part.samples, part.episodes, meta), out)
-    log.info("%s: %d training, %d held-out episodes", store_dir, len(train_pos), len(test_pos))
+    log.info(
+        "%s: %d training, %d held-out episodes",
+        store_dir,
+        len(parts[0].episodes),
+        len(parts[1].episodes),
+    )
 
 
 def _named_paths(values: list[str] | None, option: str) -> dict[str, Path]:

@@ -91,7 +91,9 @@ class LSTMScorer:
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32))
             ref = torch.from_numpy(baseline.astype(np.float32)) if self.use_reference else None
-            return probability_open(self.model(x, ref)).double().numpy()
+            # The sigmoid in float64, as the streaming path: float32 rounds p to 1 for
+            # logits above ~17, and tuned thresholds sit near 1 (train._finish_learned).
+            return probability_open(self.model(x, ref).double()).numpy()
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -138,6 +140,7 @@ class StreamingLSTM:
         self.history = scorer.history
         self.steps = self.history // self.pool
         self.window_reference = scorer.model.window_reference
+        self.force_change = scorer.model.force_change_channel
         self.use_baseline = scorer.use_reference and not self.window_reference
         self.baseline_readings = baseline_readings
         # The first window starts at reading min_readings - history; pooled step p covers
@@ -170,7 +173,11 @@ class StreamingLSTM:
         return s[:, 2 * n :] * np.tanh(c), c
 
     def _inputs(self, t: int, ref: np.ndarray) -> np.ndarray:
-        return (self._pooled[t % len(self._pooled)] - ref - self.mean) / self.std
+        x = self._pooled[t % len(self._pooled)] - ref
+        if self.force_change:
+            mag = np.sqrt(np.einsum("...c,...c->...", x[..., :3], x[..., :3]))
+            x = np.concatenate([x, mag[..., None]], axis=-1)
+        return (x - self.mean) / self.std
 
     def _take(self, t: int) -> None:
         """Every live window's step on pooled step t; the window starting at t begins."""

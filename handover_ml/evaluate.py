@@ -148,6 +148,13 @@ def evaluate(
         "seed": seed,
         "detectors": {},
     }
+    if impacts is not None:
+        # Where the injected impacts were cut: a reader checks they are not the
+        # training disturbances (the artifact lists those).
+        metrics["impacts"] = {
+            "count": len(impacts),
+            "sources": sorted({i.source for i in impacts}),
+        }
     traces: dict[str, list[dict[str, Any]]] = {}
     confusion: dict[str, dict[str, np.ndarray]] = {}
     total = sum(len(ids) for _ in detectors) * len(conditions)

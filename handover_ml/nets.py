@@ -8,10 +8,10 @@ logits; `probability_open` applies the Sigmoid, and training uses
 
 The input is the raw window in N and N·m. Inside the module it is referenced (minus
 the episode's starting wrench, given as `reference`, or minus the mean of the window's
-own first readings), normalized with
-per-channel statistics fitted on the training split (stored as buffers, so they travel
-with the weights) and, for the CPU variant, average-pooled in time (500 readings at
-500 Hz → 50 steps at 50 Hz).
+own first readings), average-pooled in time for the CPU variant (500 readings at
+500 Hz → 50 steps at 50 Hz), given the magnitude of its force change as a seventh
+channel (`force_change_channel`), and normalized with per-channel statistics fitted
+on the training split (stored as buffers, so they travel with the weights).
 """
 
 from __future__ import annotations
@@ -45,6 +45,17 @@ class LSTMConfig(StrictModel):
     reference_readings: int = Field(
         50, ge=1, description="readings averaged into the window_start reference"
     )
+    force_change_channel: bool = Field(
+        False,
+        description=(
+            "append |F - F_ref| (N) of the referenced, pooled force as a seventh input: "
+            "the size of the pull whatever its direction in the sensor frame"
+        ),
+    )
+
+    @property
+    def input_size(self) -> int:
+        return N_CHANNELS + int(self.force_change_channel)
 
     def build(self, sequence_length: int) -> ReleaseLSTM:
         if self.reference == "window_start" and self.reference_readings > sequence_length:
@@ -56,6 +67,7 @@ class LSTMConfig(StrictModel):
             self.pool,
             sequence_length,
             self.reference_readings if self.reference == "window_start" else 0,
+            self.force_change_channel,
         )
 
 
@@ -70,6 +82,7 @@ class ReleaseLSTM(nn.Module):
         pool: int,
         sequence_length: int,
         window_reference: int = 0,
+        force_change_channel: bool = False,
     ) -> None:
         super().__init__()
         if sequence_length % pool:
@@ -81,9 +94,14 @@ class ReleaseLSTM(nn.Module):
         # episode start in the shared set) while a pull changes the force by ~10 N in
         # 0.2-0.3 s, so a reference 1 s back sees the pull and not the drift.
         self.window_reference = window_reference
-        self.register_buffer("norm_mean", torch.zeros(N_CHANNELS))
-        self.register_buffer("norm_std", torch.ones(N_CHANNELS))
-        self.lstm = nn.LSTM(N_CHANNELS, hidden_size, num_layers=num_layers, batch_first=True)
+        # The pull turns the force in a direction set by the object and the gripper's
+        # mounting (the shared recordings hold 12 object/pose setups): its magnitude
+        # is the one quantity every setup shares, and the trees get it as a feature.
+        self.force_change_channel = force_change_channel
+        n_in = N_CHANNELS + int(force_change_channel)
+        self.register_buffer("norm_mean", torch.zeros(n_in))
+        self.register_buffer("norm_std", torch.ones(n_in))
+        self.lstm = nn.LSTM(n_in, hidden_size, num_layers=num_layers, batch_first=True)
         self.head = nn.Sequential(
             nn.Linear(hidden_size, head_size), nn.ReLU(), nn.Linear(head_size, 2)
         )
@@ -99,10 +117,12 @@ class ReleaseLSTM(nn.Module):
             x = x - x[:, : self.window_reference].mean(dim=1, keepdim=True)
         elif reference is not None:
             x = x - reference[:, None, :]
-        x = (x - self.norm_mean) / self.norm_std
         if self.pool > 1:
             b, n, c = x.shape
             x = x.reshape(b, n // self.pool, self.pool, c).mean(dim=2)
+        if self.force_change_channel:
+            x = torch.cat([x, torch.linalg.vector_norm(x[..., :3], dim=-1, keepdim=True)], dim=-1)
+        x = (x - self.norm_mean) / self.norm_std
         out, _ = self.lstm(x)
         return self.head(out[:, -1])
 

@@ -169,6 +169,12 @@ def _eval_section(evals: Mapping[str, Path]) -> str:
                     ]
                 )
         parts.append(f"<h3>{html.escape(run)} (early_tol {m.get('early_tol')} readings)</h3>")
+        if "impacts" in m:
+            src = ", ".join(m["impacts"]["sources"]) or "–"
+            parts.append(
+                f"<p>Condition <em>impacts</em>: one of {m['impacts']['count']} impacts cut "
+                f"from {html.escape(src)} added to every handover before the pull.</p>"
+            )
         parts.append(
             _table(["detector", "condition", "handovers", *[h for _, h in EVENT_COLUMNS]], ev_rows)
         )

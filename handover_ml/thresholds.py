@@ -26,9 +26,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from handover_ml.config import StrictModel
 
@@ -65,13 +66,33 @@ class TuningConfig(StrictModel):
     impact_copies: int = Field(
         1, ge=0, description="copies of each tuning handover with a different impact"
     )
+    cross_fit_folds: int = Field(
+        0,
+        ge=0,
+        description=(
+            "learned detectors: tune on out-of-fold scores of every training handover from "
+            "this many fold models (0: on the validation split)"
+        ),
+    )
     premature_budget: float = Field(
         0.0,
         ge=0.0,
         lt=1.0,
         description="fraction of tuning episodes that may release prematurely at no cost",
     )
+    score_space: Literal["probability", "logit"] = Field(
+        "logit",
+        description="learned detectors: where the middle of the best threshold plateau is taken",
+    )
     min_threshold: float | None = Field(None, description="lowest threshold considered")
+
+    @field_validator("cross_fit_folds")
+    @classmethod
+    def _folds(cls, v: int) -> int:
+        if v == 1:
+            raise ValueError("cross_fit_folds must be 0 (validation split) or at least 2")
+        return v
+
     max_threshold: float | None = Field(None, description="highest threshold considered")
 
 

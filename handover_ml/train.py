@@ -27,6 +27,7 @@ published 0.9 is kept in the artifact as the reference.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import logging
 import time
@@ -60,6 +61,7 @@ from handover_ml.detector import Detector
 from handover_ml.errors import StoreError
 from handover_ml.features import FeatureConfig, window_features
 from handover_ml.nets import LSTMConfig
+from handover_ml.pull import PullOnsetConfig, pull_onset
 from handover_ml.store import EpisodeStore
 from handover_ml.thresholds import (
     ForceThresholdConfig,
@@ -76,6 +78,7 @@ from handover_ml.windowing import (
     WindowIndex,
     balance,
     build_window_index,
+    grouped_kfold,
     train_val_split,
 )
 
@@ -96,6 +99,13 @@ class OptimConfig(StrictModel):
         None, ge=1, description="windows drawn per epoch (None: every balanced window)"
     )
     grad_clip: float | None = Field(None, gt=0, description="gradient norm limit")
+    lr_schedule: Literal["constant", "cosine"] = Field(
+        "constant",
+        description=(
+            "cosine: the learning rate decays to 0 over max_epochs (per batch), so models "
+            "trained on different folds end alike and a threshold carries over between them"
+        ),
+    )
     val_windows: int | None = Field(
         8192, ge=1, description="validation windows scored per epoch (evenly spaced subset)"
     )
@@ -111,6 +121,31 @@ class GBTConfig(StrictModel):
     l2_regularization: float = Field(0.0, ge=0)
     augmented_windows: int = Field(
         20000, ge=0, description="training windows copied with an impact added"
+    )
+
+
+class TargetConfig(StrictModel):
+    """What the learned detectors are trained to call "open".
+
+    The store's label (the published rule: the last `open_len` readings up to the key
+    press) stays the label every evaluation scores against. The detector may learn its
+    own target: the release is scored on time anywhere in the last
+    open_len + early_tol readings (350 = 700 ms), so a target over that whole window
+    teaches it to open when the pull has begun rather than to guess, 200 ms ahead,
+    when the operator will press the key.
+    """
+
+    positive_readings: int | None = Field(
+        None,
+        ge=1,
+        description="readings up to the release trained as 'open' (None: the store's label)",
+    )
+    pull: PullOnsetConfig | None = Field(
+        None,
+        description=(
+            "also 'open' from the pull onset (handover_ml.pull) to the release: the "
+            "detector learns to react to the pull, the evaluation's tolerance decides"
+        ),
     )
 
 
@@ -132,6 +167,7 @@ class TrainConfig(StrictModel):
     impacts: ImpactConfig = ImpactConfig()
     augment: AugmentConfig = AugmentConfig()
     tuning: TuningConfig = TuningConfig()
+    target: TargetConfig = TargetConfig()
     published_threshold: float = Field(0.9, gt=0, lt=1, description="paper: P(open) > 0.9")
     use_threshold: Literal["tuned", "published"] = "tuned"
     torch_threads: int | None = Field(2, ge=1, description="CPU threads for torch")
@@ -197,10 +233,23 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
         ],
         dtype=np.int64,
     )
+    labels = store.labels()
+    tc = cfg.target
+    if tc.positive_readings is not None or tc.pull is not None:
+        p = tc.positive_readings or rule.open_len
+        labels = np.zeros_like(labels)
+        for o, r in zip(offs[:-1], releases, strict=True):
+            if r is None:
+                continue
+            first = max(0, r - p + 1)
+            if tc.pull is not None:
+                onset = pull_onset(wrench[o : o + r + 1, :3], tc.pull)
+                first = min(first, first if onset is None else onset)
+            labels[o + first : o + r + 1] = 1
     return _Data(
         store,
         wrench,
-        store.labels(),
+        labels,
         offs,
         base,
         limit,
@@ -399,29 +448,73 @@ def _val_metrics(probs: np.ndarray, labels: np.ndarray) -> dict[str, float]:
     }
 
 
-def _finish_learned(
-    spec: ArtifactSpec,
-    weights: dict[str, np.ndarray],
-    data: _Data,
-    cfg: TrainConfig,
-    train_pos: np.ndarray,
-    val_pos: np.ndarray,
-    impacts: Sequence[Impact],
-    seed: int,
-    metrics: dict[str, Any],
-    history: list[dict[str, float]],
-) -> TrainResult:
-    """Tune threshold and hold on the validation episodes; fill in the metrics."""
-    det = Detector(spec, weights)
-    tune_pos = val_pos if len(val_pos) else train_pos
+@dataclass
+class _Fit:
+    """A learned detector before its threshold is tuned."""
+
+    spec: ArtifactSpec
+    weights: dict[str, np.ndarray]
+    impacts: list[Impact]  # the impacts cut from its training disturbances
+    metrics: dict[str, Any]
+    history: list[dict[str, float]]
+
+
+def _tuning_raws(
+    fit: _Fit, data: _Data, positions: np.ndarray, cfg: TrainConfig, seed: int
+) -> list[tuple[np.ndarray, int | None]]:
+    """Raw scores of `fit` on the tuning set of `positions` (clean and with impacts)."""
+    det = Detector(fit.spec, fit.weights)
     # Tuning impacts: the cut training impacts and synthetic ones drawn independently of
     # the training pool (a stand-in for impacts the model has never seen).
-    cut = [i for i in impacts if not i.source.startswith("synthetic-")]
+    cut = [i for i in fit.impacts if not i.source.startswith("synthetic-")]
     pool = _impact_pool(cut, cfg, data.store.rate_hz, seed + 2)
-    episodes = tuning_set(data, tune_pos, pool, cfg, seed)
-    open_len = data.store.label_rule.open_len
-    raws = [(det.raw_scores(w), r) for w, r in episodes]
+    return [(det.raw_scores(w), r) for w, r in tuning_set(data, positions, pool, cfg, seed)]
+
+
+def _cross_fit(
+    data: _Data, cfg: TrainConfig, seed: int, show: bool, fit_fn: Any
+) -> tuple[list[tuple[np.ndarray, int | None]], list[dict[str, Any]]]:
+    """Out-of-fold tuning scores of every training handover.
+
+    The handovers are cut into `tuning.cross_fit_folds` episode-grouped folds; a model
+    trained like the final one on the other folds (and on every disturbance episode,
+    the only source of recorded impacts) scores the fold. The threshold is then tuned
+    on all handovers with scores from models that never saw them, instead of on a
+    validation split of a few dozen episodes.
+    """
+    k = cfg.tuning.cross_fit_folds
+    hand = np.array([i for i, kind in enumerate(data.kinds) if kind == "handover"])
+    rest = np.array([i for i, kind in enumerate(data.kinds) if kind != "handover"], dtype=int)
+    if len(hand) < k:
+        raise StoreError(f"tuning.cross_fit_folds={k} needs at least {k} handover episodes")
+    raws: list[tuple[np.ndarray, int | None]] = []
+    folds: list[dict[str, Any]] = []
+    for j, (a, b) in enumerate(grouped_kfold(len(hand), k, seed)):
+        log.info("cross-fit model %d/%d: %d handovers held out", j + 1, k, len(b))
+        tr = np.sort(np.concatenate([hand[a], rest]))
+        fit = fit_fn(data, cfg, seed + 1000 * (j + 1), show, tr, np.arange(0))
+        raws += _tuning_raws(fit, data, hand[b], cfg, seed + j)
+        folds.append({"held_out": len(b), "train_time_s": fit.metrics.get("train_time_s")})
+    return raws, folds
+
+
+def _finish_learned(
+    fit: _Fit, raws: list[tuple[np.ndarray, int | None]], split: str, cfg: TrainConfig
+) -> TrainResult:
+    """Tune threshold and hold on `raws`; fill in the metrics."""
+    spec, weights, metrics = fit.spec, fit.weights, fit.metrics
+    det = Detector(spec, weights)
+    open_len = spec.label_rule.open_len
     t = cfg.tuning
+    # The plateau of equally good thresholds is split in the middle of the logit: the
+    # learned scores crowd against 1 (a pull gives p = 0.999-0.99999), where the middle
+    # in probability sits at the plateau's top edge and a retrained model misses.
+    logit = t.score_space == "logit"
+    lo = 0.0 if t.min_threshold is None else t.min_threshold
+    hi = 1.0 if t.max_threshold is None else t.max_threshold
+    if logit:
+        raws = [(_logit(raw), r) for raw, r in raws]
+        lo, hi = float(_logit(np.array(lo))), float(_logit(np.array(hi)))
     best: tuple[tuple[float, int], int, Tuned] | None = None
     per_hold: dict[str, dict[str, float]] = {}
     for hold in t.hold_grid:
@@ -430,14 +523,10 @@ def _finish_learned(
             p, q = event_extremes(det.held(raw, hold), r, open_len, t.early_tol)
             pre.append(p)
             win.append(q)
-        tuned = tune_threshold(
-            pre,
-            win,
-            t.premature_cost,
-            0.0 if t.min_threshold is None else t.min_threshold,
-            1.0 if t.max_threshold is None else t.max_threshold,
-            t.premature_budget,
-        )
+        tuned = tune_threshold(pre, win, t.premature_cost, lo, hi, t.premature_budget)
+        if logit:
+            pre, win = list(_sigmoid(np.array(pre))), list(_sigmoid(np.array(win)))
+            tuned = dataclasses.replace(tuned, threshold=float(_sigmoid(np.array(tuned.threshold))))
         per_hold[str(hold)] = {
             "threshold": tuned.threshold,
             "on_time": tuned.on_time,
@@ -456,7 +545,7 @@ def _finish_learned(
     assert best is not None
     _, hold, tuned = best
     metrics["threshold_tuning"] = {
-        "split": "val" if len(val_pos) else "train",
+        "split": split,
         "episodes": tuned.episodes,
         "tuned_threshold": tuned.threshold,
         "tuned_hold_decisions": hold,
@@ -483,12 +572,43 @@ def _finish_learned(
     spec = spec.model_copy(
         update={"threshold": threshold, "hold_decisions": hold, "metrics": metrics}
     )
-    return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
+    return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, fit.history)
 
 
-def _train_gbt(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
-    t0, c0 = time.perf_counter(), time.process_time()
+def _logit(p: np.ndarray) -> np.ndarray:
+    """log(p / (1 - p)), ±inf at 0 and 1, NaN kept."""
+    with np.errstate(divide="ignore"):
+        return np.log(p) - np.log1p(-p)
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        return 1.0 / (1.0 + np.exp(-z))
+
+
+def _train_learned(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
+    """Fit the LSTM or the trees, then tune its threshold (cross-fitted or on val)."""
+    fit_fn = _fit_lstm if cfg.detector == "lstm" else _fit_gbt
+    if cfg.tuning.cross_fit_folds:
+        raws, folds = _cross_fit(data, cfg, seed, show, fit_fn)
+        fit = fit_fn(data, cfg, seed, show, np.arange(len(data.ids)), np.arange(0))
+        fit.metrics["cross_fit"] = folds
+        return _finish_learned(fit, raws, f"cross-fit-{cfg.tuning.cross_fit_folds}", cfg)
     train_pos, val_pos = _split(data, cfg, seed)
+    fit = fit_fn(data, cfg, seed, show, train_pos, val_pos)
+    tune_pos, split = (val_pos, "val") if len(val_pos) else (train_pos, "train")
+    return _finish_learned(fit, _tuning_raws(fit, data, tune_pos, cfg, seed), split, cfg)
+
+
+def _fit_gbt(
+    data: _Data,
+    cfg: TrainConfig,
+    seed: int,
+    show: bool,
+    train_pos: np.ndarray,
+    val_pos: np.ndarray,
+) -> _Fit:
+    t0, c0 = time.perf_counter(), time.process_time()
     impacts = _impacts(data, train_pos, cfg)
     pool = _impact_pool(impacts, cfg, data.store.rate_hz, seed + 1)
     index = build_window_index(data.offsets, data.labels, cfg.window)
@@ -574,12 +694,17 @@ def _train_gbt(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRes
         published_threshold=cfg.published_threshold,
         metrics=metrics,
     )
-    return _finish_learned(
-        spec, trees.to_arrays(), data, cfg, train_pos, val_pos, impacts, seed, metrics, []
-    )
+    return _Fit(spec, trees.to_arrays(), impacts, metrics, [])
 
 
-def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
+def _fit_lstm(
+    data: _Data,
+    cfg: TrainConfig,
+    seed: int,
+    show: bool,
+    train_pos: np.ndarray,
+    val_pos: np.ndarray,
+) -> _Fit:
     t0, c0 = time.perf_counter(), time.process_time()
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -589,7 +714,6 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
     perm_rng = rng if ctx.world_size == 1 else np.random.default_rng([seed, 1])
     if ctx.world_size > 1:
         rng = np.random.default_rng([seed, 2, ctx.rank])
-    train_pos, val_pos = _split(data, cfg, seed)
     impacts = _impacts(data, train_pos, cfg) if cfg.augment.impacts else []
     pool = _impact_pool(impacts, cfg, data.store.rate_hz, seed + 1) if impacts else []
     index = build_window_index(data.offsets, data.labels, cfg.window)
@@ -615,6 +739,8 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
             w = _episode_wrench(data, int(i)).astype(np.float64)
             parts.append(w - data.baseline[i] if use_ref else w)
         allw = np.concatenate(parts)
+    if cfg.lstm.force_change_channel:
+        allw = np.concatenate([allw, np.linalg.norm(allw[:, :3], axis=1, keepdims=True)], axis=1)
     mean, std = allw.mean(axis=0), allw.std(axis=0)
     std = np.where(std < 1e-6, 1.0, std)
 
@@ -628,6 +754,12 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
     cw = torch.tensor(bal.class_weight, dtype=torch.float32)
     n_epoch = min(cfg.optim.samples_per_epoch or len(bal.rows), len(bal.rows))
     bs = cfg.optim.batch_size
+    n_batches = (len(distributed.shard(np.arange(n_epoch), ctx)) + bs - 1) // bs
+    sched = (
+        torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=n_batches * cfg.optim.max_epochs)
+        if cfg.optim.lr_schedule == "cosine"
+        else None
+    )
 
     def batch_tensors(idx: WindowIndex, rows: np.ndarray, aug: bool):
         w = _gather(data, idx, rows, L)
@@ -671,7 +803,6 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
 
     history: list[dict[str, float]] = []
     best_loss, best_state, best_epoch, stale = np.inf, None, 0, 0
-    n_batches = (len(distributed.shard(np.arange(n_epoch), ctx)) + bs - 1) // bs
     with _progress() if show else _NullProgress() as prog:
         ep_task = prog.add_task("epochs", total=cfg.optim.max_epochs, info="")
         b_task = prog.add_task("batches", total=n_batches, info="")
@@ -688,6 +819,8 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
                 if cfg.optim.grad_clip:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
                 opt.step()
+                if sched is not None:
+                    sched.step()
                 total += float(loss.detach()) * len(y)
                 count += len(y)
                 prog.update(b_task, advance=1, info=f"loss {total / count:.4f}")
@@ -741,9 +874,7 @@ def _train_lstm(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainRe
         published_threshold=cfg.published_threshold,
         metrics=metrics,
     )
-    return _finish_learned(
-        spec, weights, data, cfg, train_pos, val_pos, impacts, seed, metrics, history
-    )
+    return _Fit(spec, weights, impacts, metrics, history)
 
 
 class _NullProgress:
@@ -776,9 +907,7 @@ def train(
         raise StoreError("the training store has no handover episodes")
     if cfg.detector == "force-threshold":
         return _train_force(data, cfg, seed, progress)
-    if cfg.detector == "gbt-features":
-        return _train_gbt(data, cfg, seed, progress)
-    return _train_lstm(data, cfg, seed, progress)
+    return _train_learned(data, cfg, seed, progress)
 
 
 def write_training(result: TrainResult, out: Path) -> Path:

@@ -29,6 +29,7 @@ from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
 from handover_ml.events import markdown_table, pool_events
+from handover_ml.split import cut_disturbance
 from handover_ml.store import Episode, EpisodeStore, build_store
 from handover_ml.train import load_train_config, train, write_training
 from handover_ml.windowing import grouped_kfold
@@ -37,30 +38,19 @@ log = logging.getLogger("crossval")
 
 
 def split_disturbances(store: EpisodeStore, cfg: ImpactConfig) -> tuple[EpisodeStore, list]:
-    """Handover-only store, and the disturbance recordings cut into two halves."""
+    """Handover-only store, and the disturbance recordings cut into two parts."""
     kinds = store.episodes["kind"].tolist()
-    dist = [store.episode(i) for i, k in enumerate(kinds) if k == "disturbance"]
     halves: list[list[Episode]] = [[], []]
-    for ep in dist:
-        imps = find_impacts(ep.wrench, cfg)
-        if len(imps) < 2:
-            halves[0].append(ep)
+    for i, k in enumerate(kinds):
+        if k != "disturbance":
             continue
-        k = len(imps) // 2
-        cut = (imps[k - 1].start + imps[k - 1].length + imps[k].start) // 2
-        for h, (a, b) in enumerate(((0, cut), (cut, ep.n_samples))):
-            halves[h].append(
-                Episode(
-                    episode_id=f"{ep.episode_id}#{'ab'[h]}",
-                    source=ep.source,
-                    kind="disturbance",
-                    wrench=ep.wrench[a:b],
-                    rate_hz=ep.rate_hz,
-                    input_rate_hz=ep.input_rate_hz,
-                    release_index=None,
-                    object=ep.object,
-                )
-            )
+        ep = store.episode(i)
+        parts = cut_disturbance(ep, cfg)
+        if parts is None:
+            halves[0].append(ep)
+        else:
+            halves[0].append(parts[0])
+            halves[1].append(parts[1])
     hand = store.select(
         [e for e, k in zip(store.episodes["episode_id"], kinds, strict=True) if k == "handover"]
     )

@@ -21,25 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from handover_ml.pull import PullOnsetConfig, pull_onset
 from handover_ml.store import read_store
 
 log = logging.getLogger("label_ceiling")
-
-
-def pull_onset(
-    force_n: np.ndarray, level_n: float, hold: int, lag: int, ref_readings: int
-) -> int | None:
-    """First reading where |F(t) − mean F[t−lag, t−lag+ref)| > level for `hold` readings."""
-    n = len(force_n)
-    if n <= lag:
-        return None
-    c = np.vstack([np.zeros((1, 3)), np.cumsum(force_n, axis=0)])
-    t = np.arange(lag, n)
-    ref = (c[t - lag + ref_readings] - c[t - lag]) / ref_readings
-    above = np.linalg.norm(force_n[t] - ref, axis=1) > level_n
-    run = np.convolve(above.astype(int), np.ones(hold, dtype=int), mode="full")[: len(above)]
-    hit = np.flatnonzero(run >= hold)
-    return int(t[hit[0]]) if len(hit) else None
 
 
 def score_delays(
@@ -88,7 +73,8 @@ def main() -> None:
     result: dict[str, object] = {"handovers": n, "open_len": open_len, "early_tol": args.early_tol}
     rows = []
     for level in args.levels:
-        onsets = [pull_onset(f, level, args.hold, args.lag, 50) for f in forces]
+        cfg = PullOnsetConfig(level_n=level, hold_readings=args.hold, lag_readings=args.lag)
+        onsets = [pull_onset(f, cfg) for f in forces]
         lead_ms = [
             (r - o) * 1000.0 / store.rate_hz
             for o, r in zip(onsets, releases, strict=True)

@@ -43,3 +43,20 @@ def lstm_result(few_store: EpisodeStore) -> TrainResult:
 @pytest.fixture(scope="session")
 def gbt_result(few_store: EpisodeStore) -> TrainResult:
     return train(few_store, parse_config(TrainConfig, SMOKE_GBT), seed=0, progress=False)
+
+
+SMOKE_LSTM_CROSS_FIT = {
+    **SMOKE_LSTM,
+    "name": "lstm-smoke-cf",
+    "lstm": {**SMOKE_LSTM["lstm"], "force_change_channel": True},
+    "target": {"pull": {}},
+    "tuning": {"cross_fit_folds": 3, "impact_copies": 1},
+}
+
+
+@pytest.fixture(scope="session")
+def lstm_cross_fit_result(few_store: EpisodeStore) -> TrainResult:
+    """The LSTM with the force-change channel, its own target and a cross-fitted threshold."""
+    torch.set_num_threads(1)
+    cfg = parse_config(TrainConfig, SMOKE_LSTM_CROSS_FIT)
+    return train(few_store, cfg, seed=0, progress=False)

@@ -192,3 +192,88 @@ def test_paper_config_is_the_published_one_and_trains(few_store) -> None:
     assert res.weights["head.0.weight"].shape == (256, 512)
     assert res.weights["head.2.weight"].shape == (2, 256)
     assert np.isfinite(res.history[0]["train_loss"])
+
+
+def test_cross_fitted_threshold(lstm_cross_fit_result, few_store) -> None:
+    res = lstm_cross_fit_result
+    m = res.metrics
+    # The final model trains on every episode; three fold models scored the 12 handovers
+    # out of fold, each clean and with one impact.
+    ids = set(few_store.episodes["episode_id"])
+    assert set(res.spec.train_episodes) == ids and res.spec.val_episodes == []
+    assert [f["held_out"] for f in m["cross_fit"]] == [4, 4, 4]
+    tt = m["threshold_tuning"]
+    assert tt["split"] == "cross-fit-3" and tt["episodes"] == 24
+    assert tt["tuned_threshold"] == res.spec.threshold
+    assert res.spec.train_config["target"]["pull"]["level_n"] == 8.0
+
+
+def test_cross_fit_folds_are_validated() -> None:
+    with pytest.raises(ConfigError, match="cross_fit_folds"):
+        parse_config(TrainConfig, {"tuning": {"cross_fit_folds": 1}})
+
+
+def test_own_target_labels(few_store) -> None:
+    from handover_ml.train import _prepare
+
+    cfg = parse_config(TrainConfig, {"target": {"positive_readings": 350}})
+    data = _prepare(few_store, cfg)
+    store_labels = few_store.labels()
+    for i, r in enumerate(data.releases):
+        lab = data.labels[data.offsets[i] : data.offsets[i + 1]]
+        if r is None:
+            assert lab.sum() == 0
+            continue
+        # The last 350 readings up to the release, which is the episode's last reading.
+        assert lab.sum() == min(350, r + 1) and lab[r] == 1 and lab[r - 349] == 1
+        assert r < 350 or lab[r - 350] == 0
+    # From the pull onset on (or the label window, where the pull starts later).
+    from handover_ml.pull import PullOnsetConfig, pull_onset
+
+    cfg = parse_config(TrainConfig, {"target": {"pull": {"level_n": 8.0}}})
+    data = _prepare(few_store, cfg)
+    earlier = 0
+    for i, r in enumerate(data.releases):
+        lab = data.labels[data.offsets[i] : data.offsets[i + 1]]
+        if r is None:
+            assert lab.sum() == 0
+            continue
+        w = few_store.wrench()[data.offsets[i] : data.offsets[i + 1]]
+        onset = pull_onset(w[:, :3], PullOnsetConfig(level_n=8.0))
+        first = r - 99 if onset is None else min(onset, r - 99)
+        assert np.flatnonzero(lab).tolist() == list(range(first, r + 1))
+        earlier += first < r - 99
+    assert earlier == 9  # of the 12 pulls, 9 begin before the key press's last 200 ms
+    # The store keeps the published rule.
+    assert int(store_labels.sum()) == 12 * 100
+    assert int(_prepare(few_store, TrainConfig()).labels.sum()) == 12 * 100
+
+
+@pytest.mark.parametrize("space", ["logit", "probability"])
+def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
+    from handover_ml.train import _finish_learned, _Fit
+
+    res = lstm_result
+    det_spec = res.spec.model_copy(update={"hold_decisions": 1})
+    n = 2000
+    from handover_ml.detector import Detector
+
+    at = Detector(det_spec, res.weights).decision_readings(n)
+    raw = np.full(n, np.nan)
+    raw[at] = 0.01
+    raw[at[3]] = 0.9  # before the on-time window: must stay below the threshold
+    raw[at[-2]] = 0.99999  # inside it
+    cfg = parse_config(
+        TrainConfig, {**res.spec.train_config, "tuning": {"hold_grid": [1], "score_space": space}}
+    )
+    fit = _Fit(det_spec, res.weights, [], {}, [])
+    out = _finish_learned(fit, [(raw, n - 1)], "test", cfg)
+    logit = lambda p: np.log(p / (1 - p))  # noqa: E731
+    expect = (
+        1 / (1 + np.exp(-(logit(0.9) + logit(0.99999)) / 2))
+        if space == "logit"
+        else (0.9 + 0.99999) / 2
+    )
+    assert out.spec.threshold == pytest.approx(expect, rel=1e-12)
+    tt = out.metrics["threshold_tuning"]
+    assert (tt["tuned_on_time"], tt["tuned_premature"], tt["split"]) == (1, 0, "test")
