@@ -80,6 +80,14 @@ class TuningConfig(StrictModel):
         lt=1.0,
         description="fraction of tuning episodes that may release prematurely at no cost",
     )
+    margin: float = Field(
+        0.0,
+        ge=0.0,
+        description=(
+            "threshold whose worst outcome within ±margin (in score_space units) is best; "
+            "0: the middle of the best plateau"
+        ),
+    )
     score_space: Literal["probability", "logit"] = Field(
         "logit",
         description="learned detectors: where the middle of the best threshold plateau is taken",
@@ -142,12 +150,20 @@ def tune_threshold(
     min_threshold: float | None = None,
     max_threshold: float | None = None,
     premature_budget: float = 0.0,
+    margin: float = 0.0,
 ) -> Tuned:
-    """Best event-level threshold for the given per-episode extremes (module docstring)."""
+    """Best event-level threshold for the given per-episode extremes (module docstring).
+
+    With `margin` > 0 the threshold is the one whose worst objective within ±margin is
+    best: a model retrained on other data shifts its scores, and a threshold at the
+    edge of a cliff of premature releases (or of misses) does not survive that.
+    """
     pre_a = np.asarray(pre, dtype=np.float64)
     win_a = np.asarray(win, dtype=np.float64)
     lo = -np.inf if min_threshold is None else float(min_threshold)
     hi = np.inf if max_threshold is None else float(max_threshold)
+    if margin > 0:
+        return _tune_with_margin(pre_a, win_a, premature_cost, lo, hi, premature_budget, margin)
     cand = np.unique(np.concatenate([pre_a, win_a]))
     cand = cand[np.isfinite(cand) & (cand > lo) & (cand < hi)]
     # Outcomes are constant on each interval [edge_k, edge_k+1) between the scores.
@@ -181,6 +197,41 @@ def tune_threshold(
     else:
         theta = 0.0
     return Tuned(float(theta), int(on[k0]), int(prem[k0]), len(pre_a))
+
+
+def _tune_with_margin(
+    pre: np.ndarray,
+    win: np.ndarray,
+    premature_cost: float,
+    lo: float,
+    hi: float,
+    premature_budget: float,
+    margin: float,
+    points_per_margin: int = 20,
+) -> Tuned:
+    """`tune_threshold` with a margin, on a grid of margin/points_per_margin steps."""
+    scores = np.concatenate([pre, win])
+    scores = scores[np.isfinite(scores)]
+    if not len(scores):
+        return tune_threshold(pre, win, premature_cost, lo, hi, premature_budget)
+    a = max(lo, float(scores.min()) - margin) if np.isfinite(lo) else float(scores.min()) - margin
+    b = min(hi, float(scores.max()) + margin) if np.isfinite(hi) else float(scores.max()) + margin
+    step = margin / points_per_margin
+    grid = a + step * np.arange(int(np.ceil((b - a) / step)) + 1)
+    prem = (pre[None, :] > grid[:, None]).sum(axis=1)
+    on = ((pre[None, :] <= grid[:, None]) & (win[None, :] > grid[:, None])).sum(axis=1)
+    obj = tuning_objective(on, prem, len(pre), premature_cost, premature_budget)
+    # Worst objective within ±margin; outside the grid it stays what it is at the ends.
+    pad = np.concatenate(
+        [np.full(points_per_margin, obj[0]), obj, np.full(points_per_margin, obj[-1])]
+    )
+    worst = np.lib.stride_tricks.sliding_window_view(pad, 2 * points_per_margin + 1).min(axis=1)
+    best = np.flatnonzero(worst == worst.max())
+    # The middle of the widest run of equally good grid points.
+    runs = np.split(best, np.flatnonzero(np.diff(best) > 1) + 1)
+    run = max(runs, key=len)
+    k = int(run[len(run) // 2])
+    return Tuned(float(grid[k]), int(on[k]), int(prem[k]), len(pre))
 
 
 def hold_scores(force_change_n: np.ndarray, hold: int) -> np.ndarray:

@@ -523,7 +523,7 @@ def _finish_learned(
             p, q = event_extremes(det.held(raw, hold), r, open_len, t.early_tol)
             pre.append(p)
             win.append(q)
-        tuned = tune_threshold(pre, win, t.premature_cost, lo, hi, t.premature_budget)
+        tuned = tune_threshold(pre, win, t.premature_cost, lo, hi, t.premature_budget, t.margin)
         if logit:
             pre, win = list(_sigmoid(np.array(pre))), list(_sigmoid(np.array(win)))
             tuned = dataclasses.replace(tuned, threshold=float(_sigmoid(np.array(tuned.threshold))))

@@ -131,3 +131,16 @@ def test_tuned_threshold_achieves_its_reported_counts(pairs, cost) -> None:
     grid = np.linspace(-1, 11, 241)
     best = max(sum(p <= g < w for p, w in pairs) - cost * sum(p > g for p in pre) for g in grid)
     assert on - cost * prem >= best - 1e-9
+
+
+def test_margin_keeps_the_threshold_off_a_cliff() -> None:
+    # Episode 0 is on time for θ in [1, 6), episode 1 for θ in [5, 10). The best plateau
+    # [5, 6) has a cliff of premature releases below it: its middle (5.5) is what a
+    # zero margin picks. With a margin of 1 the thresholds whose whole ±1 neighbourhood
+    # releases nothing early and episode 1 on time are [6, 9): their middle is 7.5.
+    pre, win = [1.0, 5.0], [6.0, 10.0]
+    t0 = tune_threshold(pre, win, premature_cost=1000.0)
+    assert (t0.threshold, t0.on_time, t0.premature) == (5.5, 2, 0)
+    t1 = tune_threshold(pre, win, premature_cost=1000.0, margin=1.0)
+    assert t1.threshold == pytest.approx(7.5, abs=1e-9)
+    assert (t1.on_time, t1.premature, t1.episodes) == (1, 0, 2)
