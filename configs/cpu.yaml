@@ -24,6 +24,10 @@ ingest: {}
 # CPU default: the paper's LSTM family sized for a 2-core CPU (≤ 10 min on the
 # 250 shared recordings). The input is pooled to 50 Hz inside the model (pool 10),
 # and referenced to the episode's starting wrench; decisions every 10 readings (20 ms).
+# It is trained to open from the pull onset on (target.pull; the store's label stays
+# the published rule), and its threshold is tuned on out-of-fold scores of every
+# training handover from three fold models (tuning.cross_fit_folds), in logit space,
+# with a margin (docs/detectors.md: what each of these is worth in cross-validation).
 train:
   detector: lstm
   name: lstm-cpu
@@ -33,8 +37,10 @@ train:
   val_fraction: 0.15
   balance: [weighted_loss, oversampling, undersampling]
   lstm: {hidden_size: 64, num_layers: 1, head_size: 256, pool: 10, reference: episode_start}
-  optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
-    samples_per_epoch: 20480}
+  optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 20, patience: 50, monitor: train_loss,
+    samples_per_epoch: 20480, lr_schedule: cosine}
+  target:
+    pull: {level_n: 8.0, hold_readings: 5, lag_readings: 500, ref_readings: 50}
   augment:
     impacts: true
     probability: 0.5
@@ -46,9 +52,12 @@ train:
   tuning:
     early_tol: 250
     premature_cost: 1000.0
-    premature_budget: 0.02   # the premature rate the evaluation accepts (docs/detectors.md)
+    premature_budget: 0.01   # half the premature rate the evaluation accepts: the margin for a retrained model
     hold_grid: [1, 2, 3, 5, 8]
     impact_copies: 2
+    cross_fit_folds: 3
+    score_space: logit
+    margin: 0.5
   published_threshold: 0.9
   use_threshold: tuned
   torch_threads: 2

@@ -1,6 +1,7 @@
 # Smoke pipeline: the layout of params.yaml (configs/cpu.yaml) at CI size — a few
 # simulated episodes, a tiny LSTM trained for two short epochs, two closed-loop
-# episodes per controller. `tests/test_pipeline.py` runs it end to end through DVC.
+# episodes per controller (the default's cross-fitted threshold with two fold models).
+# `tests/test_pipeline.py` runs it end to end through DVC.
 
 seed: 0
 data: {real: ../shared/datasets/blind_handover, test_fraction: 0.2, split_seed: 0}
@@ -13,8 +14,12 @@ train:
   window: {sequence_length: 500, stride: 10}
   decision_period: 10
   lstm: {hidden_size: 16, num_layers: 1, head_size: 16, pool: 10, reference: episode_start}
-  optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256}
+  optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256,
+    lr_schedule: cosine}
+  target: {pull: {level_n: 8.0}}
   augment: {impacts: true}
+  tuning: {cross_fit_folds: 2, impact_copies: 1, premature_budget: 0.01, score_space: logit,
+    margin: 0.5}
   torch_threads: 1
 eval: {seed: 0, early_tol: 250}
 controller: {}

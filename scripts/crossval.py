@@ -6,7 +6,8 @@
 For each fold, the detectors are trained on the other folds' handovers and evaluated by
 `handover_ml.evaluate.evaluate` on the fold's handovers, clean and with one injected
 impact each, plus `fz-threshold` (no training). The impacts must not leak: the
-disturbance recording is cut in two between its middle impacts; even folds train on
+disturbance recording is cut in two between its middle impacts
+(`handover_ml.split.cut_disturbance`, as the pipeline's split); even folds train on
 the first part and inject the impacts of the second into the test handovers (and
 count false releases on it), odd folds the other way round.
 

@@ -26,6 +26,8 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
             str(tmp_path / "store"),
             "--out",
             str(tmp_path / "eval"),
+            "--inject-impacts",
+            str(tmp_path / "store"),
         ],
     )
     assert res.exit_code == 0, res.output
@@ -69,6 +71,8 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
     assert re.search(
         rf"<td>fz-threshold</td><td>clean</td><td>5</td><td>{re.escape(on_time)}", page
     )
+    # The impacts' source, so a reader can check they are not the training ones.
+    assert f"one of 5 impacts cut from {ids[0]} added to every handover" in page
     # Closed-loop rows beside the paper's figures, and the ISO check.
     row = "<td>compliant</td><td>60</td><td>59</td><td>1</td><td>0</td><td>0</td><td>1/60</td>"
     assert row in page

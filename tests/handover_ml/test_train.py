@@ -144,6 +144,8 @@ def test_cli_train_then_eval(tmp_path, few_store) -> None:
     ev_clean = metrics["detectors"]["fz-threshold"]["clean"]["events"]
     assert ev_clean["handover_episodes"] == 12 and ev_clean["disturbance_episodes"] == 1
     assert metrics["detectors"]["fz-threshold"]["impacts"]["events"]["handover_episodes"] == 12
+    # Where the injected impacts came from: the store's one disturbance recording.
+    assert metrics["impacts"] == {"count": 5, "sources": [ids[-1]]}
     header = (ev / "events.csv").read_text().splitlines()[0]
     assert header.startswith("episode_id,detector,release_index,outcome,latency_ms")
     for png in (
