@@ -18,10 +18,11 @@ by kind, seeded); windows never cross it. What "training" means per detector:
 - ``force-threshold``: τ and h tuned on the training episodes (clean and with one
   injected training impact each).
 
-The decision threshold of the learned detectors is then tuned on the validation
-episodes, clean and with one injected training impact each, for the most on-time
-releases with no premature one (`handover_ml.thresholds.tune_threshold`); the
-published 0.9 is kept in the artifact as the reference.
+The decision threshold and hold of the learned detectors are then tuned on events,
+clean and with injected impacts (`handover_ml.thresholds.tune_threshold`): on
+out-of-fold scores of every training handover from `tuning.cross_fit_folds` fold
+models (`_cross_fit`), or on the validation episodes; the published 0.9 is kept in
+the artifact as the reference. The target the detectors learn is `TargetConfig`.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import dataclasses
 import json
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -129,10 +130,13 @@ class TargetConfig(StrictModel):
 
     The store's label (the published rule: the last `open_len` readings up to the key
     press) stays the label every evaluation scores against. The detector may learn its
-    own target: the release is scored on time anywhere in the last
-    open_len + early_tol readings (350 = 700 ms), so a target over that whole window
-    teaches it to open when the pull has begun rather than to guess, 200 ms ahead,
-    when the operator will press the key.
+    own target, recorded with the training config in the artifact. The key press comes
+    0.1-0.9 s after the pull has risen, and a release is on time anywhere in the last
+    open_len + early_tol readings (700 ms): `pull` labels the readings from the pull
+    onset on, so the detector learns to tell that the person pulls (what the wrist
+    force shows) instead of guessing, 200 ms ahead, when the operator will press.
+    A fixed `positive_readings` over the whole 700 ms labels the same pull both ways in
+    episodes whose pull is longer (docs/detectors.md: measured worse).
     """
 
     positive_readings: int | None = Field(
@@ -459,6 +463,11 @@ class _Fit:
     history: list[dict[str, float]]
 
 
+# A detector's fit: (data, cfg, seed, show progress, training positions, validation
+# positions) → _Fit; `_fit_lstm` and `_fit_gbt`.
+FitFn = Callable[["_Data", "TrainConfig", int, bool, np.ndarray, np.ndarray], _Fit]
+
+
 def _tuning_raws(
     fit: _Fit, data: _Data, positions: np.ndarray, cfg: TrainConfig, seed: int
 ) -> list[tuple[np.ndarray, int | None]]:
@@ -472,7 +481,7 @@ def _tuning_raws(
 
 
 def _cross_fit(
-    data: _Data, cfg: TrainConfig, seed: int, show: bool, fit_fn: Any
+    data: _Data, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
 ) -> tuple[list[tuple[np.ndarray, int | None]], list[dict[str, Any]]]:
     """Out-of-fold tuning scores of every training handover.
 
