@@ -63,12 +63,12 @@ stages:
   train_sim:
     cmd: >-
       handover-ml train --data data/processed/sim --config params.yaml
-      --section train --seed ${seed} --out models/lstm-sim
+      --section train_sim --seed ${seed} --out models/lstm-sim
     deps: [data/processed/sim, handover_ml/train.py, handover_ml/nets.py,
            handover_ml/detector.py, handover_ml/artifact.py, handover_ml/augment.py,
            handover_ml/features.py, handover_ml/thresholds.py, handover_ml/trees.py,
            handover_ml/windowing.py, handover_ml/events.py]
-    params: [train, seed]
+    params: [train_sim, seed]
     outs: [models/lstm-sim]
 
   train_force_threshold_sim:

@@ -28,7 +28,7 @@ ingest: {}
 # the published rule), and its threshold is tuned on out-of-fold scores of every
 # training handover from three fold models (tuning.cross_fit_folds), in logit space,
 # with a margin (docs/detectors.md: what each of these is worth in cross-validation).
-train:
+train: &train
   detector: lstm
   name: lstm-cpu
   window: {sequence_length: 500, stride: 10}
@@ -61,6 +61,20 @@ train:
   published_threshold: 0.9
   use_threshold: tuned
   torch_threads: 2
+
+# The closed loop's detector, trained on the simulated episodes: the same LSTM with the
+# published label target, 12 epochs at a constant rate and the threshold tuned on the
+# validation split. The simulated person takes the load with a force change that
+# passes the pull-onset rule long before the scenario's release (target.pull on the
+# simulated store left 71 of 759 tuning episodes on time, and the compliant controller
+# failed every release), so the pull target is for the real recordings only.
+train_sim:
+  <<: *train
+  optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
+    samples_per_epoch: 20480}
+  target: {}
+  tuning: {early_tol: 250, premature_cost: 1000.0, premature_budget: 0.02,
+    hold_grid: [1, 2, 3, 5, 8], impact_copies: 2, score_space: probability}
 
 
 eval: {seed: 0, early_tol: 250}

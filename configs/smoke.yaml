@@ -8,7 +8,7 @@ data: {real: ../shared/datasets/blind_handover, test_fraction: 0.2, split_seed: 
 simulate: {episodes: 6, seed: 1, workers: 1}
 sim: {}
 ingest: {}
-train:
+train: &train
   detector: lstm
   name: lstm-smoke
   window: {sequence_length: 500, stride: 10}
@@ -21,6 +21,11 @@ train:
   tuning: {cross_fit_folds: 2, impact_copies: 1, premature_budget: 0.01, score_space: logit,
     margin: 0.5}
   torch_threads: 1
+train_sim:
+  <<: *train
+  optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256}
+  target: {}
+  tuning: {}
 eval: {seed: 0, early_tol: 250}
 controller: {}
 replay: {plot_episodes: 1}

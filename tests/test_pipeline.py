@@ -88,7 +88,8 @@ def test_second_repro_does_nothing_and_train_param_reruns_train_onwards(workspac
             for line in status.splitlines()
             if line and not line.startswith((" ", "\t"))
         }
-        # The real and the simulated detector share the training config.
-        assert changed == {"train", "train_sim"}, status
+        # The simulated detector's section takes `train` as its base but sets its own
+        # optimizer: only the real detector retrains.
+        assert changed == {"train"}, status
     finally:
         params.write_text(original)
