@@ -58,7 +58,8 @@ stages:
     outs: [models/force-threshold]
 
   # The closed loop runs against the simulator, so its detectors are trained on
-  # simulated episodes with the same configs: detectors trained on the real recordings
+  # simulated episodes (params.yaml's train_sim section, the LSTM with the published label
+  # target): detectors trained on the real recordings
   # do not transfer to the simulator's signals (docs/simulator.md).
   train_sim:
     cmd: >-

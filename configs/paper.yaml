@@ -24,7 +24,7 @@ sim: {}
 ingest: {}
 
 # lstm-paper (handover_ml.train.TrainConfig); its window is the pipeline's window.
-train:
+train: &train
   detector: lstm
   name: lstm-paper
   window: {sequence_length: 500, stride: 10}
@@ -40,6 +40,10 @@ train:
   use_threshold: tuned
   torch_threads: null
 
+
+# The closed loop's detector, trained on the simulated episodes: the same network.
+train_sim:
+  <<: *train
 
 eval: {seed: 0, early_tol: 250}
 

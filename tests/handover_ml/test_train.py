@@ -279,3 +279,14 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
     assert out.spec.threshold == pytest.approx(expect, rel=1e-12)
     tt = out.metrics["threshold_tuning"]
     assert (tt["tuned_on_time"], tt["tuned_premature"], tt["split"]) == (1, 0, "test")
+
+
+def test_simulated_detector_section_is_train_with_its_own_target() -> None:
+    # configs/cpu.yaml's train_sim takes train as its base (YAML merge key) and
+    # overrides the target, the optimizer and the tuning, nothing else.
+    real = load_train_config(Path("configs/cpu.yaml"), "train").model_dump()
+    sim = load_train_config(Path("configs/cpu.yaml"), "train_sim").model_dump()
+    differ = {k for k in real if real[k] != sim[k]}
+    assert differ == {"target", "optim", "tuning"}
+    assert sim["target"] == {"positive_readings": None, "pull": None}
+    assert sim["tuning"]["cross_fit_folds"] == 0 and sim["optim"]["lr_schedule"] == "constant"
