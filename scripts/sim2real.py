@@ -153,6 +153,11 @@ def main() -> None:
     ap.add_argument("--sim", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--config", type=Path, action="append", default=[])
+    ap.add_argument(
+        "--section",
+        default=None,
+        help="section of the configs to read (default: train, or the whole file)",
+    )
     ap.add_argument("--folds", type=int, default=5, help="0: sim-only part alone")
     ap.add_argument("--only-folds", type=int, nargs="*", default=None)
     ap.add_argument("--no-sim-only", action="store_true")
@@ -160,7 +165,7 @@ def main() -> None:
     ap.add_argument("--early-tol", type=int, default=250)
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    cfgs = [load_train_config(p) for p in args.config or [Path("configs/cpu.yaml")]]
+    cfgs = [load_train_config(p, args.section) for p in args.config or [Path("configs/cpu.yaml")]]
     real, sim = read_store(args.real), read_store(args.sim)
     args.out.mkdir(parents=True, exist_ok=True)
     result: dict = {"args": {k: str(v) for k, v in vars(args).items()}}
