@@ -3,7 +3,7 @@
     train, test = split_store(store, test_fraction=0.2, seed=0, cut_disturbances=True)
 
 Handovers are split by episode (never by window), stratified by kind and seeded.
-Disturbance recordings are few (the shared set has one, with four impacts) and they
+Disturbance recordings are few (the shared set has one, with a handful of impacts) and they
 are the only source of recorded impacts, which training cuts out and adds to its
 windows. Held out whole, a lone recording would leave training without impacts; kept
 whole in training, the impacts an evaluation injects would be impacts the detector
@@ -50,6 +50,39 @@ def cut_disturbance(ep: Episode, cfg: ImpactConfig) -> tuple[Episode, Episode] |
     return parts[0], parts[1]
 
 
+def share_disturbances(
+    store: EpisodeStore, cfg: ImpactConfig
+) -> tuple[list[Episode], list[Episode]]:
+    """Every disturbance episode of `store` cut in two (`cut_disturbance`): the first
+    parts, and the second parts; an episode with too few impacts to share is a first
+    part whole (it trains)."""
+    first: list[Episode] = []
+    second: list[Episode] = []
+    for i, kind in enumerate(store.episodes["kind"]):
+        if kind == "handover":
+            continue
+        ep = store.episode(i)
+        parts = cut_disturbance(ep, cfg)
+        first.append(ep if parts is None else parts[0])
+        if parts is not None:
+            second.append(parts[1])
+    return first, second
+
+
+# Meta keys `build_store` computes itself; the others of a split store carry over.
+_BUILT_META = (
+    "schema_version",
+    "producer",
+    "version",
+    "channels",
+    "units",
+    "rate_hz",
+    "label_rule",
+    "counts",
+    "inputs",
+)
+
+
 def split_store(
     store: EpisodeStore,
     test_fraction: float,
@@ -66,21 +99,12 @@ def split_store(
     # The handovers of the plain split; the disturbance recordings are shared below.
     train_eps = [store.episode(int(i)) for i in train_pos if kinds[i] == "handover"]
     test_eps = [store.episode(int(i)) for i in test_pos if kinds[i] == "handover"]
-    cfg = impacts or ImpactConfig()
-    for i, k in enumerate(kinds):
-        if k == "handover":
-            continue
-        ep = store.episode(i)
-        parts = cut_disturbance(ep, cfg)
-        if parts is None:  # too few impacts to share: it trains
-            train_eps.append(ep)
-        else:
-            train_eps.append(parts[0])
-            test_eps.append(parts[1])
+    first, second = share_disturbances(store, impacts or ImpactConfig())
     producer = str(store.meta.get("producer", "split"))
     inputs = store.meta.get("inputs") or {}
+    kept = {k: v for k, v in store.meta.items() if k not in _BUILT_META}
     train, test = (
-        build_store(eps, store.label_rule, store.rate_hz, producer, inputs)
-        for eps in (train_eps, test_eps)
+        build_store(eps, store.label_rule, store.rate_hz, producer, inputs, kept)
+        for eps in (train_eps + first, test_eps + second)
     )
     return train, test

@@ -42,6 +42,8 @@ import pandas as pd
 import torch
 from pydantic import Field, model_validator
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from scipy.special import expit
+from scipy.special import logit as logit_fn
 from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.metrics import accuracy_score, f1_score
 
@@ -246,9 +248,9 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
             if r is None:
                 continue
             first = max(0, r - p + 1)
-            if tc.pull is not None:
-                onset = pull_onset(wrench[o : o + r + 1, :3], tc.pull)
-                first = min(first, first if onset is None else onset)
+            onset = None if tc.pull is None else pull_onset(wrench[o : o + r + 1, :3], tc.pull)
+            if onset is not None:
+                first = min(first, onset)
             labels[o + first : o + r + 1] = 1
     return _Data(
         store,
@@ -522,8 +524,8 @@ def _finish_learned(
     lo = 0.0 if t.min_threshold is None else t.min_threshold
     hi = 1.0 if t.max_threshold is None else t.max_threshold
     if logit:
-        raws = [(_logit(raw), r) for raw, r in raws]
-        lo, hi = float(_logit(np.array(lo))), float(_logit(np.array(hi)))
+        raws = [(logit_fn(raw), r) for raw, r in raws]
+        lo, hi = float(logit_fn(lo)), float(logit_fn(hi))
     best: tuple[tuple[float, int], int, Tuned] | None = None
     per_hold: dict[str, dict[str, float]] = {}
     for hold in t.hold_grid:
@@ -534,8 +536,8 @@ def _finish_learned(
             win.append(q)
         tuned = tune_threshold(pre, win, t.premature_cost, lo, hi, t.premature_budget, t.margin)
         if logit:
-            pre, win = list(_sigmoid(np.array(pre))), list(_sigmoid(np.array(win)))
-            tuned = dataclasses.replace(tuned, threshold=float(_sigmoid(np.array(tuned.threshold))))
+            pre, win = list(expit(np.array(pre))), list(expit(np.array(win)))
+            tuned = dataclasses.replace(tuned, threshold=float(expit(tuned.threshold)))
         per_hold[str(hold)] = {
             "threshold": tuned.threshold,
             "on_time": tuned.on_time,
@@ -582,17 +584,6 @@ def _finish_learned(
         update={"threshold": threshold, "hold_decisions": hold, "metrics": metrics}
     )
     return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, fit.history)
-
-
-def _logit(p: np.ndarray) -> np.ndarray:
-    """log(p / (1 - p)), ±inf at 0 and 1, NaN kept."""
-    with np.errstate(divide="ignore"):
-        return np.log(p) - np.log1p(-p)
-
-
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    with np.errstate(over="ignore"):
-        return 1.0 / (1.0 + np.exp(-z))
 
 
 def _train_learned(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:

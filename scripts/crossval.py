@@ -30,7 +30,7 @@ from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
 from handover_ml.events import markdown_table, pool_events
-from handover_ml.split import cut_disturbance
+from handover_ml.split import share_disturbances
 from handover_ml.store import Episode, EpisodeStore, build_store
 from handover_ml.train import load_train_config, train, write_training
 from handover_ml.windowing import grouped_kfold
@@ -41,21 +41,10 @@ log = logging.getLogger("crossval")
 def split_disturbances(store: EpisodeStore, cfg: ImpactConfig) -> tuple[EpisodeStore, list]:
     """Handover-only store, and the disturbance recordings cut into two parts."""
     kinds = store.episodes["kind"].tolist()
-    halves: list[list[Episode]] = [[], []]
-    for i, k in enumerate(kinds):
-        if k != "disturbance":
-            continue
-        ep = store.episode(i)
-        parts = cut_disturbance(ep, cfg)
-        if parts is None:
-            halves[0].append(ep)
-        else:
-            halves[0].append(parts[0])
-            halves[1].append(parts[1])
     hand = store.select(
         [e for e, k in zip(store.episodes["episode_id"], kinds, strict=True) if k == "handover"]
     )
-    return hand, halves
+    return hand, list(share_disturbances(store, cfg))
 
 
 def merged(hand: EpisodeStore, positions: np.ndarray, extra: list[Episode]) -> EpisodeStore:

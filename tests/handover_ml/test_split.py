@@ -51,6 +51,11 @@ def test_split_store_with_cut_disturbances(real_store) -> None:
     assert f"{dist}#a" in tr_ids and f"{dist}#b" in te_ids and dist not in tr_ids | te_ids
     assert (train.episodes["kind"] == "handover").sum() == 200
     assert (test.episodes["kind"] == "handover").sum() == 50
+    # The source's meta carries over (what the store was ingested with); counts are new.
+    for part in (train, test):
+        assert part.meta["ingest"] == real_store.meta["ingest"]
+        assert part.meta["inputs"] == real_store.meta["inputs"]
+    assert test.meta["counts"]["handover"] == 50
     # Labels are rebuilt with the store's rule: 100 positive readings per handover.
     assert int(train.labels().sum()) == 200 * 100 and int(test.labels().sum()) == 50 * 100
     # The same handovers as the plain split of the handovers alone.
