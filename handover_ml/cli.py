@@ -99,9 +99,14 @@ def ingest(
     release_topic: str | None = typer.Option(
         None,
         "--release-topic",
-        help="std_msgs/Bool "
-        "topic; each rising edge ends a handover "
-        "[none: the end of the bag is the release].",
+        help="std_msgs/Bool or std_msgs/Empty topic of the gripper; each opening ends a "
+        "handover [none: the end of the bag is the release].",
+    ),
+    release_min_gap_s: float | None = typer.Option(
+        None,
+        "--release-min-gap-s",
+        help="Quiet time on the release topic after which a repeated true is a new "
+        "opening (event topics) [2.0].",
     ),
     open_len: int | None = typer.Option(
         None, "--open-len", help="Readings labelled 1 up to the release [100 = 200 ms at 500 Hz]."
@@ -134,6 +139,7 @@ def ingest(
         wrench_topic=wrench_topic,
         joint_topic=joint_topic,
         release_topic=release_topic,
+        release_min_gap_s=release_min_gap_s,
         object=object_name,
         disturbance=disturbance or None,
         label=label.model_dump(),

@@ -49,6 +49,14 @@ class IngestConfig(StrictModel):
     wrench_topic: str | None = None
     joint_topic: str | None = None
     release_topic: str | None = None
+    # The shortest of the 250 shared recordings lasts 6.6 s from the approach to the
+    # release; no handover can be shorter than one detector window (1 s at 500 Hz).
+    # 2 s sits between: a state topic republished at 0.5 Hz or faster is not split.
+    release_min_gap_s: float = Field(
+        2.0,
+        gt=0,
+        description="quiet time on the release topic before a repeated 'open' is a new opening",
+    )
     object: str | None = Field(None, description="object name for inputs without a table")
     disturbance: bool = Field(False, description="mark every input as a disturbance episode")
     label: LabelRule = LabelRule()

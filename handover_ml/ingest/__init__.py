@@ -243,8 +243,11 @@ def _segments(
         masks.append(mask)
     trailing = int((t > edges[-1]).sum())
     if trailing:
-        log.info(
-            "%s: %d readings after the last release are not a handover: dropped", src, trailing
+        log.warning(
+            "%s: dropped %d readings (%.2f s) after the last release: not a handover",
+            src,
+            trailing,
+            float(t[-1] - t[t > edges[-1]][0]),
         )
     return masks
 

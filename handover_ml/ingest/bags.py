@@ -3,8 +3,10 @@
 Bags are read with rosbags' `AnyReader`; a bare ``.mcap`` file (no ``metadata.yaml``)
 is read with the `mcap` reader and its CDR payloads are decoded by a rosbags typestore.
 Topics: a wrench topic (`geometry_msgs/msg/WrenchStamped` or `geometry_msgs/msg/Wrench`),
-optionally joint states (`sensor_msgs/msg/JointState`) and release events
-(`std_msgs/msg/Bool`, a rising edge to true = the gripper opened).
+optionally joint states (`sensor_msgs/msg/JointState`) and the gripper's release
+topic (`std_msgs/msg/Bool` or `std_msgs/msg/Empty`). Cells publish the release as a
+state (true while open, false while closed, repeated or on change) or as an event (one
+`true` or `Empty` per opening): `release_openings` reads both.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 WRENCH = "geometry_msgs/msg/Wrench"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 BOOL = "std_msgs/msg/Bool"
+EMPTY = "std_msgs/msg/Empty"
+RELEASE_TYPES = (BOOL, EMPTY)
 WRENCH_TYPES = (WRENCH_STAMPED, WRENCH)
 
 
@@ -37,7 +41,7 @@ class BagStreams:
 
     wrench: Stream
     joints: Stream | None
-    release_s: np.ndarray | None  # rising edges of the release topic; None: no topic
+    release_s: np.ndarray | None  # gripper openings (release_openings); None: no topic
     t_origin_ns: int  # first wrench stamp; every t_s above is relative to it
 
 
@@ -222,18 +226,23 @@ def _read(bag: _Source, cfg: IngestConfig, src: str) -> BagStreams:
     release = None
     if cfg.release_topic is not None:
         r_topic = _pick_topic(
-            topics, cfg.release_topic, (BOOL,), "release", "--release-topic", src, required=True
+            topics,
+            cfg.release_topic,
+            RELEASE_TYPES,
+            "release",
+            "--release-topic",
+            src,
+            required=True,
         )
         assert r_topic is not None
-        edges, prev = [], False
+        stamps, opened = [], []
         for recv_ns, msg in bag.messages(r_topic):
-            now = bool(msg.data)
-            if now and not prev:
-                edges.append(recv_ns)
-            prev = now
-        release = _relative_s(edges, origin)
+            stamps.append(recv_ns)
+            opened.append(True if topics[r_topic] == EMPTY else bool(msg.data))
+        openings = release_openings(stamps, opened, cfg.release_min_gap_s)
+        release = _relative_s(openings, origin)
         if release.size == 0:
-            raise InputError(src, f"release topic {r_topic} has no rising edge to true")
+            raise InputError(src, f"release topic {r_topic} never says the gripper opened")
     return BagStreams(wrench, joints, release, origin)
 
 
@@ -270,3 +279,20 @@ def _joint_order(names: list[str], n: int, topic: str, src: str) -> list[int]:
     if n == 6:
         return list(range(6))
     raise InputError(src, f"{topic}: {n} joint velocities, expected the 6 of a UR arm")
+
+
+def release_openings(stamps_ns: list[int], opened: list[bool], min_gap_s: float) -> list[int]:
+    """Stamps of the messages that report a new gripper opening.
+
+    A message saying "open" (`Bool` true, or any `Empty`) is a new opening when the
+    previous message said "closed", when it is the first, or when the topic was quiet
+    for at least `min_gap_s` before it: a state topic republishes `true` while the
+    gripper stays open (faster than the gap), an event topic publishes one message per
+    opening (one handover apart, longer than the gap).
+    """
+    gap_ns = min_gap_s * 1e9
+    out: list[int] = []
+    for k, (t, now) in enumerate(zip(stamps_ns, opened, strict=True)):
+        if now and (k == 0 or not opened[k - 1] or t - stamps_ns[k - 1] >= gap_ns):
+            out.append(t)
+    return out

@@ -52,7 +52,13 @@ def clean_stamps(stream: Stream, source: str, t_origin_s: float) -> Stream:
     keep = np.concatenate([[True], dt > 0])
     dropped = int((~keep).sum())
     if dropped:
-        log.info("%s: %s: dropped %d readings with repeated stamps", source, stream.topic, dropped)
+        log.warning(
+            "%s: %s: dropped %d of %d readings with repeated stamps",
+            source,
+            stream.topic,
+            dropped,
+            len(t),
+        )
         return Stream(t[keep], stream.values[keep], stream.topic, stream.time_source)
     return stream
 

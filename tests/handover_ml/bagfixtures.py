@@ -20,6 +20,7 @@ Wrench = TS.types["geometry_msgs/msg/Wrench"]
 WrenchStamped = TS.types["geometry_msgs/msg/WrenchStamped"]
 JointState = TS.types["sensor_msgs/msg/JointState"]
 Bool = TS.types["std_msgs/msg/Bool"]
+Empty = TS.types["std_msgs/msg/Empty"]
 UR_NAMES = [
     "shoulder_pan_joint",
     "shoulder_lift_joint",
@@ -50,6 +51,9 @@ class BagSpec:
     receive_jitter_s: float = 0.0  # receive = header + latency in [0, jitter]
     duplicate_every: int = 0  # republish every k-th message with the same stamp
     release: bool = True
+    # state: true at the opening, false 100 ms later; state-repeated: true every 100 ms
+    # for 1 s, then false; event: one true per opening; empty: one std_msgs/Empty.
+    release_style: str = "state"
     stamped: bool = True
     wrench_topic: str = "/ft_sensor/wrench"
     joint_topic: str = "/joint_states"
@@ -106,13 +110,23 @@ def messages(spec: BagSpec) -> list[tuple[int, str, str, object]]:
                 out.append((rcv + 500, spec.joint_topic, "sensor_msgs/msg/JointState", js))
         t_end = int(t_rcv[-1]) + 500_000
         if spec.release:
-            out.append((t_end, spec.release_topic, "std_msgs/msg/Bool", Bool(data=True)))
-            out.append(
-                (t_end + 100_000_000, spec.release_topic, "std_msgs/msg/Bool", Bool(data=False))
-            )
+            out += _release(spec, t_end)
         t_start = int(t_nom[-1]) + int(spec.pause_s * 1e9)
     out.sort(key=lambda m: m[0])
     return out
+
+
+def _release(spec: BagSpec, t_ns: int) -> list[tuple[int, str, str, object]]:
+    topic, b = spec.release_topic, "std_msgs/msg/Bool"
+    if spec.release_style == "empty":
+        return [(t_ns, topic, "std_msgs/msg/Empty", Empty())]
+    if spec.release_style == "event":
+        return [(t_ns, topic, b, Bool(data=True))]
+    if spec.release_style == "state-repeated":
+        opens = [(t_ns + k * 100_000_000, topic, b, Bool(data=True)) for k in range(10)]
+        return [*opens, (t_ns + 1_000_000_000, topic, b, Bool(data=False))]
+    assert spec.release_style == "state", spec.release_style
+    return [(t_ns, topic, b, Bool(data=True)), (t_ns + 100_000_000, topic, b, Bool(data=False))]
 
 
 def write_bag(path: Path, spec: BagSpec, storage: str) -> Path:

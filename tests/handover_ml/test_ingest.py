@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import gzip
 import hashlib
+import logging
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from bagfixtures import BagSpec, Handover, write_bag
+from bagfixtures import TS, BagSpec, Handover, messages, write_bag
 from typer.testing import CliRunner
 
 from handover_ml.cli import app
@@ -164,6 +165,60 @@ def test_bag_with_several_handovers(storage, three_recordings, tmp_path) -> None
         assert ep.release_index == len(rec.wrench) - 1
         np.testing.assert_array_equal(ep.wrench, rec.wrench.astype(np.float32))
     assert int(store.labels().sum()) == 300
+
+
+@pytest.mark.parametrize(
+    ("storage", "style"),
+    [("mcap", "event"), ("bare-mcap", "event"), ("ros1", "empty"), ("sqlite3", "state-repeated")],
+)
+def test_release_topic_as_event_or_repeated_state(
+    storage, style, three_recordings, tmp_path, caplog
+) -> None:
+    # Each opening ends a handover whether the cell publishes one true (or Empty) per
+    # opening or republishes true while the gripper stays open.
+    spec = BagSpec([Handover(r.wrench) for r in three_recordings], release_style=style)
+    bag = write_bag(tmp_path / "ev", spec, storage)
+    with caplog.at_level(logging.WARNING):
+        store = ingest([bag], IngestConfig(release_topic="/gripper/release"), WindowConfig()).store
+    assert len(store.episodes) == 3
+    for i, rec in enumerate(three_recordings):
+        assert store.episode(i).release_index == len(rec.wrench) - 1
+        np.testing.assert_array_equal(store.episode(i).wrench, rec.wrench.astype(np.float32))
+    assert not caplog.records
+
+
+def test_event_releases_closer_than_the_gap_are_one_opening(three_recordings, tmp_path) -> None:
+    # Handovers of 9.9-11.0 s: with a quiet time longer than a handover the
+    # second and third `true` repeat the first opening, and the readings after it are
+    # dropped with a warning.
+    spec = BagSpec([Handover(r.wrench) for r in three_recordings], release_style="event")
+    bag = write_bag(tmp_path / "ev", spec, "mcap")
+    cfg = IngestConfig(release_topic="/gripper/release", release_min_gap_s=30.0)
+    store = ingest([bag], cfg, WindowConfig()).store
+    assert len(store.episodes) == 1
+    assert store.episode(0).release_index == len(three_recordings[0].wrench) - 1
+
+
+def test_readings_after_the_last_release_are_a_warning(three_recordings, tmp_path, caplog) -> None:
+    spec = BagSpec([Handover(r.wrench) for r in three_recordings], release_style="event")
+    msgs = [m for m in messages(spec)]
+    last_release = max(i for i, m in enumerate(msgs) if m[1] == "/gripper/release")
+    del msgs[last_release]
+    bag = tmp_path / "cut.bag"
+    from rosbags.rosbag1 import Writer
+
+    with Writer(bag) as w:
+        conns = {}
+        for stamp, topic, ty, msg in msgs:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, ty, typestore=TS)
+            w.write(conns[topic], stamp, TS.serialize_ros1(msg, ty))
+    with caplog.at_level(logging.WARNING):
+        store = ingest([bag], IngestConfig(release_topic="/gripper/release"), WindowConfig()).store
+    assert len(store.episodes) == 2
+    n = len(three_recordings[2].wrench)
+    [rec] = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert f"dropped {n} readings ({(n - 1) / 500:.2f} s) after the last release" in rec.message
 
 
 def test_bag_jittered_header_stamps(three_recordings, tmp_path) -> None:
