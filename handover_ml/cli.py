@@ -49,8 +49,23 @@ def handle_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from handover_ml import __version__
+
+        typer.echo(f"handover-ml {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
 def main(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_print_version,
+        is_eager=True,
+        help="Print the version and exit.",
+    ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug messages."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Log warnings and errors only."),
 ) -> None:
@@ -296,10 +311,11 @@ def info(
 @handle_errors
 def train_cmd(
     data: Path = typer.Option(..., "--data", help="Episode store to train on."),
-    config: Path = typer.Option(
-        ...,
+    config: Path | None = typer.Option(
+        None,
         "--config",
-        help="Training config YAML, e.g. configs/cpu.yaml (default detector), configs/paper.yaml.",
+        help="Training config YAML, e.g. configs/gbt.yaml, configs/paper.yaml "
+        "[the default detector, lstm-cpu: configs/cpu.yaml's train section].",
     ),
     out: Path = typer.Option(..., "--out", help="Artifact folder to write (atomically)."),
     seed: int = typer.Option(0, "--seed", help="Seeds the split, sampling, augmentation."),
@@ -312,9 +328,12 @@ def train_cmd(
     """Train a release detector: artifact, train_metrics.json, training_curve.png in OUT."""
     from handover_ml import distributed
     from handover_ml.store import read_store
-    from handover_ml.train import load_train_config, train, write_training
+    from handover_ml.train import default_train_config, load_train_config, train, write_training
 
-    cfg = load_train_config(config, section)  # config errors before any work
+    if config is None and section is not None:
+        raise typer.BadParameter("--section needs --config", param_hint="--section")
+    # Config errors before any work.
+    cfg = default_train_config() if config is None else load_train_config(config, section)
     store = read_store(data)
     ctx = distributed.init_from_env()  # torchrun: one process of a DDP group
     try:

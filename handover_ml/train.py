@@ -40,6 +40,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 import torch
+import yaml
 from pydantic import Field, model_validator
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from scipy.special import expit
@@ -943,6 +944,23 @@ def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+DEFAULT_PRESET = "presets/lstm-cpu.yaml"
+
+
+def default_train_config() -> TrainConfig:
+    """The default detector (lstm-cpu), shipped with the package: `train` without a config.
+
+    The package's copy of configs/cpu.yaml's `train` section (the pipeline's), so that
+    an installed `handover-ml` needs no checkout of the project.
+    """
+    from importlib import resources
+
+    from handover_ml.config import parse_config
+
+    text = resources.files("handover_ml").joinpath(DEFAULT_PRESET).read_text()
+    return parse_config(TrainConfig, yaml.safe_load(text), f"handover_ml/{DEFAULT_PRESET}")
 
 
 def load_train_config(path: Path, section: str | None = None) -> TrainConfig:
