@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo lint format bench clean
+.PHONY: install test demo results lint format bench clean
 
 install: $(STAMP)
 
@@ -31,6 +31,10 @@ format: install
 demo: install
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
 	@echo "Report: $(CURDIR)/results/report.html"
+
+# The README's results table from the last `make demo` (results/summary.md).
+results: install
+	$(BIN)/python scripts/readme_results.py --summary results/summary.md --readme README.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -148,7 +148,7 @@ stages:
 
   report:
     cmd: >-
-      handover-ml report --out results/report.html
+      handover-ml report --out results/report.html --summary-md results/summary.md
       --store real=data/processed/real --store sim=data/processed/sim
       --train lstm=models/lstm --train gbt-features=models/gbt
       --train force-threshold=models/force-threshold
@@ -165,6 +165,8 @@ stages:
            results/replay/stiff-force-threshold-sim/summary.json, handover_ml/report.py]
     outs:
       - results/report.html:
+          cache: false
+      - results/summary.md:
           cache: false
 
 # Plots of files inside stage outputs (`dvc plots show`).

@@ -269,9 +269,23 @@ def report(
         help="NAME=DIR of `handover-ml replay`, repeatable: closed-loop outcomes, ISO check.",
     ),
     title: str = typer.Option("handover-ml study report", "--title", help="Page title."),
+    summary_md: Path | None = typer.Option(
+        None,
+        "--summary-md",
+        help="Also write the headline tables as Markdown, with the machine and date "
+        "(`make results` copies them into the README).",
+    ),
 ) -> None:
     """Write the self-contained HTML study report (plots embedded)."""
-    from handover_ml.report import ReportInputs, build_report
+    import datetime
+
+    from handover_ml.report import (
+        ReportInputs,
+        build_report,
+        machine_description,
+        results_markdown,
+        results_tables,
+    )
 
     inputs = ReportInputs(
         stores=_named_paths(store, "--store"),
@@ -284,6 +298,12 @@ def report(
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(page)
     log.info("wrote %s (%.0f kB)", out, len(page) / 1e3)
+    if summary_md is not None:
+        today = datetime.datetime.now(datetime.timezone.utc).date().isoformat()
+        text = results_markdown(results_tables(inputs), machine_description(), today)
+        summary_md.parent.mkdir(parents=True, exist_ok=True)
+        summary_md.write_text(text)
+        log.info("wrote %s", summary_md)
 
 
 @app.command()

@@ -1,14 +1,16 @@
 """The smoke pipeline end to end through DVC: `dvc repro` with configs/smoke.yaml.
 
 Runs every stage of dvc.yaml (simulate → ingest → split → train → eval → replay →
-report) in a temporary workspace holding a copy of the project's code and pipeline
-files, then checks that a second `dvc repro` does nothing and that a training
-parameter reruns only training and what follows it.
+report) in a temporary git workspace holding a copy of the project's code and
+pipeline files, then checks that a second `dvc repro` does nothing, that a training
+parameter reruns only training and what follows it, and that the README's experiment
+commands run there exactly as written.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -20,18 +22,25 @@ import yaml
 COPY = ("dvc.yaml", "configs", "handover_ml", "sim_generator", "controller")
 
 
-def _dvc(ws: Path, *args: str) -> str:
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    res = subprocess.run(
-        [str(Path(sys.executable).parent / "dvc"), *args],
-        cwd=ws,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=1800,
-    )
+GIT_ID = {
+    "GIT_AUTHOR_NAME": "pipeline test",
+    "GIT_AUTHOR_EMAIL": "test@example.invalid",
+    "GIT_COMMITTER_NAME": "pipeline test",
+    "GIT_COMMITTER_EMAIL": "test@example.invalid",
+}
+
+
+def _run(ws: Path, args: list[str], path: bool = True) -> str:
+    env = {**os.environ, **GIT_ID}
+    if path:
+        env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"
+    res = subprocess.run(args, cwd=ws, env=env, capture_output=True, text=True, timeout=1800)
     assert res.returncode == 0, res.stdout + res.stderr
     return res.stdout + res.stderr
+
+
+def _dvc(ws: Path, *args: str) -> str:
+    return _run(ws, [str(Path(sys.executable).parent / "dvc"), *args])
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +56,11 @@ def workspace(tmp_path_factory, pytestconfig, shared_data) -> Path:
     params = yaml.safe_load((root / "configs" / "smoke.yaml").read_text())
     params["data"]["real"] = str(shared_data)
     (ws / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    _dvc(ws, "init", "--no-scm", "-q")
+    shutil.copy(root / ".gitignore", ws / ".gitignore")
+    _run(ws, ["git", "init", "-q"])
+    _dvc(ws, "init", "-q")
+    _run(ws, ["git", "add", "-A"])
+    _run(ws, ["git", "commit", "-q", "-m", "workspace"])
     _dvc(ws, "repro")
     return ws
 
@@ -93,3 +106,15 @@ def test_second_repro_does_nothing_and_train_param_reruns_train_onwards(workspac
         assert changed == {"train"}, status
     finally:
         params.write_text(original)
+
+
+def test_readme_experiment_commands_run_as_written(workspace, pytestconfig) -> None:
+    # The README's block after the "experiments" marker, in a shell that has only what a
+    # fresh clone has after `make demo` (.venv; no PATH set up by the test).
+    readme = (pytestconfig.rootpath / "README.md").read_text()
+    block = re.search(r"<!-- experiments -->\n```bash\n(.*?)```", readme, flags=re.S)
+    assert block is not None, "README: no experiments block"
+    (workspace / ".venv").symlink_to(Path(sys.prefix))
+    out = _run(workspace, ["bash", "-e", "-c", block.group(1)], path=False)
+    lr = yaml.safe_load((workspace / "params.yaml").read_text())["train"]["optim"]
+    assert "train.optim.learning_rate" in out and str(lr["learning_rate"]) in out, out
