@@ -58,6 +58,13 @@ class ArtifactSpec(StrictModel):
         1, ge=1, description="consecutive decisions above the threshold needed to open"
     )
     published_threshold: float | None = None
+    member_logit_offsets: list[float] = Field(
+        [],
+        description=(
+            "an ensemble of LSTMs (weights m0.*, m1.*, ...): the logit each member was "
+            "tuned to open at; the score is sigmoid(mean(logit_k - offset_k))"
+        ),
+    )
     lstm: LSTMConfig | None = None
     features: FeatureConfig | None = None
     gbt_baseline: float | None = None
@@ -82,6 +89,8 @@ class ArtifactSpec(StrictModel):
         missing = [k for k in need if getattr(self, k) is None]
         if missing:
             raise ValueError(f"a {self.detector} artifact needs {', '.join(missing)}")
+        if self.member_logit_offsets and self.detector != "lstm":
+            raise ValueError("member_logit_offsets: only an lstm artifact is an ensemble")
         return self
 
     @property

@@ -70,22 +70,41 @@ class ForceChangeScorer:
 
 
 class LSTMScorer:
-    """Score = P(open) of the LSTM on the window."""
+    """Score = P(open) of the LSTM on the window.
+
+    An ensemble artifact (`ArtifactSpec.member_logit_offsets`, weights `m{k}.*`) holds
+    K models, each with the logit it was tuned to open at: the score is
+    sigmoid(mean_k(logit_k − offset_k)), so every member speaks on its own scale.
+    """
 
     def __init__(self, spec: ArtifactSpec, weights: dict[str, np.ndarray]) -> None:
         assert spec.lstm is not None
         self.history = spec.window.sequence_length
         self.use_reference = spec.lstm.reference == "episode_start"
-        try:
-            self.model = spec.lstm.build(self.history)
-            state = {k: torch.from_numpy(np.array(v)) for k, v in weights.items()}
-            self.model.load_state_dict(state, strict=True)
-        except (RuntimeError, ValueError) as err:
-            msg = str(err).splitlines()[0]
-            raise ArtifactError(
-                f"{spec.name}: weights do not fit the LSTM config ({msg})"
-            ) from None
-        self.model.eval()
+        offsets = spec.member_logit_offsets
+        parts = (
+            [
+                {k[len(f"m{j}.") :]: v for k, v in weights.items() if k.startswith(f"m{j}.")}
+                for j in range(len(offsets))
+            ]
+            if offsets
+            else [weights]
+        )
+        self.offsets = np.asarray(offsets or [0.0], dtype=np.float64)
+        self.models = []
+        for part in parts:
+            try:
+                model = spec.lstm.build(self.history)
+                state = {k: torch.from_numpy(np.array(v)) for k, v in part.items()}
+                model.load_state_dict(state, strict=True)
+            except (RuntimeError, ValueError) as err:
+                msg = str(err).splitlines()[0]
+                raise ArtifactError(
+                    f"{spec.name}: weights do not fit the LSTM config ({msg})"
+                ) from None
+            model.eval()
+            self.models.append(model)
+        self.model = self.models[0]
 
     def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
@@ -93,7 +112,11 @@ class LSTMScorer:
             ref = torch.from_numpy(baseline.astype(np.float32)) if self.use_reference else None
             # The sigmoid in float64, as the streaming path: float32 rounds p to 1 for
             # logits above ~17, and tuned thresholds sit near 1 (train._finish_learned).
-            return probability_open(self.model(x, ref).double()).numpy()
+            if len(self.models) == 1 and not self.offsets[0]:
+                return probability_open(self.model(x, ref).double()).numpy()
+            z = torch.stack([m(x, ref)[:, 1].double() for m in self.models], dim=1)
+            z = z - torch.from_numpy(self.offsets)
+            return torch.sigmoid(z.mean(dim=1)).numpy()
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -125,16 +148,32 @@ class StreamingLSTM:
     """
 
     def __init__(self, scorer: LSTMScorer, min_readings: int, baseline_readings: int) -> None:
-        state = scorer.model.state_dict().items()
-        sd = {k: v.detach().numpy().astype(np.float32) for k, v in state}
-        n = sd["lstm.weight_hh_l0"].shape[1]
+        # Every array has a leading member axis (one row per model of an ensemble).
+        sds = [
+            {k: v.detach().numpy().astype(np.float32) for k, v in m.state_dict().items()}
+            for m in scorer.models
+        ]
+        n = sds[0]["lstm.weight_hh_l0"].shape[1]
         # torch's gate order is (i, f, g, o); (i, f, o, g) puts the three sigmoids together.
         order = np.r_[0 : 2 * n, 3 * n : 4 * n, 2 * n : 3 * n]
-        self.w_ih_t = np.ascontiguousarray(sd["lstm.weight_ih_l0"][order].T)
-        self.w_hh_t = np.ascontiguousarray(sd["lstm.weight_hh_l0"][order].T)
-        self.bias = (sd["lstm.bias_ih_l0"] + sd["lstm.bias_hh_l0"])[order]
-        self.head = (sd["head.0.weight"], sd["head.0.bias"], sd["head.2.weight"], sd["head.2.bias"])
-        self.mean, self.std = sd["norm_mean"], sd["norm_std"]
+
+        def stack(f) -> np.ndarray:
+            return np.ascontiguousarray(np.stack([f(sd) for sd in sds]))
+
+        self.w_ih_t = stack(lambda sd: sd["lstm.weight_ih_l0"][order].T)
+        self.w_hh_t = stack(lambda sd: sd["lstm.weight_hh_l0"][order].T)
+        self.bias = stack(lambda sd: (sd["lstm.bias_ih_l0"] + sd["lstm.bias_hh_l0"])[order])[
+            :, None, :
+        ]
+        self.head = tuple(
+            stack(lambda sd, k=k: sd[k])
+            for k in ("head.0.weight", "head.0.bias", "head.2.weight", "head.2.bias")
+        )
+        self.mean = stack(lambda sd: sd["norm_mean"])[:, None, :]
+        self.std = stack(lambda sd: sd["norm_std"])[:, None, :]
+        self.offsets = scorer.offsets
+        self.single = len(sds) == 1 and not self.offsets[0]
+        k = len(sds)
         self.hidden = n
         self.pool = scorer.model.pool
         self.history = scorer.history
@@ -151,8 +190,8 @@ class StreamingLSTM:
         ring = 2 * self.steps + 1  # steps wait at most `steps` pooled steps for a reference
         self._pooled = np.zeros((ring, 6), dtype=np.float32)
         self._refs = np.zeros((ring, 6), dtype=np.float32)
-        self._h = np.zeros((self.steps, n), dtype=np.float32)
-        self._c = np.zeros((self.steps, n), dtype=np.float32)
+        self._h = np.zeros((k, self.steps, n), dtype=np.float32)
+        self._c = np.zeros((k, self.steps, n), dtype=np.float32)
         self._row_ref = np.zeros((self.steps, 6), dtype=np.float32)
         self.reset()
 
@@ -163,27 +202,28 @@ class StreamingLSTM:
         self._ref_known = self.first_step - 1  # last window start whose reference is known
 
     def _cell(self, h: np.ndarray, c: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One LSTM step of every row of (h, c) on its input row of x (normalized)."""
+        """One LSTM step of every (member, row) of (h, c) on its input (normalized)."""
         n = self.hidden
-        g = x @ self.w_ih_t
-        g += h @ self.w_hh_t
+        g = np.matmul(x, self.w_ih_t)
+        g += np.matmul(h, self.w_hh_t)
         g += self.bias
-        s = _sigmoid(g[:, : 3 * n])
-        c = s[:, n : 2 * n] * c + s[:, :n] * np.tanh(g[:, 3 * n :])
-        return s[:, 2 * n :] * np.tanh(c), c
+        s = _sigmoid(g[..., : 3 * n])
+        c = s[..., n : 2 * n] * c + s[..., :n] * np.tanh(g[..., 3 * n :])
+        return s[..., 2 * n :] * np.tanh(c), c
 
     def _inputs(self, t: int, ref: np.ndarray) -> np.ndarray:
-        x = self._pooled[t % len(self._pooled)] - ref
+        """(members, rows, inputs): pooled step t minus the rows' references, normalized."""
+        x = np.atleast_2d(self._pooled[t % len(self._pooled)] - ref)
         if self.force_change:
             mag = np.sqrt(np.einsum("...c,...c->...", x[..., :3], x[..., :3]))
             x = np.concatenate([x, mag[..., None]], axis=-1)
-        return (x - self.mean) / self.std
+        return (x[None] - self.mean) / self.std
 
     def _take(self, t: int) -> None:
         """Every live window's step on pooled step t; the window starting at t begins."""
         row, ring = t % self.steps, len(self._refs)
-        self._h[row] = 0.0
-        self._c[row] = 0.0
+        self._h[:, row] = 0.0
+        self._c[:, row] = 0.0
         self._row_ref[row] = self._refs[t % ring]
         self._h, self._c = self._cell(self._h, self._c, self._inputs(t, self._row_ref))
         self._done = t
@@ -221,18 +261,21 @@ class StreamingLSTM:
         start = t_end - self.steps + 1
         row = start % self.steps
         if self._done >= t_end:
-            hv = self._h[row]
+            hv = self._h[:, row]
         else:  # the window's steps not yet taken, on it alone (its reference is known)
-            hv, cv = self._h[row : row + 1], self._c[row : row + 1]
+            hv, cv = self._h[:, row : row + 1], self._c[:, row : row + 1]
             ref = self._refs[start % len(self._refs)]
             for t in range(max(self._done + 1, start), t_end + 1):
                 if t == start:
                     hv, cv = np.zeros_like(hv), np.zeros_like(cv)
-                hv, cv = self._cell(hv, cv, self._inputs(t, ref)[None])
-            hv = hv[0]
+                hv, cv = self._cell(hv, cv, self._inputs(t, ref))
+            hv = hv[:, 0]
         w1, b1, w2, b2 = self.head
-        z = w2 @ np.maximum(w1 @ hv + b1, 0.0) + b2
-        return float(_sigmoid(np.float64(z[1])))
+        a = np.maximum(np.einsum("khn,kn->kh", w1, hv) + b1, 0.0)
+        z = np.einsum("kh,kh->k", a, w2[:, 1]) + b2[:, 1]
+        if self.single:
+            return float(_sigmoid(np.float64(z[0])))
+        return float(_sigmoid(np.mean(z.astype(np.float64) - self.offsets)))
 
 
 class GBTScorer:

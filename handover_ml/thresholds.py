@@ -74,6 +74,14 @@ class TuningConfig(StrictModel):
             "this many fold models (0: on the validation split)"
         ),
     )
+    ensemble: bool = Field(
+        False,
+        description=(
+            "learned LSTMs with cross_fit_folds: deploy the fold models, each with the "
+            "threshold tuned on its own out-of-fold handovers, instead of one model "
+            "trained on all with a threshold carried over from the fold models"
+        ),
+    )
     premature_budget: float = Field(
         0.0,
         ge=0.0,

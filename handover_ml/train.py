@@ -193,6 +193,8 @@ class TrainConfig(StrictModel):
             raise ValueError("features.spans must not exceed window.sequence_length")
         if self.baseline_readings > self.window.sequence_length:
             raise ValueError("baseline_readings must not exceed window.sequence_length")
+        if self.tuning.ensemble and (self.detector != "lstm" or not self.tuning.cross_fit_folds):
+            raise ValueError("tuning.ensemble needs detector lstm and tuning.cross_fit_folds")
         return self
 
 
@@ -485,8 +487,8 @@ def _tuning_raws(
 
 def _cross_fit(
     data: _Data, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
-) -> tuple[list[tuple[np.ndarray, int | None]], list[dict[str, Any]]]:
-    """Out-of-fold tuning scores of every training handover.
+) -> list[tuple[_Fit, list[tuple[np.ndarray, int | None]]]]:
+    """Fold models and their out-of-fold tuning scores, for every training handover.
 
     The handovers are cut into `tuning.cross_fit_folds` episode-grouped folds; a model
     trained like the final one on the other folds (and on every disturbance episode,
@@ -499,15 +501,129 @@ def _cross_fit(
     rest = np.array([i for i, kind in enumerate(data.kinds) if kind != "handover"], dtype=int)
     if len(hand) < k:
         raise StoreError(f"tuning.cross_fit_folds={k} needs at least {k} handover episodes")
-    raws: list[tuple[np.ndarray, int | None]] = []
-    folds: list[dict[str, Any]] = []
+    out = []
     for j, (a, b) in enumerate(grouped_kfold(len(hand), k, seed)):
         log.info("cross-fit model %d/%d: %d handovers held out", j + 1, k, len(b))
         tr = np.sort(np.concatenate([hand[a], rest]))
         fit = fit_fn(data, cfg, seed + 1000 * (j + 1), show, tr, np.arange(0))
-        raws += _tuning_raws(fit, data, hand[b], cfg, seed + j)
-        folds.append({"held_out": len(b), "train_time_s": fit.metrics.get("train_time_s")})
-    return raws, folds
+        fit.metrics["held_out"] = len(b)
+        out.append((fit, _tuning_raws(fit, data, hand[b], cfg, seed + j)))
+    return out
+
+
+def _fold_metrics(folds: list[tuple[_Fit, list]]) -> list[dict[str, Any]]:
+    return [
+        {"held_out": f.metrics["held_out"], "train_time_s": f.metrics.get("train_time_s")}
+        for f, _ in folds
+    ]
+
+
+def _tune_at_hold(
+    det: Detector, raws: list[tuple[np.ndarray, int | None]], hold: int, cfg: TrainConfig
+) -> tuple[Tuned, list[float], list[float]]:
+    """The tuned threshold for one hold, and each episode's (premature, on-time)
+    extremes, in probability."""
+    t = cfg.tuning
+    open_len = det.spec.label_rule.open_len
+    # The plateau of equally good thresholds is split in the middle of the logit: the
+    # learned scores crowd against 1 (a pull gives p = 0.999-0.99999), where the middle
+    # in probability sits at the plateau's top edge and a retrained model misses.
+    logit = t.score_space == "logit"
+    lo = 0.0 if t.min_threshold is None else t.min_threshold
+    hi = 1.0 if t.max_threshold is None else t.max_threshold
+    if logit:
+        lo, hi = float(logit_fn(lo)), float(logit_fn(hi))
+    pre, win = [], []
+    for raw, r in raws:
+        p, q = event_extremes(
+            det.held(logit_fn(raw) if logit else raw, hold), r, open_len, t.early_tol
+        )
+        pre.append(p)
+        win.append(q)
+    tuned = tune_threshold(pre, win, t.premature_cost, lo, hi, t.premature_budget, t.margin)
+    if logit:
+        pre, win = list(expit(np.array(pre))), list(expit(np.array(win)))
+        tuned = dataclasses.replace(tuned, threshold=float(expit(tuned.threshold)))
+    return tuned, pre, win
+
+
+def _objective(tuned: Tuned, cfg: TrainConfig) -> float:
+    t = cfg.tuning
+    return float(
+        tuning_objective(
+            tuned.on_time, tuned.premature, tuned.episodes, t.premature_cost, t.premature_budget
+        )
+    )
+
+
+def _train_ensemble(
+    data: _Data, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
+) -> TrainResult:
+    """The fold models as one detector, each member opening at its own tuned logit.
+
+    A threshold tuned on one model's scores does not carry over to another model
+    (docs/detectors.md): each fold model is tuned on its own held-out handovers, the
+    one hold that is best summed over the members is kept, and the ensemble opens
+    when the mean of the members' logits above their own thresholds is positive.
+    """
+    folds = _cross_fit(data, cfg, seed, show, fit_fn)
+    best: tuple[tuple[float, int], int, list[Tuned]] | None = None
+    per_hold: dict[str, list[dict[str, float]]] = {}
+    for hold in cfg.tuning.hold_grid:
+        tuned = [_tune_at_hold(Detector(f.spec, f.weights), r, hold, cfg)[0] for f, r in folds]
+        per_hold[str(hold)] = [
+            {"threshold": x.threshold, "on_time": x.on_time, "premature": x.premature}
+            for x in tuned
+        ]
+        key = (sum(_objective(x, cfg) for x in tuned), -hold)
+        if best is None or key > best[0]:
+            best = (key, hold, tuned)
+    assert best is not None
+    _, hold, tuned = best
+    first = folds[0][0]
+    weights = {f"m{j}.{k}": v for j, (f, _) in enumerate(folds) for k, v in f.weights.items()}
+    # Clipped so that a member tuned to its score's bound keeps a finite offset.
+    offsets = [float(logit_fn(np.clip(x.threshold, 1e-12, 1 - 1e-12))) for x in tuned]
+    metrics = {
+        "members": [
+            {k: f.metrics[k] for k in ("best_epoch", "train_time_s", "held_out") if k in f.metrics}
+            for f, _ in folds
+        ],
+        "cross_fit": _fold_metrics(folds),
+        "train_time_s": sum(f.metrics.get("train_time_s", 0.0) for f, _ in folds),
+        "threshold_tuning": {
+            "split": f"ensemble-{len(folds)}",
+            "episodes": sum(x.episodes for x in tuned),
+            "tuned_hold_decisions": hold,
+            "tuned_on_time": sum(x.on_time for x in tuned),
+            "tuned_premature": sum(x.premature for x in tuned),
+            "member_thresholds": [x.threshold for x in tuned],
+            "per_hold": per_hold,
+            "published_threshold": cfg.published_threshold,
+        },
+    }
+    log.info(
+        "%s: %d members, hold %d, thresholds %s (tuned on %d episodes: %d on time, %d premature)",
+        cfg.name,
+        len(folds),
+        hold,
+        ", ".join(f"{x.threshold:.4f}" for x in tuned),
+        metrics["threshold_tuning"]["episodes"],
+        metrics["threshold_tuning"]["tuned_on_time"],
+        metrics["threshold_tuning"]["tuned_premature"],
+    )
+    spec = first.spec.model_copy(
+        update={
+            "threshold": 0.5,
+            "hold_decisions": hold,
+            "member_logit_offsets": offsets,
+            "metrics": metrics,
+            "train_episodes": list(data.ids),
+            "val_episodes": [],
+        }
+    )
+    history = [h | {"member": j} for j, (f, _) in enumerate(folds) for h in f.history]
+    return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
 
 
 def _finish_learned(
@@ -516,38 +632,17 @@ def _finish_learned(
     """Tune threshold and hold on `raws`; fill in the metrics."""
     spec, weights, metrics = fit.spec, fit.weights, fit.metrics
     det = Detector(spec, weights)
-    open_len = spec.label_rule.open_len
     t = cfg.tuning
-    # The plateau of equally good thresholds is split in the middle of the logit: the
-    # learned scores crowd against 1 (a pull gives p = 0.999-0.99999), where the middle
-    # in probability sits at the plateau's top edge and a retrained model misses.
-    logit = t.score_space == "logit"
-    lo = 0.0 if t.min_threshold is None else t.min_threshold
-    hi = 1.0 if t.max_threshold is None else t.max_threshold
-    if logit:
-        raws = [(logit_fn(raw), r) for raw, r in raws]
-        lo, hi = float(logit_fn(lo)), float(logit_fn(hi))
     best: tuple[tuple[float, int], int, Tuned] | None = None
     per_hold: dict[str, dict[str, float]] = {}
     for hold in t.hold_grid:
-        pre, win = [], []
-        for raw, r in raws:
-            p, q = event_extremes(det.held(raw, hold), r, open_len, t.early_tol)
-            pre.append(p)
-            win.append(q)
-        tuned = tune_threshold(pre, win, t.premature_cost, lo, hi, t.premature_budget, t.margin)
-        if logit:
-            pre, win = list(expit(np.array(pre))), list(expit(np.array(win)))
-            tuned = dataclasses.replace(tuned, threshold=float(expit(tuned.threshold)))
+        tuned, pre, win = _tune_at_hold(det, raws, hold, cfg)
         per_hold[str(hold)] = {
             "threshold": tuned.threshold,
             "on_time": tuned.on_time,
             "premature": tuned.premature,
         }
-        obj = tuning_objective(
-            tuned.on_time, tuned.premature, tuned.episodes, t.premature_cost, t.premature_budget
-        )
-        key = (float(obj), -hold)
+        key = (_objective(tuned, cfg), -hold)
         if best is None or key > best[0]:
             best = (key, hold, tuned)
         if hold == 1:
@@ -590,10 +685,13 @@ def _finish_learned(
 def _train_learned(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
     """Fit the LSTM or the trees, then tune its threshold (cross-fitted or on val)."""
     fit_fn = _fit_lstm if cfg.detector == "lstm" else _fit_gbt
+    if cfg.tuning.cross_fit_folds and cfg.tuning.ensemble:
+        return _train_ensemble(data, cfg, seed, show, fit_fn)
     if cfg.tuning.cross_fit_folds:
-        raws, folds = _cross_fit(data, cfg, seed, show, fit_fn)
+        folds = _cross_fit(data, cfg, seed, show, fit_fn)
+        raws = [r for _, fold_raws in folds for r in fold_raws]
         fit = fit_fn(data, cfg, seed, show, np.arange(len(data.ids)), np.arange(0))
-        fit.metrics["cross_fit"] = folds
+        fit.metrics["cross_fit"] = _fold_metrics(folds)
         return _finish_learned(fit, raws, f"cross-fit-{cfg.tuning.cross_fit_folds}", cfg)
     train_pos, val_pos = _split(data, cfg, seed)
     fit = fit_fn(data, cfg, seed, show, train_pos, val_pos)
@@ -928,9 +1026,14 @@ def _plot_curve(history: list[dict[str, float]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ep = [h["epoch"] for h in history]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
-    ax[0].plot(ep, [h["train_loss"] for h in history], label="train loss")
+    members = sorted({h["member"] for h in history if "member" in h})
+    for m in members:  # an ensemble: one training curve per member
+        hs = [h for h in history if h.get("member") == m]
+        ax[0].plot([h["epoch"] for h in hs], [h["train_loss"] for h in hs], label=f"member {m}")
+    ep = [h["epoch"] for h in history]
+    if not members:
+        ax[0].plot(ep, [h["train_loss"] for h in history], label="train loss")
     if "val_loss" in history[0]:
         ax[0].plot(ep, [h["val_loss"] for h in history], label="validation loss")
     ax[0].set_xlabel("epoch")

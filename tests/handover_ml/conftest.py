@@ -60,3 +60,18 @@ def lstm_cross_fit_result(few_store: EpisodeStore) -> TrainResult:
     torch.set_num_threads(1)
     cfg = parse_config(TrainConfig, SMOKE_LSTM_CROSS_FIT)
     return train(few_store, cfg, seed=0, progress=False)
+
+
+@pytest.fixture(scope="session")
+def lstm_ensemble_result(few_store: EpisodeStore) -> TrainResult:
+    """Three fold models deployed together, each with its own tuned threshold."""
+    torch.set_num_threads(1)
+    cfg = parse_config(
+        TrainConfig,
+        {
+            **SMOKE_LSTM_CROSS_FIT,
+            "name": "lstm-smoke-ensemble",
+            "tuning": {**SMOKE_LSTM_CROSS_FIT["tuning"], "ensemble": True, "hold_grid": [1, 2]},
+        },
+    )
+    return train(few_store, cfg, seed=0, progress=False)

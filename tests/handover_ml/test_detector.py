@@ -133,10 +133,10 @@ def test_unknown_builtin_name() -> None:
 
 
 @pytest.mark.parametrize("reference", ["episode_start", "window_start", "none"])
-@pytest.mark.parametrize("model", ["lstm_result", "lstm_cross_fit_result"])
+@pytest.mark.parametrize("model", ["lstm_result", "lstm_cross_fit_result", "lstm_ensemble_result"])
 def test_streaming_lstm_gives_the_batch_scores(few_store, request, model, reference) -> None:
     # Decision period = pooling: every window's LSTM steps run as its pooled steps come;
-    # with the force-change channel too (lstm_cross_fit_result).
+    # with the force-change channel too (lstm_cross_fit_result), and for an ensemble.
     lstm_result = request.getfixturevalue(model)
     lstm = lstm_result.spec.lstm.model_copy(update={"reference": reference})
     spec = lstm_result.spec.model_copy(update={"lstm": lstm})

@@ -210,6 +210,49 @@ def test_cross_fitted_threshold(lstm_cross_fit_result, few_store) -> None:
     assert res.spec.train_config["target"]["pull"]["level_n"] == 8.0
 
 
+def test_ensemble_of_fold_models(lstm_ensemble_result, few_store, tmp_path) -> None:
+    from scipy.special import expit, logit
+
+    from handover_ml.artifact import load_artifact
+    from handover_ml.detector import Detector
+
+    res = lstm_ensemble_result
+    spec, tt = res.spec, res.metrics["threshold_tuning"]
+    # Three members, each tuned on its own 4 held-out handovers (clean + one impact).
+    assert tt["split"] == "ensemble-3" and tt["episodes"] == 24
+    assert [m["held_out"] for m in res.metrics["members"]] == [4, 4, 4]
+    hold = tt["tuned_hold_decisions"]
+    assert spec.hold_decisions == hold and spec.threshold == 0.5
+    np.testing.assert_allclose(
+        spec.member_logit_offsets, logit(np.array(tt["member_thresholds"])), rtol=1e-12
+    )
+    assert tt["member_thresholds"] == [m["threshold"] for m in tt["per_hold"][str(hold)]]
+    assert set(spec.train_episodes) == set(few_store.episodes["episode_id"])
+    assert sorted({k.split(".", 1)[0] for k in res.weights}) == ["m0", "m1", "m2"]
+    # The ensemble's score is the sigmoid of the members' mean logit above their own.
+    w = few_store.episode(2).wrench
+    det = Detector(spec, res.weights)
+    got = det.raw_scores(w)
+    at = det.decision_readings(len(w))
+    z = []
+    for j in range(3):
+        part = {k[3:]: v for k, v in res.weights.items() if k.startswith(f"m{j}.")}
+        one = Detector(spec.model_copy(update={"member_logit_offsets": []}), part)
+        z.append(logit(one.raw_scores(w)[at]) - spec.member_logit_offsets[j])
+    np.testing.assert_allclose(got[at], expit(np.mean(z, axis=0)), rtol=1e-9, atol=1e-12)
+    # Saved and loaded as one artifact.
+    out = write_training(res, tmp_path / "ens")
+    spec2, weights2 = load_artifact(out)
+    assert spec2.member_logit_offsets == spec.member_logit_offsets
+    np.testing.assert_array_equal(Detector(spec2, weights2).raw_scores(w), got)
+    assert (out / "training_curve.png").is_file()
+
+
+def test_ensemble_needs_cross_fit() -> None:
+    with pytest.raises(ConfigError, match="tuning.ensemble needs"):
+        parse_config(TrainConfig, {"tuning": {"ensemble": True}})
+
+
 def test_cross_fit_folds_are_validated() -> None:
     with pytest.raises(ConfigError, match="cross_fit_folds"):
         parse_config(TrainConfig, {"tuning": {"cross_fit_folds": 1}})
