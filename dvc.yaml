@@ -6,7 +6,7 @@ stages:
     cmd: >-
       handover-ml simulate --config params.yaml --episodes ${simulate.episodes}
       --seed ${simulate.seed} --workers ${simulate.workers} --out data/processed/sim
-    deps: [sim_generator, controller/robot.py]
+    deps: [sim_generator, robot_model, handover_ml/mcap_log.py]
     params: [sim, simulate]
     outs: [data/processed/sim]
 
@@ -131,7 +131,8 @@ stages:
       --controller stiff --detector models/force-threshold-sim
       --episodes ${closed_loop.episodes} --seed ${closed_loop.seed} --impacts
       --out results/replay
-    deps: [models/lstm-sim, models/force-threshold-sim, controller, sim_generator]
+    deps: [models/lstm-sim, models/force-threshold-sim, closed_loop, controller, sim_generator,
+           robot_model, handover_ml/mcap_log.py]
     params: [controller, replay, sim, closed_loop]
     outs: [results/replay/compliant-lstm-sim/mcap, results/replay/stiff-fz-threshold/mcap,
            results/replay/stiff-force-threshold-sim/mcap]

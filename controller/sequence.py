@@ -40,7 +40,16 @@ from controller.admittance import (
     sensor_to_base_values,
 )
 from controller.config import ControllerConfig
-from controller.kinematics import (
+from controller.safety import (
+    ISO_TS_15066_BODY_REGIONS,
+    SafetyParams,
+    pfl_speed_limit,
+    point_limits_values,
+    robot_effective_mass,
+    velocity_scaling_values,
+)
+from controller.trajectory import PathFollower, SplinePath, quintic_duration
+from robot_model.kinematics import (
     Frame,
     Kinematics,
     Vec3,
@@ -54,16 +63,7 @@ from controller.kinematics import (
     quaternion_from_axes,
     twist_sums,
 )
-from controller.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
-from controller.safety import (
-    ISO_TS_15066_BODY_REGIONS,
-    SafetyParams,
-    pfl_speed_limit,
-    point_limits_values,
-    robot_effective_mass,
-    velocity_scaling_values,
-)
-from controller.trajectory import PathFollower, SplinePath, quintic_duration
+from robot_model.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
 
 log = logging.getLogger(__name__)
 
@@ -281,6 +281,7 @@ class HandoverController:
 
     # ---- one tick ----------------------------------------------------------------------
     def step(self, inp: ControllerInput) -> StepOutput:
+        """One control tick: the sequence, the motion and the safety scaling."""
         seq = self.cfg.sequence
         n = self.kin.n
         if self.phase is Phase.FAULT:
@@ -310,30 +311,84 @@ class HandoverController:
         tcp = point_in_frame(flange, self._tcp_l)
         dist = math.dist(hand, tcp) if hand is not None else float("nan")
 
-        # Phase logic that does not need the motion.
-        if self.phase is Phase.IDLE:
-            self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
-            if inp.request and hand is not None and fresh_ft:
-                adm = self.cfg.admittance
-                rot = frame_matrix(flange)[:3, :3]
-                # The median over the last `tare_window_s`: an impact or a bump while
-                # the arm waits (up to 0.4 s here) must not become the sensor's offset.
-                self.payload = Payload.tare(
-                    np.median(self._tare_buf, axis=0), rot, adm.payload_mass_kg, adm.payload_com_m
-                )
-                q_arr = np.array(q)
-                self._q_request = q_arr.copy()
-                q_to = self._target_q(np.array(hand), q_arr, rot)
-                self._plan(q_arr, q_to)
-                self._hand_plan = hand
-                self._set_phase(Phase.APPROACH, inp.t_s)
-            else:
-                return StepOutput(
-                    np.zeros(n), False, Phase.IDLE, probability=prob, tcp_to_hand_m=dist
-                )
+        if self.phase is Phase.IDLE and not self._start_on_request(inp, q, flange, hand, fresh_ft):
+            return StepOutput(np.zeros(n), False, Phase.IDLE, probability=prob, tcp_to_hand_m=dist)
         if self.phase is Phase.DONE:
             return StepOutput(np.zeros(n), self._gripper_open, Phase.DONE, probability=prob)
+        watchdog = self._watchdog(fresh_ft, hand)
+        if watchdog:
+            return StepOutput(
+                np.zeros(n),
+                self._gripper_open,
+                self.phase,
+                watchdog=watchdog,
+                probability=prob,
+                tcp_to_hand_m=dist,
+            )
+        self._advance_sequence(inp.t_s, q, flange, hand, dist, decision)
 
+        # Path-velocity decomposition: s advanced by the last alpha (Algorithm 1, line 1).
+        self.follower.advance(self.alpha, self.dt_s)
+        q_des, qd_des, qdd_des, finished = self.follower.desired_values()
+        if self.phase is Phase.APPROACH and finished and dist <= seq.arrive_tolerance_m:
+            self._set_phase(Phase.CONTACT, inp.t_s)
+        if self.phase is Phase.RETREAT and finished:
+            self._set_phase(Phase.DONE, inp.t_s)
+            return StepOutput(np.zeros(n), self._gripper_open, Phase.DONE, probability=prob)
+
+        sums_meas = twist_sums(frames, qdot)
+        f_ext = (0.0, 0.0, 0.0)
+        if self.cfg.mode == "compliant":
+            qdot_adm, f_ext = self._admittance(
+                frames, tcp, sums_meas[n], qdot, wrench, q_des, qd_des, qdd_des
+            )
+        else:
+            st = self.cfg.stiff
+            kp, kd = st.kp_per_s, st.kd
+            qdot_adm = [
+                vd + kp * (qd_ - qq) + kd * (vd - v)
+                for qd_, vd, qq, v in zip(q_des, qd_des, q, qdot, strict=True)
+            ]
+        out = self._scaled(inp.t_s, frames, qdot, sums_meas, qdot_adm, hand)
+        if out is None:
+            return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
+        out.probability = prob
+        out.release_decision = decision
+        out.f_ext_n = math.hypot(f_ext[0], f_ext[1], f_ext[2])
+        out.tcp_to_hand_m = dist
+        return out
+
+    def _start_on_request(
+        self,
+        inp: ControllerInput,
+        q: list[float],
+        flange: Sequence[float],
+        hand: list[float] | None,
+        fresh_ft: bool,
+    ) -> bool:
+        """While idle: tare the sensor's history; on a request with the hand tracked and
+        fresh FT data, plan the approach (True: the handover starts)."""
+        self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
+        if not (inp.request and hand is not None and fresh_ft):
+            return False
+        adm = self.cfg.admittance
+        rot = frame_matrix(flange)[:3, :3]
+        # The median over the last `tare_window_s`: an impact or a bump while the arm
+        # waits (up to 0.4 s here) must not become the sensor's offset.
+        self.payload = Payload.tare(
+            np.median(self._tare_buf, axis=0), rot, adm.payload_mass_kg, adm.payload_com_m
+        )
+        q_arr = np.array(q)
+        self._q_request = q_arr.copy()
+        q_to = self._target_q(np.array(hand), q_arr, rot)
+        self._plan(q_arr, q_to)
+        self._hand_plan = hand
+        self._set_phase(Phase.APPROACH, inp.t_s)
+        return True
+
+    def _watchdog(self, fresh_ft: bool, hand: list[float] | None) -> str:
+        """Stale FT data, or the hand lost while moving to it: stop here (the arm resumes
+        from rest with a new plan when it clears). '' when all is well."""
         watchdog = ""
         if not fresh_ft:
             watchdog = "ft_stale"
@@ -343,14 +398,19 @@ class HandoverController:
             self.alpha = 0.0
             self._held = True
             self._xdot_adm = None
-            return StepOutput(
-                np.zeros(n),
-                self._gripper_open,
-                self.phase,
-                watchdog=watchdog,
-                probability=prob,
-                tcp_to_hand_m=dist,
-            )
+        return watchdog
+
+    def _advance_sequence(
+        self,
+        t_s: float,
+        q: list[float],
+        flange: Sequence[float],
+        hand: list[float] | None,
+        dist: float,
+        decision: bool,
+    ) -> None:
+        """Resume after a stop, release, retreat and re-plan toward a moving hand."""
+        seq = self.cfg.sequence
         if self._held:
             # Resume from rest where the arm stopped: a new plan to the same target.
             self._held = False
@@ -365,14 +425,14 @@ class HandoverController:
             and dist <= seq.release_radius_m
         ):
             self._gripper_open = True
-            self._set_phase(Phase.OPENING, inp.t_s)
+            self._set_phase(Phase.OPENING, t_s)
             self._plan(np.array(q), np.array(q))  # hold where the release happened
-        if self.phase is Phase.OPENING and inp.t_s - self._phase_t0 >= seq.open_duration_s:
+        if self.phase is Phase.OPENING and t_s - self._phase_t0 >= seq.open_duration_s:
             q_ret = (
                 np.asarray(seq.retreat_q_rad) if seq.retreat_q_rad is not None else self._q_request
             )
             self._plan(np.array(q), q_ret)
-            self._set_phase(Phase.RETREAT, inp.t_s)
+            self._set_phase(Phase.RETREAT, t_s)
 
         # Re-plan when the hand moved, during the approach only: once the object is at
         # the hand, the hand that holds it moves with it, and following it would turn
@@ -383,7 +443,7 @@ class HandoverController:
             self.phase is Phase.APPROACH
             and hand is not None
             and self._hand_plan is not None
-            and inp.t_s - self._replan_t >= tr.replan_min_interval_s
+            and t_s - self._replan_t >= tr.replan_min_interval_s
             and math.dist(hand, self._hand_plan) > tr.replan_distance_m
         ):
             # The IK branch nearest where the arm is now: a target first planned for the
@@ -393,37 +453,24 @@ class HandoverController:
             # closed-loop handovers, 176 successes either way).
             self._replan(self._target_q(np.array(hand), np.array(q), frame_matrix(flange)[:3, :3]))
             self._hand_plan = hand
-            self._replan_t = inp.t_s
+            self._replan_t = t_s
 
-        # Path-velocity decomposition: s advanced by the last alpha (Algorithm 1, line 1).
-        self.follower.advance(self.alpha, self.dt_s)
-        q_des, qd_des, qdd_des, finished = self.follower.desired_values()
-        if self.phase is Phase.APPROACH and finished and dist <= seq.arrive_tolerance_m:
-            self._set_phase(Phase.CONTACT, inp.t_s)
-        if self.phase is Phase.RETREAT and finished:
-            self._set_phase(Phase.DONE, inp.t_s)
-            return StepOutput(np.zeros(n), self._gripper_open, Phase.DONE, probability=prob)
-
+    def _scaled(
+        self,
+        t_s: float,
+        frames: Sequence[Sequence[float]],
+        qdot: list[float],
+        sums_meas: Sequence[Sequence[float]],
+        qdot_adm: list[float],
+        hand: list[float] | None,
+    ) -> StepOutput | None:
+        """The command `qdot_adm` scaled by the safety layer; None if it is not finite."""
         # Checked points at q (the last is the tool point) and the joint-velocity sums
         # that give every point's velocity (`twist_sums`).
         pts = [
             point_in_frame(frames[k], off)
             for k, off in zip(self._pt_links_l, self._pt_offsets_l, strict=True)
         ]
-        sums_meas = twist_sums(frames, qdot)
-        f_ext = (0.0, 0.0, 0.0)
-        if self.cfg.mode == "compliant":
-            qdot_adm, f_ext = self._admittance(
-                frames, tcp, sums_meas[n], qdot, wrench, q_des, qd_des, qdd_des
-            )
-        else:
-            st = self.cfg.stiff
-            kp, kd = st.kp_per_s, st.kd
-            qdot_adm = [
-                vd + kp * (qd_ - qq) + kd * (vd - v)
-                for qd_, vd, qq, v in zip(q_des, qd_des, q, qdot, strict=True)
-            ]
-
         # Safety layer: speeds towards the person of the admittance command and of the
         # measured motion, v_max per point (paper eq. 4), alpha from the LP (eq. 7).
         sums_adm = twist_sums(frames, qdot_adm)
@@ -462,8 +509,8 @@ class HandoverController:
         )
         u = [alpha * x for x in qdot_adm]
         if not math.isfinite(sum(u)):  # belt and braces: never send a non-finite command
-            self._set_phase(Phase.FAULT, inp.t_s)
-            return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
+            self._set_phase(Phase.FAULT, t_s)
+            return None
         self.alpha = alpha
         v_cmd = [alpha * x for x in toward_adm]
         cmd_excess = max([c - vm for c, vm in zip(v_cmd, v_max, strict=True)], default=-math.inf)
@@ -473,16 +520,12 @@ class HandoverController:
             self.phase,
             alpha=alpha,
             lp_feasible=feasible,
-            probability=prob,
-            release_decision=decision,
             v_max_m_s=np.array(v_max),
             v_cmd_toward_m_s=np.array(v_cmd),
             v_meas_toward_m_s=np.array(toward_meas),
             iso_excess_m_s=worst,
             iso_point=worst_i,
             cmd_excess_m_s=cmd_excess,
-            f_ext_n=math.hypot(f_ext[0], f_ext[1], f_ext[2]),
-            tcp_to_hand_m=dist,
         )
 
     # ---- pieces ------------------------------------------------------------------------

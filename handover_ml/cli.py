@@ -502,8 +502,8 @@ def replay(
     ),
 ) -> None:
     """Run the handover controller against the simulated person, or a detector on a log."""
+    from closed_loop.replay import parse_pairs, replay_closed_loop, run_open_loop
     from controller.config import load_controller_config, load_replay_config
-    from controller.replay import parse_pairs, replay_closed_loop, run_open_loop
 
     ctrl_cfg = load_controller_config(config)
     replay_cfg = load_replay_config(config)

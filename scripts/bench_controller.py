@@ -1,8 +1,8 @@
 """Benchmark of the handover controller (the figures of docs/controller.md and the README).
 
-The machine this runs on is shared, so every figure is repeated (`--runs`) and reported
-as the median over the runs, next to the load average; comparisons are ratios of two
-things timed in the same run, interleaved, so that a change of load affects both.
+Every figure is repeated (`--runs`) and reported as the median over the runs, with the
+load average printed beside it; comparisons are ratios of two things timed in the same
+run, interleaved, so that other work on the CPU affects both alike.
 
 1. Controller step: one `HandoverController.step` per 2 ms tick through a whole
    handover on an ideal velocity-controlled arm (q <- q + u T_r): approach to a
@@ -17,7 +17,7 @@ things timed in the same run, interleaved, so that a change of load affects both
    `velocity_scaling_values` that the controller calls) against the same LP through
    `scipy.optimize.linprog` (HiGHS), as the published code solved it at every tick, on
    the same random cases; time per call and the ratios.
-4. Closed loop (`--episodes` > 0): `controller.replay.run_closed_loop` against the
+4. Closed loop (`--episodes` > 0): `closed_loop.replay.run_closed_loop` against the
    simulator, with and without the MCAP files, alternating; the real-time factor
    (simulated / wall time) of each, and simulated time per CPU second of the process
    (what a free core would give; on a shared machine the wall clock mostly measures
@@ -41,20 +41,20 @@ from pathlib import Path
 import numpy as np
 
 from controller.config import ControllerConfig, ReplayConfig
-from controller.kinematics import (
-    Kinematics,
-    dls_solve,
-    dls_solve_fast,
-    ik_nearest,
-    ik_pose,
-)
-from controller.robot import UR10E
 from controller.safety import (
     velocity_scaling,
     velocity_scaling_linprog,
     velocity_scaling_values,
 )
 from controller.sequence import ControllerInput, HandoverController
+from robot_model.kinematics import (
+    Kinematics,
+    dls_solve,
+    dls_solve_fast,
+    ik_nearest,
+    ik_pose,
+)
+from robot_model.robot import UR10E
 
 log = logging.getLogger("bench_controller")
 DT = 0.002
@@ -213,7 +213,7 @@ def bench_alpha(n_cases: int) -> dict[str, float]:
 
 def bench_closed_loop(detector, detector_name: str, mode: str, episodes: int) -> dict:
     """Real-time factor of `run_closed_loop`, with the MCAP files and without."""
-    from controller.replay import run_closed_loop
+    from closed_loop.replay import run_closed_loop
     from sim_generator.config import SimConfig
 
     cfg = ControllerConfig.model_validate({"mode": mode})
@@ -259,12 +259,12 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
-    from controller.replay import single_thread_inference
+    from closed_loop.replay import single_thread_inference
     from handover_ml.detector import Detector
 
     single_thread_inference()  # as `handover-ml replay` runs it
     detector = Detector.load(args.detector)
-    gc.freeze()  # as `handover-ml replay` does after loading (controller.replay)
+    gc.freeze()  # as `handover-ml replay` does after loading (closed_loop.replay)
     load_before = os.getloadavg()
     steps, pieces, alphas, loops = [], [], [], []
     for r in range(args.runs):

@@ -2,10 +2,10 @@
 
 1. Per episode, the generator (`run_episode` + the sensor model: person, impacts,
    gripper, recording) against bare `mujoco.mj_step` for as many steps on the same
-   model from the same state, interleaved episode by episode so the machine's load
-   hits both alike. Overhead = generator time / bare time - 1 (target <= 30%).
+   model from the same state, interleaved episode by episode so that other work on the
+   CPU slows both alike. Overhead = generator time / bare time - 1.
 2. `generate_store` of `--episodes` episodes (default 300) with `--workers` processes
-   (default 2): wall time, simulated seconds, real-time factor (target <= 120 s).
+   (default 2): wall time, simulated seconds, real-time factor.
 
     .venv/bin/python scripts/bench_sim.py [--config configs/sim.yaml] [--skip-store]
 """

@@ -19,8 +19,8 @@ from typing import Literal
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from controller.kinematics import Kinematics
-from controller.robot import UR10E, RobotParams
+from robot_model.kinematics import Kinematics
+from robot_model.robot import UR10E, RobotParams
 from sim_generator.config import ImpactConfig, SimConfig
 from sim_generator.model import ObjectGeometry
 

@@ -19,7 +19,15 @@ from pathlib import Path
 import pytest
 import yaml
 
-COPY = ("dvc.yaml", "configs", "handover_ml", "sim_generator", "controller")
+COPY = (
+    "dvc.yaml",
+    "configs",
+    "handover_ml",
+    "sim_generator",
+    "controller",
+    "robot_model",
+    "closed_loop",
+)
 
 
 GIT_ID = {

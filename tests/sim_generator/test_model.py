@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from controller.robot import ROBOTIQ_2F85, UR10E
+from robot_model.robot import ROBOTIQ_2F85, UR10E
 from sim_generator.config import SimConfig
 from sim_generator.model import ObjectGeometry, build_model
 

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from controller.robot import UR10E
 from handover_ml.errors import ConfigError
+from robot_model.robot import UR10E
 from sim_generator.config import ImpactConfig, SimConfig
 from sim_generator.scenario import flange_x_world, sample_scenario
 from sim_generator.world import HandoverWorld

@@ -11,9 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from controller.config import ControllerConfig, ReplayConfig
-from controller.kinematics import Kinematics, frame_matrix, point_jacobian_rows
-from controller.replay import (
+from closed_loop.replay import (
     OUTCOMES,
     parse_pairs,
     replay_closed_loop,
@@ -21,9 +19,11 @@ from controller.replay import (
     run_open_loop,
     tool_point_in_flange,
 )
-from controller.robot import UR10E
+from controller.config import ControllerConfig, ReplayConfig
 from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.errors import ConfigError
+from robot_model.kinematics import Kinematics, frame_matrix, point_jacobian_rows
+from robot_model.robot import UR10E
 from sim_generator.config import SimConfig
 from sim_generator.scenario import sample_scenario
 from sim_generator.world import HandoverWorld
@@ -202,7 +202,7 @@ class _FailingDetector:
 def test_an_episode_error_is_the_one_reported(tmp_path, caplog):
     # The writer process fails as well (the first episode's file cannot be written):
     # the episode's error, not the writer's, reaches the caller; the writer's is logged.
-    from controller.replay import run_closed_loop
+    from closed_loop.replay import run_closed_loop
 
     (tmp_path / "mcap" / "episode_000.mcap").mkdir(parents=True)
     cfg = ReplayConfig(plot_episodes=0)
@@ -239,7 +239,7 @@ def test_hand_packed_cdr_equals_rosbags_serializer(tmp_path):
     from mcap.reader import make_reader
     from rosbags.typesys import Stores, get_typestore
 
-    from controller.mcap_log import TOPICS, EpisodeMcap
+    from handover_ml.mcap_log import TOPICS, EpisodeMcap
 
     rng = np.random.default_rng(1)
     wrench, q, qd, hand = (
@@ -276,7 +276,7 @@ def test_hand_packed_cdr_equals_rosbags_serializer(tmp_path):
 def test_closed_loop_detector_reads_the_store_frame(store_frame):
     # The detector in the closed loop must see what it was trained on: readings
     # transformed exactly as the episode generator stores them.
-    from controller.replay import StoreFrameDetector
+    from closed_loop.replay import StoreFrameDetector
     from sim_generator.generate import to_store_frame
 
     class Recorder:

@@ -187,6 +187,97 @@ def _nan(x: float | None) -> float:
     return float("nan") if x is None else float(x)
 
 
+@dataclass
+class _Tally:
+    """What one episode's ticks add up to (the ISO check, peaks, the release time)."""
+
+    f0: tuple[float, float, float]  # the true force at the start
+    tol_m_s: float
+    peak_ft2: float = 0.0  # the largest |F - F(0)|^2
+    peak_hand: float = 0.0
+    worst: tuple[float, float, float] = (-math.inf, 0.0, 0.0)  # (excess, speed, limit)
+    worst_cmd: float = -math.inf
+    n_viol: int = 0
+    n_infeasible: int = 0
+    n_watchdog: int = 0
+    t_open: float | None = None
+    gripper_open: bool = False
+
+    def tick(self, obs: Any, out: Any) -> None:
+        # The ISO check: the controller's largest excess at this tick.
+        k_worst = out.iso_point
+        if k_worst >= 0:
+            e = out.iso_excess_m_s
+            if e > self.worst[0]:
+                self.worst = (
+                    e,
+                    float(out.v_meas_toward_m_s[k_worst]),
+                    float(out.v_max_m_s[k_worst]),
+                )
+            self.worst_cmd = max(self.worst_cmd, out.cmd_excess_m_s)
+            self.n_viol += e > self.tol_m_s
+        self.n_infeasible += not out.lp_feasible
+        self.n_watchdog += bool(out.watchdog)
+        w0, w1, w2 = obs.wrench_true[:3].tolist()
+        f00, f01, f02 = self.f0
+        self.peak_ft2 = max(self.peak_ft2, (w0 - f00) ** 2 + (w1 - f01) ** 2 + (w2 - f02) ** 2)
+        if not self.gripper_open:
+            self.peak_hand = max(self.peak_hand, obs.hand_force_n)
+        if out.gripper_open and self.t_open is None:
+            self.t_open = obs.t_s
+        self.gripper_open = out.gripper_open
+
+
+def _trace_tick(tr: Trace, obs: Any, out: Any) -> None:
+    k_worst = out.iso_point
+    tr.t_s.append(obs.t_s)
+    tr.force_n.append(math.hypot(*obs.wrench[:3].tolist()))
+    tr.probability.append(out.probability)
+    tr.alpha.append(out.alpha)
+    if k_worst >= 0:
+        tr.speed_toward_m_s.append(float(out.v_meas_toward_m_s[k_worst]))
+        tr.limit_m_s.append(float(out.v_max_m_s[k_worst]))
+    else:
+        tr.speed_toward_m_s.append(float("nan"))
+        tr.limit_m_s.append(float("nan"))
+    tr.gripper_open.append(out.gripper_open)
+
+
+def _open_mcap(mcap_path: Path | None, mcap_pool: Any) -> Any:
+    if mcap_path is None:
+        return None
+    from handover_ml.mcap_log import DeferredEpisodeMcap, EpisodeMcap
+
+    if mcap_pool is not None:
+        return DeferredEpisodeMcap(mcap_path, mcap_pool).__enter__()
+    return EpisodeMcap(mcap_path).__enter__()
+
+
+def _outcome_after(
+    obs: Any, out: Any, ctrl: HandoverController, cfg: ReplayConfig, tally: _Tally, done: list
+) -> str | None:
+    """The episode's outcome once the world has stepped, None while it goes on.
+
+    `done` holds the completion time once the controller is back at rest after a
+    release (a one-element list, so the loop keeps it between ticks).
+    """
+    if obs.object_dropped:
+        return "drop"
+    if out.phase is Phase.FAULT:
+        return "fault"
+    if not tally.gripper_open and (
+        obs.person_pulling_s > cfg.failed_pull_s or obs.hand_force_n > cfg.failed_force_n
+    ):
+        return "failed_release"
+    t_open = tally.t_open
+    if t_open is not None and obs.t_s - t_open >= cfg.settle_s:
+        if ctrl.phase is Phase.DONE and done[0] is None:
+            done[0] = obs.t_s
+        if done[0] is not None or obs.t_s - t_open >= cfg.max_duration_s:
+            return "success" if obs.phase == "holding" else "drop"
+    return None
+
+
 def run_episode(
     ctrl_cfg: ControllerConfig,
     replay_cfg: ReplayConfig,
@@ -212,31 +303,14 @@ def run_episode(
         cfg, StoreFrameDetector(detector, sim_cfg.episodes.store_frame, sc.torque_point_m)
     )
     ctrl.reset(obs.q)
-    tol = cfg.safety.iso_tolerance_m_s
     f0 = np.asarray(obs.wrench_true[:3], dtype=float).copy()
+    tally = _Tally(tuple(f0.tolist()), cfg.safety.iso_tolerance_m_s)
     tr = Trace() if trace else None
-    writer = None
-    if mcap_path is not None:
-        from controller.mcap_log import EpisodeMcap
-
-        if mcap_pool is not None:
-            from controller.mcap_log import DeferredEpisodeMcap
-
-            writer = DeferredEpisodeMcap(mcap_path, mcap_pool).__enter__()
-        else:
-            writer = EpisodeMcap(mcap_path).__enter__()
-
+    writer = _open_mcap(mcap_path, mcap_pool)
     hand_pos, hand_t = None, -math.inf
     step_us: list[float] = []
-    peak_ft2 = peak_hand = 0.0  # peak_ft2: the largest |F - F(0)|^2
-    f00, f01, f02 = f0.tolist()
-    worst = (-math.inf, 0.0, 0.0)  # (excess, speed, limit)
-    worst_cmd = -math.inf
-    n_viol = n_infeasible = n_watchdog = 0
-    t_open = completion = None
+    done: list[float | None] = [None]
     outcome = None
-    pulling_s = 0.0
-    gripper_open = False
     n_ticks = round(replay_cfg.max_duration_s / world.dt_s)
     clock = time.perf_counter
     try:
@@ -258,72 +332,23 @@ def run_episode(
                     out.gripper_open,
                     obs.hand_pos_m if obs.hand_tracked else None,
                 )
-            # The ISO check: the controller's largest excess at this tick.
-            k_worst = out.iso_point
-            if k_worst >= 0:
-                e = out.iso_excess_m_s
-                if e > worst[0]:
-                    worst = (
-                        e,
-                        float(out.v_meas_toward_m_s[k_worst]),
-                        float(out.v_max_m_s[k_worst]),
-                    )
-                worst_cmd = max(worst_cmd, out.cmd_excess_m_s)
-                n_viol += e > tol
-            n_infeasible += not out.lp_feasible
-            n_watchdog += bool(out.watchdog)
-            w0, w1, w2 = obs.wrench_true[:3].tolist()
-            peak_ft2 = max(peak_ft2, (w0 - f00) ** 2 + (w1 - f01) ** 2 + (w2 - f02) ** 2)
-            if not gripper_open:
-                peak_hand = max(peak_hand, obs.hand_force_n)
-            if out.gripper_open and t_open is None:
-                t_open = obs.t_s
-            gripper_open = out.gripper_open
+            tally.tick(obs, out)
             if tr is not None:
-                tr.t_s.append(obs.t_s)
-                tr.force_n.append(math.hypot(*obs.wrench[:3].tolist()))
-                tr.probability.append(out.probability)
-                tr.alpha.append(out.alpha)
-                if k_worst >= 0:
-                    tr.speed_toward_m_s.append(float(out.v_meas_toward_m_s[k_worst]))
-                    tr.limit_m_s.append(float(out.v_max_m_s[k_worst]))
-                else:
-                    tr.speed_toward_m_s.append(float("nan"))
-                    tr.limit_m_s.append(float("nan"))
-                tr.gripper_open.append(out.gripper_open)
-
+                _trace_tick(tr, obs, out)
             obs = world.step(out.qdot_cmd, out.gripper_open)
-            pulling_s = max(pulling_s, obs.person_pulling_s)
-            if obs.object_dropped:
-                outcome = "drop"
+            outcome = _outcome_after(obs, out, ctrl, replay_cfg, tally, done)
+            if outcome is not None:
                 break
-            if out.phase is Phase.FAULT:
-                outcome = "fault"
-                break
-            if not gripper_open and (
-                obs.person_pulling_s > replay_cfg.failed_pull_s
-                or obs.hand_force_n > replay_cfg.failed_force_n
-            ):
-                outcome = "failed_release"
-                break
-            if t_open is not None and obs.t_s - t_open >= replay_cfg.settle_s:
-                if ctrl.phase is Phase.DONE and completion is None:
-                    completion = obs.t_s
-                if completion is not None or obs.t_s - t_open >= replay_cfg.max_duration_s:
-                    outcome = "success" if obs.phase == "holding" else "drop"
-                    break
         else:
             outcome = "timeout"
     finally:
         if writer is not None:
             writer.__exit__(None, None, None)
-    peak_ft = math.sqrt(peak_ft2)
-
+    completion = done[0]
     if ctrl.phase is Phase.DONE and completion is None:
         completion = obs.t_s
-    truth = world.truth
-    ideal = _nan(truth.release_ideal_s)
-    rel = _nan(t_open)
+    ideal = _nan(world.truth.release_ideal_s)
+    rel = _nan(tally.t_open)
     steps = np.asarray(step_us) if step_us else np.zeros(1)
     res = EpisodeResult(
         episode=index,
@@ -337,15 +362,15 @@ def run_episode(
         release_delay_s=rel - ideal,
         completion_s=_nan(completion),
         duration_s=float(obs.t_s),
-        peak_ft_change_n=peak_ft,
-        peak_hand_force_n=float(peak_hand),
-        max_speed_toward_m_s=worst[1],
-        limit_at_max_m_s=worst[2],
-        max_iso_excess_m_s=worst[0],
-        max_cmd_excess_m_s=worst_cmd,
-        iso_violation_ticks=n_viol,
-        lp_infeasible_ticks=n_infeasible,
-        watchdog_ticks=n_watchdog,
+        peak_ft_change_n=math.sqrt(tally.peak_ft2),
+        peak_hand_force_n=float(tally.peak_hand),
+        max_speed_toward_m_s=tally.worst[1],
+        limit_at_max_m_s=tally.worst[2],
+        max_iso_excess_m_s=tally.worst[0],
+        max_cmd_excess_m_s=tally.worst_cmd,
+        iso_violation_ticks=tally.n_viol,
+        lp_infeasible_ticks=tally.n_infeasible,
+        watchdog_ticks=tally.n_watchdog,
         step_p50_us=float(np.percentile(steps, 50)),
         step_p99_us=float(np.percentile(steps, 99)),
         wall_s=time.perf_counter() - wall0,
@@ -489,7 +514,7 @@ def _run_one_loop(
     found: Found = []
     pool = None
     if any(job.mcap_path is not None for job in jobs):
-        from controller.mcap_log import McapWriterPool
+        from handover_ml.mcap_log import McapWriterPool
 
         pool = McapWriterPool()
     try:
@@ -765,10 +790,9 @@ def _plot_open_loop(ep: Any, scores: np.ndarray, first: int | None, path: Path) 
 def single_thread_inference() -> None:
     """One torch thread for the detector inside the 500 Hz loop.
 
-    A detector's network is small; with torch's default of one thread per core, a loaded
-    machine makes its thread pool wait on busy cores: measured on the shared 2-core VM,
-    the LSTM's `push` p99 went from 0.9 ms (1 thread) to 166 ms (2 threads), its worst
-    case to 2.3 s.
+    A detector's network is small; with torch's default of one thread per core, its
+    thread pool waits on cores busy with other work: on a 2-core CPU with the other core
+    busy, the LSTM's `push` p99 was 0.9 ms with 1 thread and 166 ms with 2 threads.
     """
     import torch
 

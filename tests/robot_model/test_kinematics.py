@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from controller.kinematics import (
+from robot_model.kinematics import (
     Kinematics,
     cross3,
     dls_solve,
@@ -26,7 +26,7 @@ from controller.kinematics import (
     twist_sums,
     ur_ik_solutions,
 )
-from controller.robot import UR10E
+from robot_model.robot import UR10E
 
 KIN = Kinematics(UR10E)
 joint_angles = arrays(np.float64, 6, elements=st.floats(-np.pi, np.pi))

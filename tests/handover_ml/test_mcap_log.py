@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.mcap_log import DeferredEpisodeMcap, EpisodeMcap, McapWriterPool
+from handover_ml.mcap_log import DeferredEpisodeMcap, EpisodeMcap, McapWriterPool
 
 
 def _ticks(n: int):
