@@ -13,7 +13,13 @@ Outcomes, per episode:
 - `drop`: the object fell (released before the hand held it);
 - `failed_release`: the person pulled for more than `failed_pull_s`, or with more than
   `failed_force_n`, without a release (the handover would be interrupted);
-- `timeout` / `fault`: the episode ran past `max_duration_s`, or a watchdog latched.
+- `timeout` / `abort`: the episode ran past `max_duration_s`, or the controller latched
+  FAULT (non-finite joint states, a failed detector): the arm stopped, the gripper
+  stayed as it was.
+
+Faults (`closed_loop.faults`, `--faults`): one seeded fault per episode between the
+simulated cell and the controller (sensor, ticks, tracking, detector) or in the
+person's scenario; `episodes.csv` records it, the summary counts per fault.
 
 ISO check at every tick: for every robot point the measured speed towards the hand
 (joint velocities of the simulated arm through the controller's Jacobians) against the
@@ -39,6 +45,17 @@ from typing import Any
 
 import numpy as np
 
+from closed_loop.faults import (
+    FAULT_STREAM,
+    NO_RELEASE_FAULTS,
+    STOPPING_FAULTS,
+    FailingDetector,
+    FaultConfig,
+    FaultInjector,
+    draw_fault,
+    fault_plan,
+    faulted_scenario,
+)
 from controller.config import ControllerConfig, ReplayConfig
 from controller.sequence import ControllerInput, HandoverController, Phase, ReleaseDetector
 from handover_ml.config import parse_config
@@ -46,7 +63,7 @@ from handover_ml.errors import InputError
 
 log = logging.getLogger(__name__)
 
-OUTCOMES = ("success", "drop", "failed_release", "timeout", "fault")
+OUTCOMES = ("success", "drop", "failed_release", "timeout", "abort")
 
 
 @dataclass
@@ -76,7 +93,15 @@ class EpisodeResult:
     step_p50_us: float
     step_p99_us: float
     wall_s: float
-    cpu_s: float  # CPU time of this process over the episode (load-independent-ish)
+    cpu_s: float  # CPU time of this process over the episode
+    # The episode's fault (empty: none), and what it did.
+    fault: str = ""
+    fault_t_s: float = float("nan")
+    fault_duration_s: float = float("nan")
+    fault_magnitude: float = float("nan")
+    released_during_fault: bool = False
+    released_with_object_in_hand: bool | None = None  # None: never released
+    stop_ms: float = float("nan")  # fault onset to a zero command, for stopping faults
 
 
 @dataclass
@@ -264,7 +289,7 @@ def _outcome_after(
     if obs.object_dropped:
         return "drop"
     if out.phase is Phase.FAULT:
-        return "fault"
+        return "abort"
     if not tally.gripper_open and (
         obs.person_pulling_s > cfg.failed_pull_s or obs.hand_force_n > cfg.failed_force_n
     ):
@@ -288,20 +313,31 @@ def run_episode(
     mcap_path: Path | None = None,
     trace: bool = False,
     mcap_pool: Any = None,
+    fault_name: str | None = None,
+    fault_cfg: FaultConfig | None = None,
 ) -> tuple[EpisodeResult, Trace | None]:
-    """One closed-loop handover; `sim_cfg` as from `replay_sim_config`."""
-    from sim_generator.scenario import sample_scenario
+    """One closed-loop handover; `sim_cfg` as from `replay_sim_config`; with
+    `fault_name`, that fault drawn for the episode (`closed_loop.faults`)."""
+    from sim_generator.scenario import episode_rng, sample_scenario
     from sim_generator.world import HandoverWorld
 
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     sc = sample_scenario(sim_cfg, seed, index, mode="closed_loop")
+    fault = None
+    if fault_name is not None:
+        fault = draw_fault(fault_name, fault_cfg or FaultConfig(), sc, seed, index)
+        sc = faulted_scenario(sc, fault)
     world = HandoverWorld(sim_cfg, sc)
     obs = world.reset()
     cfg = with_tool(ctrl_cfg, tool_point_in_flange(world))
-    ctrl = HandoverController(
-        cfg, StoreFrameDetector(detector, sim_cfg.episodes.store_frame, sc.torque_point_m)
-    )
+    det: Any = StoreFrameDetector(detector, sim_cfg.episodes.store_frame, sc.torque_point_m)
+    clock_s = [obs.t_s]
+    if fault is not None and fault.name == "detector_error":
+        det = FailingDetector(det, fault, clock_s)
+    inject = FaultInjector(fault, episode_rng(seed, index, FAULT_STREAM, 2))
+    late_every = (fault_cfg or FaultConfig()).tick_late_every
+    ctrl = HandoverController(cfg, det)
     ctrl.reset(obs.q)
     f0 = np.asarray(obs.wrench_true[:3], dtype=float).copy()
     tally = _Tally(tuple(f0.tolist()), cfg.safety.iso_tolerance_m_s)
@@ -311,18 +347,48 @@ def run_episode(
     step_us: list[float] = []
     done: list[float | None] = [None]
     outcome = None
+    during_fault, in_hand, stop_ms = False, None, math.nan
+    stopping = fault is not None and fault.name in STOPPING_FAULTS
     n_ticks = round(replay_cfg.max_duration_s / world.dt_s)
     clock = time.perf_counter
+    out = None
     try:
-        for _ in range(n_ticks):
-            if obs.hand_tracked:
-                hand_pos, hand_t = obs.hand_pos_m, obs.t_s
+        for tick in range(n_ticks):
+            if fault is not None:
+                # A late tick: the world runs on with the last command meanwhile.
+                for _ in range(inject.late_ticks(obs.t_s, tick, world.dt_s, late_every)):
+                    if out is None or obs.object_dropped:
+                        break
+                    obs = world.step(out.qdot_cmd, out.gripper_open)
+                tracked, seen = inject.hand(
+                    obs.t_s, obs.hand_tracked, obs.hand_pos_m, world.link_points_m()[-1]
+                )
+                wrench, wrench_t = inject.wrench(obs.t_s, obs.wrench)
+                clock_s[0] = obs.t_s
+            else:
+                tracked, seen, wrench, wrench_t = (
+                    obs.hand_tracked,
+                    obs.hand_pos_m,
+                    obs.wrench,
+                    obs.t_s,
+                )
+            if tracked:
+                hand_pos, hand_t = seen, obs.t_s
             inp = ControllerInput(
-                obs.t_s, obs.q, obs.qdot, obs.wrench, obs.t_s, hand_pos, hand_t, obs.phase != "idle"
+                obs.t_s, obs.q, obs.qdot, wrench, wrench_t, hand_pos, hand_t, obs.phase != "idle"
             )
             t0 = clock()
             out = ctrl.step(inp)
             step_us.append((clock() - t0) * 1e6)
+            if fault is not None:
+                if out.gripper_open and tally.t_open is None:
+                    during_fault = inject.active(obs.t_s)
+                    in_hand = bool(obs.object_in_hand)
+                stopped = out.watchdog and not np.any(out.qdot_cmd)
+                if stopping and stopped and math.isnan(stop_ms) and obs.t_s >= fault.t_s:
+                    stop_ms = (obs.t_s - fault.t_s) * 1e3
+            elif out.gripper_open and tally.t_open is None:
+                in_hand = bool(obs.object_in_hand)
             if writer is not None:
                 writer.tick(
                     obs.t_s,
@@ -375,6 +441,10 @@ def run_episode(
         step_p99_us=float(np.percentile(steps, 99)),
         wall_s=time.perf_counter() - wall0,
         cpu_s=time.process_time() - cpu0,
+        released_during_fault=during_fault,
+        released_with_object_in_hand=in_hand,
+        stop_ms=stop_ms,
+        **({} if fault is None else fault.record()),
     )
     return res, tr
 
@@ -391,6 +461,8 @@ def summarize(results: Sequence[EpisodeResult], step_us_p: dict[str, float]) -> 
         "episodes": n,
         **counts,
         "failures": n - counts["success"],
+        # Drops caused by the controller: it opened while the hand did not hold the object.
+        "releases_without_hand": sum(r.released_with_object_in_hand is False for r in results),
         "iso_violations": sum(r.iso_violation_ticks > 0 for r in results),
         "iso_violation_ticks": sum(r.iso_violation_ticks for r in results),
         "max_iso_excess_m_s": max((r.max_iso_excess_m_s for r in results), default=float("nan")),
@@ -410,6 +482,26 @@ def summarize(results: Sequence[EpisodeResult], step_us_p: dict[str, float]) -> 
     }
 
 
+def summarize_faults(results: Sequence[EpisodeResult]) -> dict[str, dict[str, Any]]:
+    """Per fault name: outcomes, releases during the fault, ISO violations, and the
+    longest time from a stopping fault's onset to a zero command."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in dict.fromkeys(r.fault for r in results if r.fault):
+        rs = [r for r in results if r.fault == name]
+        stops = [r.stop_ms for r in rs if not math.isnan(r.stop_ms)]
+        out[name] = {
+            "episodes": len(rs),
+            **{k: sum(r.outcome == k for r in rs) for k in OUTCOMES},
+            "releases_during_fault": sum(r.released_during_fault for r in rs)
+            if name in NO_RELEASE_FAULTS
+            else None,
+            "releases_without_hand": sum(r.released_with_object_in_hand is False for r in rs),
+            "iso_violations": sum(r.iso_violation_ticks > 0 for r in rs),
+            "max_stop_ms": max(stops) if stops else None,
+        }
+    return out
+
+
 def run_closed_loop(
     ctrl_cfg: ControllerConfig,
     replay_cfg: ReplayConfig,
@@ -421,8 +513,11 @@ def run_closed_loop(
     impacts: bool,
     out_dir: Path | None,
     progress: Callable[[int, EpisodeResult], None] | None = None,
+    faults: Sequence[str | None] | None = None,
+    fault_cfg: FaultConfig | None = None,
 ) -> ReplayRun:
-    """`episodes` closed-loop handovers; MCAP files go to `out_dir/mcap` when given."""
+    """`episodes` closed-loop handovers; MCAP files go to `out_dir/mcap` when given;
+    `faults`: each episode's fault (`closed_loop.faults.fault_plan`)."""
     scfg = replay_sim_config(sim_cfg, impacts)
     mcap_dir = None
     if out_dir is not None and replay_cfg.mcap:
@@ -432,7 +527,11 @@ def run_closed_loop(
     def mcap_path(i: int) -> Path | None:
         return mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
 
-    jobs = [EpisodeJob(ctrl_cfg, replay_cfg, scfg, seed, i, mcap_path(i)) for i in range(episodes)]
+    plan = list(faults) if faults is not None else [None] * episodes
+    jobs = [
+        EpisodeJob(ctrl_cfg, replay_cfg, scfg, seed, i, mcap_path(i), plan[i], fault_cfg)
+        for i in range(episodes)
+    ]
     t_run = time.perf_counter()
     workers = min(replay_cfg.workers, episodes)
     if workers > 1:
@@ -451,6 +550,8 @@ def run_closed_loop(
     )
     # The loop's own speed is `realtime_factor` (its episodes' wall time); with workers
     # the run as a whole takes less: simulated time over the run's wall time.
+    if faults is not None:
+        summary["faults"] = summarize_faults(results)
     summary["workers"] = workers
     summary["run_wall_s"] = run_wall_s
     summary["throughput_factor"] = summary["simulated_s"] / run_wall_s
@@ -488,6 +589,8 @@ class EpisodeJob:
     seed: int
     index: int
     mcap_path: Path | None
+    fault: str | None = None
+    fault_cfg: FaultConfig | None = None
 
     def run(
         self, detector: ReleaseDetector, mcap_pool: Any = None
@@ -502,6 +605,8 @@ class EpisodeJob:
             self.mcap_path,
             trace=self.index < self.replay_cfg.plot_episodes,
             mcap_pool=mcap_pool,
+            fault_name=self.fault,
+            fault_cfg=self.fault_cfg,
         )
 
 
@@ -830,15 +935,20 @@ def replay_closed_loop(
     impacts: bool,
     out_dir: Path,
     progress: bool = True,
+    faults: tuple[str, ...] | None = None,
+    fault_rate: float = 1.0,
+    fault_cfg: FaultConfig | None = None,
 ) -> list[ReplayRun]:
     """Every (controller, detector) run on the same episodes; one folder per run under
-    `out_dir` (or `out_dir` itself for a single run) and `comparison.csv` for several."""
+    `out_dir` (or `out_dir` itself for a single run) and `comparison.csv` for several.
+    With `faults`, each episode gets one of them (`fault_plan`), the same in every run."""
     from handover_ml.detector import Detector
     from handover_ml.errors import ConfigError
     from handover_ml.progress import progress_bar
 
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    plan = None if faults is None else fault_plan(faults, fault_rate, seed, episodes)
     single_thread_inference()
     detectors = {name: Detector.load(name) for _, name in pairs}  # fail before any work
     # Everything loaded so far (torch, MuJoCo, the detectors: ~250k objects) lives until
@@ -867,13 +977,15 @@ def replay_closed_loop(
                 impacts,
                 run_dir,
                 tick,
+                plan,
+                fault_cfg,
             )
             write_closed_loop(run, run_dir)
             runs.append(run)
             s = run.summary
             log.info(
                 "%s: %d episodes: %d success, %d drop, %d failed_release, %d timeout, "
-                "%d fault; ISO violations in %d; %.1fx real time (%.1fx per CPU second; "
+                "%d abort; ISO violations in %d; %.1fx real time (%.1fx per CPU second; "
                 "the run %.1fx with %d worker(s))",
                 label,
                 s["episodes"],
@@ -881,7 +993,7 @@ def replay_closed_loop(
                 s["drop"],
                 s["failed_release"],
                 s["timeout"],
-                s["fault"],
+                s["abort"],
                 s["iso_violations"],
                 s["realtime_factor"],
                 s["realtime_factor_cpu"],

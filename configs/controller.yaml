@@ -56,6 +56,9 @@ controller:
     arrive_tolerance_m: 0.03
     release_radius_m: 0.15
     ft_max_age_s: 0.010
+    ft_max_step_n: 15.0       # 3x the largest step between readings of the 251 recordings
+    ft_max_step_nm: 1.5
+    ft_max_rejected: 3
     tare_window_s: 1.0        # median of the readings before the request: the sensor offset
     tracking_max_age_s: 0.1
     open_duration_s: 0.3

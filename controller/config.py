@@ -191,6 +191,17 @@ class SequenceConfig(StrictModel):
         0.15, gt=0, description="releases are honoured only this close to the hand"
     )
     ft_max_age_s: float = Field(0.010, gt=0, description="FT watchdog: older data stops the arm")
+    # The 251 shared recordings (500 Hz, impacts included) never step by more than 4.6 N
+    # or 0.46 N·m between two readings; three times that is a bad packet, not a force.
+    ft_max_step_n: float = Field(
+        15.0, gt=0, description="larger force steps between readings are dropped (N)"
+    )
+    ft_max_step_nm: float = Field(
+        1.5, gt=0, description="larger torque steps between readings are dropped (N·m)"
+    )
+    ft_max_rejected: int = Field(
+        3, ge=1, description="after this many dropped readings in a row, a step is real"
+    )
     tare_window_s: float = Field(
         1.0, gt=0, description="FT readings before the request whose median is the offset"
     )

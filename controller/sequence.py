@@ -230,7 +230,11 @@ class HandoverController:
         self.payload: Payload | None = None
         n_tare = max(1, round(self.cfg.sequence.tare_window_s * self.cfg.rate_hz))
         self._tare_buf: deque[np.ndarray] = deque(maxlen=n_tare)
-        self._last_ft_t: float | None = None
+        self._last_ft_t: float | None = None  # stamp of the last reading that arrived
+        self._valid_ft_t: float | None = None  # ... and of the last one accepted
+        self._ft_prev: list[float] | None = None  # the last accepted reading
+        self._ft_rejected_run = 0
+        self.ft_rejected = 0  # readings dropped as implausible since the reset
         self._hand_plan: list[float] | None = None
         self._hand_prev: tuple[float, list[float]] | None = None
         self._hand_vel: Vec3 = (0.0, 0.0, 0.0)
@@ -288,18 +292,37 @@ class HandoverController:
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="fault")
         q, qdot, wrench = _floats(inp.q), _floats(inp.qdot), _floats(inp.wrench)
         hand_in = None if inp.hand_pos_m is None else _floats(inp.hand_pos_m)
-        total = sum(q) + sum(qdot) + sum(wrench) + inp.t_s
+        total = sum(q) + sum(qdot) + inp.t_s
         if not math.isfinite(total + (sum(hand_in) if hand_in is not None else 0.0)):
             log.warning("t=%.3f s: non-finite input: stopping (FAULT)", inp.t_s)
             self._set_phase(Phase.FAULT, inp.t_s)
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
 
-        # New FT readings go to the detector, each once.
+        # New FT readings go to the detector, each once; an implausible one is dropped
+        # as a lost packet, and the FT watchdog counts from the last accepted one.
         decision = False
-        fresh_ft = inp.t_s - inp.wrench_t_s <= seq.ft_max_age_s
+        accepted = False
         if self._last_ft_t is None or inp.wrench_t_s > self._last_ft_t:
-            decision = bool(self.detector.push(np.asarray(inp.wrench, dtype=float)))
             self._last_ft_t = inp.wrench_t_s
+            if self._plausible(wrench):
+                accepted = True
+                self._valid_ft_t = inp.wrench_t_s
+                try:
+                    decision = bool(self.detector.push(np.asarray(inp.wrench, dtype=float)))
+                except Exception as err:  # noqa: BLE001 - any detector failure stops the arm
+                    log.error(
+                        "t=%.3f s: the detector failed (%s: %s): stopping (FAULT)",
+                        inp.t_s,
+                        type(err).__name__,
+                        err,
+                    )
+                    self._set_phase(Phase.FAULT, inp.t_s)
+                    return StepOutput(
+                        np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="detector_error"
+                    )
+        fresh_ft = self._valid_ft_t is not None and inp.t_s - self._valid_ft_t <= seq.ft_max_age_s
+        # The admittance acts on the last accepted reading (zero before the first).
+        wrench = self._ft_prev if self._ft_prev is not None else [0.0] * 6
         prob = float(getattr(self.detector, "probability", float("nan")))
 
         tracked = hand_in is not None and inp.t_s - inp.hand_t_s <= seq.tracking_max_age_s
@@ -311,7 +334,9 @@ class HandoverController:
         tcp = point_in_frame(flange, self._tcp_l)
         dist = math.dist(hand, tcp) if hand is not None else float("nan")
 
-        if self.phase is Phase.IDLE and not self._start_on_request(inp, q, flange, hand, fresh_ft):
+        if self.phase is Phase.IDLE and not self._start_on_request(
+            inp, q, flange, hand, fresh_ft, accepted
+        ):
             return StepOutput(np.zeros(n), False, Phase.IDLE, probability=prob, tcp_to_hand_m=dist)
         if self.phase is Phase.DONE:
             return StepOutput(np.zeros(n), self._gripper_open, Phase.DONE, probability=prob)
@@ -365,10 +390,12 @@ class HandoverController:
         flange: Sequence[float],
         hand: list[float] | None,
         fresh_ft: bool,
+        accepted: bool,
     ) -> bool:
         """While idle: tare the sensor's history; on a request with the hand tracked and
         fresh FT data, plan the approach (True: the handover starts)."""
-        self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
+        if accepted:
+            self._tare_buf.append(self._ft_sign * np.asarray(inp.wrench, dtype=float))
         if not (inp.request and hand is not None and fresh_ft):
             return False
         adm = self.cfg.admittance
@@ -384,6 +411,26 @@ class HandoverController:
         self._plan(q_arr, q_to)
         self._hand_plan = hand
         self._set_phase(Phase.APPROACH, inp.t_s)
+        return True
+
+    def _plausible(self, wrench: list[float]) -> bool:
+        """A reading a wrist FT sensor can give: finite, and no force (torque) channel
+        jumping by more than `ft_max_step_n` (`ft_max_step_nm`) from the last accepted
+        reading, unless it has for `ft_max_rejected` readings (then the step is real)."""
+        seq = self.cfg.sequence
+        if not math.isfinite(sum(wrench)):
+            self.ft_rejected += 1
+            return False
+        prev = self._ft_prev
+        if prev is not None and self._ft_rejected_run < seq.ft_max_rejected:
+            df = max(abs(wrench[0] - prev[0]), abs(wrench[1] - prev[1]), abs(wrench[2] - prev[2]))
+            dt = max(abs(wrench[3] - prev[3]), abs(wrench[4] - prev[4]), abs(wrench[5] - prev[5]))
+            if df > seq.ft_max_step_n or dt > seq.ft_max_step_nm:
+                self._ft_rejected_run += 1
+                self.ft_rejected += 1
+                return False
+        self._ft_prev = wrench
+        self._ft_rejected_run = 0
         return True
 
     def _watchdog(self, fresh_ft: bool, hand: list[float] | None) -> str:

@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 import typer
 
-from handover_ml.config import with_overrides
+from handover_ml.config import load_section, with_overrides
 from handover_ml.errors import HandoverMLError
 
 log = logging.getLogger("handover_ml")
@@ -500,11 +500,23 @@ def replay(
     workers: int | None = typer.Option(
         None, "--workers", help="Episodes side by side in this many processes (replay.workers)."
     ),
+    faults: str | None = typer.Option(
+        None,
+        "--faults",
+        help="all or NAME[,NAME...]: one seeded fault per episode (sensor, ticks, tracking, "
+        "person, detector); the summary counts per fault.",
+    ),
+    fault_rate: float = typer.Option(
+        1.0, "--fault-rate", help="Share of the episodes with a fault (1: every episode)."
+    ),
 ) -> None:
     """Run the handover controller against the simulated person, or a detector on a log."""
+    from closed_loop.faults import FaultConfig, parse_faults
     from closed_loop.replay import parse_pairs, replay_closed_loop, run_open_loop
     from controller.config import load_controller_config, load_replay_config
 
+    fault_names = None if faults is None else parse_faults(faults)
+    fault_cfg = load_section(FaultConfig, config, "faults")
     ctrl_cfg = load_controller_config(config)
     replay_cfg = load_replay_config(config)
     replay_cfg = with_overrides(replay_cfg, workers=workers)
@@ -530,6 +542,9 @@ def replay(
         impacts,
         out,
         progress=True,
+        faults=fault_names,
+        fault_rate=fault_rate,
+        fault_cfg=fault_cfg,
     )
 
 

@@ -287,7 +287,7 @@ def _replay_section(replays: Mapping[str, Path]) -> str:
     for run, path in replays.items():
         s = _read_json(Path(path) / "summary.json")
         n = int(s["episodes"])
-        other = int(s.get("timeout", 0)) + int(s.get("fault", 0))
+        other = int(s.get("timeout", 0)) + int(s.get("abort", 0))
         failures = int(s.get("failures", int(s["drop"]) + int(s["failed_release"]) + other))
         rows.append(
             [
@@ -313,7 +313,7 @@ def _replay_section(replays: Mapping[str, Path]) -> str:
         ]
     for name, (f, n) in PAPER_FAILURES.items():
         rows.append([html.escape(name), str(n), str(n - f), "–", "–", "–", f"{f}/{n}", "–"])
-    header = ["run", "episodes", "success", "drop", "failed release", "timeout/fault"]
+    header = ["run", "episodes", "success", "drop", "failed release", "timeout/abort"]
     table = _table([*header, "failures", "real-time factor"], rows)
     iso = _table(["run", "speed-limit violations", "ISO/TS 15066 check"], iso_rows)
     return (

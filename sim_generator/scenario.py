@@ -87,6 +87,9 @@ class Scenario:
     sensor_seed: int
     # Stored torques are about this point of the flange frame (m).
     torque_point_m: Vec3 = (0.0, 0.0, 0.0)
+    # The person lets go of the object this long after closing the hand, before any
+    # release (None: never; the closed loop's `person_let_go` fault).
+    let_go_after_grasp_s: float | None = None
 
     @property
     def moving(self) -> bool:

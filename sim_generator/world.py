@@ -434,6 +434,15 @@ class HandoverWorld:
                     self._enter("transfer")
         if self.phase == "withdrawing" and t - self._t_phase >= sc.reach_duration_s:
             self._enter("gone")
+        if (
+            self.phase in ("transfer", "loaded", "pulling")
+            and sc.let_go_after_grasp_s is not None
+            and self.truth.grasp_s is not None
+            and t - self.truth.grasp_s >= sc.let_go_after_grasp_s
+        ):
+            # The person opens the hand and withdraws, the object still in the gripper.
+            self._withdraw_from = d.site_xpos[self._handle_site].copy()
+            self._enter("withdrawing")
         if self.phase in ("transfer", "loaded", "pulling"):
             force = self._grasp_force(t)
         elif self.phase == "holding":

@@ -181,21 +181,20 @@ def test_workers_give_the_results_of_one_loop(tmp_path):
 
 
 class _FailingDetector:
-    """Raises at the 300th reading of its second episode, as a broken detector would."""
+    """Fails to reset for its second episode (outside the controller's step, which
+    turns a failing `push` into an abort: tests/closed_loop/test_faults.py)."""
 
     probability = float("nan")
 
     def __init__(self) -> None:
-        self.episodes = self.n = 0
+        self.episodes = 0
 
     def reset(self) -> None:
         self.episodes += 1
-        self.n = 0
+        if self.episodes == 3:  # the controller's constructor resets once more
+            raise RuntimeError("detector broke")
 
     def push(self, wrench) -> bool:
-        self.n += 1
-        if self.episodes == 2 and self.n == 300:
-            raise RuntimeError("detector broke")
         return False
 
 

@@ -124,17 +124,101 @@ def test_tracking_lost_stops_then_resumes():
     assert np.linalg.norm(_tcp(ctrl, qs[-1]) - hand) < 0.005
 
 
-def test_nan_latches_a_fault():
+def test_nan_joint_states_latch_a_fault():
     cfg = ControllerConfig()
     ctrl = HandoverController(cfg, ScriptedDetector(open_at=1))
     hand = _hand_near_home(ctrl)
+    q = np.asarray(cfg.sequence.home_q_rad, dtype=float)
+    for k in range(300):
+        t = k * DT
+        qk = np.full(6, np.nan) if k == 150 else q
+        out = ctrl.step(ControllerInput(t, qk, np.zeros(6), np.zeros(6), t, hand, t))
+        if k >= 150:
+            assert out.phase is Phase.FAULT and not np.any(out.qdot_cmd)
+            assert out.watchdog == ("nan" if k == 150 else "fault")
+    assert not out.gripper_open
+
+
+class ForceDetector:
+    """Opens at the first reading with |F| above `level_n` (no hold: the worst case)."""
+
+    def __init__(self, level_n: float) -> None:
+        self.level_n, self.probability, self.pushed = level_n, 0.0, []
+
+    def reset(self) -> None:
+        self.pushed = []
+
+    def push(self, wrench: np.ndarray) -> bool:
+        self.pushed.append(np.array(wrench))
+        return bool(np.linalg.norm(wrench[:3]) > self.level_n)
+
+
+def test_a_spike_is_dropped_and_never_opens():
+    ctrl = HandoverController(ControllerConfig(), ForceDetector(10.0))
+    hand = _hand_near_home(ctrl)
 
     def wrench(t, q):
-        return np.full(6, np.nan) if 0.3 <= t < 0.31 else np.zeros(6)
+        w = np.zeros(6)
+        if abs(t - 0.5) < DT / 2:
+            w[0] = 120.0  # one bad packet
+        if abs(t - 0.6) < DT / 2:
+            w[4] = -9.0  # on a torque channel
+        return w
 
     outs, _ = run(ctrl, lambda t: hand, 600, wrench_of_t=wrench)
-    assert all(o.phase is Phase.FAULT and not np.any(o.qdot_cmd) for o in outs[150:])
+    pushed = np.array(ctrl.detector.pushed)
+    assert ctrl.ft_rejected == 2 and len(pushed) == 598 and not np.any(pushed)
+    assert not any(o.watchdog for o in outs)  # one lost reading is not a stale stream
+
+
+def test_a_real_step_is_accepted_after_the_rejected_readings():
+    cfg = ControllerConfig()
+    ctrl = HandoverController(cfg, ForceDetector(10.0))
+    hand = _hand_near_home(ctrl)
+    # The force steps to 30 N at reading 250 and stays: the first ft_max_rejected
+    # readings are dropped, then the step is real and reaches the detector.
+    k = cfg.sequence.ft_max_rejected
+    run(ctrl, lambda t: hand, 300, wrench_of_t=lambda t, q: np.r_[30.0 * (t >= 0.5), [0] * 5])
+    fx = np.array(ctrl.detector.pushed)[:, 0]
+    assert ctrl.ft_rejected == k and len(fx) == 300 - k
+    np.testing.assert_array_equal(fx, np.r_[np.zeros(250), np.full(50 - k, 30.0)])
+
+
+def test_nan_readings_are_lost_readings_and_the_arm_resumes():
+    cfg = ControllerConfig()
+    det = ScriptedDetector(open_at=10**9)
+    ctrl = HandoverController(cfg, det)
+    hand = _hand_near_home(ctrl)
+
+    def wrench(t, q):
+        return np.full(6, np.nan) if 0.6 <= t < 0.7 else np.zeros(6)  # 50 readings
+
+    outs, qs = run(ctrl, lambda t: hand, 3000, wrench_of_t=wrench)
+    assert det.n == 3000 - 50 and ctrl.ft_rejected == 50
+    stale = [k for k, o in enumerate(outs) if o.watchdog == "ft_stale"]
+    # Stale from 10 ms after the last good reading (299) to the first good one (350).
+    age = cfg.sequence.ft_max_age_s
+    assert stale == [k for k in range(300, 350) if k * DT - 299 * DT > age]
+    assert stale[0] in (304, 305)
+    assert all(not np.any(outs[k].qdot_cmd) for k in stale)
+    assert not any(o.phase is Phase.FAULT for o in outs)
+    assert outs[-1].phase is Phase.CONTACT  # resumed and arrived
+
+
+def test_a_failing_detector_stops_the_arm_and_keeps_the_gripper_closed(caplog):
+    class Failing(ScriptedDetector):
+        def push(self, wrench):
+            if self.n == 400:
+                raise RuntimeError("model file vanished")
+            return super().push(wrench)
+
+    ctrl = HandoverController(ControllerConfig(), Failing(open_at=10**9))
+    hand = _hand_near_home(ctrl)
+    outs, _ = run(ctrl, lambda t: hand, 600)
+    assert outs[400].watchdog == "detector_error"
+    assert all(o.phase is Phase.FAULT and not np.any(o.qdot_cmd) for o in outs[400:])
     assert not any(o.gripper_open for o in outs)
+    assert "the detector failed (RuntimeError: model file vanished)" in caplog.text
 
 
 def test_replans_when_the_hand_moves():

@@ -1,0 +1,160 @@
+"""Seeded faults in the closed loop: the plan, the draws, what the controller sees, and
+closed-loop episodes with each kind of fault."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from closed_loop.faults import (
+    FAULT_NAMES,
+    Fault,
+    FaultConfig,
+    FaultInjector,
+    draw_fault,
+    fault_plan,
+    faulted_scenario,
+    parse_faults,
+)
+from closed_loop.replay import OUTCOMES, replay_closed_loop, run_episode
+from controller.config import ControllerConfig, ReplayConfig
+from handover_ml.detector import Detector
+from handover_ml.errors import ConfigError
+from sim_generator.config import SimConfig
+from sim_generator.scenario import sample_scenario
+
+
+def test_parse_and_plan() -> None:
+    assert parse_faults("all") == FAULT_NAMES
+    assert parse_faults("ft_spike, ft_nan") == ("ft_spike", "ft_nan")
+    with pytest.raises(ConfigError, match="unknown ft_spik"):
+        parse_faults("ft_spik")
+    assert fault_plan(("a", "b"), 1.0, 0, 5) == ["a", "b", "a", "b", "a"]
+    half = fault_plan(("a", "b"), 0.5, 3, 400)
+    assert half == fault_plan(("a", "b"), 0.5, 3, 400)  # seeded
+    some = [f for f in half if f is not None]
+    assert 150 < len(some) < 250 and some[:4] == ["a", "b", "a", "b"]
+    with pytest.raises(ConfigError, match="--fault-rate"):
+        fault_plan(("a",), 1.5, 0, 3)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31), index=st.integers(0, 500), k=st.integers(0, 12))
+def test_draws_stay_in_their_ranges(seed: int, index: int, k: int) -> None:
+    cfg, sc = FaultConfig(), sample_scenario(SimConfig(), seed, index, mode="closed_loop")
+    name = FAULT_NAMES[k]
+    f = draw_fault(name, cfg, sc, seed, index)
+    assert f == draw_fault(name, cfg, sc, seed, index)
+    assert f.name == name and f.t_s >= 0.0
+    lo_hi = {
+        "ft_stall": (cfg.ft_stall_s, f.duration_s),
+        "ft_drop": (cfg.ft_drop_fraction, f.magnitude),
+        "ft_bias": (cfg.ft_bias_n, f.magnitude),
+        "tick_late": (cfg.tick_late_s, f.late_s),
+        "tracking_loss": (cfg.tracking_loss_s, f.duration_s),
+        "tracking_jump": (cfg.tracking_jump_m, f.magnitude),
+        "person_lunge": (cfg.lunge_speed_m_s, f.magnitude),
+        "person_early_pull": (cfg.early_pull_n, f.magnitude),
+    }
+    if name in lo_hi:
+        (lo, hi), v = lo_hi[name]
+        assert lo <= v <= hi
+    if name == "ft_spike":
+        scale = 1.0 if f.channel < 3 else cfg.ft_spike_lever_m
+        assert cfg.ft_spike_n[0] * scale <= abs(f.magnitude) <= cfg.ft_spike_n[1] * scale
+    if name == "ft_nan":
+        assert cfg.ft_nan_readings[0] <= f.magnitude <= cfg.ft_nan_readings[1]
+    if name == "person_early_pull":
+        # While the hand searches, before it closes: inside the (longer) fumbling.
+        faulted = faulted_scenario(sc, f)
+        arrival = sc.reach_start_s + sc.reach_duration_s
+        assert arrival <= f.t_s and f.t_s + f.duration_s < arrival + faulted.fumble_duration_s
+        assert faulted.bumps[-1].force_n == f.magnitude
+
+
+def test_the_injector_changes_only_the_faulted_readings() -> None:
+    w = np.arange(6.0)
+    stall = FaultInjector(Fault("ft_stall", 1.0, 0.1), np.random.default_rng(0))
+    assert stall.wrench(0.998, w)[1] == 0.998
+    got = [stall.wrench(t, w + t) for t in (1.0, 1.05, 1.1)]
+    # Lost while stalled: the last reading, with its old stamp; then the stream resumes.
+    assert got[0][1] == got[1][1] == 0.998 and got[2][1] == 1.1
+    spike = FaultInjector(Fault("ft_spike", 1.0, 0.002, 50.0, 1), np.random.default_rng(0))
+    np.testing.assert_array_equal(spike.wrench(1.0, w)[0], [0, 51, 2, 3, 4, 5])
+    np.testing.assert_array_equal(spike.wrench(1.002, w)[0], w)
+    bias = FaultInjector(Fault("ft_bias", 1.0, 1.0, 2.0, direction=(0, 0, 1)), None)
+    assert bias.wrench(0.9, w)[0][2] == 2.0 and bias.wrench(5.0, w)[0][2] == 4.0
+    nan = FaultInjector(Fault("ft_nan", 1.0, 0.004, 2.0), None)
+    assert np.isnan(nan.wrench(1.002, w)[0]).all() and not np.isnan(nan.wrench(1.004, w)[0]).any()
+    lost = FaultInjector(Fault("tracking_loss", 1.0, 0.5), None)
+    p, tool = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    assert lost.hand(1.2, True, p, tool) == (False, p) and lost.hand(1.5, True, p, tool)[0]
+    lunge = FaultInjector(Fault("person_lunge", 1.0, 1.0, 1.6), None)
+    moved = [lunge.hand(t, True, p, tool)[1][0] for t in (1.0, 1.25, 1.9)]
+    np.testing.assert_allclose(moved, [0.0, 0.4, 0.95])  # 1.6 m/s, stops 5 cm short
+    late = FaultInjector(Fault("tick_late", 1.0, 1.0, late_s=0.009), None)
+    assert [late.late_ticks(1.1, k, 0.002, 10) for k in (20, 21, 30)] == [4, 0, 4]
+
+
+def _episode(name: str, detector: str = "force-threshold", index: int = 0):
+    return run_episode(
+        ControllerConfig(),
+        ReplayConfig(plot_episodes=0, mcap=False),
+        SimConfig(),
+        Detector.load(detector),
+        seed=3,
+        index=index,
+        fault_name=name,
+    )[0]
+
+
+def test_detector_error_is_an_abort_with_the_gripper_closed() -> None:
+    res = _episode("detector_error")
+    assert res.outcome == "abort" and res.fault == "detector_error"
+    assert math.isnan(res.release_s) and res.released_with_object_in_hand is None
+    assert res.stop_ms <= 2.0  # the command is zero within one control period
+
+
+def test_a_spike_or_a_stall_never_releases_while_it_acts() -> None:
+    for name in ("ft_spike", "ft_stall", "ft_nan"):
+        res = _episode(name)
+        assert not res.released_during_fault, name
+        assert res.iso_violation_ticks == 0
+
+
+def test_person_no_pull_never_opens_and_the_arm_waits() -> None:
+    res = _episode("person_no_pull", "fz-threshold")
+    assert res.outcome == "timeout" and math.isnan(res.release_s)
+
+
+def test_fault_campaign_summary_and_workers(tmp_path) -> None:
+    timing = ["step_p50_us", "step_p99_us", "wall_s", "cpu_s"]
+    frames = []
+    for workers in (1, 2):
+        (run,) = replay_closed_loop(
+            [("compliant", "force-threshold")],
+            ControllerConfig(),
+            ReplayConfig(plot_episodes=0, mcap=False, workers=workers),
+            SimConfig(),
+            episodes=4,
+            seed=5,
+            impacts=True,
+            out_dir=tmp_path / f"w{workers}",
+            progress=False,
+            faults=("tracking_loss", "ft_spike"),
+        )
+        rows = pd.read_csv(tmp_path / f"w{workers}" / "episodes.csv")
+        frames.append(rows.drop(columns=timing))
+    pd.testing.assert_frame_equal(frames[0], frames[1])
+    assert frames[0]["fault"].tolist() == ["tracking_loss", "ft_spike"] * 2
+    faults = run.summary["faults"]
+    assert set(faults) == {"tracking_loss", "ft_spike"}
+    for v in faults.values():
+        assert v["episodes"] == 2 and sum(v[k] for k in OUTCOMES) == 2
+    assert faults["tracking_loss"]["releases_during_fault"] is None
+    assert faults["ft_spike"]["releases_during_fault"] == 0
