@@ -73,3 +73,26 @@ replay:
   mcap: true                  # one MCAP per episode
   plot_episodes: 3            # time-series plots of the first episodes
   workers: 1                  # episodes side by side in processes (same results)
+
+# handover-ml replay --faults (closed_loop/faults.py: FaultConfig): uniform ranges.
+faults:
+  ft_stall_s: [0.010, 0.5]        # from the FT watchdog's age (ft_max_age_s) to a 0.5 s dropout
+  ft_drop_fraction: [0.01, 0.2]   # readings lost on a loaded network link
+  ft_drop_s: [0.5, 3.0]
+  ft_nan_readings: [1, 50]        # a burst of bad packets, up to 100 ms
+  ft_spike_n: [20.0, 200.0]       # above ft_max_step_n (15 N) up to a saturated channel
+  ft_spike_lever_m: 0.1           # torque channels: the force spike at 10 cm (N·m)
+  ft_bias_n: [1.0, 5.0]           # offset step up to the UR10e's 5 N force precision (e-Series datasheet)
+  ft_bias_window_s: 1.0
+  tick_late_s: [0.002, 0.020]     # one to ten control periods of scheduling latency
+  tick_late_every: 10
+  tick_late_window_s: [0.2, 2.0]
+  tracking_loss_s: [0.05, 2.0]    # the hand occluded by the person's body
+  tracking_jump_m: [0.05, 0.30]   # the tracker takes the other hand or the forearm
+  tracking_jump_s: [0.1, 1.0]
+  lunge_speed_m_s: [0.5, 1.6]     # up to the hand speed ISO/TS 15066 assumes (1.6 m/s)
+  lunge_s: [0.15, 0.4]
+  early_pull_n: [8.0, 19.0]       # the pulls of sim.yaml's person (pull_force_max_n_range)
+  early_pull_s: [0.2, 0.6]
+  let_go_after_grasp_s: [0.05, 0.5]
+  start_s: [1.0, 0.5]             # from 1 s into the episode to 0.5 s after the ideal release

@@ -282,6 +282,36 @@ def _eval_section(evals: Mapping[str, Path]) -> str:
     return "".join(parts)
 
 
+FAULT_COLUMNS = (
+    ("episodes", "episodes"),
+    ("success", "success"),
+    ("drop", "drop"),
+    ("failed_release", "failed release"),
+    ("timeout", "timeout"),
+    ("abort", "abort"),
+    ("releases_during_fault", "releases during the fault"),
+    ("releases_without_hand", "releases without the hand"),
+    ("iso_violations", "ISO violations"),
+    ("max_stop_ms", "longest stop (ms)"),
+)
+
+
+def _fault_tables(replays: Mapping[str, Path]) -> str:
+    """Per run with `--faults`: the outcomes per fault."""
+    parts = []
+    for run, path in replays.items():
+        faults = _read_json(Path(path) / "summary.json").get("faults")
+        if not faults:
+            continue
+        rows = [
+            [html.escape(name), *[_fmt(v.get(k)) for k, _ in FAULT_COLUMNS]]
+            for name, v in faults.items()
+        ]
+        parts.append(f"<h3>{html.escape(run)}: faults</h3>")
+        parts.append(_table(["fault", *[h for _, h in FAULT_COLUMNS]], rows))
+    return "".join(parts)
+
+
 def _replay_section(replays: Mapping[str, Path]) -> str:
     rows, iso_rows, figs = [], [], []
     for run, path in replays.items():
@@ -315,6 +345,7 @@ def _replay_section(replays: Mapping[str, Path]) -> str:
         rows.append([html.escape(name), str(n), str(n - f), "–", "–", "–", f"{f}/{n}", "–"])
     header = ["run", "episodes", "success", "drop", "failed release", "timeout/abort"]
     table = _table([*header, "failures", "real-time factor"], rows)
+    table += _fault_tables(replays)
     iso = _table(["run", "speed-limit violations", "ISO/TS 15066 check"], iso_rows)
     return (
         f"<h2>Closed loop</h2>{table}<h2>ISO/TS 15066 check</h2>"

@@ -158,3 +158,10 @@ def test_fault_campaign_summary_and_workers(tmp_path) -> None:
         assert v["episodes"] == 2 and sum(v[k] for k in OUTCOMES) == 2
     assert faults["tracking_loss"]["releases_during_fault"] is None
     assert faults["ft_spike"]["releases_during_fault"] == 0
+
+
+def test_shipped_fault_ranges_equal_the_defaults(request) -> None:
+    from handover_ml.config import load_section
+
+    path = request.config.rootpath / "configs" / "controller.yaml"
+    assert load_section(FaultConfig, path, "faults") == FaultConfig()

@@ -48,6 +48,20 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
                 "failed_release": 0,
                 "iso_violations": 0,
                 "realtime_factor": 7.5,
+                "faults": {
+                    "ft_spike": {
+                        "episodes": 5,
+                        "success": 5,
+                        "drop": 0,
+                        "failed_release": 0,
+                        "timeout": 0,
+                        "abort": 0,
+                        "releases_during_fault": 0,
+                        "releases_without_hand": 0,
+                        "iso_violations": 0,
+                        "max_stop_ms": None,
+                    }
+                },
             }
         )
     )
@@ -84,6 +98,8 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
     assert row in page
     assert "2/60" in page and "16/60" in page
     assert "<td>compliant</td><td>0</td><td>pass</td>" in page
+    assert "<h3>compliant: faults</h3>" in page
+    assert "<td>ft_spike</td><td>5</td><td>5</td><td>0</td>" in page and "<td>–</td></tr>" in page
     # The headline first, and the same tables in Markdown with the machine and date.
     assert page.index("<h2>Results</h2>") < page.index("<h2>Dataset</h2>")
     md = (tmp_path / "summary.md").read_text().splitlines()
