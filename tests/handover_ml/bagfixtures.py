@@ -129,18 +129,22 @@ def _release(spec: BagSpec, t_ns: int) -> list[tuple[int, str, str, object]]:
     return [(t_ns, topic, b, Bool(data=True)), (t_ns + 100_000_000, topic, b, Bool(data=False))]
 
 
+def write_ros1(path: Path, msgs: list[tuple[int, str, str, object]]) -> Path:
+    """A ROS 1 bag of `messages`' tuples (as they are, e.g. edited by a test)."""
+    with Writer1(path) as w:
+        conns = {}
+        for stamp, topic, ty, msg in msgs:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, ty, typestore=TS)
+            w.write(conns[topic], stamp, TS.serialize_ros1(msg, ty))
+    return path
+
+
 def write_bag(path: Path, spec: BagSpec, storage: str) -> Path:
     """storage: 'ros1', 'sqlite3', 'mcap' (ROS 2 folder) or 'bare-mcap' (one .mcap file)."""
     msgs = messages(spec)
     if storage == "ros1":
-        path = path.with_suffix(".bag")
-        with Writer1(path) as w:
-            conns = {}
-            for stamp, topic, ty, msg in msgs:
-                if topic not in conns:
-                    conns[topic] = w.add_connection(topic, ty, typestore=TS)
-                w.write(conns[topic], stamp, TS.serialize_ros1(msg, ty))
-        return path
+        return write_ros1(path.with_suffix(".bag"), msgs)
     plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
     folder = path if storage != "bare-mcap" else path.parent / (path.name + "_bag")
     with Writer2(folder, version=9, storage_plugin=plugin) as w:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from bagfixtures import TS, BagSpec, Handover, messages, write_bag
+from bagfixtures import BagSpec, Handover, messages, write_bag, write_ros1
 from typer.testing import CliRunner
 
 from handover_ml.cli import app
@@ -204,15 +204,7 @@ def test_readings_after_the_last_release_are_a_warning(three_recordings, tmp_pat
     msgs = [m for m in messages(spec)]
     last_release = max(i for i, m in enumerate(msgs) if m[1] == "/gripper/release")
     del msgs[last_release]
-    bag = tmp_path / "cut.bag"
-    from rosbags.rosbag1 import Writer
-
-    with Writer(bag) as w:
-        conns = {}
-        for stamp, topic, ty, msg in msgs:
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, ty, typestore=TS)
-            w.write(conns[topic], stamp, TS.serialize_ros1(msg, ty))
+    bag = write_ros1(tmp_path / "cut.bag", msgs)
     with caplog.at_level(logging.WARNING):
         store = ingest([bag], IngestConfig(release_topic="/gripper/release"), WindowConfig()).store
     assert len(store.episodes) == 2
@@ -354,8 +346,7 @@ def test_gap_inside_episode(test1_folder, tmp_path) -> None:
 
 def test_stamps_going_backwards(test1_folder, tmp_path) -> None:
     rec = read_test_folder(test1_folder)
-    from bagfixtures import TS, messages
-    from rosbags.rosbag1 import Writer
+    from bagfixtures import messages
 
     spec = BagSpec([Handover(rec.wrench)])
     msgs = messages(spec)
@@ -363,13 +354,7 @@ def test_stamps_going_backwards(test1_folder, tmp_path) -> None:
     # Swap the payloads of readings 1000 and 1001: the header stamps go backwards.
     a, b = wr[1000], wr[1001]
     msgs[a], msgs[b] = (msgs[a][0], *msgs[b][1:]), (msgs[b][0], *msgs[a][1:])
-    bag = tmp_path / "back.bag"
-    with Writer(bag) as w:
-        conns = {}
-        for stamp, topic, ty, msg in msgs:
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, ty, typestore=TS)
-            w.write(conns[topic], stamp, TS.serialize_ros1(msg, ty))
+    bag = write_ros1(tmp_path / "back.bag", msgs)
     msg = _bag_error(bag)
     assert "header stamps go backwards at t=2.0000 s (by 2.000 ms)" in msg
     assert "--time-source receive" in msg
