@@ -200,6 +200,8 @@ def _bag_episodes(item: InputItem, cfg: IngestConfig, min_samples: int) -> list[
     w = clean_stamps(streams.wrench, src, t0)
     j = None if streams.joints is None else clean_stamps(streams.joints, src, t0)
     disturbance = item.disturbance or cfg.disturbance
+    if not disturbance and streams.release_s is not None and streams.release_s.size == 0:
+        raise InputError(src, f"release topic {cfg.release_topic} never says the gripper opened")
     segments = _segments(w.t_s, streams, disturbance, src, t0)
     episodes = []
     for k, mask in enumerate(segments):

@@ -240,9 +240,7 @@ def _read(bag: _Source, cfg: IngestConfig, src: str) -> BagStreams:
             stamps.append(recv_ns)
             opened.append(True if topics[r_topic] == EMPTY else bool(msg.data))
         openings = release_openings(stamps, opened, cfg.release_min_gap_s)
-        release = _relative_s(openings, origin)
-        if release.size == 0:
-            raise InputError(src, f"release topic {r_topic} never says the gripper opened")
+        release = _relative_s(openings, origin)  # empty: never opened (an error for handovers)
     return BagStreams(wrench, joints, release, origin)
 
 

@@ -52,7 +52,8 @@ class BagSpec:
     duplicate_every: int = 0  # republish every k-th message with the same stamp
     release: bool = True
     # state: true at the opening, false 100 ms later; state-repeated: true every 100 ms
-    # for 1 s, then false; event: one true per opening; empty: one std_msgs/Empty.
+    # for 1 s, then false; event: one true per opening; empty: one std_msgs/Empty;
+    # closed: false only (the gripper never opens).
     release_style: str = "state"
     stamped: bool = True
     wrench_topic: str = "/ft_sensor/wrench"
@@ -120,6 +121,8 @@ def _release(spec: BagSpec, t_ns: int) -> list[tuple[int, str, str, object]]:
     topic, b = spec.release_topic, "std_msgs/msg/Bool"
     if spec.release_style == "empty":
         return [(t_ns, topic, "std_msgs/msg/Empty", Empty())]
+    if spec.release_style == "closed":
+        return [(t_ns, topic, b, Bool(data=False))]
     if spec.release_style == "event":
         return [(t_ns, topic, b, Bool(data=True))]
     if spec.release_style == "state-repeated":

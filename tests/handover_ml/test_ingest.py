@@ -199,6 +199,17 @@ def test_event_releases_closer_than_the_gap_are_one_opening(three_recordings, tm
     assert store.episode(0).release_index == len(three_recordings[0].wrench) - 1
 
 
+def test_a_release_topic_that_never_opens(test1_folder, tmp_path) -> None:
+    # An error for a handover; a disturbance (the gripper stays closed) ingests whole.
+    rec = read_test_folder(test1_folder)
+    bag = write_bag(tmp_path / "c", BagSpec([Handover(rec.wrench)], release_style="closed"), "mcap")
+    msg = _bag_error(bag, release_topic="/gripper/release")
+    assert "release topic /gripper/release never says the gripper opened" in msg
+    cfg = IngestConfig(release_topic="/gripper/release", disturbance=True)
+    ep = ingest([bag], cfg, WindowConfig()).store.episode(0)
+    assert ep.kind == "disturbance" and ep.n_samples == len(rec.wrench)
+
+
 def test_readings_after_the_last_release_are_a_warning(three_recordings, tmp_path, caplog) -> None:
     spec = BagSpec([Handover(r.wrench) for r in three_recordings], release_style="event")
     msgs = [m for m in messages(spec)]
