@@ -119,9 +119,6 @@ class Fault:
         }
 
 
-NO_FAULT = {"fault": "", "fault_t_s": math.nan, "fault_duration_s": math.nan}
-
-
 def parse_faults(spec: str) -> tuple[str, ...]:
     """`all` or `NAME[,NAME...]` → fault names; ConfigError on an unknown one."""
     names = FAULT_NAMES if spec.strip() == "all" else tuple(s.strip() for s in spec.split(","))
