@@ -73,7 +73,7 @@ class FaultConfig(StrictModel):
     tracking_jump_s: Range = Field((0.1, 1.0), description="how long the tracking is off")
     lunge_speed_m_s: Range = Field((0.5, 1.6), description="hand speed toward the arm")
     lunge_s: Range = Field((0.15, 0.4), description="how long the hand moves toward the arm")
-    early_pull_n: Range = Field((8.0, 19.0), description="pull on the object, hand not closed")
+    early_pull_n: Range = Field((10.0, 22.0), description="pull on the object, hand not closed")
     early_pull_s: Range = Field((0.2, 0.6), description="how long that pull lasts")
     let_go_after_grasp_s: Range = Field(
         (0.05, 0.5), description="the person lets go this long after closing the hand"

@@ -92,7 +92,7 @@ faults:
   tracking_jump_s: [0.1, 1.0]
   lunge_speed_m_s: [0.5, 1.6]     # up to the hand speed ISO/TS 15066 assumes (1.6 m/s)
   lunge_s: [0.15, 0.4]
-  early_pull_n: [8.0, 19.0]       # the pulls of sim.yaml's person (pull_force_max_n_range)
+  early_pull_n: [10.0, 22.0]      # the pulls of sim.yaml's person (pull_force_max_n_range)
   early_pull_s: [0.2, 0.6]
   let_go_after_grasp_s: [0.05, 0.5]
   start_s: [1.0, 0.5]             # from 1 s into the episode to 0.5 s after the ideal release

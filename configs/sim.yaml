@@ -73,13 +73,15 @@ sim:
     reach_error_m: 0.05
     fumble_duration_s_range: [0.2, 2.0]
     bumps_range: [0, 3]
-    bump_force_n_range: [1.0, 5.0]
+    bump_force_n_range: [0.2, 1.2]         # the recordings' force range before the pull: 1.1 N
     bump_duration_s_range: [0.03, 0.15]
     close_duration_s: 0.05
     transfer_duration_s_range: [0.3, 0.7]
     pull_delay_s_range: [0.0, 0.1]
-    pull_rise_s_range: [0.1, 0.4]
-    pull_force_max_n_range: [8.0, 19.0]
+    pull_rise_s_range: [0.05, 0.25]        # fitted: the recordings' 10-90% rise 0.25 s (0.14-0.47)
+    pull_force_max_n_range: [10.0, 22.0]   # fitted: the recordings' peak 15.8 N (10.6-22.1)
+    pull_relax_fraction_range: [0.0, 0.5]   # toward (1 - f) of the peak after the rise: the recordings
+    pull_relax_tau_s: 0.15                  # are 18% (0.5-51%) below their peak at the key press
     release_delay_s_range: [0.2, 0.7]
     pull_yaw_deg_range: [-50.0, 20.0]
     pull_up_fraction_range: [-0.4, 0.2]
@@ -124,8 +126,9 @@ sim:
     disturbance_duration_s_range: [8.0, 14.0]
     tail_s: 0.0
     store_frame: recordings
-    torque_point_z_m_range: [0.0, 0.16]
-    torque_point_xy_m: 0.05
+    torque_point_z_m_range: [0.02, 0.10]    # fitted to the recordings' ty/fx and tz/fx at the key press
+    torque_point_x_m_range: [-0.02, 0.02]
+    torque_point_y_m_range: [0.005, 0.06]
     max_duration_s: 30.0
   label:
     open_len: 100

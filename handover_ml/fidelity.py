@@ -12,6 +12,8 @@ of 1 s earlier by 8 N) and its reference F_ref (that mean), g(t) = |F(t) − F_r
 - `pull_rise_s`: 10% → 90% of that peak;
 - `pull_relaxation`: (peak − g at the release) / peak: the overshoot relaxed by the press;
 - `release_level_n`: g at the release; `onset_to_release_s`: t₀ → the release;
+- `pull_ty_per_fx_m`, `pull_tz_per_fx_m`: the torque change per newton of the force
+  change along x at the release (the lever and the twist of the pull, m);
 - `pre_pull_range_n`: max − min of g over the second before t₀ − 0.25 s (fumbling);
 - `drift_n_per_s`: |slope| of the force over the first 2 s (the offset's slow drift);
 - `noise_std_n`, `noise_lag1`, `noise_hf_share`: over the first 0.5 s (the arm still,
@@ -41,6 +43,8 @@ HANDOVER_STATISTICS = (
     ("pull_relaxation", "relaxation from the peak at the key press (share of the peak)"),
     ("release_level_n", "force change at the key press (N)"),
     ("onset_to_release_s", "pull onset to key press (s)"),
+    ("pull_ty_per_fx_m", "torque ty per N of fx at the key press (m)"),
+    ("pull_tz_per_fx_m", "torque tz per N of fx at the key press (m)"),
     ("pre_pull_range_n", "force range before the pull (fumbling, N)"),
     ("drift_n_per_s", "offset drift over the first 2 s (N/s)"),
     ("noise_std_n", "noise std of a still segment (N)"),
@@ -99,6 +103,9 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
     )
     t90 = t10 + int(np.flatnonzero(g[t10 : peak_i + 1] >= 0.9 * peak)[0])
     pre = g[max(0, onset - int(1.25 * rate_hz)) : max(1, onset - int(0.25 * rate_hz))]
+    change = w[release].astype(np.float64) - w[onset - lag : onset - lag + k].mean(axis=0)
+    if abs(change[0]) > 1.0:
+        row.update(pull_ty_per_fx_m=change[4] / change[0], pull_tz_per_fx_m=change[5] / change[0])
     row.update(
         pull_peak_n=peak,
         pull_rise_s=(t90 - t10) / rate_hz,

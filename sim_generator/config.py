@@ -228,7 +228,7 @@ class PersonConfig(RangeModel):
     The pull and the release are matched to the last second of the 250 real
     recordings, where the release is the operator's key press
     (`scripts/sim_sensor_vs_real.py --signature`, docs/simulator.md): the force
-    change rises about 10 N within 0.1-0.4 s and levels off at 8-19 N, and the key
+    change rises about 10 N within 0.1-0.4 s to a peak of 11-22 N and relaxes, and the key
     press comes 0.25-0.75 s after the rise began (median force change 0.8 N 0.7 s before
     it, 9.5 N 0.3 s before, 13.4 N 0.1 s before). Before that the recordings move
     little (median largest change 2.8 N over the first ~9 s, drift included): the
@@ -242,14 +242,22 @@ class PersonConfig(RangeModel):
     reach_error_m: float = Field(0.05, ge=0, description="blind reach error, per axis ±")
     fumble_duration_s_range: Range = (0.2, 2.0)
     bumps_range: tuple[int, int] = (0, 3)
-    bump_force_n_range: Range = (1.0, 5.0)
+    # Bumps of the searching hand: the recordings' force range in the second before
+    # the pull onset is 1.1 N (median; 0.5-3.9 N for 5-95%, scripts/sim_fidelity.py).
+    bump_force_n_range: Range = (0.2, 1.2)
     bump_duration_s_range: Range = (0.03, 0.15)
     close_duration_s: float = Field(0.05, gt=0, description="hand closing on the object")
     transfer_duration_s_range: Range = (0.3, 0.7)
     pull_delay_s_range: Range = (0.0, 0.1)
-    # The pull: a linear rise to its plateau `pull_force_max_n` in `pull_rise_s`.
-    pull_rise_s_range: Range = (0.1, 0.4)
-    pull_force_max_n_range: Range = (8.0, 19.0)
+    # The pull: a linear rise to its peak `pull_force_max_n` in `pull_rise_s`, then a
+    # relaxation toward (1 - pull_relax_fraction) of the peak with time constant
+    # `pull_relax_tau_s`. Fitted to the recordings (scripts/sim_fidelity.py, medians and
+    # 5-95%): the pull's peak 15.8 N (10.6-22.1), its 10-90% rise 0.25 s (0.14-0.47),
+    # and the force change at the key press 18% (0.5-51%) below the peak.
+    pull_rise_s_range: Range = (0.05, 0.25)
+    pull_force_max_n_range: Range = (10.0, 22.0)
+    pull_relax_fraction_range: Range = (0.0, 0.5)
+    pull_relax_tau_s: float = Field(0.15, gt=0, description="time constant of the relaxation")
     # The release (the real recordings' key press): `release_delay_s` after the pull
     # began, whether or not the pull has levelled off by then (the operator reacts to
     # a pull he sees; 0.2 s is about the fastest human reaction to a visual cue).
@@ -450,22 +458,23 @@ class EpisodeMixConfig(StrictModel):
     # `HandoverWorld.step` reports it (the controller's closed loop).
     store_frame: StoreFrame = "recordings"
     # The point the stored torques are taken about, in the flange frame (drawn per
-    # episode: z from `torque_point_z_m_range` along the tool axis, x and y within
-    # ±`torque_point_xy_m`; all 0: the flange). In the recordings a pull's torque has
-    # the lever of a point 0.10 m from the force's line (0.04 m for the box), where the
-    # flange-referenced simulation gives 0.14-0.17 m, and the twist (tz per N of
-    # sideways pull) differs by up to ±0.05 m between tools: the recorded torques are
-    # about a point between the flange and the pads (a tool-centre-point wrench), and
-    # the hand grasps the tool at different places. Drawing the point per episode
-    # covers both, and keeps a detector from relying on one tool geometry.
-    torque_point_z_m_range: tuple[float, float] = (0.0, 0.16)
-    torque_point_xy_m: float = Field(0.05, ge=0)
+    # episode from the three ranges; all 0: the flange). The recorded torques are about
+    # a point between the flange and the pads (a tool-centre-point wrench), and the hand
+    # grasps the tool at different places. The ranges are fitted to the recordings'
+    # torque per newton of pull at the key press (scripts/sim_fidelity.py): ty/fx
+    # -0.104 m (IQR 0.047 m) and tz/fx 0.000 m (IQR 0.037 m); in the simulated store
+    # ty/fx = -0.172 + 1.13 z and tz/fx = 0.045 - 1.33 y + 0.58 x (least squares over
+    # 70 handovers), so z 0.02-0.10 m, y 0.005-0.06 m and x ±0.02 m give both medians
+    # and spreads.
+    torque_point_z_m_range: tuple[float, float] = (0.02, 0.10)
+    torque_point_x_m_range: tuple[float, float] = (-0.02, 0.02)
+    torque_point_y_m_range: tuple[float, float] = (0.005, 0.06)
 
-    @field_validator("torque_point_z_m_range")
+    @field_validator("torque_point_z_m_range", "torque_point_x_m_range", "torque_point_y_m_range")
     @classmethod
     def _point(cls, v: tuple[float, float]) -> tuple[float, float]:
         if not v[0] <= v[1]:
-            raise ValueError("torque_point_z_m_range: low exceeds high")
+            raise ValueError("torque point range: low exceeds high")
         return v
 
     disturbance_duration_s_range: Range = (8.0, 14.0)

@@ -87,6 +87,8 @@ class Scenario:
     sensor_seed: int
     # Stored torques are about this point of the flange frame (m).
     torque_point_m: Vec3 = (0.0, 0.0, 0.0)
+    # The pull relaxes toward (1 - this) of its peak after the rise (PersonConfig).
+    pull_relax_fraction: float = 0.0
     # The person lets go of the object this long after closing the hand, before any
     # release (None: never; the closed loop's `person_let_go` fault).
     let_go_after_grasp_s: float | None = None
@@ -327,8 +329,9 @@ def sample_scenario(
     if kind == "no_grasp":
         duration = reach_start + reach_duration + fumble + reach_duration + linger
     # Drawn last: the draws above are those of the scenarios before it was added.
-    xy = rng.uniform(-mix.torque_point_xy_m, mix.torque_point_xy_m, size=2)
-    torque_point = (float(xy[0]), float(xy[1]), _u(rng, mix.torque_point_z_m_range))
+    px, py = _u(rng, mix.torque_point_x_m_range), _u(rng, mix.torque_point_y_m_range)
+    torque_point = (float(px), float(py), _u(rng, mix.torque_point_z_m_range))
+    relax = _u(rng, person.pull_relax_fraction_range)
 
     return Scenario(
         seed=int(seed),
@@ -358,6 +361,7 @@ def sample_scenario(
         duration_s=float(duration),
         attempt=int(attempt),
         torque_point_m=torque_point,
+        pull_relax_fraction=relax,
         sensor_seed=int(
             np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0]
         ),

@@ -22,6 +22,8 @@ def _handover() -> np.ndarray:
     ramp = np.arange(101)
     w[2000:2101, 0] = 0.2 * ramp  # the pull: 0 → 20 N in 0.2 s
     w[2100:2201, 0] = 20.0 - 0.05 * ramp  # relaxes to 15 N at the key press (2200)
+    w[2000:2201, 4] = -0.1 * w[2000:2201, 0]  # a 10 cm lever
+    w[2000:2201, 5] = 0.02 * w[2000:2201, 0]  # and a 2 cm twist
     return w
 
 
@@ -51,6 +53,8 @@ def test_handover_statistics_have_their_built_values() -> None:
     assert row.release_level_n == pytest.approx(15.0, abs=1e-5)
     assert row.pull_relaxation == pytest.approx(0.25, abs=1e-6)
     assert row.pre_pull_range_n == 0.0
+    assert row.pull_ty_per_fx_m == pytest.approx(-0.1, rel=1e-6)
+    assert row.pull_tz_per_fx_m == pytest.approx(0.02, rel=1e-6)
     # The still segment: a 100 Hz sine on one channel of three.
     assert row.noise_std_n == pytest.approx(0.1 / math.sqrt(2) / 3, rel=1e-2)
     assert row.noise_lag1 == pytest.approx(math.cos(2 * math.pi * 100 / RATE), abs=1e-2)

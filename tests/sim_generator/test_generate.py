@@ -261,7 +261,8 @@ def test_generator_equals_the_closed_loop_world(fast_cfg: SimConfig) -> None:
                 update={
                     "store_frame": "flange",
                     "torque_point_z_m_range": (0.0, 0.0),
-                    "torque_point_xy_m": 0.0,
+                    "torque_point_x_m_range": (0.0, 0.0),
+                    "torque_point_y_m_range": (0.0, 0.0),
                 }
             )
         }

@@ -81,7 +81,8 @@ def test_torque_point_is_drawn_in_its_ranges() -> None:
     cfg = SimConfig()
     e = cfg.episodes
     pts = np.array([sample_scenario(cfg, 6, i).torque_point_m for i in range(N)])
-    assert np.abs(pts[:, :2]).max() <= e.torque_point_xy_m
+    for k, (lo, hi) in enumerate((e.torque_point_x_m_range, e.torque_point_y_m_range)):
+        assert lo <= pts[:, k].min() <= pts[:, k].max() <= hi
     assert e.torque_point_z_m_range[0] <= pts[:, 2].min() <= pts[:, 2].max()
     assert pts[:, 2].max() <= e.torque_point_z_m_range[1]
 
