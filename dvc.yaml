@@ -57,10 +57,10 @@ stages:
       - configs/force-threshold.yaml:
     outs: [models/force-threshold]
 
-  # The closed loop runs against the simulator, so its detectors are trained on
-  # simulated episodes (params.yaml's train_sim section, the LSTM with the published label
-  # target): detectors trained on the real recordings
-  # do not transfer to the simulator's signals (docs/simulator.md).
+  # The closed loop replays the detector trained on the real recordings (the design's
+  # "closed-loop episodes with the trained model") and, beside it, detectors trained on
+  # simulated episodes (params.yaml's train_sim section, the LSTM with the published
+  # label target); docs/simulator.md compares them.
   train_sim:
     cmd: >-
       handover-ml train --data data/processed/sim --config params.yaml
@@ -126,17 +126,20 @@ stages:
   replay:
     cmd: >-
       handover-ml replay --config params.yaml --sim-config params.yaml
+      --controller compliant --detector models/lstm
       --controller compliant --detector models/lstm-sim
       --controller stiff --detector fz-threshold
       --controller stiff --detector models/force-threshold-sim
       --episodes ${closed_loop.episodes} --seed ${closed_loop.seed} --impacts
       --out results/replay
-    deps: [models/lstm-sim, models/force-threshold-sim, closed_loop, controller, sim_generator,
-           robot_model, handover_ml/mcap_log.py]
+    deps: [models/lstm, models/lstm-sim, models/force-threshold-sim, closed_loop, controller,
+           sim_generator, robot_model, handover_ml/mcap_log.py]
     params: [controller, replay, sim, closed_loop]
-    outs: [results/replay/compliant-lstm-sim/mcap, results/replay/stiff-fz-threshold/mcap,
-           results/replay/stiff-force-threshold-sim/mcap]
+    outs: [results/replay/compliant-lstm/mcap, results/replay/compliant-lstm-sim/mcap,
+           results/replay/stiff-fz-threshold/mcap, results/replay/stiff-force-threshold-sim/mcap]
     metrics:
+      - results/replay/compliant-lstm/summary.json:
+          cache: false
       - results/replay/compliant-lstm-sim/summary.json:
           cache: false
       - results/replay/stiff-fz-threshold/summary.json:
@@ -155,12 +158,14 @@ stages:
       --train force-threshold=models/force-threshold
       --train lstm-sim=models/lstm-sim
       --eval real-held-out=results/eval_real --eval simulated=results/eval_sim
-      --replay compliant+LSTM=results/replay/compliant-lstm-sim
+      --replay compliant+LSTM=results/replay/compliant-lstm
+      --replay compliant+LSTM-sim=results/replay/compliant-lstm-sim
       --replay stiff+fz-threshold=results/replay/stiff-fz-threshold
       --replay stiff+force-threshold=results/replay/stiff-force-threshold-sim
     deps: [data/processed/real, data/processed/sim, models/lstm, models/gbt,
            models/force-threshold,
            models/lstm-sim, results/eval_real/metrics.json, results/eval_sim/metrics.json,
+           results/replay/compliant-lstm/summary.json,
            results/replay/compliant-lstm-sim/summary.json,
            results/replay/stiff-fz-threshold/summary.json,
            results/replay/stiff-force-threshold-sim/summary.json, handover_ml/report.py]

@@ -85,7 +85,12 @@ def test_smoke_pipeline_produces_the_report(workspace) -> None:
         assert f"<h2>{heading}</h2>" in page
     assert "<td>real</td><td>251</td><td>250</td><td>1</td>" in page
     assert page.count("data:image/png;base64,") >= 5
-    for run in ("compliant-lstm-sim", "stiff-fz-threshold", "stiff-force-threshold-sim"):
+    for run in (
+        "compliant-lstm",
+        "compliant-lstm-sim",
+        "stiff-fz-threshold",
+        "stiff-force-threshold-sim",
+    ):
         summary = yaml.safe_load(
             (workspace / "results" / "replay" / run / "summary.json").read_text()
         )
