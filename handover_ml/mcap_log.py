@@ -21,14 +21,8 @@ import numpy as np
 from mcap.writer import Writer
 from rosbags.typesys import Stores, get_typestore
 
-UR_JOINTS = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
+from handover_ml.ingest.csvlog import UR_JOINT_NAMES as UR_JOINTS
+
 TOPICS = {
     "wrench": ("/ft_sensor/wrench", "geometry_msgs/msg/WrenchStamped"),
     "joints": ("/joint_states", "sensor_msgs/msg/JointState"),
