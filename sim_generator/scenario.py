@@ -13,6 +13,7 @@ Kinds: ``handover`` (the person reaches, fumbles, grasps, takes the load, pulls)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -87,8 +88,10 @@ class Scenario:
     sensor_seed: int
     # Stored torques are about this point of the flange frame (m).
     torque_point_m: Vec3 = (0.0, 0.0, 0.0)
-    # The pull relaxes toward (1 - this) of its peak after the rise (PersonConfig).
+    # The pull relaxes toward (1 - this) of its peak after the rise, with this time
+    # constant (PersonConfig.pull_relax_*; `pull_force_n`).
     pull_relax_fraction: float = 0.0
+    pull_relax_tau_s: float = 0.15
     # The person lets go of the object this long after closing the hand, before any
     # release (None: never; the closed loop's `person_let_go` fault).
     let_go_after_grasp_s: float | None = None
@@ -106,10 +109,19 @@ class Scenario:
         actually pulling then is `release_force_n`)."""
         return self.pull_rate_n_per_s * self.release_delay_s
 
+    def pull_force_n(self, since_pull_s: float) -> float:
+        """The person's pull this long after it began: a linear rise to its peak
+        `pull_force_max_n`, then a relaxation toward (1 - pull_relax_fraction) of it."""
+        rise = self.pull_force_max_n / self.pull_rate_n_per_s
+        if since_pull_s <= rise:
+            return self.pull_rate_n_per_s * max(since_pull_s, 0.0)
+        decay = 1.0 - math.exp(-(since_pull_s - rise) / self.pull_relax_tau_s)
+        return self.pull_force_max_n * (1.0 - self.pull_relax_fraction * decay)
+
     @property
     def release_force_n(self) -> float:
         """The person's pull force at the ideal release."""
-        return min(self.release_pull_force_n, self.pull_force_max_n)
+        return self.pull_force_n(self.release_delay_s)
 
 
 def _entropy(seed: int, index: int, stream: int, attempt: int) -> list[int]:
@@ -362,6 +374,7 @@ def sample_scenario(
         attempt=int(attempt),
         torque_point_m=torque_point,
         pull_relax_fraction=relax,
+        pull_relax_tau_s=person.pull_relax_tau_s,
         sensor_seed=int(
             np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0]
         ),

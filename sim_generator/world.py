@@ -576,14 +576,7 @@ class HandoverWorld:
         self._pull_n = 0.0
         if self.phase == "pulling":
             assert tr.pull_s is not None
-            since = t - tr.pull_s
-            rise = sc.pull_force_max_n / sc.pull_rate_n_per_s
-            if since <= rise:
-                self._pull_n = sc.pull_rate_n_per_s * since
-            else:  # relaxing from the peak (PersonConfig.pull_relax_*)
-                tau = self.cfg.person.pull_relax_tau_s
-                left = 1.0 - sc.pull_relax_fraction * (1.0 - math.exp(-(since - rise) / tau))
-                self._pull_n = sc.pull_force_max_n * left
+            self._pull_n = sc.pull_force_n(t - tr.pull_s)
         return self._load * self._g_up + self._pull_n * self.pull_dir_world
 
     def _holding_force(self, t: float) -> np.ndarray:

@@ -104,7 +104,13 @@ def test_labels_and_ground_truth(fast_cfg: SimConfig, store: EpisodeStore) -> No
             row["release_delay_s"], abs=1e-9
         )
         ramp = _pull_rate(fast_cfg, row) * row["release_delay_s"]
-        assert row["release_pull_force_n"] == pytest.approx(min(ramp, row["pull_force_max_n"]))
+        # On the ramp it is the ramp's force; after the peak at most the peak, at least
+        # the relaxation's floor.
+        if ramp <= row["pull_force_max_n"]:
+            assert row["release_pull_force_n"] == pytest.approx(ramp)
+        else:
+            floor = (1 - fast_cfg.person.pull_relax_fraction_range[1]) * row["pull_force_max_n"]
+            assert floor <= row["release_pull_force_n"] <= row["pull_force_max_n"]
         assert row["pull_rise_s"] == pytest.approx(
             row["pull_force_max_n"] / _pull_rate(fast_cfg, row)
         )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -26,9 +28,20 @@ def test_release_comes_release_delay_after_the_pull_began() -> None:
         assert lo <= sc.release_delay_s <= hi
         # The world's trigger gives t_pull + release_delay_s.
         assert sc.release_pull_force_n / sc.pull_rate_n_per_s == pytest.approx(sc.release_delay_s)
-        assert sc.release_force_n == pytest.approx(
-            min(sc.pull_force_max_n, sc.pull_rate_n_per_s * sc.release_delay_s)
+        rise, peak = rise_s, sc.pull_force_max_n
+        expected = (
+            sc.pull_rate_n_per_s * sc.release_delay_s
+            if sc.release_delay_s <= rise
+            else peak
+            * (
+                1
+                - sc.pull_relax_fraction
+                * (1 - math.exp(-(sc.release_delay_s - rise) / p.pull_relax_tau_s))
+            )
         )
+        assert sc.release_force_n == pytest.approx(expected, rel=1e-12)
+        lo_f, hi_f = p.pull_relax_fraction_range
+        assert lo_f <= sc.pull_relax_fraction <= hi_f
 
 
 def _impacts(cfg: SimConfig) -> list:
