@@ -15,6 +15,7 @@ its source).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -155,12 +156,23 @@ def _unit(rng: np.random.Generator) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def draw_fault(name: str, cfg: FaultConfig, sc: Any, seed: int, index: int) -> Fault:
-    """The fault of episode `index`, drawn from its own stream (`FAULT_STREAM`)."""
+def _arrival_s(sc: Any) -> float:
+    """When the scenario's hand arrives (the end of its reach)."""
+    return sc.reach_start_s + sc.reach_duration_s
+
+
+def _grasp_s(sc: Any) -> float:
+    """When the scenario's hand closes on the object (the end of its fumbling)."""
+    return _arrival_s(sc) + sc.fumble_duration_s
+
+
+def draw_fault(name: str, cfg: FaultConfig, sc: Any, seed: int, index: int, dt_s: float) -> Fault:
+    """The fault of episode `index`, drawn from its own stream (`FAULT_STREAM`); `dt_s`
+    is the period of the FT readings (the control period)."""
     from sim_generator.scenario import episode_rng
 
     rng = episode_rng(seed, index, FAULT_STREAM, 1)
-    grasp_s = sc.reach_start_s + sc.reach_duration_s + sc.fumble_duration_s
+    grasp_s = _grasp_s(sc)
     ideal_s = grasp_s + sc.transfer_duration_s + sc.pull_delay_s + sc.release_delay_s
     t = float(rng.uniform(cfg.start_s[0], ideal_s + cfg.start_s[1]))
 
@@ -173,15 +185,15 @@ def draw_fault(name: str, cfg: FaultConfig, sc: Any, seed: int, index: int) -> F
         return Fault(name, t, u(cfg.ft_drop_s), u(cfg.ft_drop_fraction))
     if name == "ft_nan":
         n = int(rng.integers(cfg.ft_nan_readings[0], cfg.ft_nan_readings[1] + 1))
-        return Fault(name, t, n * 0.002, float(n))
+        return Fault(name, t, n * dt_s, float(n))
     if name == "ft_spike":
         sign = 1.0 if rng.uniform() < 0.5 else -1.0
         channel = int(rng.integers(6))
         size = sign * u(cfg.ft_spike_n) * (1.0 if channel < 3 else cfg.ft_spike_lever_m)
-        return Fault(name, t, 0.002, size, channel)
+        return Fault(name, t, dt_s, size, channel)
     if name == "ft_bias":
         # During the approach or the wait: from the start to the hand's arrival.
-        t = float(rng.uniform(cfg.start_s[0], sc.reach_start_s + sc.reach_duration_s))
+        t = float(rng.uniform(cfg.start_s[0], _arrival_s(sc)))
         return Fault(name, t, cfg.ft_bias_window_s, u(cfg.ft_bias_n), direction=_unit(rng))
     if name == "tick_late":
         return Fault(name, t, u(cfg.tick_late_window_s), late_s=u(cfg.tick_late_s))
@@ -197,7 +209,7 @@ def draw_fault(name: str, cfg: FaultConfig, sc: Any, seed: int, index: int) -> F
         dur = u(cfg.early_pull_s)
         # From the hand's arrival (relative), before it closes.
         start = float(rng.uniform(0.0, max(sc.fumble_duration_s - dur, 0.0)))
-        return Fault(name, sc.reach_start_s + sc.reach_duration_s + start, dur, u(cfg.early_pull_n))
+        return Fault(name, _arrival_s(sc) + start, dur, u(cfg.early_pull_n))
     if name == "person_no_pull":
         return Fault(name, grasp_s, math.inf)
     if name == "person_let_go":
@@ -216,13 +228,11 @@ def faulted_scenario(sc: Any, fault: Fault | None) -> Any:
     if fault.name == "person_no_pull":
         return replace(sc, pull_delay_s=math.inf)  # holds the load, never pulls
     if fault.name == "person_let_go":
-        grasp_s = sc.reach_start_s + sc.reach_duration_s + sc.fumble_duration_s
-        return replace(sc, let_go_after_grasp_s=fault.t_s - grasp_s)
+        return replace(sc, let_go_after_grasp_s=fault.t_s - _grasp_s(sc))
     if fault.name == "person_early_pull":
         # A tug along the person's pull direction while the hand still searches: a
         # pulse among the fumbling hand's bumps (their times count from the arrival).
-        arrival = sc.reach_start_s + sc.reach_duration_s
-        start = fault.t_s - arrival
+        start = fault.t_s - _arrival_s(sc)
         pulse = Pulse(start, fault.duration_s, fault.magnitude, sc.pull_direction_obj, "object")
         fumble = max(sc.fumble_duration_s, start + fault.duration_s + 0.05)
         return replace(sc, bumps=(*sc.bumps, pulse), fumble_duration_s=fumble)
@@ -257,11 +267,11 @@ class FailingDetector:
 class FaultInjector:
     """What the controller sees of the cell while a fault acts (sensor, tracking, ticks)."""
 
-    def __init__(self, fault: Fault | None, ft_sign_rng: np.random.Generator) -> None:
+    def __init__(self, fault: Fault | None, drop_rng: np.random.Generator | None) -> None:
         self.fault = fault
-        self._rng = ft_sign_rng
+        self._rng = drop_rng  # which readings `ft_drop` loses
         self._last: tuple[np.ndarray, float] | None = None  # the reading that got through
-        self._lunge_dir: np.ndarray | None = None
+        self._lunge: tuple[np.ndarray, float] | None = None  # direction, room to the tool
 
     def active(self, t_s: float) -> bool:
         return self.fault is not None and self.fault.active(t_s)
@@ -270,28 +280,31 @@ class FaultInjector:
         """(reading, its stamp) the controller gets at tick t_s."""
         f = self.fault
         out = (wrench, t_s)
-        if f is not None and f.name.startswith("ft_") and (f.active(t_s) or f.name == "ft_bias"):
-            name = f.name
-            if name in ("ft_stall",) or (name == "ft_drop" and self._rng.uniform() < f.magnitude):
-                if self._last is not None:
-                    return self._last  # lost: the last reading, with its old stamp
-            elif name == "ft_nan":
-                out = (np.full(6, np.nan), t_s)
-            elif name == "ft_spike":
-                w = np.array(wrench, dtype=float)
-                w[f.channel] += f.magnitude
-                out = (w, t_s)
-            elif name == "ft_bias" and t_s >= f.t_s:
+        if f is not None and f.name == "ft_bias":
+            if t_s >= f.t_s:  # the offset step stays (its window only scores releases)
                 w = np.array(wrench, dtype=float)
                 w[:3] += f.magnitude * np.asarray(f.direction)
+                out = (w, t_s)
+        elif f is not None and f.active(t_s):
+            lost = f.name == "ft_stall" or (
+                f.name == "ft_drop" and self._rng is not None and self._rng.uniform() < f.magnitude
+            )
+            if lost and self._last is not None:
+                return self._last  # lost: the last reading, with its old stamp
+            if f.name == "ft_nan":
+                out = (np.full(6, np.nan), t_s)
+            elif f.name == "ft_spike":
+                w = np.array(wrench, dtype=float)
+                w[f.channel] += f.magnitude
                 out = (w, t_s)
         self._last = out
         return out
 
     def hand(
-        self, t_s: float, tracked: bool, pos: np.ndarray, tool_m: np.ndarray
+        self, t_s: float, tracked: bool, pos: np.ndarray, tool_m: Callable[[], np.ndarray]
     ) -> tuple[bool, np.ndarray]:
-        """(tracked, position) of the hand the controller gets."""
+        """(tracked, position) of the hand the controller gets; `tool_m()` gives the
+        tool's position, asked for once, when a lunge starts."""
         f = self.fault
         if f is None or not f.active(t_s):
             return tracked, pos
@@ -300,12 +313,12 @@ class FaultInjector:
         if f.name == "tracking_jump":
             return tracked, pos + f.magnitude * np.asarray(f.direction)
         if f.name == "person_lunge":
-            if self._lunge_dir is None:
-                d = tool_m - pos
-                self._lunge_dir = d / max(float(np.linalg.norm(d)), 1e-9)
-                self._lunge_room = max(float(np.linalg.norm(d)) - 0.05, 0.0)
-            moved = min(f.magnitude * (t_s - f.t_s), self._lunge_room)
-            return tracked, pos + moved * self._lunge_dir
+            if self._lunge is None:
+                d = tool_m() - pos
+                dist = float(np.linalg.norm(d))
+                self._lunge = (d / max(dist, 1e-9), max(dist - 0.05, 0.0))  # stops 5 cm short
+            direction, room = self._lunge
+            return tracked, pos + min(f.magnitude * (t_s - f.t_s), room) * direction
         return tracked, pos
 
     def late_ticks(self, t_s: float, tick: int, dt_s: float, every: int) -> int:

@@ -226,6 +226,7 @@ class _Tally:
     n_infeasible: int = 0
     n_watchdog: int = 0
     t_open: float | None = None
+    in_hand_at_open: bool | None = None  # did the hand hold the object at the opening?
     gripper_open: bool = False
 
     def tick(self, obs: Any, out: Any) -> None:
@@ -250,6 +251,7 @@ class _Tally:
             self.peak_hand = max(self.peak_hand, obs.hand_force_n)
         if out.gripper_open and self.t_open is None:
             self.t_open = obs.t_s
+            self.in_hand_at_open = bool(obs.object_in_hand)
         self.gripper_open = out.gripper_open
 
 
@@ -324,9 +326,10 @@ def run_episode(
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     sc = sample_scenario(sim_cfg, seed, index, mode="closed_loop")
+    fault_cfg = fault_cfg or FaultConfig()
     fault = None
     if fault_name is not None:
-        fault = draw_fault(fault_name, fault_cfg or FaultConfig(), sc, seed, index)
+        fault = draw_fault(fault_name, fault_cfg, sc, seed, index, 1.0 / ctrl_cfg.rate_hz)
         sc = faulted_scenario(sc, fault)
     world = HandoverWorld(sim_cfg, sc)
     obs = world.reset()
@@ -336,7 +339,6 @@ def run_episode(
     if fault is not None and fault.name == "detector_error":
         det = FailingDetector(det, fault, clock_s)
     inject = FaultInjector(fault, episode_rng(seed, index, FAULT_STREAM, 2))
-    late_every = (fault_cfg or FaultConfig()).tick_late_every
     ctrl = HandoverController(cfg, det)
     ctrl.reset(obs.q)
     f0 = np.asarray(obs.wrench_true[:3], dtype=float).copy()
@@ -347,7 +349,7 @@ def run_episode(
     step_us: list[float] = []
     done: list[float | None] = [None]
     outcome = None
-    during_fault, in_hand, stop_ms = False, None, math.nan
+    stop_ms = math.nan
     stopping = fault is not None and fault.name in STOPPING_FAULTS
     n_ticks = round(replay_cfg.max_duration_s / world.dt_s)
     clock = time.perf_counter
@@ -356,12 +358,13 @@ def run_episode(
         for tick in range(n_ticks):
             if fault is not None:
                 # A late tick: the world runs on with the last command meanwhile.
-                for _ in range(inject.late_ticks(obs.t_s, tick, world.dt_s, late_every)):
+                late = inject.late_ticks(obs.t_s, tick, world.dt_s, fault_cfg.tick_late_every)
+                for _ in range(late):
                     if out is None or obs.object_dropped:
                         break
                     obs = world.step(out.qdot_cmd, out.gripper_open)
                 tracked, seen = inject.hand(
-                    obs.t_s, obs.hand_tracked, obs.hand_pos_m, world.link_points_m()[-1]
+                    obs.t_s, obs.hand_tracked, obs.hand_pos_m, lambda: world.link_points_m()[-1]
                 )
                 wrench, wrench_t = inject.wrench(obs.t_s, obs.wrench)
                 clock_s[0] = obs.t_s
@@ -380,15 +383,14 @@ def run_episode(
             t0 = clock()
             out = ctrl.step(inp)
             step_us.append((clock() - t0) * 1e6)
-            if fault is not None:
-                if out.gripper_open and tally.t_open is None:
-                    during_fault = inject.active(obs.t_s)
-                    in_hand = bool(obs.object_in_hand)
-                stopped = out.watchdog and not np.any(out.qdot_cmd)
-                if stopping and stopped and math.isnan(stop_ms) and obs.t_s >= fault.t_s:
-                    stop_ms = (obs.t_s - fault.t_s) * 1e3
-            elif out.gripper_open and tally.t_open is None:
-                in_hand = bool(obs.object_in_hand)
+            if (
+                stopping
+                and math.isnan(stop_ms)
+                and obs.t_s >= fault.t_s
+                and out.watchdog
+                and not np.any(out.qdot_cmd)
+            ):
+                stop_ms = (obs.t_s - fault.t_s) * 1e3
             if writer is not None:
                 writer.tick(
                     obs.t_s,
@@ -441,8 +443,8 @@ def run_episode(
         step_p99_us=float(np.percentile(steps, 99)),
         wall_s=time.perf_counter() - wall0,
         cpu_s=time.process_time() - cpu0,
-        released_during_fault=during_fault,
-        released_with_object_in_hand=in_hand,
+        released_during_fault=tally.t_open is not None and inject.active(tally.t_open),
+        released_with_object_in_hand=tally.in_hand_at_open,
         stop_ms=stop_ms,
         **({} if fault is None else fault.record()),
     )

@@ -48,8 +48,9 @@ def test_parse_and_plan() -> None:
 def test_draws_stay_in_their_ranges(seed: int, index: int, k: int) -> None:
     cfg, sc = FaultConfig(), sample_scenario(SimConfig(), seed, index, mode="closed_loop")
     name = FAULT_NAMES[k]
-    f = draw_fault(name, cfg, sc, seed, index)
-    assert f == draw_fault(name, cfg, sc, seed, index)
+    dt = 1.0 / ControllerConfig().rate_hz
+    f = draw_fault(name, cfg, sc, seed, index, dt)
+    assert f == draw_fault(name, cfg, sc, seed, index, dt)
     assert f.name == name and f.t_s >= 0.0
     lo_hi = {
         "ft_stall": (cfg.ft_stall_s, f.duration_s),
@@ -92,7 +93,7 @@ def test_the_injector_changes_only_the_faulted_readings() -> None:
     nan = FaultInjector(Fault("ft_nan", 1.0, 0.004, 2.0), None)
     assert np.isnan(nan.wrench(1.002, w)[0]).all() and not np.isnan(nan.wrench(1.004, w)[0]).any()
     lost = FaultInjector(Fault("tracking_loss", 1.0, 0.5), None)
-    p, tool = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    p, tool = np.zeros(3), lambda: np.array([1.0, 0.0, 0.0])
     assert lost.hand(1.2, True, p, tool) == (False, p) and lost.hand(1.5, True, p, tool)[0]
     lunge = FaultInjector(Fault("person_lunge", 1.0, 1.0, 1.6), None)
     moved = [lunge.hand(t, True, p, tool)[1][0] for t in (1.0, 1.25, 1.9)]
