@@ -89,8 +89,8 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
     if onset is None:
         return row
     lag, k = onset_cfg.lag_readings, onset_cfg.ref_readings
-    ref = f[onset - lag : onset - lag + k].mean(axis=0)
-    g = np.linalg.norm(f - ref, axis=1)
+    ref = w[onset - lag : onset - lag + k].astype(np.float64).mean(axis=0)  # all six channels
+    g = np.linalg.norm(f - ref[:3], axis=1)
     lo = max(0, onset - int(0.5 * rate_hz))
     peak_i = lo + int(np.argmax(g[lo : release + 1]))
     peak = float(g[peak_i])
@@ -103,7 +103,7 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
     )
     t90 = t10 + int(np.flatnonzero(g[t10 : peak_i + 1] >= 0.9 * peak)[0])
     pre = g[max(0, onset - int(1.25 * rate_hz)) : max(1, onset - int(0.25 * rate_hz))]
-    change = w[release].astype(np.float64) - w[onset - lag : onset - lag + k].mean(axis=0)
+    change = w[release].astype(np.float64) - ref
     if abs(change[0]) > 1.0:
         row.update(pull_ty_per_fx_m=change[4] / change[0], pull_tz_per_fx_m=change[5] / change[0])
     row.update(

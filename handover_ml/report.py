@@ -112,7 +112,7 @@ def results_tables(inputs: ReportInputs) -> list[Table]:
             fr = f"{clean['false_release']}/{n_dist}" if n_dist else "–"
             rows.append([det, *[_outcome(cells[c]) for c in conds], fr])
         caption = f"{run}: release on time / premature / missed, of {n_hand} handovers"
-        header = ["detector", *[f"{c}" for c in conds], "false releases (disturbance)"]
+        header = ["detector", *conds, "false releases (disturbance)"]
         tables.append((caption, header, rows))
     if inputs.replays:
         rows = []

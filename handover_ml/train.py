@@ -589,7 +589,6 @@ def _train_ensemble(
             {k: f.metrics[k] for k in ("best_epoch", "train_time_s", "held_out") if k in f.metrics}
             for f, _ in folds
         ],
-        "cross_fit": _fold_metrics(folds),
         "train_time_s": sum(f.metrics.get("train_time_s", 0.0) for f, _ in folds),
         "threshold_tuning": {
             "split": f"ensemble-{len(folds)}",
