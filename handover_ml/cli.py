@@ -548,5 +548,127 @@ def replay(
     )
 
 
+@app.command()
+@handle_errors
+def serve(
+    detector: str = typer.Option(
+        ..., "--detector", help="Artifact folder or fz-threshold / force-threshold."
+    ),
+    wrench_topic: str | None = typer.Option(
+        None, "--wrench-topic", help="geometry_msgs/WrenchStamped input [/ft_sensor/wrench]."
+    ),
+    start_topic: str | None = typer.Option(
+        None, "--start-topic", help="std_msgs/Empty or Bool: a handover starts [/handover/start]."
+    ),
+    release_topic: str | None = typer.Option(
+        None, "--release-topic", help="std_msgs/Bool true: open the gripper [/gripper/release]."
+    ),
+    probability_topic: str | None = typer.Option(
+        None, "--probability-topic", help="std_msgs/Float64 score per decision [/handover/p_open]."
+    ),
+    domain_id: int | None = typer.Option(None, "--domain-id", help="ROS_DOMAIN_ID [0]."),
+    qos: str | None = typer.Option(
+        None, "--qos", help="reliable|sensor-data, for the wrench and score topics [reliable]."
+    ),
+    max_age_ms: float | None = typer.Option(
+        None, "--max-age-ms", help="No reading for this long: stale, no release until a start [10]."
+    ),
+    max_stamp_gap_ms: float | None = typer.Option(
+        None, "--max-stamp-gap-ms", help="Header stamps further apart: readings lost [10]."
+    ),
+    max_handovers: int | None = typer.Option(
+        None, "--max-handovers", help="Stop after this many handovers [run until Ctrl-C]."
+    ),
+    events_out: Path | None = typer.Option(
+        None, "--events-out", help="JSON lines: start, release (reading, stamp_ns, latency_us)."
+    ),
+    config: Path | None = typer.Option(None, "--config", help="YAML with a `serve` section."),
+) -> None:
+    """Run a release detector as a ROS 2 node over DDS (no ROS installation needed)."""
+    from handover_ml.detector import Detector
+    from live.serve import ServeConfig
+    from live.serve import serve as run_serve
+
+    cfg = load_section(ServeConfig, config, "serve")
+    topics = {
+        k: v
+        for k, v in dict(
+            wrench=wrench_topic,
+            start=start_topic,
+            release=release_topic,
+            probability=probability_topic,
+        ).items()
+        if v is not None
+    }
+    node = {
+        k: v
+        for k, v in dict(max_age_ms=max_age_ms, max_stamp_gap_ms=max_stamp_gap_ms).items()
+        if v is not None
+    }
+    cfg = with_overrides(
+        cfg,
+        topics=(cfg.topics.model_dump() | topics) if topics else None,
+        node=(cfg.node.model_dump() | node) if node else None,
+        domain_id=domain_id,
+        qos=qos,
+        max_handovers=max_handovers,
+    )
+    det = Detector.load(detector)
+    summary = run_serve(det, cfg, events_out, progress=sys.stderr.isatty())
+    typer.echo(
+        f"{summary.handovers} handovers, {summary.releases} releases, {summary.readings} readings"
+    )
+
+
+@app.command()
+@handle_errors
+def play(
+    sources: list[Path] = typer.Argument(
+        ..., help="Recordings or bags (anything `ingest` reads) or episode stores."
+    ),
+    episode: list[str] = typer.Option(
+        [], "--episode", help="Play only these episode ids, in this order (repeatable)."
+    ),
+    rate_factor: float | None = typer.Option(
+        None, "--rate-factor", help="1: the recording's rate; 2: twice as fast [1.0]."
+    ),
+    wrench_topic: str | None = typer.Option(
+        None, "--wrench-topic", help="geometry_msgs/WrenchStamped output [/ft_sensor/wrench]."
+    ),
+    start_topic: str | None = typer.Option(
+        None, "--start-topic", help="Start message before each handover [/handover/start]."
+    ),
+    start_type: str | None = typer.Option(
+        None, "--start-type", help="empty|bool: std_msgs/Empty or Bool true [empty]."
+    ),
+    domain_id: int | None = typer.Option(None, "--domain-id", help="ROS_DOMAIN_ID [0]."),
+    qos: str | None = typer.Option(None, "--qos", help="reliable|sensor-data [reliable]."),
+    gap_s: float | None = typer.Option(
+        None, "--gap-s", help="Silence after each handover, in seconds [1.0]."
+    ),
+    config: Path | None = typer.Option(None, "--config", help="YAML with a `play` section."),
+) -> None:
+    """Publish recordings as a ROS 2 FT driver would, a start message before each handover."""
+    from live.play import PlayConfig, load_episodes
+    from live.play import play as run_play
+
+    cfg = with_overrides(
+        load_section(PlayConfig, config, "play"),
+        rate_factor=rate_factor,
+        wrench_topic=wrench_topic,
+        start_topic=start_topic,
+        start_type=start_type,
+        domain_id=domain_id,
+        qos=qos,
+        gap_s=gap_s,
+    )
+    episodes = load_episodes(sources, episode)
+    summary = run_play(episodes, cfg, progress=sys.stderr.isatty())
+    typer.echo(
+        f"played {summary.handovers} handovers, {summary.readings} readings in "
+        f"{summary.wall_s:.1f} s ({summary.late_readings} late)"
+    )
+
+
 if __name__ == "__main__":  # `python -m handover_ml.cli`, as torchrun runs it
     app()

@@ -379,6 +379,11 @@ class Detector:
     def name(self) -> str:
         return self.spec.name
 
+    @property
+    def decisions_taken(self) -> int:
+        """Decisions since the last `reset` (each one updates `probability`)."""
+        return self._k
+
     def reset(self) -> None:
         """Forget the episode: call before every handover."""
         self._n = 0

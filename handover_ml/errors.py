@@ -31,3 +31,7 @@ class StoreError(HandoverMLError):
 
 class ArtifactError(HandoverMLError):
     """A model artifact is malformed, foreign or incompatible."""
+
+
+class TransportError(HandoverMLError):
+    """A DDS domain cannot be joined, or a topic carries another message type."""

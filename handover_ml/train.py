@@ -156,6 +156,17 @@ class TargetConfig(StrictModel):
     )
 
 
+class FixedRule(StrictModel):
+    """A decision rule set in the config instead of tuned by `train`.
+
+    Chosen where it can be chosen honestly: on held-out folds of many models
+    (`scripts/crossval.py --sweep`), not on the few validation episodes of one.
+    """
+
+    threshold: float = Field(gt=0, lt=1, description="P(open) above which a decision opens")
+    hold_decisions: int = Field(1, ge=1, description="consecutive decisions above it")
+
+
 class TrainConfig(StrictModel):
     """Everything `train` needs; a YAML file or one section of a params file."""
 
@@ -176,7 +187,18 @@ class TrainConfig(StrictModel):
     tuning: TuningConfig = TuningConfig()
     target: TargetConfig = TargetConfig()
     published_threshold: float = Field(0.9, gt=0, lt=1, description="paper: P(open) > 0.9")
-    use_threshold: Literal["tuned", "published"] = "tuned"
+    use_threshold: Literal["tuned", "published", "fixed"] = "tuned"
+    fixed: FixedRule | None = Field(
+        None, description="the decision rule of use_threshold: fixed (chosen by cross-validation)"
+    )
+    members: int = Field(
+        1,
+        ge=1,
+        description=(
+            "LSTMs trained on all training episodes from different seeds; the score is the "
+            "sigmoid of their mean logit"
+        ),
+    )
     torch_threads: int | None = Field(2, ge=1, description="CPU threads for torch")
 
     @model_validator(mode="after")
@@ -195,6 +217,10 @@ class TrainConfig(StrictModel):
             raise ValueError("baseline_readings must not exceed window.sequence_length")
         if self.tuning.ensemble and (self.detector != "lstm" or not self.tuning.cross_fit_folds):
             raise ValueError("tuning.ensemble needs detector lstm and tuning.cross_fit_folds")
+        if (self.use_threshold == "fixed") != (self.fixed is not None):
+            raise ValueError("use_threshold: fixed and a `fixed` rule go together")
+        if self.members > 1 and (self.detector != "lstm" or self.use_threshold != "fixed"):
+            raise ValueError("members > 1 needs detector lstm and use_threshold: fixed")
         return self
 
 
@@ -681,9 +707,78 @@ def _finish_learned(
     return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, fit.history)
 
 
+# Member j of a seed ensemble is trained with seed + j * MEMBER_SEED_STEP (a prime, so
+# that no member shares the seed of another run's fold model, seed + f).
+MEMBER_SEED_STEP = 7919
+
+
+def _train_fixed(
+    data: _Data, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
+) -> TrainResult:
+    """`members` models on every training episode, at the config's decision rule.
+
+    A threshold tuned on some models does not carry over to others (docs/detectors.md):
+    their scores crowd against 1 at different places. The mean logit of several seeds
+    is steadier, and the rule is chosen on the held-out folds of cross-validation.
+    """
+    assert cfg.fixed is not None
+    everything, none = np.arange(len(data.ids)), np.arange(0)
+    fits = [
+        fit_fn(data, cfg, seed + j * MEMBER_SEED_STEP, show, everything, none)
+        for j in range(cfg.members)
+    ]
+    first = fits[0]
+    metrics = (
+        dict(first.metrics)
+        if len(fits) == 1
+        else {
+            "members": [
+                {
+                    k: f.metrics[k]
+                    for k in ("best_epoch", "train_time_s", "train_loss")
+                    if k in f.metrics
+                }
+                for f in fits
+            ],
+            "train_time_s": sum(f.metrics.get("train_time_s", 0.0) for f in fits),
+        }
+    )
+    metrics["threshold_tuning"] = {
+        "split": "fixed",
+        "threshold": cfg.fixed.threshold,
+        "hold_decisions": cfg.fixed.hold_decisions,
+        "published_threshold": cfg.published_threshold,
+    }
+    update: dict[str, Any] = {
+        "threshold": cfg.fixed.threshold,
+        "hold_decisions": cfg.fixed.hold_decisions,
+        "metrics": metrics,
+        "train_episodes": list(data.ids),
+        "val_episodes": [],
+    }
+    weights = first.weights
+    if len(fits) > 1:
+        weights = {f"m{j}.{k}": v for j, f in enumerate(fits) for k, v in f.weights.items()}
+        update["member_logit_offsets"] = [0.0] * len(fits)
+    log.info(
+        "%s: %d member(s), threshold %.4f, hold %d (fixed)",
+        cfg.name,
+        len(fits),
+        cfg.fixed.threshold,
+        cfg.fixed.hold_decisions,
+    )
+    spec = first.spec.model_copy(update=update)
+    history = first.history
+    if len(fits) > 1:
+        history = [h | {"member": j} for j, f in enumerate(fits) for h in f.history]
+    return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
+
+
 def _train_learned(data: _Data, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
     """Fit the LSTM or the trees, then tune its threshold (cross-fitted or on val)."""
     fit_fn = _fit_lstm if cfg.detector == "lstm" else _fit_gbt
+    if cfg.use_threshold == "fixed":
+        return _train_fixed(data, cfg, seed, show, fit_fn)
     if cfg.tuning.cross_fit_folds and cfg.tuning.ensemble:
         return _train_ensemble(data, cfg, seed, show, fit_fn)
     if cfg.tuning.cross_fit_folds:

@@ -13,6 +13,14 @@ count false releases on it), odd folds the other way round.
 
 Writes OUT/crossval.json (per fold and pooled), OUT/events.csv and OUT/crossval.md
 (the results table for docs/detectors.md).
+
+`--sweep` also scores each learned detector of each fold at every decision rule of a
+grid (threshold in logit units × hold), clean and with the same impacts, and picks a
+rule for each fold on the four others (the most on-time releases with at most
+`--sweep-budget` of them premature): OUT/sweep.csv (every rule, fold and condition) and
+OUT/sweep.md (each rule pooled over the folds, and the nested choice on held-out folds,
+an honest estimate of a rule chosen this way). This is how `use_threshold: fixed` rules
+are chosen.
 """
 
 from __future__ import annotations
@@ -28,8 +36,8 @@ import pandas as pd
 
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
-from handover_ml.evaluate import evaluate
-from handover_ml.events import markdown_table, pool_events
+from handover_ml.evaluate import evaluate, injected_condition
+from handover_ml.events import first_true, markdown_table, pool_events, score_event
 from handover_ml.split import share_disturbances
 from handover_ml.store import Episode, EpisodeStore, build_store
 from handover_ml.train import load_train_config, train, write_training
@@ -50,6 +58,94 @@ def split_disturbances(store: EpisodeStore, cfg: ImpactConfig) -> tuple[EpisodeS
 def merged(hand: EpisodeStore, positions: np.ndarray, extra: list[Episode]) -> EpisodeStore:
     eps = [hand.episode(int(i)) for i in positions] + extra
     return build_store(eps, hand.label_rule, hand.rate_hz, producer="crossval")
+
+
+SWEEP_LOGITS = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
+SWEEP_HOLDS = (1, 2, 3, 5, 8)
+
+
+def sweep_rules(
+    det: Detector, store: EpisodeStore, impacts: list, seed: int, early_tol: int
+) -> list[dict]:
+    """Outcomes of `det` at every rule of the grid, clean and with one impact each."""
+    hand = [i for i, k in enumerate(store.episodes["kind"]) if k == "handover"]
+    ids = [str(store.episodes["episode_id"][i]) for i in hand]
+    releases = [int(store.episodes["release_index"][i]) for i in hand]
+    offs, wrench = store.offsets, store.wrench()
+    clean = [wrench[offs[i] : offs[i + 1]] for i in hand]
+    injected = injected_condition(store, impacts, seed, early_tol).wrench
+    conditions = {"clean": clean, "impacts": [injected[i] for i in hand]}
+    rule = store.label_rule
+    rows = []
+    for cond, ws in conditions.items():
+        for eid, r, w in zip(ids, releases, ws, strict=True):
+            raw = det.raw_scores(w)
+            with np.errstate(divide="ignore"):
+                z = np.log(raw) - np.log1p(-raw)
+            for h in SWEEP_HOLDS:
+                held = np.nan_to_num(det.held(z, h), nan=-np.inf)
+                for t in SWEEP_LOGITS:
+                    rel = first_true(held > t)
+                    outcome, _ = score_event(rel, r, rule.open_len, early_tol, store.rate_hz)
+                    rows.append(
+                        {
+                            "detector": det.name,
+                            "condition": cond,
+                            "logit": t,
+                            "hold": h,
+                            "episode_id": eid,
+                            "outcome": outcome,
+                        }
+                    )
+    return rows
+
+
+def sweep_tables(rows: pd.DataFrame, budget: float) -> str:
+    """Each rule pooled over the folds, and each fold's rule chosen on the other folds."""
+    counts = (
+        rows.groupby(["detector", "logit", "hold", "fold"])
+        .outcome.value_counts()
+        .unstack(fill_value=0)
+        .reindex(columns=["on_time", "premature", "missed"], fill_value=0)
+    )
+    lines = []
+    for name, per in counts.groupby(level="detector"):
+        pooled = per.groupby(level=["logit", "hold"]).sum()
+        n = int(pooled.iloc[0].sum())
+        lines += [
+            f"### {name}: every rule, pooled over the folds (clean and impacts, {n} events)",
+            "",
+            "| threshold (logit) | P(open) | hold | on time | premature | missed |",
+            "|---|---|---|---|---|---|",
+        ]
+        for (t, h), c in pooled.iterrows():
+            p = 1 / (1 + np.exp(-t))
+            lines.append(f"| {t:g} | {p:.4f} | {h} | {c.on_time} | {c.premature} | {c.missed} |")
+        folds = sorted(per.index.get_level_values("fold").unique())
+        total = np.zeros(3, dtype=int)
+        picks = []
+        for f in folds:
+            other = (
+                per[per.index.get_level_values("fold") != f].groupby(level=["logit", "hold"]).sum()
+            )
+            ok = other[other.premature <= budget * other.sum(axis=1)]
+            best = (
+                ok.sort_values(["on_time", "premature"], ascending=[False, True]).index[0]
+                if len(ok)
+                else other.premature.idxmin()
+            )
+            held = per.xs(f, level="fold").loc[best]
+            total += held[["on_time", "premature", "missed"]].to_numpy()
+            picks.append(f"fold {f}: logit {best[0]:g}, hold {best[1]}")
+        lines += [
+            "",
+            f"Chosen on the other folds (premature ≤ {budget:.1%} of their events), "
+            f"scored on the held-out fold: on time {total[0]}/{total.sum()} "
+            f"({total[0] / total.sum():.1%}), premature {total[1]} "
+            f"({total[1] / total.sum():.1%}), missed {total[2]}; " + "; ".join(picks) + ".",
+            "",
+        ]
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -84,6 +180,10 @@ def main() -> None:
         default=None,
         help="only pool the events.csv of earlier runs (e.g. folds run in parallel) into OUT",
     )
+    ap.add_argument(
+        "--sweep", action="store_true", help="score the learned detectors at a grid of rules"
+    )
+    ap.add_argument("--sweep-budget", type=float, default=0.01)
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -108,7 +208,7 @@ def main() -> None:
     if args.threads is not None:
         cfgs = [c.model_copy(update={"torch_threads": args.threads}) for c in cfgs]
     hand, halves = split_disturbances(store, cfgs[0].impacts if cfgs else ImpactConfig())
-    all_events, per_fold = [], []
+    all_events, per_fold, sweep = [], [], []
     for f, (tr, te) in enumerate(grouped_kfold(len(hand.episodes), args.folds, args.seed)):
         if args.only_folds is not None and f not in args.only_folds:
             continue
@@ -142,6 +242,16 @@ def main() -> None:
         )
         ev.events["fold"] = f
         all_events.append(ev.events)
+        if args.sweep:
+            for det in dets:
+                if det.spec.detector in ("lstm", "gbt-features"):
+                    rows = sweep_rules(
+                        det, test_store, test_impacts, args.seed + 100 + f, args.early_tol
+                    )
+                    sweep += [r | {"fold": f} for r in rows]
+            table = pd.DataFrame(sweep)
+            table.to_csv(args.out / "sweep.csv", index=False)
+            (args.out / "sweep.md").write_text(sweep_tables(table, args.sweep_budget))
         fold["metrics"] = ev.metrics
         per_fold.append(fold)
         for name, dm in ev.metrics["detectors"].items():

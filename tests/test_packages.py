@@ -9,7 +9,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-PACKAGES = ("handover_ml", "robot_model", "controller", "sim_generator", "closed_loop")
+PACKAGES = ("handover_ml", "robot_model", "controller", "sim_generator", "closed_loop", "live")
 ENTRY_POINT = Path("handover_ml") / "cli.py"
 
 
@@ -40,4 +40,5 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
         "controller": {"handover_ml", "robot_model"},
         "sim_generator": {"handover_ml", "robot_model"},
         "closed_loop": {"controller", "handover_ml", "sim_generator"},
+        "live": {"handover_ml"},
     }

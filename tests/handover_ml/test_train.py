@@ -36,7 +36,7 @@ def test_few_step_lstm_training(lstm_result, few_store, tmp_path) -> None:
 
 
 def test_seeded_training_is_reproducible(few_store, lstm_result) -> None:
-    from tests.handover_ml.conftest import SMOKE_LSTM
+    from tests.conftest import SMOKE_LSTM
 
     again = train(few_store, parse_config(TrainConfig, SMOKE_LSTM), seed=0, progress=False)
     assert again.spec.train_episodes == lstm_result.spec.train_episodes
@@ -333,3 +333,57 @@ def test_simulated_detector_section_is_train_with_its_own_target() -> None:
     assert differ == {"target", "optim", "tuning"}
     assert sim["target"] == {"positive_readings": None, "pull": None}
     assert sim["tuning"]["cross_fit_folds"] == 0 and sim["optim"]["lr_schedule"] == "constant"
+
+
+def test_seed_members_at_a_fixed_rule(few_store) -> None:
+    """members: 2 is the mean logit of the two models trained alone with the members'
+    seeds (seed, seed + MEMBER_SEED_STEP), at the config's threshold and hold."""
+    from handover_ml.detector import Detector
+    from handover_ml.train import MEMBER_SEED_STEP
+    from tests.conftest import SMOKE_LSTM
+
+    fixed = {
+        **SMOKE_LSTM,
+        "use_threshold": "fixed",
+        "fixed": {"threshold": 0.8, "hold_decisions": 3},
+    }
+    pair = train(
+        few_store, parse_config(TrainConfig, {**fixed, "members": 2}), seed=4, progress=False
+    )
+    alone = [
+        train(few_store, parse_config(TrainConfig, fixed), seed=s, progress=False)
+        for s in (4, 4 + MEMBER_SEED_STEP)
+    ]
+    spec = pair.spec
+    assert (spec.threshold, spec.hold_decisions) == (0.8, 3)
+    assert spec.member_logit_offsets == [0.0, 0.0]
+    assert spec.val_episodes == [] and len(spec.train_episodes) == len(few_store.episodes)
+    assert pair.metrics["threshold_tuning"]["split"] == "fixed"
+    assert alone[0].spec.member_logit_offsets == [] and alone[0].spec.threshold == 0.8
+    for j, a in enumerate(alone):
+        for k, v in a.weights.items():
+            np.testing.assert_array_equal(pair.weights[f"m{j}.{k}"], v)
+    w = few_store.wrench()[few_store.offsets[0] : few_store.offsets[1]]
+    logits = []
+    for a in alone:
+        p = Detector(a.spec, a.weights).raw_scores(w)
+        logits.append(np.log(p) - np.log1p(-p))
+    want = 1 / (1 + np.exp(-np.mean(logits, axis=0)))
+    got = Detector(pair.spec, pair.weights).raw_scores(w)
+    np.testing.assert_allclose(got, want, atol=1e-5, equal_nan=True)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ({"members": 2}, "members > 1"),
+        ({"use_threshold": "fixed"}, "go together"),
+        ({"fixed": {"threshold": 0.9}}, "go together"),
+        ({"use_threshold": "fixed", "fixed": {"threshold": 1.5}}, "fixed.threshold"),
+    ],
+)
+def test_fixed_rule_config_errors(extra: dict, message: str) -> None:
+    from tests.conftest import SMOKE_LSTM
+
+    with pytest.raises(ConfigError, match=message):
+        parse_config(TrainConfig, {**SMOKE_LSTM, **extra})

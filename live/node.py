@@ -1,0 +1,143 @@
+"""The release logic of the live node, one handover at a time, with no transport.
+
+A start message arms the node and resets the detector; every reading after it goes to
+`Detector.push`, indexed from 0 as `release_index` is in the episode store; the first
+release disarms it. Input the detector was not trained on never leads to a release
+until the next start: a stream that stops for longer than `max_age_ms` (stale), a
+header stamp that goes back or jumps by more than `max_stamp_gap_ms` (lost or
+reordered readings: the window would join two stretches of force), and a stream whose
+rate is not the detector's.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from handover_ml.detector import Detector
+
+log = logging.getLogger(__name__)
+
+NS_PER_MS = 1_000_000
+
+EventName = Literal["start", "release", "stale", "stamp_gap", "rate"]
+
+
+class NodeConfig(BaseModel):
+    """When the node stops trusting its input (the detector needs an unbroken stream)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_age_ms: float = Field(10.0, gt=0, description="no reading for this long: stale input")
+    max_stamp_gap_ms: float = Field(
+        10.0, gt=0, description="header stamps further apart than this: readings were lost"
+    )
+    rate_readings: int = Field(
+        100, ge=2, description="readings after the start over which the stream's rate is checked"
+    )
+    rate_tolerance: float = Field(
+        0.1, gt=0, lt=1, description="largest relative difference from the detector's rate"
+    )
+
+
+@dataclass(frozen=True)
+class Event:
+    event: EventName
+    handover: int
+    reading: int  # readings pushed since the start (for a release: the releasing one, 0-based)
+    stamp_ns: int  # the message's header stamp (start: its source timestamp)
+    detail: str = ""
+
+
+@dataclass
+class Step:
+    """What one reading asks of the transport."""
+
+    release: bool = False
+    probability: float | None = None  # a new decision's score, to publish
+    event: Event | None = None
+
+
+class ReleaseNode:
+    """Detector + start + input checks (module docstring)."""
+
+    def __init__(self, detector: Detector, cfg: NodeConfig) -> None:
+        self.detector = detector
+        self.cfg = cfg
+        self.period_ns = 1e9 / detector.spec.rate_hz
+        self.handover = 0  # handovers started
+        self.ended = 0  # handovers over: released, or stopped trusting the input
+        self.releases = 0
+        self.readings = 0  # readings received in all, armed or not
+        self.armed = False
+        self._n = 0
+        self._first_stamp = 0
+        self._last_stamp = 0
+        self._last_arrival = 0
+
+    def start(self, stamp_ns: int) -> Event:
+        if self.armed:
+            self.ended += 1
+            log.warning("handover %d: a new start before any release", self.handover)
+        self.handover += 1
+        self.armed = True
+        self._n = 0
+        self.detector.reset()
+        log.info("handover %d: start", self.handover)
+        return Event("start", self.handover, 0, int(stamp_ns))
+
+    def _disarm(self, name: EventName, stamp_ns: int, detail: str) -> Event:
+        self.armed = False
+        self.ended += 1
+        log.warning(
+            "handover %d: %s after reading %d; no release until the next start",
+            self.handover,
+            detail,
+            self._n,
+        )
+        return Event(name, self.handover, self._n, int(stamp_ns), detail)
+
+    def reading(self, values: tuple[float, ...], stamp_ns: int, arrival_ns: int) -> Step:
+        self.readings += 1
+        if not self.armed:
+            return Step()
+        if self._n:
+            gap_ns = stamp_ns - self._last_stamp
+            if gap_ns <= 0 or gap_ns > self.cfg.max_stamp_gap_ms * NS_PER_MS:
+                what = "went back" if gap_ns <= 0 else "jumped"
+                detail = f"header stamp {what} by {abs(gap_ns) / NS_PER_MS:.1f} ms"
+                return Step(event=self._disarm("stamp_gap", stamp_ns, detail))
+        else:
+            self._first_stamp = stamp_ns
+        if self._n + 1 == self.cfg.rate_readings:
+            rate_hz = 1e9 * self._n / max(stamp_ns - self._first_stamp, 1)
+            want = self.detector.spec.rate_hz
+            if abs(rate_hz / want - 1) > self.cfg.rate_tolerance:
+                detail = f"stream at {rate_hz:.0f} Hz, the detector reads {want:.0f} Hz"
+                return Step(event=self._disarm("rate", stamp_ns, detail))
+        self._last_stamp, self._last_arrival = stamp_ns, arrival_ns
+        k = self.detector.decisions_taken
+        release = self.detector.push(values)
+        n = self._n
+        self._n += 1
+        p = self.detector.probability if self.detector.decisions_taken > k else None
+        if not release:
+            return Step(probability=p)
+        self.armed = False
+        self.ended += 1
+        self.releases += 1
+        log.info("handover %d: release at reading %d (p_open %.4f)", self.handover, n, p or np.nan)
+        return Step(True, p, Event("release", self.handover, n, int(stamp_ns)))
+
+    def tick(self, now_ns: int) -> Event | None:
+        """Stale input: armed, fed at least once, and no reading for `max_age_ms`."""
+        if not (self.armed and self._n):
+            return None
+        age_ns = now_ns - self._last_arrival
+        if age_ns <= self.cfg.max_age_ms * NS_PER_MS:
+            return None
+        return self._disarm("stale", self._last_stamp, f"no reading for {age_ns / 1e6:.1f} ms")

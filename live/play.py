@@ -1,0 +1,162 @@
+"""`handover-ml play`: recordings published as a ROS 2 FT driver would.
+
+Each handover is read as `ingest` reads it (the published CSV layout, ROS 1/2 bags,
+MCAP) or taken from an episode store, on the store's uniform grid, and published as
+`geometry_msgs/WrenchStamped` at its rate (times `rate_factor`), after a start message
+(`std_msgs/Empty`, or `Bool` true). Header stamps keep the recording's spacing at any
+`rate_factor`, so a node that checks its input sees a 500 Hz sensor. Reading i of a
+handover is reading i of the episode: the index `release_index` and `serve` use.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from cyclonedds.util import duration
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from handover_ml.config import IngestConfig, WindowConfig
+from handover_ml.errors import InputError
+from handover_ml.ingest import ingest
+from handover_ml.progress import progress_bar
+from handover_ml.store import META_FILE, Episode, read_store
+from live.dds import MAX_DOMAIN_ID, QosName, Transport, check_topic, close, matched
+from live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
+
+log = logging.getLogger(__name__)
+
+# The last stretch before a reading's time is spun, not slept: a sleep overshoots by
+# up to ~0.1 ms on Linux, a 20th of the 2 ms period.
+SPIN_S = 2e-4
+
+
+class PlayConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    wrench_topic: str = "/ft_sensor/wrench"
+    start_topic: str = "/handover/start"
+    start_type: Literal["empty", "bool"] = "empty"
+    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
+    qos: QosName = "reliable"
+    frame_id: str = "ft_sensor"
+    rate_factor: float = Field(1.0, gt=0, le=100, description="1: real time; 2: twice as fast")
+    lead_ms: float = Field(50.0, ge=0, description="from the start message to the first reading")
+    gap_s: float = Field(1.0, ge=0, description="silence after each handover")
+    wait_subscribers_s: float = Field(
+        10.0, ge=0, description="how long to wait for a subscriber before publishing"
+    )
+
+    @field_validator("wrench_topic", "start_topic")
+    @classmethod
+    def _ros_names(cls, v: str) -> str:
+        return check_topic(v)
+
+
+@dataclass
+class PlaySummary:
+    handovers: int
+    readings: int
+    late_readings: int  # published more than one period after their time
+    wall_s: float
+
+
+def load_episodes(sources: Sequence[Path], episode_ids: Sequence[str] = ()) -> list[Episode]:
+    """Handover episodes of episode stores or of anything `ingest` reads, in order."""
+    episodes: list[Episode] = []
+    raw = [p for p in sources if not (Path(p) / META_FILE).is_file()]
+    for p in sources:
+        if (Path(p) / META_FILE).is_file():
+            store = read_store(Path(p))
+            episodes += [store.episode(i) for i in range(len(store.episodes))]
+    if raw:
+        store = ingest(raw, IngestConfig(), WindowConfig()).store
+        episodes += [store.episode(i) for i in range(len(store.episodes))]
+    if episode_ids:
+        by_id = {e.episode_id: e for e in episodes}
+        missing = [e for e in episode_ids if e not in by_id]
+        if missing:
+            raise InputError(", ".join(map(str, sources)), f"no episode {', '.join(missing)}")
+        episodes = [by_id[e] for e in episode_ids]
+    hand = [e for e in episodes if e.kind == "handover"]
+    if not hand:
+        raise InputError(", ".join(map(str, sources)), "no handover episodes to play")
+    return hand
+
+
+def _wait_until(t: float) -> None:
+    dt = t - time.perf_counter()
+    if dt > SPIN_S:
+        time.sleep(dt - SPIN_S)
+    while time.perf_counter() < t:
+        pass
+
+
+def play(
+    episodes: Sequence[Episode],
+    cfg: PlayConfig,
+    stop: threading.Event | None = None,
+    progress: bool = False,
+) -> PlaySummary:
+    """Publish each handover after a start message; returns what was sent."""
+    stop = stop or threading.Event()
+    transport = Transport(cfg.domain_id)
+    t_begin = time.perf_counter()
+    sent = late = done = 0
+    try:
+        wrench_w = transport.writer(cfg.wrench_topic, WrenchStamped, cfg.qos)
+        start_cls = Empty if cfg.start_type == "empty" else Bool
+        start_w = transport.writer(cfg.start_topic, start_cls)
+        deadline = time.monotonic() + cfg.wait_subscribers_s
+        while min(matched(wrench_w), matched(start_w)) == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if min(matched(wrench_w), matched(start_w)) == 0:
+            log.warning(
+                "no subscriber on %s and %s after %.0f s: publishing anyway",
+                cfg.wrench_topic,
+                cfg.start_topic,
+                cfg.wait_subscribers_s,
+            )
+        else:
+            time.sleep(0.2)  # matched on our side; let the subscriber learn of us too
+        total = sum(e.n_samples for e in episodes)
+        with progress_bar(progress) as bar:
+            task = bar.add_task("play", total=total, status="")
+            for k, ep in enumerate(episodes):
+                if stop.is_set():
+                    break
+                bar.update(task, status=f"{k + 1}/{len(episodes)} {ep.episode_id}")
+                start_w.write(Empty() if start_cls is Empty else Bool(True))
+                period_s = 1.0 / (ep.rate_hz * cfg.rate_factor)
+                t0 = time.perf_counter() + cfg.lead_ms / 1e3
+                stamp0 = time.time_ns() + int(cfg.lead_ms * 1e6)
+                step_ns = 1e9 / ep.rate_hz
+                wrench = np.asarray(ep.wrench, dtype=np.float64)
+                for i in range(len(wrench)):
+                    due = t0 + i * period_s
+                    _wait_until(due)
+                    wrench_w.write(
+                        wrench_stamped(wrench[i], stamp0 + round(i * step_ns), cfg.frame_id)
+                    )
+                    late += time.perf_counter() - due > period_s
+                    if i % 500 == 0:
+                        bar.update(task, advance=min(500, len(wrench) - i))
+                        if stop.is_set():
+                            break
+                sent += i + 1
+                done += 1
+                log.info("played %s: %d readings", ep.episode_id, i + 1)
+                _wait_until(time.perf_counter() + cfg.gap_s)
+        wrench_w.wait_for_acks(duration(seconds=2))
+    finally:
+        close(transport)
+    wall = time.perf_counter() - t_begin
+    if late:
+        log.warning("%d of %d readings went out more than one period late", late, sent)
+    return PlaySummary(handovers=done, readings=sent, late_readings=late, wall_s=wall)

@@ -1,0 +1,203 @@
+"""`handover-ml serve`: the release detector as a ROS 2 node on the FT topic.
+
+Subscribes `geometry_msgs/WrenchStamped` readings and start messages (`std_msgs/Empty`
+or `std_msgs/Bool` true, both accepted on the start topic); publishes `std_msgs/Bool`
+true on the release topic once per handover and each decision's score as
+`std_msgs/Float64`. The release logic is `live.node.ReleaseNode`; this module is the
+loop that feeds it from DDS and publishes what it asks for.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from handover_ml.detector import Detector
+from handover_ml.progress import progress_bar
+from live.dds import MAX_DOMAIN_ID, QosName, Transport, check_topic, close, wait_ns
+from live.msgs import Bool, Empty, Float64, WrenchStamped, stamp_ns, wrench_values
+from live.node import Event, NodeConfig, ReleaseNode
+
+log = logging.getLogger(__name__)
+
+# Samples taken from a reader per call; more stay queued for the next turn of the loop.
+TAKE_BATCH = 256
+
+
+class Topics(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    wrench: str = "/ft_sensor/wrench"
+    start: str = "/handover/start"
+    release: str = "/gripper/release"
+    probability: str = "/handover/p_open"
+
+    @field_validator("*")
+    @classmethod
+    def _ros_names(cls, v: str) -> str:
+        return check_topic(v)
+
+
+class ServeConfig(BaseModel):
+    """Everything `serve` needs besides the detector."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    topics: Topics = Topics()
+    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
+    qos: QosName = Field("reliable", description="QoS of the wrench and probability topics")
+    queue_depth: int = Field(
+        500, ge=1, description="readings the wrench subscription keeps (1 s at 500 Hz)"
+    )
+    node: NodeConfig = NodeConfig()
+    max_handovers: int | None = Field(None, ge=1, description="stop after this many handovers")
+    type_check_s: float = Field(
+        1.0, gt=0, description="how often the topics' other publishers are checked"
+    )
+
+
+@dataclass
+class ServeSummary:
+    handovers: int = 0
+    releases: int = 0
+    readings: int = 0
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+
+class _EventLog:
+    """JSON lines, flushed one by one so that a reader sees each as it happens."""
+
+    def __init__(self, path: Path | None) -> None:
+        self._f: IO[str] | None = None
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = path.open("w")
+
+    def write(self, rec: dict[str, Any]) -> None:
+        if self._f is not None:
+            self._f.write(json.dumps(rec) + "\n")
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+
+
+def _record(ev: Event, latency_us: float | None = None) -> dict[str, Any]:
+    rec: dict[str, Any] = {
+        "event": ev.event,
+        "handover": ev.handover,
+        "reading": ev.reading,
+        "stamp_ns": ev.stamp_ns,
+        "latency_us": latency_us,
+        "time_ns": time.time_ns(),
+    }
+    if ev.detail:
+        rec["detail"] = ev.detail
+    return rec
+
+
+def serve(
+    detector: Detector,
+    cfg: ServeConfig,
+    events_out: Path | None = None,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[], None] | None = None,
+    progress: bool = False,
+) -> ServeSummary:
+    """Run the node until `stop`, Ctrl-C or `cfg.max_handovers` handovers are over."""
+    stop = stop or threading.Event()
+    node = ReleaseNode(detector, cfg.node)
+    t = cfg.topics
+    transport = Transport(cfg.domain_id)
+    summary = ServeSummary()
+    out = _EventLog(events_out)
+    try:
+        wrench_r = transport.reader(t.wrench, WrenchStamped, cfg.qos, cfg.queue_depth)
+        start_rs = [transport.reader(t.start, Empty), transport.reader(t.start, Bool)]
+        release_w = transport.writer(t.release, Bool)
+        prob_w = transport.writer(t.probability, Float64, cfg.qos)
+        ws = transport.waitset([wrench_r, *start_rs])
+        expected = {
+            t.wrench: [WrenchStamped],
+            t.start: [Empty, Bool],
+            t.release: [Bool],
+            t.probability: [Float64],
+        }
+        # Woken at least twice per max age, so that stale input is seen in time.
+        timeout = wait_ns(min(cfg.node.max_age_ms / 2, 100.0))
+        log.info(
+            "serving %s on %s (domain %d, %s): start %s, release %s",
+            detector.name,
+            t.wrench,
+            cfg.domain_id,
+            cfg.qos,
+            t.start,
+            t.release,
+        )
+        if on_ready is not None:
+            on_ready()
+        next_check = 0.0
+        with progress_bar(progress) as bar:
+            task = bar.add_task("serve", total=cfg.max_handovers, status="waiting for a start")
+            while not stop.is_set():
+                if cfg.max_handovers is not None and node.ended >= cfg.max_handovers:
+                    break
+                ws.wait(timeout)
+                now = time.perf_counter_ns()
+                batch: list[tuple[int, int, Any]] = []
+                for r in start_rs:
+                    for s in r.take(N=TAKE_BATCH):
+                        if isinstance(s, (Empty, Bool)) and getattr(s, "data", True):
+                            batch.append((s.sample_info.source_timestamp, 0, s))
+                for s in wrench_r.take(N=TAKE_BATCH):
+                    if isinstance(s, WrenchStamped):
+                        batch.append((s.sample_info.source_timestamp, 1, s))
+                # In publication order: a reading published before the start is not its.
+                batch.sort(key=lambda x: (x[0], x[1]))
+                for src_ns, kind, s in batch:
+                    if kind == 0:
+                        out.write(_record(node.start(src_ns)))
+                        continue
+                    step = node.reading(wrench_values(s), stamp_ns(s.header.stamp), now)
+                    if step.probability is not None:
+                        prob_w.write(Float64(step.probability))
+                    if step.release:
+                        release_w.write(Bool(True))
+                        latency_us = (time.perf_counter_ns() - now) / 1e3
+                        out.write(_record(step.event, latency_us))
+                    elif step.event is not None:
+                        out.write(_record(step.event))
+                ev = node.tick(time.perf_counter_ns())
+                if ev is not None:
+                    out.write(_record(ev))
+                if time.monotonic() >= next_check:
+                    transport.check_types(expected)
+                    next_check = time.monotonic() + cfg.type_check_s
+                    bar.update(
+                        task,
+                        completed=node.ended,
+                        status=f"handover {node.handover}, {node.releases} released, "
+                        f"{node.readings} readings",
+                    )
+    except KeyboardInterrupt:
+        log.info("interrupted")
+    finally:
+        out.close()
+        close(transport)
+    summary.handovers, summary.releases, summary.readings = node.ended, node.releases, node.readings
+    log.info(
+        "served %d handovers: %d releases, %d readings",
+        summary.handovers,
+        summary.releases,
+        summary.readings,
+    )
+    return summary

@@ -1,0 +1,26 @@
+"""A smoke LSTM written as an artifact, and real handovers it releases on."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from handover_ml.detector import Detector
+from handover_ml.store import Episode, EpisodeStore
+from handover_ml.train import TrainResult, write_training
+
+
+@pytest.fixture(scope="session")
+def lstm_artifact(lstm_result: TrainResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_training(lstm_result, tmp_path_factory.mktemp("live") / "lstm")
+
+
+@pytest.fixture(scope="session")
+def released_handovers(real_store: EpisodeStore, lstm_artifact: Path) -> list[Episode]:
+    """The three shortest of the first 40 handovers on which the smoke LSTM releases."""
+    det = Detector.load(lstm_artifact)
+    eps = [real_store.episode(i) for i in range(40)]
+    hits = [e for e in eps if e.kind == "handover" and det.first_release(e.wrench) is not None]
+    assert len(hits) >= 3, "the smoke LSTM should release on some real handovers"
+    return sorted(hits, key=lambda e: e.n_samples)[:3]

@@ -1,0 +1,226 @@
+"""`serve` and `play` end to end, in two processes over loopback DDS."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handover_ml.augment import ImpactConfig, store_impacts
+from handover_ml.detector import Detector
+from handover_ml.evaluate import injected_condition
+from handover_ml.store import Episode, EpisodeStore, build_store
+from live.dds import Transport, close, matched
+from live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
+from live.play import PlayConfig, play
+
+# A domain of its own per test run, so that parallel runs on one host do not meet.
+DOMAIN = 100 + os.getpid() % 100
+CLI = [sys.executable, "-m", "handover_ml.cli"]
+# The e2e runs tolerate a 100 ms hiccup of a loaded CI machine; stale input has its own test.
+MAX_AGE_MS = "100"
+
+
+@dataclass
+class Server:
+    proc: subprocess.Popen
+    events: Path
+    stderr: Path
+
+    def records(self) -> list[dict]:
+        return [json.loads(line) for line in self.events.read_text().splitlines()]
+
+    def wait_for(self, n: int, timeout_s: float = 60.0) -> list[dict]:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.events.exists() and len(recs := self.records()) >= n:
+                return recs
+            assert self.proc.poll() is None, self.stderr.read_text()
+            time.sleep(0.02)
+        raise AssertionError(f"{n} events expected, got {self.records()}")
+
+
+def start_server(detector: Path, out: Path, domain: int, *extra: str) -> Server:
+    events, err = out / "events.jsonl", out / "serve.err"
+    cmd = [*CLI, "serve", "--detector", str(detector), "--domain-id", str(domain)]
+    cmd += ["--events-out", str(events), "--max-age-ms", MAX_AGE_MS, *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err.open("w"), text=True)
+    deadline = time.monotonic() + 60
+    while "serving" not in err.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, err.read_text()
+        time.sleep(0.05)
+    return Server(proc, events, err)
+
+
+@pytest.fixture(scope="module")
+def server(lstm_artifact: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    s = start_server(lstm_artifact, tmp_path_factory.mktemp("serve"), DOMAIN)
+    yield s
+    s.proc.send_signal(signal.SIGINT)  # Ctrl-C ends it cleanly
+    out, _ = s.proc.communicate(timeout=30)
+    assert s.proc.returncode == 0, s.stderr.read_text()
+    assert "handovers" in out
+
+
+def fast(**kw) -> PlayConfig:
+    return PlayConfig(domain_id=DOMAIN, rate_factor=2.0, gap_s=0.3, **kw)
+
+
+def expect(server: Server, before: int, episodes: list[Episode], offline: list[int | None]):
+    """One start and then a release at the offline reading (or stale input: the
+    recording ended without one) per episode."""
+    recs = server.wait_for(before + 2 * len(episodes))[before:]
+    assert [r["event"] for r in recs[::2]] == ["start"] * len(episodes)
+    for rec, r in zip(recs[1::2], offline, strict=True):
+        if r is None:
+            assert rec["event"] == "stale"
+        else:
+            assert (rec["event"], rec["reading"]) == ("release", r)
+            assert rec["latency_us"] > 0 and rec["stamp_ns"] > 0
+
+
+def test_play_and_serve_release_at_the_offline_reading(
+    server: Server, lstm_artifact: Path, released_handovers: list[Episode]
+) -> None:
+    det = Detector.load(lstm_artifact)
+    before = len(server.records()) if server.events.exists() else 0
+    summary = play(released_handovers, fast())
+    assert summary.handovers == 3
+    assert summary.readings == sum(e.n_samples for e in released_handovers)
+    expect(
+        server,
+        before,
+        released_handovers,
+        [det.first_release(e.wrench) for e in released_handovers],
+    )
+
+
+def test_with_an_impact_each(
+    server: Server,
+    lstm_artifact: Path,
+    released_handovers: list[Episode],
+    real_store: EpisodeStore,
+) -> None:
+    dist = real_store.select(
+        real_store.episodes.loc[real_store.episodes["kind"] == "disturbance", "episode_id"]
+    )
+    impacts = store_impacts(dist, ImpactConfig())
+    store = build_store(released_handovers, real_store.label_rule, real_store.rate_hz, "test")
+    cond = injected_condition(store, impacts, seed=3, early_tol=250)
+    assert all(s is not None for s in cond.impact_start)
+    episodes = [
+        Episode(
+            e.episode_id,
+            e.source,
+            e.kind,
+            w.astype(np.float32),
+            e.rate_hz,
+            e.rate_hz,
+            e.release_index,
+        )
+        for e, w in zip(released_handovers, cond.wrench, strict=True)
+    ]
+    det = Detector.load(lstm_artifact)
+    before = len(server.records())
+    play(episodes, fast(start_type="bool"))
+    expect(server, before, episodes, [det.first_release(e.wrench) for e in episodes])
+
+
+def test_a_stale_stream_never_releases(
+    server: Server, lstm_artifact: Path, released_handovers: list[Episode]
+) -> None:
+    """The stream stops for 400 ms (max age 100 ms) 50 readings before the release."""
+    ep = released_handovers[0]
+    r = Detector.load(lstm_artifact).first_release(ep.wrench)
+    before = len(server.records())
+    transport = Transport(DOMAIN)
+    try:
+        w = transport.writer("/ft_sensor/wrench", WrenchStamped)
+        s = transport.writer("/handover/start", Empty)
+        while not (matched(w) and matched(s)):
+            time.sleep(0.01)
+        time.sleep(0.2)
+        s.write(Empty())
+        time.sleep(0.05)
+        t0 = time.time_ns()
+        for i in range(ep.n_samples):
+            if i == r - 50:
+                time.sleep(0.4)
+            w.write(wrench_stamped(ep.wrench[i], t0 + 2_000_000 * i))
+            time.sleep(0.001)
+        time.sleep(0.3)
+    finally:
+        close(transport)
+    recs = server.wait_for(before + 2)[before:]
+    assert [x["event"] for x in recs] == ["start", "stale"]
+    assert recs[1]["reading"] == r - 50
+    time.sleep(0.3)
+    assert len(server.records()) == before + 2  # and nothing after it: no release
+
+
+def test_cli_serve_and_play_a_recording(
+    lstm_artifact: Path, released_handovers: list[Episode], tmp_path: Path
+) -> None:
+    """As a user runs them in two terminals: the recording's folder, then the release."""
+    ep = released_handovers[0]
+    s = start_server(lstm_artifact, tmp_path, DOMAIN + 1, "--max-handovers", "1")
+    played = subprocess.run(
+        [*CLI, "play", ep.source, "--domain-id", str(DOMAIN + 1), "--rate-factor", "2"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert played.returncode == 0, played.stderr
+    assert f"played 1 handovers, {ep.n_samples} readings" in played.stdout
+    out, _ = s.proc.communicate(timeout=30)
+    assert s.proc.returncode == 0, s.stderr.read_text()
+    assert "1 handovers, 1 releases" in out
+    recs = s.records()
+    assert [x["event"] for x in recs] == ["start", "release"]
+    assert recs[1]["reading"] == Detector.load(lstm_artifact).first_release(ep.wrench)
+
+
+def test_a_topic_with_another_type_is_an_error(lstm_artifact: Path, tmp_path: Path) -> None:
+    s = start_server(lstm_artifact, tmp_path, DOMAIN + 2)
+    transport = Transport(DOMAIN + 2)
+    try:
+        writer = transport.writer("/ft_sensor/wrench", Bool)  # noqa: F841 (kept alive)
+        _, err = s.proc.communicate(timeout=30)
+    finally:
+        close(transport)
+    assert s.proc.returncode == 2
+    assert (
+        "error: topic /ft_sensor/wrench carries std_msgs/msg/Bool, "
+        "not geometry_msgs/msg/WrenchStamped" in s.stderr.read_text()
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--detector", "no/such/model"], "no/such/model"),
+        (["--detector", "fz-threshold", "--domain-id", "233"], "domain_id"),
+        (["--detector", "fz-threshold", "--qos", "fast"], "qos"),
+        (["--detector", "fz-threshold", "--wrench-topic", "bad topic"], "'bad topic'"),
+    ],
+)
+def test_serve_errors_are_one_line(args: list[str], message: str) -> None:
+    p = subprocess.run([*CLI, "serve", *args], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
+
+
+def test_play_of_nothing_playable_is_an_error(tmp_path: Path) -> None:
+    p = subprocess.run([*CLI, "play", str(tmp_path / "none")], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert p.stderr.startswith("error: ") and "none" in p.stderr
