@@ -25,9 +25,10 @@ ingest: {}
 # 250 shared recordings). The input is pooled to 50 Hz inside the model (pool 10),
 # and referenced to the episode's starting wrench; decisions every 10 readings (20 ms).
 # It is trained to open from the pull onset on (target.pull; the store's label stays
-# the published rule), and its threshold is tuned on out-of-fold scores of every
-# training handover from three fold models (tuning.cross_fit_folds), in logit space,
-# with a margin (docs/detectors.md: what each of these is worth in cross-validation).
+# the published rule). Three members from different seeds, trained on every training
+# handover, score by their mean logit; the decision rule (P(open) > 0.9526, logit 3,
+# for 5 decisions) is the one cross-validation picks on held-out folds
+# (docs/detectors.md: what each of these is worth).
 train: &train
   detector: lstm
   name: lstm-cpu
@@ -49,17 +50,10 @@ train: &train
     rotate: true
     stretch_range: [0.7, 1.5]
     synthetic: 200
-  tuning:
-    early_tol: 250
-    premature_cost: 1000.0
-    premature_budget: 0.01   # half the premature rate the evaluation accepts: the margin for a retrained model
-    hold_grid: [1, 2, 3, 5, 8]
-    impact_copies: 2
-    cross_fit_folds: 3
-    score_space: logit
-    margin: 0.5
   published_threshold: 0.9
-  use_threshold: tuned
+  members: 3
+  use_threshold: fixed
+  fixed: {threshold: 0.9525741268, hold_decisions: 5}  # logit 3: scripts/crossval.py --sweep
   torch_threads: 2
 
 # The closed loop's detector, trained on the simulated episodes: the same LSTM with the
@@ -73,6 +67,9 @@ train_sim:
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
     samples_per_epoch: 20480}
   target: {}
+  members: 1
+  use_threshold: tuned
+  fixed: null
   tuning: {early_tol: 250, premature_cost: 1000.0, premature_budget: 0.02,
     hold_grid: [1, 2, 3, 5, 8], impact_copies: 2, score_space: probability}
 

@@ -154,6 +154,8 @@ def play(
                 log.info("played %s: %d readings", ep.episode_id, i + 1)
                 _wait_until(time.perf_counter() + cfg.gap_s)
         wrench_w.wait_for_acks(duration(seconds=2))
+    except KeyboardInterrupt:
+        log.info("interrupted")
     finally:
         close(transport)
     wall = time.perf_counter() - t_begin

@@ -14,7 +14,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -66,10 +66,9 @@ class ServeConfig(BaseModel):
 
 @dataclass
 class ServeSummary:
-    handovers: int = 0
+    handovers: int = 0  # over: released, or ended by input the detector cannot trust
     releases: int = 0
-    readings: int = 0
-    events: list[dict[str, Any]] = field(default_factory=list)
+    readings: int = 0  # received, armed or not
 
 
 class _EventLog:

@@ -124,19 +124,23 @@ def sweep_tables(rows: pd.DataFrame, budget: float) -> str:
         folds = sorted(per.index.get_level_values("fold").unique())
         total = np.zeros(3, dtype=int)
         picks = []
-        for f in folds:
+        for f in folds if len(folds) > 1 else []:
             other = (
                 per[per.index.get_level_values("fold") != f].groupby(level=["logit", "hold"]).sum()
             )
             ok = other[other.premature <= budget * other.sum(axis=1)]
             best = (
-                ok.sort_values(["on_time", "premature"], ascending=[False, True]).index[0]
+                ok.sort_values(
+                    ["on_time", "premature"], ascending=[False, True], kind="stable"
+                ).index[0]
                 if len(ok)
                 else other.premature.idxmin()
             )
-            held = per.xs(f, level="fold").loc[best]
+            held = per.xs(f, level="fold").droplevel("detector").loc[best]
             total += held[["on_time", "premature", "missed"]].to_numpy()
             picks.append(f"fold {f}: logit {best[0]:g}, hold {best[1]}")
+        if not picks:
+            continue
         lines += [
             "",
             f"Chosen on the other folds (premature ≤ {budget:.1%} of their events), "

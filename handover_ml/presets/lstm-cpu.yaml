@@ -21,15 +21,8 @@ augment:
   rotate: true
   stretch_range: [0.7, 1.5]
   synthetic: 200
-tuning:
-  early_tol: 250
-  premature_cost: 1000.0
-  premature_budget: 0.01   # half the premature rate the evaluation accepts: the margin for a retrained model
-  hold_grid: [1, 2, 3, 5, 8]
-  impact_copies: 2
-  cross_fit_folds: 3
-  score_space: logit
-  margin: 0.5
 published_threshold: 0.9
-use_threshold: tuned
+members: 3
+use_threshold: fixed
+fixed: {threshold: 0.9525741268, hold_decisions: 5}  # logit 3: scripts/crossval.py --sweep
 torch_threads: 2

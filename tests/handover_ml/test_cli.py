@@ -62,7 +62,7 @@ def test_version() -> None:
 def test_default_train_config_is_the_pipelines(pytestconfig) -> None:
     cpu = load_train_config(pytestconfig.rootpath / "configs" / "cpu.yaml")
     assert default_train_config() == cpu
-    assert cpu.name == "lstm-cpu" and cpu.tuning.cross_fit_folds == 3
+    assert cpu.name == "lstm-cpu" and cpu.members == 3 and cpu.use_threshold == "fixed"
 
 
 def test_train_without_config_trains_the_default(monkeypatch, few_store, tmp_path) -> None:
