@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Literal
 
+from cyclonedds._clayer import ddspy_take
 from cyclonedds.builtin import (
     BuiltinDataReader,
     BuiltinTopicDcpsPublication,
@@ -144,6 +145,22 @@ class Transport:
                 names = ", ".join(sorted(ros_type_name(o) for o in other))
                 want = " or ".join(ros_name_of(c) for c in classes)
                 raise TransportError(f"topic {ros_topic} carries {names}, not {want}")
+
+
+_ANY_SAMPLE = SampleState.Any | ViewState.Any | InstanceState.Any
+
+
+def take_raw(reader: DataReader, n: int) -> list[tuple[bytes, int]]:
+    """Up to n samples as serialized bytes with their source timestamps (ns).
+
+    `DataReader.take` deserializes in pure Python (~30-100 µs for a WrenchStamped);
+    a 500 Hz subscriber decodes the bytes itself (`live.msgs.decode_wrench_stamped`).
+    This is the call `DataReader.take` makes, minus the deserialization.
+    """
+    ret = ddspy_take(reader._ref, _ANY_SAMPLE, n)
+    if isinstance(ret, int):
+        raise TransportError(f"taking from {reader.topic.name}: DDS error {ret}")
+    return [(data, info.source_timestamp) for data, info in ret if info.valid_data]
 
 
 def wait_ns(ms: float) -> int:

@@ -10,6 +10,7 @@ reference the tests compare the bytes with. An empty ROS 2 message carries one
 """
 
 # No `from __future__ import annotations`: cyclonedds reads the field types at run time.
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,3 +120,31 @@ def wrench_stamped(values: np.ndarray, ns: int, frame_id: str = "") -> WrenchSta
 def wrench_values(msg: WrenchStamped) -> tuple[float, float, float, float, float, float]:
     f, tq = msg.wrench.force, msg.wrench.torque
     return (f.x, f.y, f.z, tq.x, tq.y, tq.z)
+
+
+# XCDR1 little endian, after the 4-byte encapsulation header (offsets count from there):
+# stamp (int32 sec, uint32 nanosec), frame_id (uint32 length with the NUL, bytes), then
+# six float64 aligned to 8.
+_STAMP = struct.Struct("<iiI")  # the header's CDR_LE id (0x00 0x01, options) read as one int
+_DOUBLES = struct.Struct("<6d")
+CDR_LE = b"\x00\x01"
+
+
+def decode_wrench_stamped(raw: bytes) -> tuple[tuple[float, ...], int]:
+    """(fx, fy, fz, tx, ty, tz), header stamp in ns, straight from the serialized bytes.
+
+    Same result as `WrenchStamped.deserialize` (tests/live/test_msgs.py) at ~1/50 of its
+    cost, which a 500 Hz subscriber pays for every reading.
+    """
+    if raw[:2] != CDR_LE:
+        return _slow(raw)
+    _, sec, nanosec = _STAMP.unpack_from(raw, 0)
+    (n,) = struct.unpack_from("<I", raw, 12)
+    end = 16 + n - 4  # data offset of the first byte after the string
+    start = 4 + ((end + 7) & ~7)  # the doubles, aligned to 8 within the data
+    return _DOUBLES.unpack_from(raw, start), sec * NS_PER_S + nanosec
+
+
+def _slow(raw: bytes) -> tuple[tuple[float, ...], int]:
+    msg = WrenchStamped.deserialize(raw)
+    return wrench_values(msg), stamp_ns(msg.header.stamp)

@@ -22,8 +22,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from handover_ml.detector import Detector
 from handover_ml.progress import progress_bar
-from live.dds import MAX_DOMAIN_ID, QosName, Transport, check_topic, close, wait_ns
-from live.msgs import Bool, Empty, Float64, WrenchStamped, stamp_ns, wrench_values
+from live.dds import MAX_DOMAIN_ID, QosName, Transport, check_topic, close, take_raw, wait_ns
+from live.msgs import Bool, Empty, Float64, WrenchStamped, decode_wrench_stamped
 from live.node import Event, NodeConfig, ReleaseNode
 
 log = logging.getLogger(__name__)
@@ -157,16 +157,16 @@ def serve(
                     for s in r.take(N=TAKE_BATCH):
                         if isinstance(s, (Empty, Bool)) and getattr(s, "data", True):
                             batch.append((s.sample_info.source_timestamp, 0, s))
-                for s in wrench_r.take(N=TAKE_BATCH):
-                    if isinstance(s, WrenchStamped):
-                        batch.append((s.sample_info.source_timestamp, 1, s))
+                for raw, src_ns in take_raw(wrench_r, TAKE_BATCH):
+                    batch.append((src_ns, 1, raw))
                 # In publication order: a reading published before the start is not its.
                 batch.sort(key=lambda x: (x[0], x[1]))
                 for src_ns, kind, s in batch:
                     if kind == 0:
                         out.write(_record(node.start(src_ns)))
                         continue
-                    step = node.reading(wrench_values(s), stamp_ns(s.header.stamp), now)
+                    values, stamp = decode_wrench_stamped(s)
+                    step = node.reading(values, stamp, now)
                     if step.probability is not None:
                         prob_w.write(Float64(step.probability))
                     if step.release:

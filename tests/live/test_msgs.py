@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cyclonedds.idl import Endianness
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
@@ -19,6 +20,7 @@ from live.msgs import (
     Wrench,
     WrenchStamped,
     dds_type_name,
+    decode_wrench_stamped,
     ros_name_of,
     ros_type_name,
     stamp_ns,
@@ -138,3 +140,16 @@ def test_stamps_round_trip(ns: int) -> None:
     assert 0 <= t.nanosec < 1_000_000_000
     assert stamp_ns(t) == ns
     assert t.sec == ns // 1_000_000_000
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.builds(WrenchStamped, st.builds(Header, st.builds(Time, int32, uint32), frame_ids), wrenches)
+)
+def test_the_fast_decoder_reads_what_the_idl_deserializer_reads(msg) -> None:
+    raw = msg.serialize()
+    assert decode_wrench_stamped(raw) == (wrench_values(msg), stamp_ns(msg.header.stamp))
+    # Big-endian CDR (another vendor's choice) goes through the deserializer.
+    be = msg.serialize(endianness=Endianness.Big)
+    assert be[:2] == b"\x00\x00"
+    assert decode_wrench_stamped(be) == (wrench_values(msg), stamp_ns(msg.header.stamp))
