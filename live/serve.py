@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from threadpoolctl import threadpool_limits
 
 from handover_ml.detector import Detector
 from handover_ml.progress import progress_bar
@@ -145,7 +146,9 @@ def serve(
         if on_ready is not None:
             on_ready()
         next_check = 0.0
-        with progress_bar(progress) as bar:
+        # One BLAS thread: a decision's small matrix products gain nothing from two, and
+        # a second thread waiting for a busy core made a decision take milliseconds.
+        with progress_bar(progress) as bar, threadpool_limits(limits=1):
             task = bar.add_task("serve", total=cfg.max_handovers, status="waiting for a start")
             while not stop.is_set():
                 if cfg.max_handovers is not None and node.ended >= cfg.max_handovers:
