@@ -326,11 +326,13 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
 
 def test_simulated_detector_section_is_train_with_its_own_target() -> None:
     # configs/cpu.yaml's train_sim takes train as its base (YAML merge key) and
-    # overrides the target, the optimizer and the tuning, nothing else.
+    # overrides the target, the optimizer and the decision rule (one model, tuned),
+    # nothing else.
     real = load_train_config(Path("configs/cpu.yaml"), "train").model_dump()
     sim = load_train_config(Path("configs/cpu.yaml"), "train_sim").model_dump()
     differ = {k for k in real if real[k] != sim[k]}
-    assert differ == {"target", "optim", "tuning"}
+    assert differ == {"target", "optim", "tuning", "members", "use_threshold", "fixed"}
+    assert (sim["members"], sim["use_threshold"], sim["fixed"]) == (1, "tuned", None)
     assert sim["target"] == {"positive_readings": None, "pull": None}
     assert sim["tuning"]["cross_fit_folds"] == 0 and sim["optim"]["lr_schedule"] == "constant"
 
