@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -113,8 +114,15 @@ def serve(
     on_ready: Callable[[], None] | None = None,
     progress: bool = False,
 ) -> ServeSummary:
-    """Run the node until `stop`, Ctrl-C or `cfg.max_handovers` handovers are over."""
+    """Run the node until `stop`, Ctrl-C (SIGINT), SIGTERM or `cfg.max_handovers`
+    handovers are over."""
     stop = stop or threading.Event()
+    # The signals only set `stop`: a KeyboardInterrupt raised inside the DDS binding
+    # (which holds locks) could leave the process unable to shut down.
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
     node = ReleaseNode(detector, cfg.node)
     t = cfg.topics
     transport = Transport(cfg.domain_id)
@@ -190,9 +198,9 @@ def serve(
                         status=f"handover {node.handover}, {node.releases} released, "
                         f"{node.readings} readings",
                     )
-    except KeyboardInterrupt:
-        log.info("interrupted")
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         out.close()
         close(transport)
     summary.handovers, summary.releases, summary.readings = node.ended, node.releases, node.readings

@@ -66,7 +66,10 @@ def server(lstm_artifact: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
     s = start_server(lstm_artifact, tmp_path_factory.mktemp("serve"), DOMAIN)
     yield s
     s.proc.send_signal(signal.SIGINT)  # Ctrl-C ends it cleanly
-    out, _ = s.proc.communicate(timeout=30)
+    try:
+        out, _ = s.proc.communicate(timeout=30)
+    finally:
+        s.proc.kill()
     assert s.proc.returncode == 0, s.stderr.read_text()
     assert "handovers" in out
 
