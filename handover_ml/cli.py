@@ -49,6 +49,11 @@ def handle_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def _given(**options: Any) -> dict[str, Any]:
+    """The options given on the command line (not None), for a nested config section."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
 def _print_version(value: bool) -> None:
     if value:
         from handover_ml import __version__
@@ -590,21 +595,10 @@ def serve(
     from live.serve import serve as run_serve
 
     cfg = load_section(ServeConfig, config, "serve")
-    topics = {
-        k: v
-        for k, v in dict(
-            wrench=wrench_topic,
-            start=start_topic,
-            release=release_topic,
-            probability=probability_topic,
-        ).items()
-        if v is not None
-    }
-    node = {
-        k: v
-        for k, v in dict(max_age_ms=max_age_ms, max_stamp_gap_ms=max_stamp_gap_ms).items()
-        if v is not None
-    }
+    topics = _given(
+        wrench=wrench_topic, start=start_topic, release=release_topic, probability=probability_topic
+    )
+    node = _given(max_age_ms=max_age_ms, max_stamp_gap_ms=max_stamp_gap_ms)
     cfg = with_overrides(
         cfg,
         topics=(cfg.topics.model_dump() | topics) if topics else None,

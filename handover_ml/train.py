@@ -582,6 +582,20 @@ def _objective(tuned: Tuned, cfg: TrainConfig) -> float:
     )
 
 
+def _stacked(
+    fits: list[_Fit], member_keys: tuple[str, ...]
+) -> tuple[dict[str, np.ndarray], list[dict[str, float]], dict[str, Any]]:
+    """Several fits as one ensemble artifact: weights `m{j}.*`, the training history
+    with each entry's member, and the members' metrics."""
+    weights = {f"m{j}.{k}": v for j, f in enumerate(fits) for k, v in f.weights.items()}
+    history = [h | {"member": j} for j, f in enumerate(fits) for h in f.history]
+    metrics = {
+        "members": [{k: f.metrics[k] for k in member_keys if k in f.metrics} for f in fits],
+        "train_time_s": sum(f.metrics.get("train_time_s", 0.0) for f in fits),
+    }
+    return weights, history, metrics
+
+
 def _train_ensemble(
     data: _Data, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
 ) -> TrainResult:
@@ -607,25 +621,20 @@ def _train_ensemble(
     assert best is not None
     _, hold, tuned = best
     first = folds[0][0]
-    weights = {f"m{j}.{k}": v for j, (f, _) in enumerate(folds) for k, v in f.weights.items()}
+    weights, history, metrics = _stacked(
+        [f for f, _ in folds], ("best_epoch", "train_time_s", "held_out")
+    )
     # Clipped so that a member tuned to its score's bound keeps a finite offset.
     offsets = [float(logit_fn(np.clip(x.threshold, 1e-12, 1 - 1e-12))) for x in tuned]
-    metrics = {
-        "members": [
-            {k: f.metrics[k] for k in ("best_epoch", "train_time_s", "held_out") if k in f.metrics}
-            for f, _ in folds
-        ],
-        "train_time_s": sum(f.metrics.get("train_time_s", 0.0) for f, _ in folds),
-        "threshold_tuning": {
-            "split": f"ensemble-{len(folds)}",
-            "episodes": sum(x.episodes for x in tuned),
-            "tuned_hold_decisions": hold,
-            "tuned_on_time": sum(x.on_time for x in tuned),
-            "tuned_premature": sum(x.premature for x in tuned),
-            "member_thresholds": [x.threshold for x in tuned],
-            "per_hold": per_hold,
-            "published_threshold": cfg.published_threshold,
-        },
+    metrics["threshold_tuning"] = {
+        "split": f"ensemble-{len(folds)}",
+        "episodes": sum(x.episodes for x in tuned),
+        "tuned_hold_decisions": hold,
+        "tuned_on_time": sum(x.on_time for x in tuned),
+        "tuned_premature": sum(x.premature for x in tuned),
+        "member_thresholds": [x.threshold for x in tuned],
+        "per_hold": per_hold,
+        "published_threshold": cfg.published_threshold,
     }
     log.info(
         "%s: %d members, hold %d, thresholds %s (tuned on %d episodes: %d on time, %d premature)",
@@ -647,7 +656,6 @@ def _train_ensemble(
             "val_episodes": [],
         }
     )
-    history = [h | {"member": j} for j, (f, _) in enumerate(folds) for h in f.history]
     return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
 
 
@@ -728,21 +736,9 @@ def _train_fixed(
         for j in range(cfg.members)
     ]
     first = fits[0]
-    metrics = (
-        dict(first.metrics)
-        if len(fits) == 1
-        else {
-            "members": [
-                {
-                    k: f.metrics[k]
-                    for k in ("best_epoch", "train_time_s", "train_loss")
-                    if k in f.metrics
-                }
-                for f in fits
-            ],
-            "train_time_s": sum(f.metrics.get("train_time_s", 0.0) for f in fits),
-        }
-    )
+    weights, history, metrics = first.weights, first.history, dict(first.metrics)
+    if len(fits) > 1:
+        weights, history, metrics = _stacked(fits, ("best_epoch", "train_time_s", "train_loss"))
     metrics["threshold_tuning"] = {
         "split": "fixed",
         "threshold": cfg.fixed.threshold,
@@ -756,9 +752,7 @@ def _train_fixed(
         "train_episodes": list(data.ids),
         "val_episodes": [],
     }
-    weights = first.weights
     if len(fits) > 1:
-        weights = {f"m{j}.{k}": v for j, f in enumerate(fits) for k, v in f.weights.items()}
         update["member_logit_offsets"] = [0.0] * len(fits)
     log.info(
         "%s: %d member(s), threshold %.4f, hold %d (fixed)",
@@ -768,9 +762,6 @@ def _train_fixed(
         cfg.fixed.hold_decisions,
     )
     spec = first.spec.model_copy(update=update)
-    history = first.history
-    if len(fits) > 1:
-        history = [h | {"member": j} for j, f in enumerate(fits) for h in f.history]
     return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
 
 

@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import logging
 import re
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -89,7 +93,6 @@ class Transport:
     domain_id: int
     participant: DomainParticipant = field(init=False)
     _topics: dict[tuple[str, type], Topic] = field(init=False, default_factory=dict)
-    _own: set[str] = field(init=False, default_factory=set)
 
     def __post_init__(self) -> None:
         if not 0 <= self.domain_id <= MAX_DOMAIN_ID:
@@ -107,7 +110,6 @@ class Transport:
         key = (name, cls)
         if key not in self._topics:
             self._topics[key] = Topic(self.participant, name, cls, qos=qos)
-            self._own.add(name)
         return self._topics[key]
 
     def writer(
@@ -169,6 +171,25 @@ def wait_ns(ms: float) -> int:
 
 def matched(writer: DataWriter) -> int:
     return len(writer.get_matched_subscriptions())
+
+
+@contextmanager
+def stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGINT (Ctrl-C) and SIGTERM set `stop` while inside, instead of raising.
+
+    A KeyboardInterrupt raised inside the DDS binding (which holds locks) can leave the
+    process unable to shut down; the loops check `stop` and end cleanly. Outside the
+    main thread (where Python allows no handlers) nothing changes.
+    """
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def close(transport: Transport) -> None:

@@ -68,7 +68,6 @@ class ReleaseNode:
     def __init__(self, detector: Detector, cfg: NodeConfig) -> None:
         self.detector = detector
         self.cfg = cfg
-        self.period_ns = 1e9 / detector.spec.rate_hz
         self.handover = 0  # handovers started
         self.ended = 0  # handovers over: released, or stopped trusting the input
         self.releases = 0

@@ -27,7 +27,15 @@ from handover_ml.errors import InputError
 from handover_ml.ingest import ingest
 from handover_ml.progress import progress_bar
 from handover_ml.store import META_FILE, Episode, read_store
-from live.dds import MAX_DOMAIN_ID, QosName, Transport, check_topic, close, matched
+from live.dds import (
+    MAX_DOMAIN_ID,
+    QosName,
+    Transport,
+    check_topic,
+    close,
+    matched,
+    stop_on_signals,
+)
 from live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
 
 log = logging.getLogger(__name__)
@@ -68,11 +76,13 @@ class PlaySummary:
 
 
 def load_episodes(sources: Sequence[Path], episode_ids: Sequence[str] = ()) -> list[Episode]:
-    """Handover episodes of episode stores or of anything `ingest` reads, in order."""
+    """Handover episodes: those of the episode stores among `sources` in their order,
+    then those of the other sources in `ingest`'s order (or `episode_ids`' order)."""
     episodes: list[Episode] = []
-    raw = [p for p in sources if not (Path(p) / META_FILE).is_file()]
+    is_store = {p: (Path(p) / META_FILE).is_file() for p in sources}
+    raw = [p for p in sources if not is_store[p]]
     for p in sources:
-        if (Path(p) / META_FILE).is_file():
+        if is_store[p]:
             store = read_store(Path(p))
             episodes += [store.episode(i) for i in range(len(store.episodes))]
     if raw:
@@ -106,6 +116,13 @@ def play(
 ) -> PlaySummary:
     """Publish each handover after a start message; returns what was sent."""
     stop = stop or threading.Event()
+    with stop_on_signals(stop):
+        return _play(episodes, cfg, stop, progress)
+
+
+def _play(
+    episodes: Sequence[Episode], cfg: PlayConfig, stop: threading.Event, progress: bool
+) -> PlaySummary:
     transport = Transport(cfg.domain_id)
     t_begin = time.perf_counter()
     sent = late = done = 0
@@ -114,9 +131,13 @@ def play(
         start_cls = Empty if cfg.start_type == "empty" else Bool
         start_w = transport.writer(cfg.start_topic, start_cls)
         deadline = time.monotonic() + cfg.wait_subscribers_s
-        while min(matched(wrench_w), matched(start_w)) == 0 and time.monotonic() < deadline:
+        while (
+            min(matched(wrench_w), matched(start_w)) == 0
+            and time.monotonic() < deadline
+            and not stop.is_set()
+        ):
             time.sleep(0.01)
-        if min(matched(wrench_w), matched(start_w)) == 0:
+        if min(matched(wrench_w), matched(start_w)) == 0 and not stop.is_set():
             log.warning(
                 "no subscriber on %s and %s after %.0f s: publishing anyway",
                 cfg.wrench_topic,
@@ -154,8 +175,6 @@ def play(
                 log.info("played %s: %d readings", ep.episode_id, i + 1)
                 _wait_until(time.perf_counter() + cfg.gap_s)
         wrench_w.wait_for_acks(duration(seconds=2))
-    except KeyboardInterrupt:
-        log.info("interrupted")
     finally:
         close(transport)
     wall = time.perf_counter() - t_begin

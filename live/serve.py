@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -24,7 +23,16 @@ from threadpoolctl import threadpool_limits
 
 from handover_ml.detector import Detector
 from handover_ml.progress import progress_bar
-from live.dds import MAX_DOMAIN_ID, QosName, Transport, check_topic, close, take_raw, wait_ns
+from live.dds import (
+    MAX_DOMAIN_ID,
+    QosName,
+    Transport,
+    check_topic,
+    close,
+    stop_on_signals,
+    take_raw,
+    wait_ns,
+)
 from live.msgs import Bool, Empty, Float64, WrenchStamped, decode_wrench_stamped
 from live.node import Event, NodeConfig, ReleaseNode
 
@@ -68,9 +76,9 @@ class ServeConfig(BaseModel):
 
 @dataclass
 class ServeSummary:
-    handovers: int = 0  # over: released, or ended by input the detector cannot trust
-    releases: int = 0
-    readings: int = 0  # received, armed or not
+    handovers: int  # over: released, or ended by input the detector cannot trust
+    releases: int
+    readings: int  # received, armed or not
 
 
 class _EventLog:
@@ -117,16 +125,21 @@ def serve(
     """Run the node until `stop`, Ctrl-C (SIGINT), SIGTERM or `cfg.max_handovers`
     handovers are over."""
     stop = stop or threading.Event()
-    # The signals only set `stop`: a KeyboardInterrupt raised inside the DDS binding
-    # (which holds locks) could leave the process unable to shut down.
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    with stop_on_signals(stop):
+        return _serve(detector, cfg, events_out, stop, on_ready, progress)
+
+
+def _serve(
+    detector: Detector,
+    cfg: ServeConfig,
+    events_out: Path | None,
+    stop: threading.Event,
+    on_ready: Callable[[], None] | None,
+    progress: bool,
+) -> ServeSummary:
     node = ReleaseNode(detector, cfg.node)
     t = cfg.topics
     transport = Transport(cfg.domain_id)
-    summary = ServeSummary()
     out = _EventLog(events_out)
     try:
         wrench_r = transport.reader(t.wrench, WrenchStamped, cfg.qos, cfg.queue_depth)
@@ -199,11 +212,9 @@ def serve(
                         f"{node.readings} readings",
                     )
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         out.close()
         close(transport)
-    summary.handovers, summary.releases, summary.readings = node.ended, node.releases, node.readings
+    summary = ServeSummary(node.ended, node.releases, node.readings)
     log.info(
         "served %d handovers: %d releases, %d readings",
         summary.handovers,

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.special import logit
 
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
@@ -79,9 +80,8 @@ def sweep_rules(
     rows = []
     for cond, ws in conditions.items():
         for eid, r, w in zip(ids, releases, ws, strict=True):
-            raw = det.raw_scores(w)
             with np.errstate(divide="ignore"):
-                z = np.log(raw) - np.log1p(-raw)
+                z = logit(det.raw_scores(w))
             for h in SWEEP_HOLDS:
                 held = np.nan_to_num(det.held(z, h), nan=-np.inf)
                 for t in SWEEP_LOGITS:

@@ -35,6 +35,13 @@ def grid(n: int) -> np.ndarray:
     return T0 + PERIOD_NS * np.arange(n, dtype=np.int64)
 
 
+def armed(artifact: Path, ep: Episode, **cfg: float) -> tuple[ReleaseNode, int, np.ndarray]:
+    """A started node, the offline release reading of `ep`, and its 500 Hz stamps."""
+    node = ReleaseNode(Detector.load(artifact), NodeConfig(**cfg))
+    node.start(T0)
+    return node, Detector.load(artifact).first_release(ep.wrench), grid(ep.n_samples)
+
+
 def test_release_at_the_offline_reading(
     lstm_artifact: Path, released_handovers: list[Episode]
 ) -> None:
@@ -92,10 +99,7 @@ def test_a_stale_stream_never_releases(
     """Readings stop for longer than max_age_ms before the release, then resume with
     their own stamps: no release until the next start."""
     ep = released_handovers[0]
-    r = Detector.load(lstm_artifact).first_release(ep.wrench)
-    node = ReleaseNode(Detector.load(lstm_artifact), NodeConfig(max_age_ms=10.0))
-    node.start(T0)
-    t = grid(ep.n_samples)
+    node, r, t = armed(lstm_artifact, ep, max_age_ms=10.0)
     arrival = t.copy()
     stop = r - 50
     arrival[stop:] += int(pause_ms * 1e6)
@@ -117,10 +121,7 @@ def test_a_pause_shorter_than_max_age_is_not_stale(
     lstm_artifact: Path, released_handovers: list[Episode]
 ) -> None:
     ep = released_handovers[0]
-    r = Detector.load(lstm_artifact).first_release(ep.wrench)
-    node = ReleaseNode(Detector.load(lstm_artifact), NodeConfig(max_age_ms=10.0))
-    node.start(T0)
-    t = grid(ep.n_samples)
+    node, r, t = armed(lstm_artifact, ep, max_age_ms=10.0)
     arrival = t.copy()
     arrival[r - 50 :] += 8_000_000  # an 8 ms hiccup of the transport, stamps unbroken
     assert feed(node, ep.wrench, t, arrival)[0] == [r]
@@ -133,10 +134,7 @@ def test_a_gap_in_header_stamps_never_releases(
     lstm_artifact: Path, released_handovers: list[Episode], jump_ns: int, what: str
 ) -> None:
     ep = released_handovers[0]
-    r = Detector.load(lstm_artifact).first_release(ep.wrench)
-    node = ReleaseNode(Detector.load(lstm_artifact), NodeConfig(max_stamp_gap_ms=10.0))
-    node.start(T0)
-    t = grid(ep.n_samples)
+    node, r, t = armed(lstm_artifact, ep, max_stamp_gap_ms=10.0)
     cut = r - 30
     t[cut:] += jump_ns - PERIOD_NS  # reading `cut` is jump_ns after the one before it
     released, events = feed(node, ep.wrench, t, grid(ep.n_samples))
@@ -162,10 +160,7 @@ def test_a_new_start_before_a_release_ends_the_handover(
     lstm_artifact: Path, released_handovers: list[Episode]
 ) -> None:
     ep = released_handovers[0]
-    r = Detector.load(lstm_artifact).first_release(ep.wrench)
-    node = ReleaseNode(Detector.load(lstm_artifact), NodeConfig())
-    node.start(T0)
-    t = grid(ep.n_samples)
+    node, r, t = armed(lstm_artifact, ep)
     feed(node, ep.wrench[: r - 100], t[: r - 100], t[: r - 100])
     node.start(T0)
     assert node.ended == 1 and node.handover == 2
