@@ -152,6 +152,46 @@ def test_streaming_lstm_gives_the_batch_scores(few_store, request, model, refere
     assert other._streaming is None
 
 
+def test_streaming_lstm_spreads_a_periods_work_over_its_readings(
+    few_store, lstm_ensemble_result
+) -> None:
+    # 50 windows take each pooled step: no reading steps more than `chunk` of them, and
+    # every decided window is up to date when its decision comes (nothing left to run).
+    det = Detector(lstm_ensemble_result.spec, lstm_ensemble_result.weights)
+    st = det._streaming
+    assert st is not None and (st.steps, st.chunk) == (50, 6)
+    rows: list[int] = []
+    cell = st._cell
+
+    def counted(h, c, xw):
+        rows.append(h.shape[1])
+        return cell(h, c, xw)
+
+    decide = st.decide
+    in_decide: list[int] = []
+
+    def counted_decide(n):
+        k = len(rows)
+        p = decide(n)
+        in_decide.append(len(rows) - k)
+        return p
+
+    st._cell, st.decide = counted, counted_decide
+    w = _episodes(few_store)[1]
+    per_reading = []
+    det.reset()
+    for row in w:
+        rows.clear()
+        det.push(row)
+        per_reading.append(sum(rows))
+    assert len(in_decide) == len(det.decision_readings(len(w))) and not any(in_decide)
+    per_reading = np.array(per_reading)
+    assert per_reading.max() == st.chunk
+    # The work is the batched step's: every live window once per pooled step.
+    steps = (len(w) - st.offset) // st.pool
+    assert per_reading.sum() == sum(min(s + 1, st.steps) for s in range(steps))
+
+
 @pytest.mark.parametrize(
     ("length", "baseline", "reference", "ref_readings"),
     [
@@ -161,6 +201,10 @@ def test_streaming_lstm_gives_the_batch_scores(few_store, request, model, refere
         (60, 50, "window_start", 25),  # a window's reference spans 2.5 pooled steps
         (60, 50, "window_start", 60),  # ... or the whole window
         (60, 0, "window_start", 1),
+        # 20 pooled steps, 3 windows a reading: a reading's windows wrap around the rows.
+        (200, 150, "episode_start", 50),
+        (200, 50, "window_start", 60),
+        (250, 5, "none", 50),
     ],
 )
 def test_streaming_lstm_for_every_alignment(
@@ -178,12 +222,13 @@ def test_streaming_lstm_for_every_alignment(
     det = Detector(spec, lstm_result.weights)
     assert det._streaming is not None
     assert det._streaming.offset == max(length, baseline) % 10
-    w = _episodes(few_store)[1][:400].copy()
+    w = _episodes(few_store)[1][: 340 + length].copy()
     w[230, 4] = np.nan  # the windows that hold it score NaN, the later ones recover
     batch = det.raw_scores(w)
     _, prob = _stream(det, w)
     at = det.decision_readings(len(w))
-    assert np.isnan(batch[at]).sum() == length // 10
+    holds_nan = (at >= 230) & (at - length + 1 <= 230)
+    np.testing.assert_array_equal(np.isnan(batch[at]), holds_nan)
     np.testing.assert_allclose(prob[at], batch[at], rtol=0, atol=1e-6)
     # Twice: reset forgets the episode.
     _, again = _stream(det, w)
