@@ -15,7 +15,6 @@ import logging
 from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from handover_ml.detector import Detector
@@ -129,7 +128,8 @@ class ReleaseNode:
         self.armed = False
         self.ended += 1
         self.releases += 1
-        log.info("handover %d: release at reading %d (p_open %.4f)", self.handover, n, p or np.nan)
+        # Not logged here: the caller publishes the release first, then logs it (a log
+        # line through the console handler costs more than the decision).
         return Step(True, p, Event("release", self.handover, n, int(stamp_ns)))
 
     def tick(self, now_ns: int) -> Event | None:

@@ -191,14 +191,22 @@ def _serve(
                         continue
                     values, stamp = decode_wrench_stamped(s)
                     step = node.reading(values, stamp, now)
-                    if step.probability is not None:
-                        prob_w.write(Float64(step.probability))
+                    # The release first: it is the message a gripper waits for.
                     if step.release:
                         release_w.write(Bool(True))
                         latency_us = (time.perf_counter_ns() - now) / 1e3
-                        out.write(_record(step.event, latency_us))
+                        ev = step.event
+                        log.info(
+                            "handover %d: release at reading %d (p_open %.4f)",
+                            ev.handover,
+                            ev.reading,
+                            step.probability if step.probability is not None else float("nan"),
+                        )
+                        out.write(_record(ev, latency_us))
                     elif step.event is not None:
                         out.write(_record(step.event))
+                    if step.probability is not None:
+                        prob_w.write(Float64(step.probability))
                 ev = node.tick(time.perf_counter_ns())
                 if ev is not None:
                     out.write(_record(ev))

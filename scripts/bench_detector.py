@@ -6,7 +6,9 @@
 Streams real readings (a store's first handover, repeated) or, without --data, a
 synthetic load curve through `push`, timing every call with perf_counter_ns. Reports
 per reading (what the 500 Hz loop pays each tick: p50, p99, max) and per decision
-(the readings that run the model). An untrained LSTM of a config's shape can be timed
+(the readings that run the model). Back to back by default; with --pace-hz 500 the
+readings come at their rate and the thread sleeps in between, as in a node, so each
+reading starts on a core that has idled (colder caches: slower on most machines). An untrained LSTM of a config's shape can be timed
 with --config (weights do not change the cost).
 """
 
@@ -58,13 +60,18 @@ def readings(data: Path | None, n: int) -> np.ndarray:
     return np.resize(w, (n, 6)).astype(np.float32)
 
 
-def bench(det: Detector, w: np.ndarray) -> dict:
+def bench(det: Detector, w: np.ndarray, pace_hz: float | None = None) -> dict:
     det.threshold = np.inf  # never open: every reading keeps streaming
     det.reset()
     t = np.empty(len(w), dtype=np.int64)
     c = np.empty(len(w), dtype=np.int64)
     rows = list(w)  # numpy rows, as a node would hand them over
+    period_ns = int(1e9 / pace_hz) if pace_hz else 0
+    due = time.perf_counter_ns()
     for i, r in enumerate(rows):
+        if period_ns:  # sleep until the reading is due, as a node waits for the next one
+            due += period_ns
+            time.sleep(max(due - time.perf_counter_ns(), 0) / 1e9)
         c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
         det.push(r)
         t[i] = time.perf_counter_ns() - t0
@@ -111,6 +118,12 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=None, help="store to take readings from")
     ap.add_argument("--readings", type=int, default=20000)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--pace-hz",
+        type=float,
+        default=None,
+        help="push at this rate, sleeping between readings (default: back to back)",
+    )
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -123,7 +136,7 @@ def main() -> None:
             if det.spec.lstm is None or det.spec.lstm.pool > 1
             else min(args.readings, det.min_readings + 200)
         )
-        r = bench(det, w[:n])
+        r = bench(det, w[:n], args.pace_hz)
         results.append(r)
         for clock in ("wall", "thread_cpu"):
             pr, pd_ = r[clock]["per_reading_us"], r[clock]["per_decision_us"]
@@ -135,6 +148,7 @@ def main() -> None:
     meta = {
         "cpu": platform.processor() or platform.machine(),
         "threads": args.threads,
+        "pace_hz": args.pace_hz,
         "torch": torch.__version__,
         "load_average_1_5_15_min": list(os.getloadavg()),
     }
