@@ -8,8 +8,9 @@ synthetic load curve through `push`, timing every call with perf_counter_ns. Rep
 per reading (what the 500 Hz loop pays each tick: p50, p99, max) and per decision
 (the readings that run the model). Back to back by default; with --pace-hz 500 the
 readings come at their rate and the thread sleeps in between, as in a node, so each
-reading starts on a core that has idled (colder caches: slower on most machines). An untrained LSTM of a config's shape can be timed
-with --config (weights do not change the cost).
+reading starts on a core that has idled (colder caches: slower on most machines). An
+untrained LSTM of a config's shape can be timed with --config (weights do not change
+the cost).
 """
 
 from __future__ import annotations
