@@ -12,6 +12,8 @@ of 1 s earlier by 8 N) and its reference F_ref (that mean), g(t) = |F(t) − F_r
 - `pull_rise_s`: 10% → 90% of that peak;
 - `pull_relaxation`: (peak − g at the release) / peak: the overshoot relaxed by the press;
 - `release_level_n`: g at the release; `onset_to_release_s`: t₀ → the release;
+- `onset_to_peak_s`, `peak_to_release_s`: t₀ → the peak, the peak → the release (where
+  the pull stands when the key press comes: still rising, or long relaxed);
 - `pull_ty_per_fx_m`, `pull_tz_per_fx_m`: the torque change per newton of the force
   change along x at the release (the lever and the twist of the pull, m);
 - `pre_pull_range_n`: max − min of g over the second before t₀ − 0.25 s (fumbling);
@@ -43,6 +45,8 @@ HANDOVER_STATISTICS = (
     ("pull_relaxation", "relaxation from the peak at the key press (share of the peak)"),
     ("release_level_n", "force change at the key press (N)"),
     ("onset_to_release_s", "pull onset to key press (s)"),
+    ("onset_to_peak_s", "pull onset to its peak (s)"),
+    ("peak_to_release_s", "pull peak to key press (s)"),
     ("pull_ty_per_fx_m", "torque ty per N of fx at the key press (m)"),
     ("pull_tz_per_fx_m", "torque tz per N of fx at the key press (m)"),
     ("pre_pull_range_n", "force range before the pull (fumbling, N)"),
@@ -112,6 +116,8 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
         pull_relaxation=(peak - float(g[release])) / peak if peak > 0 else np.nan,
         release_level_n=float(g[release]),
         onset_to_release_s=(release - onset) / rate_hz,
+        onset_to_peak_s=(peak_i - onset) / rate_hz,
+        peak_to_release_s=(release - peak_i) / rate_hz,
         pre_pull_range_n=float(pre.max() - pre.min()) if len(pre) else np.nan,
     )
     return row

@@ -48,6 +48,8 @@ def test_handover_statistics_have_their_built_values() -> None:
     # Onset: |F| > 8 N for 5 readings from reading 2041 on → 2045; peak 20 N at 2100.
     assert row.onset_to_release_s == pytest.approx((2200 - 2045) / RATE, abs=1e-12)
     assert row.pull_peak_n == pytest.approx(20.0, abs=1e-5)
+    assert row.onset_to_peak_s == pytest.approx((2100 - 2045) / RATE, abs=1e-12)
+    assert row.peak_to_release_s == pytest.approx((2200 - 2100) / RATE, abs=1e-12)
     # 10% (2 N, last at reading 2010) → 90% (18 N, first at 2090).
     assert row.pull_rise_s == pytest.approx(80 / RATE, abs=1e-12)
     assert row.release_level_n == pytest.approx(15.0, abs=1e-5)
