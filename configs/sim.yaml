@@ -77,6 +77,8 @@ sim:
     bump_duration_s_range: [0.03, 0.15]
     close_duration_s: 0.05
     transfer_duration_s_range: [0.3, 0.7]
+    load_share_range: [1.0, 1.0]           # weight the hand takes before the release; the
+                                           # recordings keep it in the gripper (docs/simulator.md)
     pull_delay_s_range: [0.0, 0.1]
     pull_rise_s_range: [0.05, 0.25]        # fitted: the recordings' 10-90% rise 0.25 s (0.14-0.47)
     pull_force_max_n_range: [10.0, 22.0]   # fitted: the recordings' peak 15.8 N (10.6-22.1)

@@ -248,6 +248,11 @@ class PersonConfig(RangeModel):
     bump_duration_s_range: Range = (0.03, 0.15)
     close_duration_s: float = Field(0.05, gt=0, description="hand closing on the object")
     transfer_duration_s_range: Range = (0.3, 0.7)
+    # Share of the tool's weight the closed hand takes from the gripper before the
+    # release (1: all of it, during `transfer_duration_s`). In the recordings the
+    # vertical force 0.8 s before the key press is 0.84 N below its start (median):
+    # the weight stays in the gripper until the release.
+    load_share_range: Range = (1.0, 1.0)
     pull_delay_s_range: Range = (0.0, 0.1)
     # The pull: a linear rise to its peak `pull_force_max_n` in `pull_rise_s`, then a
     # relaxation toward (1 - pull_relax_fraction) of the peak with time constant

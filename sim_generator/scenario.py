@@ -92,6 +92,9 @@ class Scenario:
     # constant (PersonConfig.pull_relax_*; `pull_force_n`).
     pull_relax_fraction: float = 0.0
     pull_relax_tau_s: float = 0.15
+    # Share of the object's weight the closed hand carries before the release
+    # (PersonConfig.load_share_range).
+    load_share: float = 1.0
     # The person lets go of the object this long after closing the hand, before any
     # release (None: never; the closed loop's `person_let_go` fault).
     let_go_after_grasp_s: float | None = None
@@ -344,6 +347,7 @@ def sample_scenario(
     px, py = _u(rng, mix.torque_point_x_m_range), _u(rng, mix.torque_point_y_m_range)
     torque_point = (float(px), float(py), _u(rng, mix.torque_point_z_m_range))
     relax = _u(rng, person.pull_relax_fraction_range)
+    load_share = _u(rng, person.load_share_range)
 
     return Scenario(
         seed=int(seed),
@@ -375,6 +379,7 @@ def sample_scenario(
         torque_point_m=torque_point,
         pull_relax_fraction=relax,
         pull_relax_tau_s=person.pull_relax_tau_s,
+        load_share=load_share,
         sensor_seed=int(
             np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0]
         ),

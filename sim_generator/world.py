@@ -577,7 +577,7 @@ class HandoverWorld:
         if self.phase == "pulling":
             assert tr.pull_s is not None
             self._pull_n = sc.pull_force_n(t - tr.pull_s)
-        return self._load * self._g_up + self._pull_n * self.pull_dir_world
+        return sc.load_share * self._load * self._g_up + self._pull_n * self.pull_dir_world
 
     def _holding_force(self, t: float) -> np.ndarray:
         """After the release: the hand holds the object (a soft grip) and retracts.

@@ -79,6 +79,33 @@ def test_hand_takes_the_load_then_the_pull_raises_the_force(fast_cfg: SimConfig)
     assert tr.release_ideal_s == pytest.approx(tr.pull_s + 0.4)
 
 
+@pytest.mark.parametrize("share", [0.0, 0.3])
+def test_a_hand_that_leaves_the_weight_in_the_gripper(fast_cfg: SimConfig, share: float) -> None:
+    # load_share: the closed hand carries only this share of the weight before the
+    # release (the recordings show none of it leaving the gripper); the grasp is whole.
+    sc = handover(fast_cfg, load_share=share)
+    world = HandoverWorld(fast_cfg, sc)
+    f0 = world.reset().wrench_true[:3].copy()
+    obs = run_until(world, 4.0)
+    tr = world.truth
+    assert tr.load_taken_s is not None and tr.pull_s is not None
+    loaded = {round(o.t_s, 3): o for o in obs}[round(tr.pull_s - 0.002, 3)].wrench_true[:3]
+    weight_n = sc.obj.mass_kg * GRAVITY_M_S2
+    assert np.linalg.norm(loaded - f0) == pytest.approx(share * weight_n, abs=0.02 * weight_n)
+
+
+def test_load_share_is_drawn_last_from_its_range() -> None:
+    # Drawn after every other draw: the default range (1, 1) leaves the scenarios as
+    # they were before it existed.
+    base = SimConfig()
+    person = base.person.model_copy(update={"load_share_range": (0.0, 0.3)})
+    cfg = base.model_copy(update={"person": person})
+    for i in range(5):
+        a, b = sample_scenario(base, seed=1, index=i), sample_scenario(cfg, seed=1, index=i)
+        assert a.load_share == 1.0 and 0.0 <= b.load_share <= 0.3
+        assert replace(b, load_share=1.0) == a
+
+
 def test_release_after_the_pull_hands_the_object_over(fast_cfg: SimConfig) -> None:
     world = HandoverWorld(fast_cfg, handover(fast_cfg))
     run_until(world, 6.0)
