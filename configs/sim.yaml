@@ -77,14 +77,14 @@ sim:
     bump_duration_s_range: [0.03, 0.15]
     close_duration_s: 0.05
     transfer_duration_s_range: [0.3, 0.7]
-    load_share_range: [1.0, 1.0]           # weight the hand takes before the release; the
-                                           # recordings keep it in the gripper (docs/simulator.md)
+    load_share_range: [0.0, 0.3]           # weight the hand takes before the release: the
+                                           # recordings' Fz 0.8 s before the key press is 0.84 N below its start
     pull_delay_s_range: [0.0, 0.1]
-    pull_rise_s_range: [0.05, 0.25]        # fitted: the recordings' 10-90% rise 0.25 s (0.14-0.47)
+    pull_rise_s_range: [0.15, 0.6]         # fitted: the recordings' 10-90% rise 0.25 s (0.14-0.47), onset to peak 0.19 s (0.06-0.40)
     pull_force_max_n_range: [10.0, 22.0]   # fitted: the recordings' peak 15.8 N (10.6-22.1)
     pull_relax_fraction_range: [0.0, 0.5]   # toward (1 - f) of the peak after the rise: the recordings
     pull_relax_tau_s: 0.15                  # are 18% (0.5-51%) below their peak at the key press
-    release_delay_s_range: [0.2, 0.7]
+    release_delay_s_range: [0.3, 0.85]     # fitted: key press 0.34 s after the onset, 0.15 s (0.00-0.38) after the peak
     pull_yaw_deg_range: [-50.0, 20.0]
     pull_up_fraction_range: [-0.4, 0.2]
     hand_stiffness_n_per_m: 400.0
@@ -128,7 +128,7 @@ sim:
     disturbance_duration_s_range: [8.0, 14.0]
     tail_s: 0.0
     store_frame: recordings
-    torque_point_z_m_range: [0.02, 0.10]    # fitted to the recordings' ty/fx and tz/fx at the key press
+    torque_point_z_m_range: [0.0, 0.08]     # fitted to the recordings' ty/fx and tz/fx at the key press
     torque_point_x_m_range: [-0.02, 0.02]
     torque_point_y_m_range: [0.005, 0.06]
     max_duration_s: 30.0

@@ -250,23 +250,26 @@ class PersonConfig(RangeModel):
     transfer_duration_s_range: Range = (0.3, 0.7)
     # Share of the tool's weight the closed hand takes from the gripper before the
     # release (1: all of it, during `transfer_duration_s`). In the recordings the
-    # vertical force 0.8 s before the key press is 0.84 N below its start (median):
-    # the weight stays in the gripper until the release.
-    load_share_range: Range = (1.0, 1.0)
+    # vertical force 0.8 s before the key press is 0.84 N below its start (median) for
+    # tools of 1.5-2.9 N: the weight stays in the gripper until the release.
+    load_share_range: Range = (0.0, 0.3)
     pull_delay_s_range: Range = (0.0, 0.1)
     # The pull: a linear rise to its peak `pull_force_max_n` in `pull_rise_s`, then a
     # relaxation toward (1 - pull_relax_fraction) of the peak with time constant
     # `pull_relax_tau_s`. Fitted to the recordings (scripts/sim_fidelity.py, medians and
     # 5-95%): the pull's peak 15.8 N (10.6-22.1), its 10-90% rise 0.25 s (0.14-0.47),
-    # and the force change at the key press 18% (0.5-51%) below the peak.
-    pull_rise_s_range: Range = (0.05, 0.25)
+    # the onset (8 N) to the peak 0.19 s (0.06-0.40), and the force change at the key
+    # press 18% (0.5-51%) below the peak.
+    pull_rise_s_range: Range = (0.15, 0.6)
     pull_force_max_n_range: Range = (10.0, 22.0)
     pull_relax_fraction_range: Range = (0.0, 0.5)
     pull_relax_tau_s: float = Field(0.15, gt=0, description="time constant of the relaxation")
     # The release (the real recordings' key press): `release_delay_s` after the pull
     # began, whether or not the pull has levelled off by then (the operator reacts to
-    # a pull he sees; 0.2 s is about the fastest human reaction to a visual cue).
-    release_delay_s_range: Range = (0.2, 0.7)
+    # a pull he sees; 0.2 s is about the fastest human reaction to a visual cue). Fitted
+    # with the rise: the recordings' key press comes 0.34 s (0.11-0.71) after the onset
+    # and 0.15 s (0.00-0.38) after the pull's peak.
+    release_delay_s_range: Range = (0.3, 0.85)
     # Horizontal direction of the pull from the tool's axis, about the tool axis in the
     # object's (= flange) frame. The recordings' pulls point -11..47° (5-95%, median
     # 13°, the box up to 56°) from their x axis; their y axis is the flange's -y.
@@ -468,10 +471,12 @@ class EpisodeMixConfig(StrictModel):
     # grasps the tool at different places. The ranges are fitted to the recordings'
     # torque per newton of pull at the key press (scripts/sim_fidelity.py): ty/fx
     # -0.104 m (IQR 0.047 m) and tz/fx 0.000 m (IQR 0.037 m); in the simulated store
-    # ty/fx = -0.172 + 1.13 z and tz/fx = 0.045 - 1.33 y + 0.58 x (least squares over
-    # 70 handovers), so z 0.02-0.10 m, y 0.005-0.06 m and x ±0.02 m give both medians
-    # and spreads.
-    torque_point_z_m_range: tuple[float, float] = (0.02, 0.10)
+    # (with the hand taking the weight) ty/fx = -0.172 + 1.13 z and tz/fx = 0.045 -
+    # 1.33 y + 0.58 x (least squares over 70 handovers), so y 0.005-0.06 m and x ±0.02 m
+    # give both medians and spreads; with the weight left in the gripper
+    # (`load_share_range`) its moment no longer adds to ty, and z 0.00-0.08 m gives the
+    # recordings' median again (-0.100 m).
+    torque_point_z_m_range: tuple[float, float] = (0.0, 0.08)
     torque_point_x_m_range: tuple[float, float] = (-0.02, 0.02)
     torque_point_y_m_range: tuple[float, float] = (0.005, 0.06)
 

@@ -57,7 +57,13 @@ def test_at_rest_the_sensor_reads_gripper_plus_object_weight(
 
 
 def test_hand_takes_the_load_then_the_pull_raises_the_force(fast_cfg: SimConfig) -> None:
-    sc = handover(fast_cfg, release_delay_s=0.4, pull_rate_n_per_s=20.0, pull_force_max_n=15.0)
+    sc = handover(
+        fast_cfg,
+        release_delay_s=0.4,
+        pull_rate_n_per_s=20.0,
+        pull_force_max_n=15.0,
+        load_share=1.0,  # the whole weight (the default leaves most of it in the gripper)
+    )
     world = HandoverWorld(fast_cfg, sc)
     f0 = world.reset().wrench_true[:3].copy()
     obs = run_until(world, 4.0)
@@ -95,15 +101,16 @@ def test_a_hand_that_leaves_the_weight_in_the_gripper(fast_cfg: SimConfig, share
 
 
 def test_load_share_is_drawn_last_from_its_range() -> None:
-    # Drawn after every other draw: the default range (1, 1) leaves the scenarios as
-    # they were before it existed.
+    # Drawn after every other draw: its range changes no other part of a scenario.
     base = SimConfig()
-    person = base.person.model_copy(update={"load_share_range": (0.0, 0.3)})
-    cfg = base.model_copy(update={"person": person})
+    person = base.person.model_copy(update={"load_share_range": (1.0, 1.0)})
+    whole = base.model_copy(update={"person": person})
+    shares = []
     for i in range(5):
-        a, b = sample_scenario(base, seed=1, index=i), sample_scenario(cfg, seed=1, index=i)
-        assert a.load_share == 1.0 and 0.0 <= b.load_share <= 0.3
-        assert replace(b, load_share=1.0) == a
+        a, b = sample_scenario(base, seed=1, index=i), sample_scenario(whole, seed=1, index=i)
+        assert b.load_share == 1.0 and replace(a, load_share=1.0) == b
+        shares.append(a.load_share)
+    assert all(0.0 <= x <= 0.3 for x in shares) and len(set(shares)) == 5
 
 
 def test_release_after_the_pull_hands_the_object_over(fast_cfg: SimConfig) -> None:
