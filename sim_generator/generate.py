@@ -227,6 +227,7 @@ def simulate_episode(
             float(sc.pull_force_max_n / sc.pull_rate_n_per_s) if release is not None else NAN
         ),
         "transfer_duration_s": float(sc.transfer_duration_s) if tr.grasp_s is not None else NAN,
+        "load_share": float(sc.load_share) if tr.grasp_s is not None else NAN,
     }
     episode = Episode(
         episode_id=episode_id(seed, index),

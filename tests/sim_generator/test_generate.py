@@ -98,6 +98,7 @@ def test_labels_and_ground_truth(fast_cfg: SimConfig, store: EpisodeStore) -> No
         assert row["t_load_taken_s"] - row["t_grasp_s"] == pytest.approx(
             row["transfer_duration_s"], abs=0.0021
         )
+        assert 0.0 <= row["load_share"] <= 0.3  # the default range
         # The release comes release_delay_s after the pull began (the key press), with
         # the pull force then on its ramp or at its plateau.
         assert row["t_release_ideal_s"] - row["t_pull_s"] == pytest.approx(
