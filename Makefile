@@ -32,9 +32,11 @@ demo: install
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
 	@echo "Report: $(CURDIR)/results/report.html"
 
-# The README's results table from the last `make demo` (results/summary.md).
+# The README's results table from the last `make demo` (results/summary.md); with
+# CROSSVAL=runs/crossval/crossval.md also the table of scripts/crossval.py.
 results: install
-	$(BIN)/python scripts/readme_results.py --summary results/summary.md --readme README.md
+	$(BIN)/python scripts/readme_results.py --summary results/summary.md --readme README.md \
+		$(if $(CROSSVAL),--crossval $(CROSSVAL))
 
 clean:
 	rm -rf $(VENV) .pytest_cache

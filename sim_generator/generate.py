@@ -39,9 +39,10 @@ PRODUCER = "handover-ml simulate"
 RELEASE_DEFINITION = (
     "release_index = floor(t_release_ideal_s * rate_hz): the last reading at or before "
     "t_pull_s + release_delay_s, the moment the operator of the real recordings pressed "
-    "the key (release_delay_s, 0.2-0.7 s by default, after the person, holding the "
-    "object's full weight, began to pull; the pull then rises to its peak "
-    "pull_force_max_n in 0.05-0.25 s and relaxes); the gripper opens right after it."
+    "the key (release_delay_s drawn from sim.person.release_delay_s_range, counted from "
+    "the start of the person's pull, which rises to its peak pull_force_max_n in "
+    "pull_rise_s and relaxes; both per episode in the episode table); the gripper opens "
+    "right after it."
 )
 # The recordings' frame from the flange frame (turned 180° about x): fx -fy -fz tx -ty -tz.
 RECORDINGS_SIGN = np.array([1.0, -1.0, -1.0, 1.0, -1.0, -1.0], dtype=np.float32)
