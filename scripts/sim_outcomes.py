@@ -67,9 +67,8 @@ def onset_delays_s(h: pd.DataFrame, store: EpisodeStore) -> pd.Series:
 def condition_table(h: pd.DataFrame) -> str:
     arm = np.where(h["moving"].astype(bool), "moving", "still")
     hits = np.where(h["n_impacts"].fillna(0) > 0, "1-2 impacts", "no impact")
-    rows = ["| arm | impacts | handovers | on time | premature | missed |", "|---|---|---|---|---|---|"]
-    groups = [("still", "no impact"), ("still", "1-2 impacts"), ("moving", "no impact")]
-    groups.append(("moving", "1-2 impacts"))
+    rows = ["| arm | impacts | handovers | on time | premature | missed |", "|---" * 6 + "|"]
+    groups = [(a, b) for a in ("still", "moving") for b in ("no impact", "1-2 impacts")]
     for a, b in [*groups, ("all", "all")]:
         sel = h if a == "all" else h[(arm == a) & (hits == b)]
         n = len(sel)
