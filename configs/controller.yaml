@@ -55,6 +55,7 @@ controller:
     retreat_q_rad: null
     arrive_tolerance_m: 0.03
     release_radius_m: 0.15
+    release_min_force_n: 4.0  # below the 7.0 N of the recordings' weakest key presses (5%)
     ft_max_age_s: 0.010
     ft_max_step_n: 15.0       # 3x the largest step between readings of the 251 recordings
     ft_max_step_nm: 1.5

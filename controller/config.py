@@ -190,6 +190,14 @@ class SequenceConfig(StrictModel):
     release_radius_m: float = Field(
         0.15, gt=0, description="releases are honoured only this close to the hand"
     )
+    # A release is a hand pulling the tool: in the 250 recordings the force change at
+    # the key press is 7.0-19.3 N (5-95%, docs/simulator.md's fidelity table). A
+    # decision with less external force on the tool (gravity-compensated, the tare at
+    # the request) has nobody pulling behind it: an impact that has passed, a hand
+    # that let go. 0 honours every decision.
+    release_min_force_n: float = Field(
+        4.0, ge=0, description="releases are honoured only with this much external force (N)"
+    )
     ft_max_age_s: float = Field(0.010, gt=0, description="FT watchdog: older data stops the arm")
     # The 251 shared recordings (500 Hz, impacts included) never step by more than 4.6 N
     # or 0.46 N·m between two readings; three times that is a bad packet, not a force.

@@ -15,9 +15,13 @@ One `HandoverController.step` per control period (paper Algorithm 1, T_r = 2 ms)
    stiff (the paper's comparison): q_dot_adm = q_dot_des + Kp (q_des - q) + Kd (...);
 5. the safety layer: v_max_i = max(SSM, PFL) for each robot point, alpha from the LP,
    u = alpha q_dot_adm;
-6. the gripper opens when the detector says so and the tool point is within
+6. the gripper opens when the detector says so, the tool point is within
    `release_radius_m` of the hand (a release decided far from any hand would drop the
-   object: the detector's decisions are honoured only where a hand can hold it).
+   object: the detector's decisions are honoured only where a hand can hold it), and
+   the external force on the tool (the reading less the tare and the payload's
+   weight) is at least `release_min_force_n` (a hand pulls when it takes the tool; a
+   decision with no force behind it is an impact that has passed or a hand that let
+   go).
 """
 
 from __future__ import annotations
@@ -350,7 +354,7 @@ class HandoverController:
                 probability=prob,
                 tcp_to_hand_m=dist,
             )
-        self._advance_sequence(inp.t_s, q, flange, hand, dist, decision)
+        self._advance_sequence(inp.t_s, q, flange, hand, dist, decision, wrench)
 
         # Path-velocity decomposition: s advanced by the last alpha (Algorithm 1, line 1).
         self.follower.advance(self.alpha, self.dt_s)
@@ -413,6 +417,17 @@ class HandoverController:
         self._set_phase(Phase.APPROACH, inp.t_s)
         return True
 
+    def external_force_n(self, flange: Sequence[float], wrench: Sequence[float]) -> float:
+        """|f| of the external force on the tool (N): the sensor reading `wrench` less the
+        tare and the payload's weight at the flange pose `flange` (inf before the tare:
+        nothing to compare against)."""
+        if self.payload is None:
+            return math.inf
+        x_ax, y_ax, z_ax = flange[0], flange[1], flange[2]
+        sign = self._ft_sign
+        c = self.payload.contact_wrench_values([sign * w for w in wrench], x_ax, y_ax, z_ax)
+        return math.hypot(c[0], c[1], c[2])
+
     def _plausible(self, wrench: list[float]) -> bool:
         """A reading a wrist FT sensor can give: finite, and no force (torque) channel
         jumping by more than `ft_max_step_n` (`ft_max_step_nm`) from the last accepted
@@ -455,6 +470,7 @@ class HandoverController:
         hand: list[float] | None,
         dist: float,
         decision: bool,
+        wrench: list[float],
     ) -> None:
         """Resume after a stop, release, retreat and re-plan toward a moving hand."""
         seq = self.cfg.sequence
@@ -464,12 +480,14 @@ class HandoverController:
             if self._q_target is not None:
                 self._plan(np.array(q), self._q_target)
 
-        # Release: the detector's decision, honoured only near the hand.
+        # Release: the detector's decision, honoured only near the hand and while the
+        # hand pulls.
         if (
             self.phase in (Phase.APPROACH, Phase.CONTACT)
             and decision
             and hand is not None
             and dist <= seq.release_radius_m
+            and self.external_force_n(flange, wrench) >= seq.release_min_force_n
         ):
             self._gripper_open = True
             self._set_phase(Phase.OPENING, t_s)

@@ -12,6 +12,9 @@ from handover_ml.config import parse_config
 from handover_ml.errors import ConfigError
 
 DT = 0.002
+# The scripted detectors below open without a pull on the tool: these tests are about
+# the sequence, so the release's force interlock is off (tested on its own below).
+NO_PULL_NEEDED = {"sequence": {"release_min_force_n": 0.0}}
 
 
 class ScriptedDetector:
@@ -63,7 +66,7 @@ def _hand_near_home(ctrl, dx=(0.15, 0.25, 0.05)):
 
 @pytest.mark.parametrize("mode", ["compliant", "stiff"])
 def test_full_sequence_reaches_releases_and_retreats(mode):
-    cfg = parse_config(ControllerConfig, {"mode": mode})
+    cfg = parse_config(ControllerConfig, {"mode": mode} | NO_PULL_NEEDED)
     ctrl = HandoverController(cfg, ScriptedDetector(open_at=2500))
     hand = _hand_near_home(ctrl)
     outs, qs = run(ctrl, lambda t: hand, 4500)
@@ -90,7 +93,7 @@ def test_full_sequence_reaches_releases_and_retreats(mode):
 
 
 def test_release_far_from_the_hand_is_not_honoured():
-    cfg = ControllerConfig()
+    cfg = parse_config(ControllerConfig, NO_PULL_NEEDED)
     ctrl = HandoverController(cfg, ScriptedDetector(open_at=1))  # "open" at every reading
     hand = _hand_near_home(ctrl, dx=(0.25, 0.35, 0.1))
     outs, qs = run(ctrl, lambda t: hand, 3000)
@@ -137,6 +140,34 @@ def test_nan_joint_states_latch_a_fault():
             assert out.phase is Phase.FAULT and not np.any(out.qdot_cmd)
             assert out.watchdog == ("nan" if k == 150 else "fault")
     assert not out.gripper_open
+
+
+@pytest.mark.parametrize("mode", ["compliant", "stiff"])
+def test_a_release_is_honoured_only_while_the_hand_pulls(mode):
+    # "Open" at every reading from the start; the tool reaches the hand within ~1 s.
+    # A 3 N pull from t = 2 s is below the 4 N interlock, a 6 N one from t = 3 s above.
+    cfg = parse_config(ControllerConfig, {"mode": mode})
+    assert cfg.sequence.release_min_force_n == 4.0
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=1))
+    hand = _hand_near_home(ctrl)
+
+    def wrench(t, q):
+        w = np.zeros(6)
+        w[0] = 6.0 if t >= 3.0 else 3.0 if t >= 2.0 else 0.0
+        return w
+
+    outs, qs = run(ctrl, lambda t: hand, 2000, wrench_of_t=wrench)
+    opened = next(k for k, o in enumerate(outs) if o.gripper_open)
+    assert opened == 1500  # the first tick with the 6 N reading
+    assert outs[1499].phase is Phase.CONTACT and outs[1499].tcp_to_hand_m < 0.03
+    flange = ctrl.kin.chain(list(qs[opened - 1]))[-1]
+    assert ctrl.external_force_n(flange, [3.0, 0, 0, 0, 0, 0]) == pytest.approx(3.0, abs=0.05)
+    # Off (0 N): the same decisions open as soon as the tool is near the hand.
+    off = HandoverController(
+        parse_config(ControllerConfig, {"mode": mode} | NO_PULL_NEEDED), ScriptedDetector(open_at=1)
+    )
+    outs_off, _ = run(off, lambda t: hand, 2000, wrench_of_t=wrench)
+    assert next(k for k, o in enumerate(outs_off) if o.gripper_open) < 1000
 
 
 class ForceDetector:
@@ -289,7 +320,7 @@ def test_safety_outputs_equal_the_numpy_reference_at_every_tick(mode):
     # those of the array functions (point_jacobians, point_limits, speeds_towards,
     # velocity_scaling_detail) at the same q, q_dot and hand (a still hand: its
     # filtered velocity is zero).
-    cfg = parse_config(ControllerConfig, {"mode": mode})
+    cfg = parse_config(ControllerConfig, {"mode": mode} | NO_PULL_NEEDED)
     ctrl = HandoverController(cfg, ScriptedDetector(open_at=1200))
     hand = _hand_near_home(ctrl)
     q = np.asarray(cfg.sequence.home_q_rad, dtype=float)
