@@ -417,16 +417,24 @@ class HandoverController:
         self._set_phase(Phase.APPROACH, inp.t_s)
         return True
 
-    def external_force_n(self, flange: Sequence[float], wrench: Sequence[float]) -> float:
+    def external_force_n(self, flange: Sequence[Sequence[float]], wrench: Sequence[float]) -> float:
         """|f| of the external force on the tool (N): the sensor reading `wrench` less the
         tare and the payload's weight at the flange pose `flange` (inf before the tare:
         nothing to compare against)."""
+        c = self._contact_wrench(flange, wrench)
+        return math.inf if c is None else math.hypot(c[0], c[1], c[2])
+
+    def _contact_wrench(
+        self, flange: Sequence[Sequence[float]], wrench: Sequence[float]
+    ) -> list[float] | None:
+        """The reading less the tare and the payload's weight, in the sensor frame, with
+        the flange axes `flange[:3]` (None before the tare)."""
         if self.payload is None:
-            return math.inf
-        x_ax, y_ax, z_ax = flange[0], flange[1], flange[2]
+            return None
         sign = self._ft_sign
-        c = self.payload.contact_wrench_values([sign * w for w in wrench], x_ax, y_ax, z_ax)
-        return math.hypot(c[0], c[1], c[2])
+        return self.payload.contact_wrench_values(
+            [sign * w for w in wrench], flange[0], flange[1], flange[2]
+        )
 
     def _plausible(self, wrench: list[float]) -> bool:
         """A reading a wrist FT sensor can give: finite, and no force (torque) channel
@@ -663,11 +671,8 @@ class HandoverController:
 
         x_ax, y_ax, z_ax, _ = frames[-1]
         f_ext: Sequence[float] = (0.0,) * 6
-        if self.payload is not None:
-            sign = self._ft_sign
-            contact = self.payload.contact_wrench_values(
-                [sign * w for w in wrench], x_ax, y_ax, z_ax
-            )
+        contact = self._contact_wrench(frames[-1], wrench)
+        if contact is not None:
             f_base = sensor_to_base_values(contact, x_ax, y_ax, z_ax, tcp_off)
             adm = self.cfg.admittance
             f_ext = dead_zone_values(f_base, adm.dead_zone_force_n, adm.dead_zone_torque_nm)

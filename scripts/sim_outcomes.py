@@ -23,12 +23,11 @@ import numpy as np
 import pandas as pd
 
 from handover_ml.errors import HandoverMLError
+from handover_ml.events import HANDOVER_OUTCOMES, summarize
 from handover_ml.pull import PullOnsetConfig, pull_onset
 from handover_ml.store import EpisodeStore, read_store
 
 log = logging.getLogger("sim_outcomes")
-
-OUTCOMES = ("on_time", "premature", "missed")
 
 
 def handover_events(events: pd.DataFrame, store: EpisodeStore, detector: str) -> pd.DataFrame:
@@ -36,7 +35,7 @@ def handover_events(events: pd.DataFrame, store: EpisodeStore, detector: str) ->
     e = events[
         (events["detector"] == detector)
         & (events["condition"] == "clean")
-        & events["outcome"].isin(OUTCOMES)
+        & events["outcome"].isin(HANDOVER_OUTCOMES)
     ]
     if e.empty:
         raise HandoverMLError(f"events: no clean handover events of detector {detector!r}")
@@ -71,9 +70,9 @@ def condition_table(h: pd.DataFrame) -> str:
     groups = [(a, b) for a in ("still", "moving") for b in ("no impact", "1-2 impacts")]
     for a, b in [*groups, ("all", "all")]:
         sel = h if a == "all" else h[(arm == a) & (hits == b)]
-        n = len(sel)
-        counts = [int((sel["outcome"] == o).sum()) for o in OUTCOMES]
-        cells = [f"{c} ({100 * c / n:.1f}%)" if n else "0" for c in counts]
+        st = summarize(sel["outcome"].tolist(), [None] * len(sel))
+        n = st["handover_episodes"]
+        cells = [f"{st[o]} ({st[o + '_rate']:.1%})" if n else "0" for o in HANDOVER_OUTCOMES]
         rows.append(f"| {a} | {b} | {n} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -84,7 +83,7 @@ def pull_table(h: pd.DataFrame) -> str:
         " release after the pull onset (s) |",
         "|---|---|---|---|",
     ]
-    for o in OUTCOMES:
+    for o in HANDOVER_OUTCOMES:
         sel = h[h["outcome"] == o]
         if sel.empty:
             continue
