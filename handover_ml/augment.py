@@ -11,6 +11,12 @@ and ends at zero and a lasting offset of the recording does not leak in.
 
 Impacts are placed before the pull: they end at least `early_tol` readings before the
 label window starts, so a release they trigger is premature by the evaluation's rule.
+
+Held pulls (`HoldConfig`): a handover continued past its key press, the person still
+pulling, labelled open. The recordings end at the key press (the gripper opened there),
+so without them a detector has never seen a pull that lasts, and in closed loop a
+release missed at the start of the pull is never made: the person keeps pulling, the
+windows leave everything the detector was trained on and its output falls.
 """
 
 from __future__ import annotations
@@ -61,6 +67,71 @@ class SyntheticImpacts(StrictModel):
     lever_m: tuple[float, float] = (0.0, 0.15)
 
 
+class HoldConfig(StrictModel):
+    """Held pulls added to the positive training windows (module docstring).
+
+    A held window ends `hold` readings (drawn from `duration_s`, and short enough for the
+    window to keep `keep_before_readings` before the first open label) after the
+    episode's key press; the held part is the wrench change at the key press (mean of its last
+    `level_readings`, from the episode's reference), relaxing by `relax_fraction` with
+    time constant `relax_tau_s`, plus the sensor noise of the episode's own start (its
+    first `still_readings`, detrended), so the noise keeps the recording's spectrum. The
+    relaxation continues the recordings' own: at the key press they are 18% (0.5-51%)
+    below their peak (docs/simulator.md, fidelity table).
+    """
+
+    probability: float = Field(
+        0.0, ge=0, le=1, description="share of positive training windows made held pulls"
+    )
+    duration_s: tuple[float, float] = Field(
+        (0.0, 1.5), description="how long after the key press a held window ends, s"
+    )
+    relax_fraction: tuple[float, float] = Field(
+        (0.0, 0.4), description="share of the key-press force change the hold loses"
+    )
+    relax_tau_s: tuple[float, float] = Field((0.2, 1.0), description="relaxation time, s")
+    keep_before_readings: int = Field(
+        100,
+        ge=0,
+        description="a held window still shows this many readings before the episode's "
+        "first open label (the pull's rise and the quiet before it): a lasting force "
+        "change alone, as a tool shifted in the grip leaves, is not a pull",
+    )
+    level_readings: int = Field(10, ge=1, description="readings averaged for the held level")
+    still_readings: int = Field(1000, ge=50, description="episode start used as noise")
+
+    @model_validator(mode="after")
+    def _ranges(self) -> HoldConfig:
+        for name in ("duration_s", "relax_fraction", "relax_tau_s"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise ValueError(f"hold.{name} must be 0 <= low <= high")
+        if self.relax_fraction[1] > 1:
+            raise ValueError("hold.relax_fraction must be at most 1")
+        if self.relax_tau_s[0] <= 0:
+            raise ValueError("hold.relax_tau_s must be positive")
+        return self
+
+
+class DriftConfig(StrictModel):
+    """Slow drift of the sensor offset added to training windows.
+
+    The recordings drift (offset slope over the first 2 s: median 0.17 N/s, 5-95%
+    0.039-1.65 N/s, docs/simulator.md fidelity table) and a detector referenced to the
+    episode start must not take a drift for the load moving to the hand. A drifted
+    window gets, per channel, a constant rate drawn from a normal of `rate_std_per_s`
+    (the spread of the recordings' per-channel slopes over their first 3 s, the same
+    figures `configs/sim.yaml` gives the simulated sensor), accumulated from the
+    episode's start, so the episode reference stays as it was.
+    """
+
+    probability: float = Field(0.0, ge=0, le=1, description="share of windows drifted")
+    rate_std_per_s: tuple[float, float, float, float, float, float] = Field(
+        (0.09, 0.09, 0.16, 0.009, 0.012, 0.04),
+        description="per channel: N/s for the forces, N·m/s for the torques",
+    )
+
+
 class AugmentConfig(StrictModel):
     """Training augmentation: impacts added to training windows, seeded per batch."""
 
@@ -78,6 +149,8 @@ class AugmentConfig(StrictModel):
         0, ge=0, description="synthetic impacts added to the cut ones (see SyntheticImpacts)"
     )
     synthetic_impacts: SyntheticImpacts = Field(default_factory=lambda: SyntheticImpacts())
+    hold: HoldConfig = Field(default_factory=lambda: HoldConfig())
+    drift: DriftConfig = Field(default_factory=lambda: DriftConfig())
 
     @model_validator(mode="after")
     def _range(self) -> AugmentConfig:
@@ -269,4 +342,100 @@ def augment_windows(
             continue
         windows[j, a - w0 : z - w0] += g * delta[a - s : z - s]
         hit[j] = True
+    return hit
+
+
+def held_window(
+    episode: np.ndarray,
+    release_index: int,
+    reference: np.ndarray,
+    hold: int,
+    length: int,
+    cfg: HoldConfig,
+    rate_hz: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """The `length` readings that end `hold` readings after the key press of `episode`.
+
+    `episode` (n, 6) is the handover up to its key press `release_index`; `reference`
+    (6,) the wrench the detector measures changes from (its episode reference). The
+    held readings follow `HoldConfig`; the window is float32.
+    """
+    r = int(release_index)
+    k = min(cfg.level_readings, r + 1)
+    change = episode[r - k + 1 : r + 1].astype(np.float64).mean(axis=0) - reference
+    t_s = np.arange(1, hold + 1) / rate_hz
+    frac = rng.uniform(*cfg.relax_fraction)
+    tau = rng.uniform(*cfg.relax_tau_s)
+    level = reference + change * (1.0 - frac * (1.0 - np.exp(-t_s / tau)))[:, None]
+    still = episode[: max(2, min(cfg.still_readings, r + 1))].astype(np.float64)
+    x = np.arange(still.shape[0])
+    trend = np.polynomial.polynomial.polyfit(x, still, 1)
+    noise = still - (trend[0] + x[:, None] * trend[1])
+    if hold > noise.shape[0]:  # longer than the still start: mirrored copies, no jumps
+        noise = np.concatenate([noise, noise[::-1]] * (hold // (2 * noise.shape[0]) + 1))
+    s = int(rng.integers(0, noise.shape[0] - hold + 1))
+    held = level + noise[s : s + hold]
+    keep = max(0, length - hold)
+    out = np.empty((length, episode.shape[1]), dtype=np.float32)
+    out[:keep] = episode[r + 1 - keep : r + 1]
+    out[keep:] = held[hold - (length - keep) :]
+    return out
+
+
+def hold_windows(
+    windows: np.ndarray,
+    labels: np.ndarray,
+    episodes: Sequence[np.ndarray],
+    releases: Sequence[int | None],
+    open_from: Sequence[int | None],
+    references: np.ndarray,
+    cfg: HoldConfig,
+    rate_hz: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Replace, in place, a random share of the positive windows by held pulls.
+
+    `windows` (B, L, 6); per window its `labels`, its episode's wrench (`episodes`), key
+    press (`releases`, None for disturbances), first open label (`open_from`) and
+    reference (`references`, (B, 6)). Returns per window the readings held after the
+    key press (0: not replaced); the label of a replaced window stays open.
+    """
+    b, length, _ = windows.shape
+    held = np.zeros(b, dtype=np.int64)
+    if cfg.probability <= 0:
+        return held
+    lo, hi = (round(d * rate_hz) for d in cfg.duration_s)
+    for j in np.flatnonzero((labels > 0) & (rng.random(b) < cfg.probability)):
+        r, first = releases[j], open_from[j]
+        if r is None or first is None or r + 1 < length:
+            continue
+        longest = min(hi, length - 1 - (r - first) - cfg.keep_before_readings)
+        if longest < 1:
+            continue
+        hold = int(rng.integers(min(max(1, lo), longest), longest + 1))
+        windows[j] = held_window(episodes[j], r, references[j], hold, length, cfg, rate_hz, rng)
+        held[j] = hold
+    return held
+
+
+def drift_windows(
+    windows: np.ndarray,
+    window_start: np.ndarray,
+    cfg: DriftConfig,
+    rate_hz: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Add, in place, a drift from the episode start to a random share of the windows.
+
+    `window_start` is the episode reading of each window's first row. Returns the mask
+    of windows drifted.
+    """
+    b, length, channels = windows.shape
+    hit = rng.random(b) < cfg.probability
+    if not hit.any():
+        return hit
+    rate = rng.normal(size=(int(hit.sum()), channels)) * np.asarray(cfg.rate_std_per_s)
+    t_s = (window_start[hit, None] + np.arange(length)[None, :]) / rate_hz
+    windows[hit] += (t_s[:, :, None] * rate[:, None, :]).astype(windows.dtype)
     return hit

@@ -52,9 +52,12 @@ from handover_ml import distributed
 from handover_ml.artifact import ArtifactSpec, save_artifact
 from handover_ml.augment import (
     AugmentConfig,
+    HoldConfig,
     Impact,
     ImpactConfig,
     augment_windows,
+    drift_windows,
+    hold_windows,
     inject_impact,
     pull_start,
     store_impacts,
@@ -221,6 +224,8 @@ class TrainConfig(StrictModel):
             raise ValueError("use_threshold: fixed and a `fixed` rule go together")
         if self.members > 1 and (self.detector != "lstm" or self.use_threshold != "fixed"):
             raise ValueError("members > 1 needs detector lstm and use_threshold: fixed")
+        if self.augment.hold.probability > 0 and self.detector != "lstm":
+            raise ValueError("augment.hold is for detector lstm (held windows are sequences)")
         return self
 
 
@@ -249,6 +254,7 @@ class _Data:
     ids: list[str]
     kinds: list[str]
     releases: list[int | None]
+    open_from: list[int | None]  # per episode its first open label (None: none)
 
 
 def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
@@ -291,7 +297,13 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
         [str(x) for x in store.episodes["episode_id"]],
         [str(k) for k in store.episodes["kind"]],
         releases,
+        [_first_open(labels[o:e]) for o, e in zip(offs[:-1], offs[1:], strict=True)],
     )
+
+
+def _first_open(labels: np.ndarray) -> int | None:
+    hit = np.flatnonzero(labels)
+    return int(hit[0]) if len(hit) else None
 
 
 def _split(data: _Data, cfg: TrainConfig, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -327,6 +339,28 @@ def _augment(
     history = windows.shape[1]
     local_start = index.start[rows] + index.length - history - data.offsets[ep]
     return augment_windows(windows, local_start, data.limit[ep], impacts, cfg, rng)
+
+
+def _hold(
+    data: _Data,
+    index: WindowIndex,
+    rows: np.ndarray,
+    windows: np.ndarray,
+    cfg: HoldConfig,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    ep = index.episode[rows]
+    return hold_windows(
+        windows,
+        index.label[rows],
+        [_episode_wrench(data, int(i)) for i in ep],
+        [data.releases[int(i)] for i in ep],
+        [data.open_from[int(i)] for i in ep],
+        data.baseline[ep],
+        cfg,
+        data.store.rate_hz,
+        rng,
+    )
 
 
 # ------------------------------------------------------------------------ tuning
@@ -950,6 +984,13 @@ def _fit_lstm(
         if aug and pool:
             w = w.copy()
             _augment(data, idx, rows, w, pool, cfg.augment, rng)
+        if aug and cfg.augment.hold.probability > 0:
+            held = _hold(data, idx, rows, w, cfg.augment.hold, rng)
+        else:
+            held = 0
+        if aug and cfg.augment.drift.probability > 0:
+            start = idx.start[rows] + idx.length - L - data.offsets[idx.episode[rows]] + held
+            drift_windows(w, start, cfg.augment.drift, data.store.rate_hz, rng)
         ref = torch.from_numpy(data.baseline[idx.episode[rows]].astype(np.float32))
         y = torch.from_numpy(idx.label[rows].astype(np.int64))
         return torch.from_numpy(np.ascontiguousarray(w)), (ref if use_ref else None), y
