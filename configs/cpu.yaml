@@ -50,6 +50,12 @@ train: &train
     rotate: true
     stretch_range: [0.7, 1.5]
     synthetic: 200
+    # The recordings end at the key press: without held pulls (the person still pulling
+    # after it, labelled open) a pull the detector missed at its start is never answered
+    # in closed loop. Drift: the sensor offset's slow drift, so it is not taken for the
+    # load moving to the hand (handover_ml.augment: HoldConfig, DriftConfig).
+    hold: {probability: 0.3, duration_s: [0.0, 1.5], keep_before_readings: 100}
+    drift: {probability: 0.5}
   published_threshold: 0.9
   members: 3
   use_threshold: fixed
@@ -67,6 +73,9 @@ train_sim:
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
     samples_per_epoch: 20480}
   target: {}
+  # impacts only: the held pulls and the drift were measured for the real recordings
+  augment: {impacts: true, probability: 0.5, scale_range: [0.5, 1.5], min_overlap: 25,
+    rotate: true, stretch_range: [0.7, 1.5], synthetic: 200}
   members: 1
   use_threshold: tuned
   fixed: null

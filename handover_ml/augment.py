@@ -120,9 +120,10 @@ class DriftConfig(StrictModel):
     0.039-1.65 N/s, docs/simulator.md fidelity table) and a detector referenced to the
     episode start must not take a drift for the load moving to the hand. A drifted
     window gets, per channel, a constant rate drawn from a normal of `rate_std_per_s`
-    (the spread of the recordings' per-channel slopes over their first 3 s, the same
-    figures `configs/sim.yaml` gives the simulated sensor), accumulated from the
-    episode's start, so the episode reference stays as it was.
+    (the simulated sensor's spread, `configs/sim.yaml`, fitted to the recordings'
+    per-channel slopes over their first 3 s: 0.10/0.10/0.17 N/s, 0.010/0.013/0.043
+    N·m/s by `scripts/sim_sensor_vs_real.py`), accumulated from the episode's start,
+    so the episode reference stays as it was.
     """
 
     probability: float = Field(0.0, ge=0, le=1, description="share of windows drifted")

@@ -326,12 +326,15 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
 
 def test_simulated_detector_section_is_train_with_its_own_target() -> None:
     # configs/cpu.yaml's train_sim takes train as its base (YAML merge key) and
-    # overrides the target, the optimizer and the decision rule (one model, tuned),
-    # nothing else.
+    # overrides the target, the optimizer, the decision rule (one model, tuned) and the
+    # augmentation (impacts only: no held pulls, no drift), nothing else.
     real = load_train_config(Path("configs/cpu.yaml"), "train").model_dump()
     sim = load_train_config(Path("configs/cpu.yaml"), "train_sim").model_dump()
     differ = {k for k in real if real[k] != sim[k]}
-    assert differ == {"target", "optim", "tuning", "members", "use_threshold", "fixed"}
+    assert differ == {"target", "optim", "tuning", "members", "use_threshold", "fixed", "augment"}
+    same = {k for k in real["augment"] if real["augment"][k] == sim["augment"][k]}
+    assert set(real["augment"]) - same == {"hold", "drift"}
+    assert sim["augment"]["hold"]["probability"] == sim["augment"]["drift"]["probability"] == 0
     assert (sim["members"], sim["use_threshold"], sim["fixed"]) == (1, "tuned", None)
     assert sim["target"] == {"positive_readings": None, "pull": None}
     assert sim["tuning"]["cross_fit_folds"] == 0 and sim["optim"]["lr_schedule"] == "constant"
@@ -382,6 +385,7 @@ def test_seed_members_at_a_fixed_rule(few_store) -> None:
         ({"use_threshold": "fixed"}, "go together"),
         ({"fixed": {"threshold": 0.9}}, "go together"),
         ({"use_threshold": "fixed", "fixed": {"threshold": 1.5}}, "fixed.threshold"),
+        ({"detector": "gbt-features", "augment": {"hold": {"probability": 0.3}}}, "hold"),
     ],
 )
 def test_fixed_rule_config_errors(extra: dict, message: str) -> None:
@@ -389,3 +393,17 @@ def test_fixed_rule_config_errors(extra: dict, message: str) -> None:
 
     with pytest.raises(ConfigError, match=message):
         parse_config(TrainConfig, {**SMOKE_LSTM, **extra})
+
+
+def test_lstm_trains_with_held_pulls_and_drift(few_store, lstm_result) -> None:
+    from tests.conftest import SMOKE_LSTM
+
+    aug = {"hold": {"probability": 0.5}, "drift": {"probability": 0.5}}
+    cfg = parse_config(TrainConfig, {**SMOKE_LSTM, "augment": aug})
+    res = train(few_store, cfg, seed=0, progress=False)
+    assert res.spec.train_episodes == lstm_result.spec.train_episodes
+    assert all(np.isfinite(h["train_loss"]) for h in res.history)
+    # Same windows, other inputs: the weights differ from the run without them.
+    assert any(not np.array_equal(res.weights[k], v) for k, v in lstm_result.weights.items())
+    saved = res.spec.train_config["augment"]
+    assert saved["hold"]["probability"] == 0.5 and saved["drift"]["probability"] == 0.5
