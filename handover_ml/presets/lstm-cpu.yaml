@@ -21,6 +21,8 @@ augment:
   rotate: true
   stretch_range: [0.7, 1.5]
   synthetic: 200
+  hold: {probability: 0.3, duration_s: [0.0, 1.5], keep_before_readings: 100}
+  drift: {probability: 0.5}
 published_threshold: 0.9
 members: 3
 use_threshold: fixed
