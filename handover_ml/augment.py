@@ -94,8 +94,8 @@ class HoldConfig(StrictModel):
         100,
         ge=0,
         description="a held window still shows this many readings before the episode's "
-        "first open label (the pull's rise and the quiet before it): a lasting force "
-        "change alone, as a tool shifted in the grip leaves, is not a pull",
+        "first open label (the pull's rise and the quiet before it), so that it shows a "
+        "pull that lasts, not only a force change that lasts",
     )
     level_readings: int = Field(10, ge=1, description="readings averaged for the held level")
     still_readings: int = Field(1000, ge=50, description="episode start used as noise")

@@ -224,8 +224,9 @@ class TrainConfig(StrictModel):
             raise ValueError("use_threshold: fixed and a `fixed` rule go together")
         if self.members > 1 and (self.detector != "lstm" or self.use_threshold != "fixed"):
             raise ValueError("members > 1 needs detector lstm and use_threshold: fixed")
-        if self.augment.hold.probability > 0 and self.detector != "lstm":
-            raise ValueError("augment.hold is for detector lstm (held windows are sequences)")
+        for name in ("hold", "drift"):
+            if getattr(self.augment, name).probability > 0 and self.detector != "lstm":
+                raise ValueError(f"augment.{name} is for detector lstm (its training batches)")
         return self
 
 

@@ -386,6 +386,7 @@ def test_seed_members_at_a_fixed_rule(few_store) -> None:
         ({"fixed": {"threshold": 0.9}}, "go together"),
         ({"use_threshold": "fixed", "fixed": {"threshold": 1.5}}, "fixed.threshold"),
         ({"detector": "gbt-features", "augment": {"hold": {"probability": 0.3}}}, "hold"),
+        ({"detector": "gbt-features", "augment": {"drift": {"probability": 0.3}}}, "drift"),
     ],
 )
 def test_fixed_rule_config_errors(extra: dict, message: str) -> None:
