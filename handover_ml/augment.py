@@ -346,10 +346,21 @@ def augment_windows(
     return hit
 
 
+def still_noise(episode: np.ndarray, release_index: int, cfg: HoldConfig) -> np.ndarray:
+    """The sensor noise a held pull of `episode` carries: its first `still_readings`
+    (up to the key press `release_index`) less their straight-line trend, float64."""
+    still = episode[: max(2, min(cfg.still_readings, int(release_index) + 1))]
+    still = still.astype(np.float64)
+    x = np.arange(still.shape[0])
+    trend = np.polynomial.polynomial.polyfit(x, still, 1)
+    return still - (trend[0] + x[:, None] * trend[1])
+
+
 def held_window(
     episode: np.ndarray,
     release_index: int,
     reference: np.ndarray,
+    noise: np.ndarray,
     hold: int,
     length: int,
     cfg: HoldConfig,
@@ -359,8 +370,9 @@ def held_window(
     """The `length` readings that end `hold` readings after the key press of `episode`.
 
     `episode` (n, 6) is the handover up to its key press `release_index`; `reference`
-    (6,) the wrench the detector measures changes from (its episode reference). The
-    held readings follow `HoldConfig`; the window is float32.
+    (6,) the wrench the detector measures changes from (its episode reference);
+    `noise` the episode's `still_noise`. The held readings follow `HoldConfig`; the
+    window is float32.
     """
     r = int(release_index)
     k = min(cfg.level_readings, r + 1)
@@ -369,10 +381,6 @@ def held_window(
     frac = rng.uniform(*cfg.relax_fraction)
     tau = rng.uniform(*cfg.relax_tau_s)
     level = reference + change * (1.0 - frac * (1.0 - np.exp(-t_s / tau)))[:, None]
-    still = episode[: max(2, min(cfg.still_readings, r + 1))].astype(np.float64)
-    x = np.arange(still.shape[0])
-    trend = np.polynomial.polynomial.polyfit(x, still, 1)
-    noise = still - (trend[0] + x[:, None] * trend[1])
     if hold > noise.shape[0]:  # longer than the still start: mirrored copies, no jumps
         noise = np.concatenate([noise, noise[::-1]] * (hold // (2 * noise.shape[0]) + 1))
     s = int(rng.integers(0, noise.shape[0] - hold + 1))
@@ -391,6 +399,7 @@ def hold_windows(
     releases: Sequence[int | None],
     open_from: Sequence[int | None],
     references: np.ndarray,
+    noises: Sequence[np.ndarray | None],
     cfg: HoldConfig,
     rate_hz: float,
     rng: np.random.Generator,
@@ -398,9 +407,10 @@ def hold_windows(
     """Replace, in place, a random share of the positive windows by held pulls.
 
     `windows` (B, L, 6); per window its `labels`, its episode's wrench (`episodes`), key
-    press (`releases`, None for disturbances), first open label (`open_from`) and
-    reference (`references`, (B, 6)). Returns per window the readings held after the
-    key press (0: not replaced); the label of a replaced window stays open.
+    press (`releases`, None for disturbances), first open label (`open_from`),
+    reference (`references`, (B, 6)) and `still_noise` (`noises`). Returns per window
+    the readings held after the key press (0: not replaced); the label of a replaced
+    window stays open.
     """
     b, length, _ = windows.shape
     held = np.zeros(b, dtype=np.int64)
@@ -415,7 +425,9 @@ def hold_windows(
         if longest < 1:
             continue
         hold = int(rng.integers(min(max(1, lo), longest), longest + 1))
-        windows[j] = held_window(episodes[j], r, references[j], hold, length, cfg, rate_hz, rng)
+        windows[j] = held_window(
+            episodes[j], r, references[j], noises[j], hold, length, cfg, rate_hz, rng
+        )
         held[j] = hold
     return held
 

@@ -60,6 +60,7 @@ from handover_ml.augment import (
     hold_windows,
     inject_impact,
     pull_start,
+    still_noise,
     store_impacts,
     synthetic_impacts,
 )
@@ -256,6 +257,8 @@ class _Data:
     kinds: list[str]
     releases: list[int | None]
     open_from: list[int | None]  # per episode its first open label (None: none)
+    # per episode the noise its held pulls carry (None: no key press, or no held pulls)
+    still_noise: list[np.ndarray | None]
 
 
 def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
@@ -299,6 +302,12 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
         [str(k) for k in store.episodes["kind"]],
         releases,
         [_first_open(labels[o:e]) for o, e in zip(offs[:-1], offs[1:], strict=True)],
+        [
+            None
+            if r is None or cfg.augment.hold.probability <= 0
+            else still_noise(wrench[o : o + r + 1], r, cfg.augment.hold)
+            for o, r in zip(offs[:-1], releases, strict=True)
+        ],
     )
 
 
@@ -358,6 +367,7 @@ def _hold(
         [data.releases[int(i)] for i in ep],
         [data.open_from[int(i)] for i in ep],
         data.baseline[ep],
+        [data.still_noise[int(i)] for i in ep],
         cfg,
         data.store.rate_hz,
         rng,

@@ -21,6 +21,7 @@ from handover_ml.augment import (
     held_window,
     hold_windows,
     inject_impact,
+    still_noise,
     store_impacts,
     synthetic_impacts,
 )
@@ -133,7 +134,9 @@ def test_held_window_continues_the_key_press_level_and_relaxes() -> None:
     w = _handover()
     ref = w[:50].astype(np.float64).mean(axis=0)
     cfg = HoldConfig(relax_fraction=(0.5, 0.5), relax_tau_s=(0.2, 0.2), level_readings=10)
-    out = held_window(w, 1999, ref, 100, 500, cfg, 500.0, np.random.default_rng(0))
+    out = held_window(
+        w, 1999, ref, still_noise(w, 1999, cfg), 100, 500, cfg, 500.0, np.random.default_rng(0)
+    )
     assert out.shape == (500, 6) and out.dtype == np.float32
     # The first 400 readings are the episode's last 400, up to the key press.
     np.testing.assert_array_equal(out[:400], w[1600:2000])
@@ -151,7 +154,9 @@ def test_held_window_noise_is_the_episodes_still_start() -> None:
     w = _handover(noise=True)
     ref = w[:50].astype(np.float64).mean(axis=0)
     cfg = HoldConfig(relax_fraction=(0.0, 0.0), still_readings=1000)
-    out = held_window(w, 1999, ref, 300, 500, cfg, 500.0, np.random.default_rng(1))
+    out = held_window(
+        w, 1999, ref, still_noise(w, 1999, cfg), 300, 500, cfg, 500.0, np.random.default_rng(1)
+    )
     level = w[1990:2000].astype(np.float64).mean(axis=0)
     held = out[200:].astype(np.float64) - level
     # fz carries the still start's alternating ±0.1 N (detrended: its mean, 1 N, and
@@ -161,7 +166,9 @@ def test_held_window_noise_is_the_episodes_still_start() -> None:
     assert np.all(held[1:, 2] * held[:-1, 2] < 0)  # still alternating: one copied run
     np.testing.assert_allclose(held[:, [0, 1, 3, 4, 5]], 0.0, atol=1e-4)
     # A hold longer than the window: the window is all hold.
-    long = held_window(w, 1999, ref, 800, 500, cfg, 500.0, np.random.default_rng(2))
+    long = held_window(
+        w, 1999, ref, still_noise(w, 1999, cfg), 800, 500, cfg, 500.0, np.random.default_rng(2)
+    )
     assert np.abs(long[:, 1] - 10.0).max() < 1e-4
 
 
@@ -189,6 +196,7 @@ def test_hold_windows_keep_the_rise_in_view(release: int, rise: int, keep: int, 
         releases,
         [first] * b,
         np.zeros((b, 6)),
+        [still_noise(w, release, cfg)] * b,
         cfg,
         500.0,
         np.random.default_rng(seed),
