@@ -336,6 +336,11 @@ def _gather(data: _Data, index: WindowIndex, rows: np.ndarray, history: int) -> 
     return data.wrench[end[:, None] + np.arange(-history + 1, 1)[None, :]]
 
 
+def _local_start(data: _Data, index: WindowIndex, rows: np.ndarray, history: int) -> np.ndarray:
+    """The episode reading of the first row of each of `_gather`'s windows."""
+    return index.start[rows] + index.length - history - data.offsets[index.episode[rows]]
+
+
 def _augment(
     data: _Data,
     index: WindowIndex,
@@ -345,10 +350,9 @@ def _augment(
     cfg: AugmentConfig,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    ep = index.episode[rows]
-    history = windows.shape[1]
-    local_start = index.start[rows] + index.length - history - data.offsets[ep]
-    return augment_windows(windows, local_start, data.limit[ep], impacts, cfg, rng)
+    local_start = _local_start(data, index, rows, windows.shape[1])
+    limit = data.limit[index.episode[rows]]
+    return augment_windows(windows, local_start, limit, impacts, cfg, rng)
 
 
 def _hold(
@@ -1000,7 +1004,7 @@ def _fit_lstm(
         else:
             held = 0
         if aug and cfg.augment.drift.probability > 0:
-            start = idx.start[rows] + idx.length - L - data.offsets[idx.episode[rows]] + held
+            start = _local_start(data, idx, rows, L) + held
             drift_windows(w, start, cfg.augment.drift, data.store.rate_hz, rng)
         ref = torch.from_numpy(data.baseline[idx.episode[rows]].astype(np.float32))
         y = torch.from_numpy(idx.label[rows].astype(np.int64))
