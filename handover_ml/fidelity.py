@@ -16,6 +16,7 @@ of 1 s earlier by 8 N) and its reference F_ref (that mean), g(t) = |F(t) − F_r
   the pull stands when the key press comes: still rising, or long relaxed);
 - `pull_ty_per_fx_m`, `pull_tz_per_fx_m`: the torque change per newton of the force
   change along x at the release (the lever and the twist of the pull, m);
+- `pull_yaw_deg`: the horizontal direction of the force change at the release, from +x;
 - `pre_pull_range_n`: max − min of g over the second before t₀ − 0.25 s (fumbling);
 - `drift_n_per_s`: |slope| of the force over the first 2 s (the offset's slow drift);
 - `noise_std_n`, `noise_lag1`, `noise_hf_share`: over the first 0.5 s (the arm still,
@@ -23,6 +24,8 @@ of 1 s earlier by 8 N) and its reference F_ref (that mean), g(t) = |F(t) − F_r
   deviation, lag-1 autocorrelation, and the share of the variance above 50 Hz.
 Handovers with impacts in them (the simulator's `n_impacts` column) are left out: the
 recordings' handovers have none, and an impact would pass for the pull's onset.
+`compare_by_object` sets the pull's direction and torques side by side per tool (the
+store's `object` column): the hand grasps each tool its own way.
 Per impact (`handover_ml.augment.find_impacts` on the disturbance episodes):
 `impact_peak_n` and `impact_duration_s` (readings more than 2 N off the running median).
 """
@@ -49,12 +52,15 @@ HANDOVER_STATISTICS = (
     ("peak_to_release_s", "pull peak to key press (s)"),
     ("pull_ty_per_fx_m", "torque ty per N of fx at the key press (m)"),
     ("pull_tz_per_fx_m", "torque tz per N of fx at the key press (m)"),
+    ("pull_yaw_deg", "pull direction from +x at the key press (°)"),
     ("pre_pull_range_n", "force range before the pull (fumbling, N)"),
     ("drift_n_per_s", "offset drift over the first 2 s (N/s)"),
     ("noise_std_n", "noise std of a still segment (N)"),
     ("noise_lag1", "noise lag-1 autocorrelation"),
     ("noise_hf_share", "noise variance above 50 Hz (share)"),
 )
+# What differs by tool (the grasp): `compare_by_object`.
+PER_OBJECT_STATISTICS = ("pull_ty_per_fx_m", "pull_tz_per_fx_m", "pull_yaw_deg")
 IMPACT_STATISTICS = (
     ("impact_peak_n", "impact peak (N)"),
     ("impact_duration_s", "impact duration above 2 N (s)"),
@@ -110,6 +116,8 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
     change = w[release].astype(np.float64) - ref
     if abs(change[0]) > 1.0:
         row.update(pull_ty_per_fx_m=change[4] / change[0], pull_tz_per_fx_m=change[5] / change[0])
+    if np.hypot(change[0], change[1]) > 1.0:
+        row["pull_yaw_deg"] = float(np.degrees(np.arctan2(change[1], change[0])))
     row.update(
         pull_peak_n=peak,
         pull_rise_s=(t90 - t10) / rate_hz,
@@ -149,7 +157,7 @@ def signal_statistics(
         ep = store.episode(i)
         if ep.kind == "handover" and ep.release_index is not None and not hit[i]:
             rows.append(
-                {"episode_id": ep.episode_id}
+                {"episode_id": ep.episode_id, "object": ep.object}
                 | _handover_row(ep.wrench, ep.release_index, rate, onset_cfg)
             )
         elif ep.kind == "disturbance":
@@ -166,12 +174,16 @@ def signal_statistics(
     return SignalStatistics(pd.DataFrame(rows), pd.DataFrame(impacts, columns=cols))
 
 
-def compare(a: SignalStatistics, b: SignalStatistics) -> pd.DataFrame:
-    """One row per statistic: both medians with their 5-95% range, the sample sizes,
-    the Kolmogorov–Smirnov D and its p-value."""
+def compare(
+    a: SignalStatistics, b: SignalStatistics, statistics: tuple[str, ...] | None = None
+) -> pd.DataFrame:
+    """One row per statistic (all, or those named in `statistics`): both medians with
+    their 5-95% range, the sample sizes, the Kolmogorov–Smirnov D and its p-value."""
     out = []
     for table, stats in (("handovers", HANDOVER_STATISTICS), ("impacts", IMPACT_STATISTICS)):
         for key, label in stats:
+            if statistics is not None and key not in statistics:
+                continue
             xa = (
                 getattr(a, table)[key].dropna().to_numpy()
                 if len(getattr(a, table))
@@ -193,6 +205,22 @@ def compare(a: SignalStatistics, b: SignalStatistics) -> pd.DataFrame:
                 row |= {"ks_d": np.nan, "ks_p": np.nan}
             out.append(row)
     return pd.DataFrame(out)
+
+
+def compare_by_object(
+    a: SignalStatistics, b: SignalStatistics, statistics: tuple[str, ...] = PER_OBJECT_STATISTICS
+) -> pd.DataFrame:
+    """`compare` of `statistics` for each tool both stores hold, the tool in the label."""
+    objects = sorted(set(a.handovers.get("object", [])) & set(b.handovers.get("object", [])))
+    parts = []
+    for obj in objects:
+        sub = [
+            SignalStatistics(s.handovers[s.handovers["object"] == obj], s.impacts) for s in (a, b)
+        ]
+        t = compare(*sub, statistics=statistics)
+        t["label"] = t["label"] + f": {obj}"
+        parts.append(t.assign(object=obj))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
 
 
 def markdown(table: pd.DataFrame, name_a: str = "real", name_b: str = "simulated") -> str:

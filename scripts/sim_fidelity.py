@@ -6,8 +6,8 @@
 Every statistic of `handover_ml.fidelity` (what a detector can see of the pull, the
 key press, the fumbling, the sensor's noise and drift, the impacts), measured on every
 handover and impact of both stores: the Markdown table of docs/simulator.md (medians,
-5-95% ranges, two-sample Kolmogorov-Smirnov D) and one empirical-CDF panel per
-statistic.
+5-95% ranges, two-sample Kolmogorov-Smirnov D), the pull's direction and torques per
+tool below it, and one empirical-CDF panel per statistic.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from handover_ml.fidelity import (  # noqa: E402
     HANDOVER_STATISTICS,
     IMPACT_STATISTICS,
     compare,
+    compare_by_object,
     markdown,
     signal_statistics,
 )
@@ -45,7 +46,8 @@ def main() -> None:
     real, sim = signal_statistics(read_store(args.real)), signal_statistics(read_store(args.sim))
     table = compare(real, sim)
     args.table.parent.mkdir(parents=True, exist_ok=True)
-    args.table.write_text(markdown(table))
+    # The grasp statistics per tool below the whole table.
+    args.table.write_text(markdown(table) + "\n" + markdown(compare_by_object(real, sim)))
     log.info("wrote %s", args.table)
 
     stats = [("handovers", *s) for s in HANDOVER_STATISTICS] + [

@@ -34,7 +34,7 @@ class RangeModel(StrictModel):
     def _ordered_ranges(self) -> RangeModel:
         for name in type(self).model_fields:
             value = getattr(self, name)
-            if name.endswith("_range") or "_range_" in name:
+            if (name.endswith("_range") or "_range_" in name) and value is not None:
                 _check_range(name, value)
         return self
 
@@ -148,7 +148,7 @@ class GripperConfig(RangeModel):
         return self
 
 
-class ObjectSpec(StrictModel):
+class ObjectSpec(RangeModel):
     """A tool as primitive boxes: a grip part between the pads and a part outside."""
 
     mass_kg: float = Field(gt=0)
@@ -157,7 +157,23 @@ class ObjectSpec(StrictModel):
     # Where the outer part's centre sits along +x from the grip centre.
     body_offset_m: float
     mass_fraction_body: float = Field(0.7, ge=0, le=1)
+    # The point the stored torques are taken about for this tool, in place of the
+    # episodes' ranges (`EpisodeMixConfig.torque_point_*_m_range`; None: those): where
+    # the hand grasps it differs by tool in the recordings.
+    torque_point_x_m_range: tuple[float, float] | None = None
+    torque_point_y_m_range: tuple[float, float] | None = None
+    torque_point_z_m_range: tuple[float, float] | None = None
+    # The pull's horizontal direction for this tool, in place of the person's
+    # (`PersonConfig.pull_yaw_deg_range`; None: that one).
+    pull_yaw_deg_range: tuple[float, float] | None = None
     source: str = ""
+
+    @field_validator("pull_yaw_deg_range")
+    @classmethod
+    def _yaw(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
+        if v is not None and (v[0] < -90 or v[1] > 90):
+            raise ValueError("pull_yaw_deg_range must lie within [-90, 90]")
+        return v
 
 
 def _default_objects() -> dict[str, ObjectSpec]:

@@ -266,7 +266,7 @@ def sample_scenario(
     pull_max = _u(rng, person.pull_force_max_n_range)
     pull_rate = pull_max / _u(rng, person.pull_rise_s_range)
     release_delay = _u(rng, person.release_delay_s_range)
-    yaw = np.deg2rad(_u(rng, person.pull_yaw_deg_range))
+    yaw = np.deg2rad(_u(rng, spec.pull_yaw_deg_range or person.pull_yaw_deg_range))
     up = _u(rng, person.pull_up_fraction_range)
     d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     # Object frame z is the tool axis (down at the handover pose): "up" is -z.
@@ -344,8 +344,12 @@ def sample_scenario(
     if kind == "no_grasp":
         duration = reach_start + reach_duration + fumble + reach_duration + linger
     # Drawn last: the draws above are those of the scenarios before it was added.
-    px, py = _u(rng, mix.torque_point_x_m_range), _u(rng, mix.torque_point_y_m_range)
-    torque_point = (float(px), float(py), _u(rng, mix.torque_point_z_m_range))
+    tp = [
+        getattr(spec, f"torque_point_{a}_m_range") or getattr(mix, f"torque_point_{a}_m_range")
+        for a in "xyz"
+    ]
+    px, py = _u(rng, tp[0]), _u(rng, tp[1])
+    torque_point = (float(px), float(py), _u(rng, tp[2]))
     relax = _u(rng, person.pull_relax_fraction_range)
     load_share = _u(rng, person.load_share_range)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from handover_ml.config import LabelRule
-from handover_ml.fidelity import compare, markdown, signal_statistics
+from handover_ml.fidelity import compare, compare_by_object, markdown, signal_statistics
 from handover_ml.store import Episode, build_store
 
 RATE = 500.0
@@ -57,6 +57,7 @@ def test_handover_statistics_have_their_built_values() -> None:
     assert row.pre_pull_range_n == 0.0
     assert row.pull_ty_per_fx_m == pytest.approx(-0.1, rel=1e-6)
     assert row.pull_tz_per_fx_m == pytest.approx(0.02, rel=1e-6)
+    assert row.pull_yaw_deg == 0.0  # along +x only
     # The still segment: a 100 Hz sine on one channel of three.
     assert row.noise_std_n == pytest.approx(0.1 / math.sqrt(2) / 3, rel=1e-2)
     assert row.noise_lag1 == pytest.approx(math.cos(2 * math.pi * 100 / RATE), abs=1e-2)
@@ -78,3 +79,32 @@ def test_compare_alike_and_apart() -> None:
     md = markdown(compare(a, b)).splitlines()
     assert md[0].startswith("| statistic | real: median (5–95%) | simulated")
     assert md[2] == "| pull peak (N) | 20 (20–20) | 120 (120–120) | 3 / 3 | 1.00 |"
+
+
+def _tool_store(objects: list[str], yaw_deg: float):
+    eps = []
+    for i, obj in enumerate(objects):
+        w = _handover()
+        f = w[:, 0].copy()
+        a = np.deg2rad(yaw_deg)
+        w[:, 0], w[:, 1] = f * np.cos(a), w[:, 1] + f * np.sin(a)
+        eps.append(Episode(f"{obj}{i}", "test", "handover", w, RATE, RATE, 2200, object=obj))
+    return build_store(eps, LabelRule(), RATE, producer="test")
+
+
+def test_per_object_rows_compare_each_tool_with_itself() -> None:
+    a = signal_statistics(_tool_store(["box", "box", "pliers"], 30.0))
+    b = signal_statistics(_tool_store(["box", "pliers", "pliers", "wrench"], 0.0))
+    assert a.handovers["pull_yaw_deg"].to_numpy() == pytest.approx([30.0] * 3, abs=1e-4)
+    t = compare_by_object(a, b)
+    # Tools both stores hold, each with the three grasp statistics.
+    assert list(t["object"]) == ["box"] * 3 + ["pliers"] * 3
+    yaw = t[t["statistic"] == "pull_yaw_deg"].set_index("object")
+    assert yaw.loc["box", "n_a"] == 2 and yaw.loc["box", "n_b"] == 1
+    assert yaw.loc["box", "ks_d"] == 1.0
+    assert yaw.loc["pliers", "median_a"] == pytest.approx(30.0, abs=1e-4)
+    assert yaw.loc["pliers", "label"] == "pull direction from +x at the key press (°): pliers"
+    lever = t[t["statistic"] == "pull_ty_per_fx_m"].set_index("object")
+    # ty is -0.1 m times the whole pull, of which fx is cos(30°) in the first store.
+    assert lever.loc["box", "median_a"] == pytest.approx(-0.1 / math.cos(math.pi / 6), rel=1e-5)
+    assert lever.loc["box", "median_b"] == pytest.approx(-0.1, rel=1e-5)

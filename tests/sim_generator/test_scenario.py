@@ -15,6 +15,7 @@ from sim_generator.scenario import flange_x_world, sample_scenario
 from sim_generator.world import HandoverWorld
 
 N = 400
+_BOX = SimConfig().objects.catalogue["box"].model_dump()
 
 
 def test_release_comes_release_delay_after_the_pull_began() -> None:
@@ -93,11 +94,38 @@ def test_flange_x_is_the_worlds() -> None:
 def test_torque_point_is_drawn_in_its_ranges() -> None:
     cfg = SimConfig()
     e = cfg.episodes
-    pts = np.array([sample_scenario(cfg, 6, i).torque_point_m for i in range(N)])
-    for k, (lo, hi) in enumerate((e.torque_point_x_m_range, e.torque_point_y_m_range)):
-        assert lo <= pts[:, k].min() <= pts[:, k].max() <= hi
-    assert e.torque_point_z_m_range[0] <= pts[:, 2].min() <= pts[:, 2].max()
-    assert pts[:, 2].max() <= e.torque_point_z_m_range[1]
+    seen = set()
+    for i in range(N):
+        sc = sample_scenario(cfg, 6, i)
+        spec = cfg.objects.catalogue[sc.obj.name]
+        for k, a in enumerate("xyz"):
+            lo, hi = getattr(spec, f"torque_point_{a}_m_range") or getattr(
+                e, f"torque_point_{a}_m_range"
+            )
+            assert lo <= sc.torque_point_m[k] <= hi
+        seen.add(sc.obj.name)
+    assert seen == set(cfg.objects.catalogue)
+
+
+def test_a_tools_own_ranges_replace_the_shared_ones() -> None:
+    own = {
+        "torque_point_x_m_range": (-0.3, -0.2),
+        "torque_point_y_m_range": (0.2, 0.3),
+        "torque_point_z_m_range": (0.4, 0.5),
+        "pull_yaw_deg_range": (60.0, 70.0),
+    }
+    base = SimConfig().objects.catalogue["pliers"].model_dump()
+    cfg = SimConfig.model_validate({"objects": {"catalogue": {"pliers": base | own}}})
+    default = SimConfig.model_validate({"objects": {"catalogue": {"pliers": base}}})
+    for i in range(40):
+        sc, sc0 = sample_scenario(cfg, 3, i), sample_scenario(default, 3, i)
+        p = np.array(sc.torque_point_m)
+        assert np.all((p >= [-0.3, 0.2, 0.4]) & (p <= [-0.2, 0.3, 0.5]))
+        d = np.array(sc.pull_direction_obj)
+        assert 60.0 - 1e-9 <= np.degrees(np.arctan2(d[1], d[0])) <= 70.0 + 1e-9
+        # The same draws in the same order: everything else is the default scenario's.
+        assert sc.pull_force_max_n == sc0.pull_force_max_n
+        assert sc.impacts == sc0.impacts
 
 
 @pytest.mark.parametrize(
@@ -106,6 +134,16 @@ def test_torque_point_is_drawn_in_its_ranges() -> None:
         ("impacts", {"typical_force_n": 50.0}, "typical_force_n 50.0 outside its range"),
         ("person", {"release_delay_s_range": (0.0, 0.5)}, "must start above 0"),
         ("person", {"pull_yaw_deg_range": (-100.0, 0.0)}, "within \\[-90, 90\\]"),
+        (
+            "objects",
+            {"catalogue": {"box": {**_BOX, "pull_yaw_deg_range": (0.0, 95.0)}}},
+            "within \\[-90, 90\\]",
+        ),
+        (
+            "objects",
+            {"catalogue": {"box": {**_BOX, "torque_point_z_m_range": (0.1, 0.0)}}},
+            "low 0.1 exceeds high 0.0",
+        ),
     ],
 )
 def test_bad_draw_settings_are_rejected(section: str, values: dict, message: str) -> None:
