@@ -7,6 +7,7 @@
    evaluated (`handover_ml.evaluate.evaluate`) on every real handover, clean and with
    one impact each cut from the real disturbance recording, and on the disturbance
    recording itself (false releases). No real reading is used for training.
+   `--rule P,HOLD` also scores each at that decision rule instead of its own.
 2. Sim added to real (skipped with `--folds 0`): episode-grouped k-fold
    cross-validation on the real handovers; each fold trains twice, on its real
    training handovers (plus one half of the disturbance recording) alone and with the
@@ -89,7 +90,12 @@ def store_of(eps: list[Episode], like: EpisodeStore) -> EpisodeStore:
 
 
 def sim_only(
-    real: EpisodeStore, sim: EpisodeStore, cfgs: list[TrainConfig], seed: int, early_tol: int
+    real: EpisodeStore,
+    sim: EpisodeStore,
+    cfgs: list[TrainConfig],
+    seed: int,
+    early_tol: int,
+    rules: list[tuple[float, int]] = (),
 ) -> tuple[dict, dict]:
     dets, train_s = [], {}
     for cfg in cfgs:
@@ -99,6 +105,12 @@ def sim_only(
         log.info("sim only: trained %s in %.0f s", cfg.name, train_s[cfg.name])
         spec = res.spec
         dets.append(Detector(spec, res.weights))
+        # The same network at other decision rules: how much of the figure is the rule
+        # tuned on the simulated validation split.
+        for p, hold in rules:
+            name = f"{spec.name} [P > {p:g}, {hold}]"
+            upd = {"name": name, "threshold": p, "hold_decisions": hold}
+            dets.append(Detector(spec.model_copy(update=upd), res.weights))
     impacts = [
         i
         for ep in episodes_of(real, "disturbance")
@@ -163,6 +175,13 @@ def main() -> None:
     ap.add_argument("--no-sim-only", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--early-tol", type=int, default=250)
+    ap.add_argument(
+        "--rule",
+        action="append",
+        default=[],
+        metavar="P,HOLD",
+        help="sim only: also score each detector at P(open) > P for HOLD decisions",
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     cfgs = [load_train_config(p, args.section) for p in args.config or [Path("configs/cpu.yaml")]]
@@ -171,7 +190,8 @@ def main() -> None:
     result: dict = {"args": {k: str(v) for k, v in vars(args).items()}}
     md = []
     if not args.no_sim_only:
-        pooled, info = sim_only(real, sim, cfgs, args.seed, args.early_tol)
+        rules = [(float(r.split(",")[0]), int(r.split(",")[1])) for r in args.rule]
+        pooled, info = sim_only(real, sim, cfgs, args.seed, args.early_tol, rules)
         result["sim_only"] = {"pooled": pooled, **info}
         md += [
             "Trained on simulated episodes only, scored on the real recordings:",
