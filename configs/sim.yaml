@@ -29,6 +29,8 @@ sim:
     pad_friction: 1.0
     pad_depth_m: 0.14
   objects:
+    # A tool may also carry its own torque_point_{x,y,z}_m_range and pull_yaw_deg_range
+    # (unset: episodes' and person's): docs/simulator.md, "The fidelity table", per tool.
     catalogue:
       pliers:
         mass_kg: 0.27
