@@ -95,7 +95,7 @@ def sim_only(
     cfgs: list[TrainConfig],
     seed: int,
     early_tol: int,
-    rules: list[tuple[float, int]] = (),
+    rules: tuple[tuple[float, int], ...] = (),
 ) -> tuple[dict, dict]:
     dets, train_s = [], {}
     for cfg in cfgs:
@@ -159,6 +159,18 @@ def cross_validation(
     return pool_events(pd.concat(events, ignore_index=True)), per_fold
 
 
+def decision_rule(text: str) -> tuple[float, int]:
+    """`P,HOLD` of `--rule`: P(open) > P for HOLD consecutive decisions."""
+    try:
+        p, hold = text.split(",")
+        rule = (float(p), int(hold))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected P,HOLD, e.g. 0.5,1") from None
+    if not 0.0 <= rule[0] < 1.0 or rule[1] < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: P in [0, 1), HOLD at least 1")
+    return rule
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--real", type=Path, required=True)
@@ -179,6 +191,7 @@ def main() -> None:
         "--rule",
         action="append",
         default=[],
+        type=decision_rule,
         metavar="P,HOLD",
         help="sim only: also score each detector at P(open) > P for HOLD decisions",
     )
@@ -190,8 +203,7 @@ def main() -> None:
     result: dict = {"args": {k: str(v) for k, v in vars(args).items()}}
     md = []
     if not args.no_sim_only:
-        rules = [(float(r.split(",")[0]), int(r.split(",")[1])) for r in args.rule]
-        pooled, info = sim_only(real, sim, cfgs, args.seed, args.early_tol, rules)
+        pooled, info = sim_only(real, sim, cfgs, args.seed, args.early_tol, tuple(args.rule))
         result["sim_only"] = {"pooled": pooled, **info}
         md += [
             "Trained on simulated episodes only, scored on the real recordings:",
