@@ -27,6 +27,12 @@ def _check_range(name: str, r: Range) -> Range:
     return r
 
 
+def _check_pull_yaw(r: Range) -> Range:
+    if r[0] < -90 or r[1] > 90:
+        raise ValueError("pull_yaw_deg_range must lie within [-90, 90]")
+    return r
+
+
 class RangeModel(StrictModel):
     """A model whose `*_range` / `range_*` fields must be ordered pairs."""
 
@@ -171,9 +177,7 @@ class ObjectSpec(RangeModel):
     @field_validator("pull_yaw_deg_range")
     @classmethod
     def _yaw(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
-        if v is not None and (v[0] < -90 or v[1] > 90):
-            raise ValueError("pull_yaw_deg_range must lie within [-90, 90]")
-        return v
+        return None if v is None else _check_pull_yaw(v)
 
 
 def _default_objects() -> dict[str, ObjectSpec]:
@@ -310,9 +314,7 @@ class PersonConfig(RangeModel):
 
     @model_validator(mode="after")
     def _pull_fits(self) -> PersonConfig:
-        lo, hi = self.pull_yaw_deg_range
-        if lo < -90 or hi > 90:
-            raise ValueError("pull_yaw_deg_range must lie within [-90, 90]")
+        _check_pull_yaw(self.pull_yaw_deg_range)
         for name in ("pull_rise_s_range", "release_delay_s_range", "pull_force_max_n_range"):
             if getattr(self, name)[0] <= 0:
                 raise ValueError(f"{name} must start above 0")
