@@ -63,11 +63,16 @@ train: &train
   torch_threads: 2
 
 # The closed loop's detector, trained on the simulated episodes: the same LSTM with the
-# published label target, 12 epochs at a constant rate and the threshold tuned on the
-# validation split. The simulated person takes the load with a force change that
-# passes the pull-onset rule long before the scenario's release (target.pull on the
-# simulated store left 71 of 759 tuning episodes on time, and the compliant controller
-# failed every release), so the pull target is for the real recordings only.
+# published label target, 12 epochs at a constant rate, on every simulated episode. The
+# simulated person takes the load with a force change that passes the pull-onset rule
+# long before the scenario's release (target.pull on the simulated store left 71 of 759
+# tuning episodes on time, and the compliant controller failed every release), so the
+# pull target is for the real recordings only. Its rule is the classifier's own
+# boundary, P(open) > 0.5, for 2 decisions (40 ms): a rule tuned on simulated
+# validation episodes swung from P > 0.002 to 0.99 and 1 to 8 decisions with the
+# training seed and did not carry over to the recordings; the hold of 2 is the one
+# that, over three training seeds, keeps the most recordings on time with the fewest
+# premature (docs/simulator.md, "Sim-to-real").
 train_sim:
   <<: *train
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
@@ -77,10 +82,7 @@ train_sim:
   augment: {impacts: true, probability: 0.5, scale_range: [0.5, 1.5], min_overlap: 25,
     rotate: true, stretch_range: [0.7, 1.5], synthetic: 200}
   members: 1
-  use_threshold: tuned
-  fixed: null
-  tuning: {early_tol: 250, premature_cost: 1000.0, premature_budget: 0.02,
-    hold_grid: [1, 2, 3, 5, 8], impact_copies: 2, score_space: probability}
+  fixed: {threshold: 0.5, hold_decisions: 2}
 
 
 eval: {seed: 0, early_tol: 250}

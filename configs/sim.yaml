@@ -29,8 +29,9 @@ sim:
     pad_friction: 1.0
     pad_depth_m: 0.14
   objects:
-    # A tool may also carry its own torque_point_{x,y,z}_m_range and pull_yaw_deg_range
-    # (unset: episodes' and person's): docs/simulator.md, "The fidelity table", per tool.
+    # A tool may carry its own torque_point_{x,y,z}_m_range and pull_yaw_deg_range
+    # (unset: the episodes' and the person's; the box has its own): docs/simulator.md,
+    # "The fidelity table", per tool.
     catalogue:
       pliers:
         mass_kg: 0.27
@@ -59,6 +60,13 @@ sim:
         body_size_m: [0.04, 0.045, 0.03]
         body_offset_m: 0.06
         mass_fraction_body: 0.25
+        # Grasped by its face: recorded lever ty/fx -0.035 m (tools -0.10 m), pull 27°
+        # from +x (tools 6-12°), least-squares pull point (0.09, 0.06, -0.04) m in the
+        # recordings' frame (63 box recordings, last 0.7 s before the key press).
+        torque_point_x_m_range: [-0.12, -0.04]
+        torque_point_y_m_range: [0.03, 0.11]
+        torque_point_z_m_range: [0.05, 0.14]
+        pull_yaw_deg_range: [-60.0, 10.0]
         source: small ABS enclosure with a UART board, 0.1-0.2 kg
       wrench:
         mass_kg: 0.18

@@ -17,6 +17,8 @@ of 1 s earlier by 8 N) and its reference F_ref (that mean), g(t) = |F(t) − F_r
 - `pull_ty_per_fx_m`, `pull_tz_per_fx_m`: the torque change per newton of the force
   change along x at the release (the lever and the twist of the pull, m);
 - `pull_yaw_deg`: the horizontal direction of the force change at the release, from +x;
+- `pull_fz_per_horizontal`: its z part per newton of its horizontal part (how steeply
+  up or down the hand pulls);
 - `pre_pull_range_n`: max − min of g over the second before t₀ − 0.25 s (fumbling);
 - `drift_n_per_s`: |slope| of the force over the first 2 s (the offset's slow drift);
 - `noise_std_n`, `noise_lag1`, `noise_hf_share`: over the first 0.5 s (the arm still,
@@ -53,6 +55,7 @@ HANDOVER_STATISTICS = (
     ("pull_ty_per_fx_m", "torque ty per N of fx at the key press (m)"),
     ("pull_tz_per_fx_m", "torque tz per N of fx at the key press (m)"),
     ("pull_yaw_deg", "pull direction from +x at the key press (°)"),
+    ("pull_fz_per_horizontal", "fz per N of horizontal force at the key press"),
     ("pre_pull_range_n", "force range before the pull (fumbling, N)"),
     ("drift_n_per_s", "offset drift over the first 2 s (N/s)"),
     ("noise_std_n", "noise std of a still segment (N)"),
@@ -60,7 +63,12 @@ HANDOVER_STATISTICS = (
     ("noise_hf_share", "noise variance above 50 Hz (share)"),
 )
 # What differs by tool (the grasp): `compare_by_object`.
-PER_OBJECT_STATISTICS = ("pull_ty_per_fx_m", "pull_tz_per_fx_m", "pull_yaw_deg")
+PER_OBJECT_STATISTICS = (
+    "pull_ty_per_fx_m",
+    "pull_tz_per_fx_m",
+    "pull_yaw_deg",
+    "pull_fz_per_horizontal",
+)
 IMPACT_STATISTICS = (
     ("impact_peak_n", "impact peak (N)"),
     ("impact_duration_s", "impact duration above 2 N (s)"),
@@ -116,8 +124,10 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
     change = w[release].astype(np.float64) - ref
     if abs(change[0]) > 1.0:
         row.update(pull_ty_per_fx_m=change[4] / change[0], pull_tz_per_fx_m=change[5] / change[0])
-    if np.hypot(change[0], change[1]) > 1.0:
+    horizontal = float(np.hypot(change[0], change[1]))
+    if horizontal > 1.0:
         row["pull_yaw_deg"] = float(np.degrees(np.arctan2(change[1], change[0])))
+        row["pull_fz_per_horizontal"] = change[2] / horizontal
     row.update(
         pull_peak_n=peak,
         pull_rise_s=(t90 - t10) / rate_hz,

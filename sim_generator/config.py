@@ -215,6 +215,16 @@ def _default_objects() -> dict[str, ObjectSpec]:
             body_size_m=(0.04, 0.045, 0.03),
             body_offset_m=0.06,
             mass_fraction_body=0.25,
+            # The hand takes the box by its face, not along a handle: in the 63 box
+            # recordings the pull's lever ty/fx is -0.035 m (median; the four tools
+            # -0.10 m) and its direction 27° from +x (tools 6-12°); a least-squares
+            # point of the pull force over the last 0.7 s sits at (0.09, 0.06, -0.04) m
+            # in the recordings' frame (tools about (0.06, 0.01, -0.10) m).
+            # docs/simulator.md, "The fidelity table", per tool.
+            torque_point_x_m_range=(-0.12, -0.04),
+            torque_point_y_m_range=(0.03, 0.11),
+            torque_point_z_m_range=(0.05, 0.14),
+            pull_yaw_deg_range=(-60.0, 10.0),
             source="small ABS enclosure with a UART board, 0.1-0.2 kg",
         ),
         "wrench": ObjectSpec(

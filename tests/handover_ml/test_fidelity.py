@@ -58,6 +58,7 @@ def test_handover_statistics_have_their_built_values() -> None:
     assert row.pull_ty_per_fx_m == pytest.approx(-0.1, rel=1e-6)
     assert row.pull_tz_per_fx_m == pytest.approx(0.02, rel=1e-6)
     assert row.pull_yaw_deg == 0.0  # along +x only
+    assert row.pull_fz_per_horizontal == 0.0
     # The still segment: a 100 Hz sine on one channel of three.
     assert row.noise_std_n == pytest.approx(0.1 / math.sqrt(2) / 3, rel=1e-2)
     assert row.noise_lag1 == pytest.approx(math.cos(2 * math.pi * 100 / RATE), abs=1e-2)
@@ -81,24 +82,28 @@ def test_compare_alike_and_apart() -> None:
     assert md[2] == "| pull peak (N) | 20 (20–20) | 120 (120–120) | 3 / 3 | 1.00 |"
 
 
-def _tool_store(objects: list[str], yaw_deg: float):
+def _tool_store(objects: list[str], yaw_deg: float, fz_per_horizontal: float = 0.0):
     eps = []
     for i, obj in enumerate(objects):
         w = _handover()
         f = w[:, 0].copy()
         a = np.deg2rad(yaw_deg)
         w[:, 0], w[:, 1] = f * np.cos(a), w[:, 1] + f * np.sin(a)
+        w[:, 2] = fz_per_horizontal * f
         eps.append(Episode(f"{obj}{i}", "test", "handover", w, RATE, RATE, 2200, object=obj))
     return build_store(eps, LabelRule(), RATE, producer="test")
 
 
 def test_per_object_rows_compare_each_tool_with_itself() -> None:
-    a = signal_statistics(_tool_store(["box", "box", "pliers"], 30.0))
+    a = signal_statistics(_tool_store(["box", "box", "pliers"], 30.0, fz_per_horizontal=-0.5))
     b = signal_statistics(_tool_store(["box", "pliers", "pliers", "wrench"], 0.0))
     assert a.handovers["pull_yaw_deg"].to_numpy() == pytest.approx([30.0] * 3, abs=1e-4)
     t = compare_by_object(a, b)
-    # Tools both stores hold, each with the three grasp statistics.
-    assert list(t["object"]) == ["box"] * 3 + ["pliers"] * 3
+    # Tools both stores hold, each with the four grasp statistics.
+    assert list(t["object"]) == ["box"] * 4 + ["pliers"] * 4
+    up = t[t["statistic"] == "pull_fz_per_horizontal"].set_index("object")
+    assert up.loc["box", "median_a"] == pytest.approx(-0.5, rel=1e-5)
+    assert up.loc["box", "median_b"] == 0.0
     yaw = t[t["statistic"] == "pull_yaw_deg"].set_index("object")
     assert yaw.loc["box", "n_a"] == 2 and yaw.loc["box", "n_b"] == 1
     assert yaw.loc["box", "ks_d"] == 1.0

@@ -326,18 +326,19 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
 
 def test_simulated_detector_section_is_train_with_its_own_target() -> None:
     # configs/cpu.yaml's train_sim takes train as its base (YAML merge key) and
-    # overrides the target, the optimizer, the decision rule (one model, tuned) and the
-    # augmentation (impacts only: no held pulls, no drift), nothing else.
+    # overrides the target, the optimizer, the decision rule (one model at P > 0.5) and
+    # the augmentation (impacts only: no held pulls, no drift), nothing else.
     real = load_train_config(Path("configs/cpu.yaml"), "train").model_dump()
     sim = load_train_config(Path("configs/cpu.yaml"), "train_sim").model_dump()
     differ = {k for k in real if real[k] != sim[k]}
-    assert differ == {"target", "optim", "tuning", "members", "use_threshold", "fixed", "augment"}
+    assert differ == {"target", "optim", "members", "fixed", "augment"}
     same = {k for k in real["augment"] if real["augment"][k] == sim["augment"][k]}
     assert set(real["augment"]) - same == {"hold", "drift"}
     assert sim["augment"]["hold"]["probability"] == sim["augment"]["drift"]["probability"] == 0
-    assert (sim["members"], sim["use_threshold"], sim["fixed"]) == (1, "tuned", None)
+    assert (sim["members"], sim["use_threshold"]) == (1, "fixed")
+    assert sim["fixed"] == {"threshold": 0.5, "hold_decisions": 2}
     assert sim["target"] == {"positive_readings": None, "pull": None}
-    assert sim["tuning"]["cross_fit_folds"] == 0 and sim["optim"]["lr_schedule"] == "constant"
+    assert sim["optim"]["lr_schedule"] == "constant"
 
 
 def test_seed_members_at_a_fixed_rule(few_store) -> None:
