@@ -30,8 +30,8 @@ sim:
     pad_depth_m: 0.14
   objects:
     # A tool may carry its own torque_point_{x,y,z}_m_range and pull_yaw_deg_range
-    # (unset: the episodes' and the person's; the box has its own): docs/simulator.md,
-    # "The fidelity table", per tool.
+    # (unset: the episodes' and the person's) and pull_offset_{x,y,z}_m_range (unset:
+    # the hand pulls at the handle): docs/simulator.md, "The fidelity table", per tool.
     catalogue:
       pliers:
         mass_kg: 0.27
@@ -62,7 +62,8 @@ sim:
         mass_fraction_body: 0.25
         # Grasped by its face: recorded lever ty/fx -0.035 m (tools -0.10 m), pull 27°
         # from +x (tools 6-12°), least-squares pull point (0.09, 0.06, -0.04) m in the
-        # recordings' frame (63 box recordings, last 0.7 s before the key press).
+        # recordings' frame (63 box recordings, last 0.7 s before the key press): its
+        # torques are taken about a point of its own.
         torque_point_x_m_range: [-0.12, -0.04]
         torque_point_y_m_range: [0.03, 0.11]
         torque_point_z_m_range: [0.05, 0.14]

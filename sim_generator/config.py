@@ -172,6 +172,13 @@ class ObjectSpec(RangeModel):
     # The pull's horizontal direction for this tool, in place of the person's
     # (`PersonConfig.pull_yaw_deg_range`; None: that one).
     pull_yaw_deg_range: tuple[float, float] | None = None
+    # Where the hand's pull acts, from the handle site, in the object's frame (None: at
+    # the handle). A hand that holds a tool by its face also turns it: its wrench is
+    # the pull at this point. It moves the pull's torque only, not the weight's, the
+    # impacts' or the sensor noise's (which a torque point would).
+    pull_offset_x_m_range: tuple[float, float] | None = None
+    pull_offset_y_m_range: tuple[float, float] | None = None
+    pull_offset_z_m_range: tuple[float, float] | None = None
     source: str = ""
 
     @field_validator("pull_yaw_deg_range")
@@ -219,8 +226,9 @@ def _default_objects() -> dict[str, ObjectSpec]:
             # recordings the pull's lever ty/fx is -0.035 m (median; the four tools
             # -0.10 m) and its direction 27° from +x (tools 6-12°); a least-squares
             # point of the pull force over the last 0.7 s sits at (0.09, 0.06, -0.04) m
-            # in the recordings' frame (tools about (0.06, 0.01, -0.10) m).
-            # docs/simulator.md, "The fidelity table", per tool.
+            # in the recordings' frame, the tools' about (0.06, 0.01, -0.10) m. The
+            # ranges give the box's rows of the per-tool fidelity table (ty/fx, tz/fx):
+            # docs/simulator.md, "The fidelity table".
             torque_point_x_m_range=(-0.12, -0.04),
             torque_point_y_m_range=(0.03, 0.11),
             torque_point_z_m_range=(0.05, 0.14),

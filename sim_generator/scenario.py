@@ -88,6 +88,8 @@ class Scenario:
     sensor_seed: int
     # Stored torques are about this point of the flange frame (m).
     torque_point_m: Vec3 = (0.0, 0.0, 0.0)
+    # Where the hand's pull acts, from the handle site, in the object's frame.
+    pull_offset_m: Vec3 = (0.0, 0.0, 0.0)
     # The pull relaxes toward (1 - this) of its peak after the rise, with this time
     # constant (PersonConfig.pull_relax_*; `pull_force_n`).
     pull_relax_fraction: float = 0.0
@@ -352,6 +354,12 @@ def sample_scenario(
     torque_point = (float(px), float(py), _u(rng, tp[2]))
     relax = _u(rng, person.pull_relax_fraction_range)
     load_share = _u(rng, person.load_share_range)
+    # Drawn only for a tool with its own offset, after every other draw: the other
+    # tools' scenarios stay those without it.
+    pull_offset = tuple(
+        0.0 if r is None else _u(rng, r)
+        for r in (getattr(spec, f"pull_offset_{a}_m_range") for a in "xyz")
+    )
 
     return Scenario(
         seed=int(seed),
@@ -381,6 +389,7 @@ def sample_scenario(
         duration_s=float(duration),
         attempt=int(attempt),
         torque_point_m=torque_point,
+        pull_offset_m=pull_offset,  # type: ignore[arg-type]
         pull_relax_fraction=relax,
         pull_relax_tau_s=person.pull_relax_tau_s,
         load_share=load_share,

@@ -182,6 +182,8 @@ class HandoverWorld:
         self._obj_dof = int(m.joint("object").dofadr[0])
         self._pad_site = m.site("pad_centre").id
         self._handle_site = m.site("object_handle").id
+        offset = scenario.pull_offset_m
+        self._pull_offset = np.array(offset) if any(offset) else None
         self._fingers = np.array(
             [m.joint("finger_left").qposadr[0], m.joint("finger_right").qposadr[0]]
         )
@@ -534,6 +536,8 @@ class HandoverWorld:
         com = d.xipos[self._obj_body]
         if hand is not None:
             arm = d.site_xpos[self._handle_site] - com
+            if self._pull_offset is not None:
+                arm = arm + d.xmat[self._obj_body].reshape(3, 3) @ self._pull_offset
             xf[:3] += hand
             xf[3:] += _cross(arm, hand)
         if imp_obj is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -128,6 +129,29 @@ def test_a_tools_own_ranges_replace_the_shared_ones() -> None:
         assert sc.impacts == sc0.impacts
 
 
+def test_the_pull_offset_is_drawn_last_and_for_its_tool_only() -> None:
+    cfg = SimConfig()
+    box = cfg.objects.catalogue["box"]
+    assert box.pull_offset_z_m_range is not None
+    catalogue = {k: v.model_dump() for k, v in cfg.objects.catalogue.items()}
+    catalogue["box"] |= {f"pull_offset_{a}_m_range": None for a in "xyz"}
+    without = SimConfig.model_validate({"objects": {"catalogue": catalogue}})
+    boxes = 0
+    for i in range(N):
+        sc, sc0 = sample_scenario(cfg, 2, i), sample_scenario(without, 2, i)
+        assert sc0.pull_offset_m == (0.0, 0.0, 0.0)
+        # Everything else is the scenario without the offset.
+        assert replace(sc, pull_offset_m=(0.0, 0.0, 0.0)) == sc0
+        if sc.obj.name == "box":
+            boxes += 1
+            for k, a in enumerate("xyz"):
+                lo, hi = getattr(box, f"pull_offset_{a}_m_range")
+                assert lo <= sc.pull_offset_m[k] <= hi
+        else:
+            assert sc.pull_offset_m == (0.0, 0.0, 0.0)
+    assert boxes > 0
+
+
 @pytest.mark.parametrize(
     ("section", "values", "message"),
     [
@@ -142,6 +166,11 @@ def test_a_tools_own_ranges_replace_the_shared_ones() -> None:
         (
             "objects",
             {"catalogue": {"box": {**_BOX, "torque_point_z_m_range": (0.1, 0.0)}}},
+            "low 0.1 exceeds high 0.0",
+        ),
+        (
+            "objects",
+            {"catalogue": {"box": {**_BOX, "pull_offset_x_m_range": (0.1, 0.0)}}},
             "low 0.1 exceeds high 0.0",
         ),
     ],

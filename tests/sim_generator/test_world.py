@@ -277,3 +277,31 @@ def test_the_pull_follows_the_object_in_the_closed_loop(fast_cfg: SimConfig, mod
         np.testing.assert_allclose(got, want, atol=2e-3)
     else:  # turned by the 0.3 rad the arm is off its handover pose
         assert np.degrees(np.arccos(np.clip(got @ want, -1, 1))) > 5.0
+
+
+def test_the_pull_offset_moves_the_pulls_torque_by_offset_cross_force(
+    fast_cfg: SimConfig,
+) -> None:
+    # A hand that acts δ off the handle: quasi-statically the sensor's torque about the
+    # flange changes by δ × F of the pull, and its force not at all.
+    sc = handover(fast_cfg, release_delay_s=0.6, pull_rate_n_per_s=20.0, pull_force_max_n=15.0)
+    delta_obj = np.array([0.03, -0.04, -0.06])
+    readings = {}
+    for name, offset in (("handle", (0.0, 0.0, 0.0)), ("off", tuple(delta_obj))):
+        world = HandoverWorld(fast_cfg, replace(sc, pull_offset_m=offset))
+        world.reset()
+        obs = {round(o.t_s, 3): o for o in run_until(world, 4.0)}
+        t_pull = world.truth.pull_s
+        assert t_pull is not None
+        before = obs[round(t_pull - 0.002, 3)].wrench_true
+        readings[name] = obs[round(t_pull + 0.5, 3)].wrench_true - before
+        d = world.data
+        r_flange = d.site_xmat[world.model.site("flange").id].reshape(3, 3)
+        r_obj = d.xmat[world.model.body("object").id].reshape(3, 3)
+    delta_flange = r_flange.T @ r_obj @ delta_obj
+    pull = readings["handle"]
+    np.testing.assert_allclose(readings["off"][:3], pull[:3], atol=0.05)
+    # Within 0.02 N·m of ~0.5: the extra moment turns the object a little in the pads.
+    np.testing.assert_allclose(
+        readings["off"][3:] - pull[3:], np.cross(delta_flange, pull[:3]), atol=0.02
+    )
