@@ -310,7 +310,8 @@ class PersonConfig(RangeModel):
     release_delay_s_range: Range = (0.3, 0.85)
     # Horizontal direction of the pull from the tool's axis, about the tool axis in the
     # object's (= flange) frame. The recordings' pulls point -11..47° (5-95%, median
-    # 13°, the box up to 56°) from their x axis; their y axis is the flange's -y.
+    # 13°, the box up to 59°: its own range, ObjectSpec) from their x axis; their y axis
+    # is the flange's -y.
     pull_yaw_deg_range: Range = (-50.0, 20.0)
     # Up (+) or down (-) part of the pull, relative to its horizontal part: the
     # recordings' vertical force change at the key press is small (median +0.6 N,
