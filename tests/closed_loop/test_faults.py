@@ -115,7 +115,8 @@ def _episode(name: str, detector: str = "force-threshold", index: int = 0):
 
 
 def test_detector_error_is_an_abort_with_the_gripper_closed() -> None:
-    res = _episode("detector_error")
+    # An episode whose failure comes before the threshold has released (at 2.63 s).
+    res = _episode("detector_error", index=1)
     assert res.outcome == "abort" and res.fault == "detector_error"
     assert math.isnan(res.release_s) and res.released_with_object_in_hand is None
     assert res.stop_ms <= 2.0  # the command is zero within one control period

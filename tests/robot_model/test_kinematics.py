@@ -263,7 +263,10 @@ def test_ik_nearest_is_never_farther_than_newton(q_true, dq):
     assert d <= _wrapped_distance(q_true, q_ref) + 1e-6
     q_newton, ok_newton = ik_pose(KIN, target, q_ref, TCP)
     if ok_newton:
-        assert d <= _wrapped_distance(q_newton, q_ref) + 1e-4  # Newton: 1e-6 m, 1e-6 rad
+        # Newton stops within 1e-6 m and 1e-6 rad of the pose, which near (not at) a
+        # singularity leaves its joints up to ~1e-4 rad off the exact branch; another
+        # branch lies tenths of a radian away.
+        assert d <= _wrapped_distance(q_newton, q_ref) + 1e-3
 
 
 def test_ik_nearest_avoids_the_base_swing():

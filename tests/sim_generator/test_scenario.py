@@ -130,12 +130,16 @@ def test_a_tools_own_ranges_replace_the_shared_ones() -> None:
 
 
 def test_the_pull_offset_is_drawn_last_and_for_its_tool_only() -> None:
-    cfg = SimConfig()
+    without = SimConfig()
+    catalogue = {k: v.model_dump() for k, v in without.objects.catalogue.items()}
+    catalogue["box"] |= {
+        "pull_offset_x_m_range": (0.05, 0.11),
+        "pull_offset_y_m_range": (-0.07, -0.005),
+        "pull_offset_z_m_range": (-0.09, -0.02),
+    }
+    cfg = SimConfig.model_validate({"objects": {"catalogue": catalogue}})
     box = cfg.objects.catalogue["box"]
-    assert box.pull_offset_z_m_range is not None
-    catalogue = {k: v.model_dump() for k, v in cfg.objects.catalogue.items()}
-    catalogue["box"] |= {f"pull_offset_{a}_m_range": None for a in "xyz"}
-    without = SimConfig.model_validate({"objects": {"catalogue": catalogue}})
+    assert without.objects.catalogue["box"].pull_offset_x_m_range is None
     boxes = 0
     for i in range(N):
         sc, sc0 = sample_scenario(cfg, 2, i), sample_scenario(without, 2, i)
