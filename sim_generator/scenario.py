@@ -346,12 +346,11 @@ def sample_scenario(
     if kind == "no_grasp":
         duration = reach_start + reach_duration + fumble + reach_duration + linger
     # Drawn last: the draws above are those of the scenarios before it was added.
-    tp = [
+    point_ranges = [
         getattr(spec, f"torque_point_{a}_m_range") or getattr(mix, f"torque_point_{a}_m_range")
         for a in "xyz"
     ]
-    px, py = _u(rng, tp[0]), _u(rng, tp[1])
-    torque_point = (float(px), float(py), _u(rng, tp[2]))
+    torque_point = tuple(_u(rng, r) for r in point_ranges)
     relax = _u(rng, person.pull_relax_fraction_range)
     load_share = _u(rng, person.load_share_range)
     # Drawn only for a tool with its own offset, after every other draw: the other
@@ -388,7 +387,7 @@ def sample_scenario(
         impacts=tuple(impacts),
         duration_s=float(duration),
         attempt=int(attempt),
-        torque_point_m=torque_point,
+        torque_point_m=torque_point,  # type: ignore[arg-type]
         pull_offset_m=pull_offset,  # type: ignore[arg-type]
         pull_relax_fraction=relax,
         pull_relax_tau_s=person.pull_relax_tau_s,
