@@ -178,7 +178,9 @@ class StoreFrameDetector:
         torque_point_m: tuple[float, float, float],
     ) -> None:
         from sim_generator.generate import RECORDINGS_SIGN
+        from sim_generator.sensor import shift_torques_floats
 
+        self._shift = shift_torques_floats
         self.detector = detector
         self._p = tuple(float(x) for x in torque_point_m)
         self._sign = (
@@ -194,18 +196,17 @@ class StoreFrameDetector:
 
     def push(self, wrench: np.ndarray) -> bool:
         # τ' = τ − p × F on floats (sim_generator.generate.to_store_frame, per reading).
-        fx, fy, fz, tx, ty, tz = (
-            wrench.tolist() if type(wrench) is np.ndarray else [float(v) for v in wrench]
+        w = self._shift(
+            wrench.tolist() if type(wrench) is np.ndarray else [float(v) for v in wrench],
+            self._p,
+            -1.0,
         )
-        px, py, pz = self._p
-        tx -= py * fz - pz * fy
-        ty -= pz * fx - px * fz
-        tz -= px * fy - py * fx
         s = self._sign
-        w = np.array(
-            (fx * s[0], fy * s[1], fz * s[2], tx * s[3], ty * s[4], tz * s[5]), dtype=np.float64
+        return bool(
+            self.detector.push(
+                np.array([v * k for v, k in zip(w, s, strict=True)], dtype=np.float64)
+            )
         )
-        return bool(self.detector.push(w))
 
 
 def _nan(x: float | None) -> float:

@@ -31,6 +31,7 @@ from handover_ml.progress import progress_bar
 from handover_ml.store import Episode, EpisodeStore, build_store
 from sim_generator.config import SimConfig
 from sim_generator.scenario import Scenario, sample_scenario
+from sim_generator.sensor import shift_torques
 from sim_generator.world import LOOSE_M, HandoverWorld, SimulationError
 
 log = logging.getLogger(__name__)
@@ -53,9 +54,7 @@ MAX_ATTEMPTS = 5
 def torque_about(wrench: np.ndarray, point_m: tuple[float, float, float]) -> np.ndarray:
     """Flange-frame readings (n, 6) with the torque about the point `point_m` (flange
     frame) instead of the flange origin: τ' = τ - p × F."""
-    out = np.array(wrench, dtype=np.float64)
-    out[:, 3:] -= np.cross(np.asarray(point_m, dtype=np.float64), out[:, :3])
-    return out
+    return shift_torques(wrench, point_m, -1.0)
 
 
 def to_store_frame(

@@ -16,6 +16,14 @@ stream of the recordings does for about 5% of its readings. e, g (and the repeat
 draw) are standard normal, drawn in fixed blocks of `BLOCK` readings from the
 episode's own generator, so streaming (`step`, one reading at a time, used by `HandoverWorld`) and
 batch (`apply`, used by the episode generator) give the same numbers.
+
+The noise terms act on the torques about `torque_point_m` (flange frame), the point the
+episode store refers its torques to: the sensor of the recordings is there, seen from
+the simulated flange. The model takes w about that point (τ - p × F), adds its terms
+and refers the reading back to the flange origin (τ + p × F). Adding them about the
+flange origin instead let the force noise into the stored torques through the lever
+p: the still segments' torque noise came out 1.7-2× the recordings' (docs/simulator.md,
+sensor-noise table).
 """
 
 from __future__ import annotations
@@ -33,8 +41,16 @@ COLUMNS = 19  # noise 0:6, random walk 6:12, repeat 12, slow noise 13:19
 class SensorModel:
     """Stateful sensor of one episode; `reset()` restarts its random stream."""
 
-    def __init__(self, cfg: SensorConfig, rate_hz: float, seed: int) -> None:
+    def __init__(
+        self,
+        cfg: SensorConfig,
+        rate_hz: float,
+        seed: int,
+        torque_point_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
         self.cfg = cfg
+        self.torque_point_m = tuple(float(v) for v in torque_point_m)
+        self._refer = any(self.torque_point_m)
         self.rate_hz = float(rate_hz)
         self.seed = int(seed)
         self.a = float(np.exp(-2 * np.pi * cfg.bandwidth_hz / self.rate_hz))
@@ -83,9 +99,12 @@ class SensorModel:
         b, off = divmod(k, BLOCK)
         if b >= len(self._blocks):
             self._draws(k, k + 1)
+        w = wrench.tolist()
+        if self._refer:
+            w = shift_torques_floats(w, self.torque_point_m, -1.0)
         if k == 0:
             z = self._blocks[b][off]
-            self._y = wrench.astype(np.float64).tolist()
+            self._y = [float(v) for v in w]
             self._n = (self.sigma * z[:6]).tolist()
             self._s = (self.sigma_s * z[13:19]).tolist()
             self._r = [0.0] * 6
@@ -97,7 +116,7 @@ class SensorModel:
             z = self._blocks[b][off].tolist()
             e_n, e_r, e_s = z[:6], z[6:12], z[13:19]
             a, a1, rho_s = self.a, 1 - self.a, self.rho_s
-            self._y = [a * y + a1 * w for y, w in zip(self._y, wrench.tolist(), strict=True)]
+            self._y = [a * y + a1 * v for y, v in zip(self._y, w, strict=True)]
             self._n = [
                 r * n + i * e
                 for r, n, i, e in zip(self._rho_l, self._n, self._innov_l, e_n, strict=True)
@@ -109,7 +128,7 @@ class SensorModel:
             repeat = z[12] < self.repeat_below
         self.k = k + 1
         if repeat:  # the stream repeats the last reading (`repeat_probability`)
-            return np.array(self._out)
+            return self._reading()
         t = k / self.rate_hz
         self._out = [
             y - ta + bi + c * t + r + n + s
@@ -124,6 +143,12 @@ class SensorModel:
                 strict=True,
             )
         ]
+        return self._reading()
+
+    def _reading(self) -> np.ndarray:
+        """The last output, its torques about the flange origin again."""
+        if self._refer:
+            return np.array(shift_torques_floats(self._out, self.torque_point_m, 1.0))
         return np.array(self._out)
 
     def apply(self, wrench: np.ndarray) -> np.ndarray:
@@ -134,6 +159,8 @@ class SensorModel:
         n = w.shape[0]
         if n == 0:
             return np.zeros((0, 6))
+        if self._refer:
+            w = shift_torques(w, self.torque_point_m, -1.0)
         z = self._draws(0, n)
         a = self.a
         # y_0 = w_0, then the first-order recurrence: lfilter with that initial state.
@@ -167,4 +194,30 @@ class SensorModel:
             last = np.maximum.accumulate(np.where(repeat, 0, np.arange(n)))
             out = out[last]
         self._out = out[-1].tolist()
-        return out
+        return shift_torques(out, self.torque_point_m, 1.0) if self._refer else out
+
+
+def shift_torques(
+    wrench: np.ndarray, point_m: tuple[float, float, float], sign: float
+) -> np.ndarray:
+    """Readings (n, 6) with τ + sign · p × F: sign -1 refers the torques to the point p,
+    +1 back to the origin."""
+    out = np.array(wrench, dtype=np.float64)
+    out[:, 3:] += sign * np.cross(np.asarray(point_m, dtype=np.float64), out[:, :3])
+    return out
+
+
+def shift_torques_floats(
+    w: list[float], point_m: tuple[float, float, float], sign: float
+) -> list[float]:
+    """`shift_torques` of one reading, on floats (the streaming path, ~six channels a tick)."""
+    fx, fy, fz, tx, ty, tz = w
+    px, py, pz = point_m
+    return [
+        fx,
+        fy,
+        fz,
+        tx + sign * (py * fz - pz * fy),
+        ty + sign * (pz * fx - px * fz),
+        tz + sign * (px * fy - py * fx),
+    ]

@@ -197,7 +197,12 @@ class HandoverWorld:
             m.actuator_forcerange[a] = (-f, f)
             m.actuator_biasprm[a, 2] = -f / cfg.gripper.finger_speed_m_s
         self._g_up = np.array([0.0, 0.0, scenario.obj.mass_kg * GRAVITY_M_S2])
-        self.sensor = SensorModel(cfg.sensor, cfg.physics.control_rate_hz, scenario.sensor_seed)
+        self.sensor = SensorModel(
+            cfg.sensor,
+            cfg.physics.control_rate_hz,
+            scenario.sensor_seed,
+            torque_point_m=scenario.torque_point_m,
+        )
         self.reset()
 
     # ---------------------------------------------------------------- set-up

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
@@ -247,6 +247,7 @@ def test_closed_form_ik_finds_every_branch(q):
 
 @settings(max_examples=60, deadline=None)
 @given(joint_angles, arrays(np.float64, 6, elements=st.floats(-1.2, 1.2)))
+@example(np.array([0.0, 0.0, 2.0, 0.0, 1.0, 0.0]), np.full(6, 1.125))
 def test_ik_nearest_is_never_farther_than_newton(q_true, dq):
     # The tool point and orientation of q_true, asked for from q_ref = q_true + dq: the
     # nearest branch is at most as far as q_true itself (usually q_true), and never
@@ -262,11 +263,15 @@ def test_ik_nearest_is_never_farther_than_newton(q_true, dq):
     d = float(np.linalg.norm(q - q_ref))
     assert d <= _wrapped_distance(q_true, q_ref) + 1e-6
     q_newton, ok_newton = ik_pose(KIN, target, q_ref, TCP)
-    if ok_newton:
+    # Newton's branch at its whole turns nearest q_ref, where the joint limits allow it:
+    # from the example below Newton puts the elbow at 4.28 rad, past the UR10e's ±π.
+    q_turned = q_ref + (q_newton - q_ref + np.pi) % (2 * np.pi) - np.pi
+    lo, hi = np.asarray(UR10E.q_min_rad), np.asarray(UR10E.q_max_rad)
+    if ok_newton and np.all(q_turned >= lo) and np.all(q_turned <= hi):
         # Newton stops within 1e-6 m and 1e-6 rad of the pose, which near (not at) a
         # singularity leaves its joints up to ~1e-4 rad off the exact branch; another
         # branch lies tenths of a radian away.
-        assert d <= _wrapped_distance(q_newton, q_ref) + 1e-3
+        assert d <= float(np.linalg.norm(q_turned - q_ref)) + 1e-3
 
 
 def test_ik_nearest_avoids_the_base_swing():

@@ -248,11 +248,15 @@ def test_generator_equals_the_closed_loop_world(fast_cfg: SimConfig) -> None:
     )
     e = simulate_episode(fast_cfg, SEED, i)
     assert e.kind == "handover" and e.extra["attempt"] == 0
-    world = HandoverWorld(fast_cfg, sample_scenario(fast_cfg, SEED, i))
-    obs = [world.reset()]
-    while len(obs) < e.n_samples:
-        obs.append(world.step(np.zeros(6), False))
-    flange = np.array([o.wrench for o in obs], dtype=np.float64)
+
+    def stepped(cfg: SimConfig) -> tuple[np.ndarray, HandoverWorld]:
+        world = HandoverWorld(cfg, sample_scenario(cfg, SEED, i))
+        obs = [world.reset()]
+        while len(obs) < e.n_samples:
+            obs.append(world.step(np.zeros(6), False))
+        return np.array([o.wrench for o in obs], dtype=np.float64), world
+
+    flange, world = stepped(fast_cfg)
     # Stored with the torques about the scenario's point, in the recordings' frame
     # (the flange frame turned 180° about x).
     p = np.array([e.extra[f"torque_point_{a}_m"] for a in "xyz"])
@@ -274,6 +278,8 @@ def test_generator_equals_the_closed_loop_world(fast_cfg: SimConfig) -> None:
             )
         }
     )
+    # With no torque point the sensor's noise acts about the flange: the store holds the
+    # world's readings as they are.
     np.testing.assert_allclose(
-        simulate_episode(as_flange, SEED, i).wrench, flange, rtol=0, atol=2e-6
+        simulate_episode(as_flange, SEED, i).wrench, stepped(as_flange)[0], rtol=0, atol=2e-6
     )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim_generator.config import SensorConfig
-from sim_generator.sensor import BLOCK, SensorModel
+from sim_generator.sensor import BLOCK, SensorModel, shift_torques
 
 
 def signal(n: int) -> np.ndarray:
@@ -21,6 +21,29 @@ def test_streaming_equals_batch() -> None:
     batch = a.apply(w)
     stream = np.array([b.step(x) for x in w])
     np.testing.assert_allclose(stream, batch, rtol=0, atol=1e-12)
+
+
+POINT_M = (-0.08, 0.07, 0.1)
+
+
+def test_noise_acts_on_the_torques_about_the_torque_point() -> None:
+    # Referred to p, the reading is the sensor of the wrench taken about p: the force
+    # noise does not reach the torques through the lever.
+    w = signal(BLOCK + 500)
+    referred = SensorModel(SensorConfig(), 500.0, seed=5, torque_point_m=POINT_M).apply(w)
+    about_p = SensorModel(SensorConfig(), 500.0, seed=5).apply(shift_torques(w, POINT_M, -1.0))
+    np.testing.assert_allclose(shift_torques(referred, POINT_M, -1.0), about_p, rtol=0, atol=1e-12)
+    # The forces are the point-free model's, the torques are not.
+    plain = SensorModel(SensorConfig(), 500.0, seed=5).apply(w)
+    np.testing.assert_array_equal(referred[:, :3], plain[:, :3])
+    assert np.abs(referred[:, 3:] - plain[:, 3:]).max() > 1e-3
+
+
+def test_streaming_equals_batch_about_a_torque_point() -> None:
+    w = signal(BLOCK + 321)
+    a = SensorModel(SensorConfig(), 500.0, seed=8, torque_point_m=POINT_M)
+    b = SensorModel(SensorConfig(), 500.0, seed=8, torque_point_m=POINT_M)
+    np.testing.assert_allclose(np.array([b.step(x) for x in w]), a.apply(w), rtol=0, atol=1e-12)
 
 
 def test_noise_has_the_configured_std_and_autocorrelation() -> None:
