@@ -407,7 +407,9 @@ class SensorConfig(StrictModel):
     artefact of the 500 Hz stream), and the spread of the slow drift (slope over the
     first 3 s of each recording). The noise's lag-1 autocorrelation is that of white noise through
     the sensor's own low-pass, exp(-2π f_bw / 500): ρ ≈ 0.26-0.44 on the forces gives
-    f_bw ≈ 65-105 Hz, so the signal gets an 80 Hz first-order low-pass.
+    f_bw ≈ 65-105 Hz, so the signal gets an 80 Hz first-order low-pass. The torque
+    channels act about the episode's torque point, where the recordings' torques are
+    referred (`sim_generator.sensor`).
     """
 
     # Noise = a fast AR(1) plus a slow AR(1) (coefficient 0.95, about 4 Hz), fitted to

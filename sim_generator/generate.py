@@ -210,6 +210,7 @@ def simulate_episode(
         "object_mass_kg": float(sc.obj.mass_kg),
         "grip_force_n": float(sc.grip_force_n),
         **{f"torque_point_{a}_m": float(v) for a, v in zip("xyz", sc.torque_point_m, strict=True)},
+        **{f"pull_offset_{a}_m": float(v) for a, v in zip("xyz", sc.pull_offset_m, strict=True)},
         "moving": bool(sc.moving),
         "n_impacts": len(sc.impacts),
         "n_bumps": len(sc.bumps) if tr.arrival_s is not None else 0,

@@ -118,6 +118,20 @@ def test_labels_and_ground_truth(fast_cfg: SimConfig, store: EpisodeStore) -> No
         assert row["object_mass_kg"] > 0
 
 
+def test_the_episode_table_records_the_grasp(fast_cfg: SimConfig) -> None:
+    from sim_generator.scenario import sample_scenario
+
+    data = fast_cfg.model_dump()
+    data["objects"]["catalogue"]["box"] |= {f"pull_offset_{a}_m_range": (0.02, 0.03) for a in "xyz"}
+    cfg = SimConfig.model_validate(data)
+    i = next(i for i in range(50) if sample_scenario(cfg, SEED, i).obj.name == "box")
+    e = simulate_episode(cfg, SEED, i)
+    sc = sample_scenario(cfg, SEED, i, attempt=e.extra["attempt"])
+    assert tuple(e.extra[f"torque_point_{a}_m"] for a in "xyz") == sc.torque_point_m
+    offset = tuple(e.extra[f"pull_offset_{a}_m"] for a in "xyz")
+    assert offset == sc.pull_offset_m and all(0.02 <= v <= 0.03 for v in offset)
+
+
 def _pull_rate(cfg: SimConfig, row: pd.Series) -> float:
     from sim_generator.scenario import sample_scenario
 
