@@ -23,7 +23,10 @@ of 1 s earlier by 8 N) and its reference F_ref (that mean), g(t) = |F(t) − F_r
 - `drift_n_per_s`: |slope| of the force over the first 2 s (the offset's slow drift);
 - `noise_std_n`, `noise_lag1`, `noise_hf_share`: over the first 0.5 s (the arm still,
   nobody touching), per force channel after removing a line, averaged: standard
-  deviation, lag-1 autocorrelation, and the share of the variance above 50 Hz.
+  deviation, lag-1 autocorrelation, and the share of the variance above 50 Hz;
+  `noise_std_nm` the standard deviation of the torque channels the same way (a
+  detector reads them too, and a model that adds its noise at the wrong point gets
+  them wrong while the forces agree).
 Handovers with impacts in them (the simulator's `n_impacts` column) are left out: the
 recordings' handovers have none, and an impact would pass for the pull's onset.
 `compare_by_object` sets the pull's direction and torques side by side per tool (the
@@ -59,6 +62,7 @@ HANDOVER_STATISTICS = (
     ("pre_pull_range_n", "force range before the pull (fumbling, N)"),
     ("drift_n_per_s", "offset drift over the first 2 s (N/s)"),
     ("noise_std_n", "noise std of a still segment (N)"),
+    ("noise_std_nm", "torque noise std of a still segment (N·m)"),
     ("noise_lag1", "noise lag-1 autocorrelation"),
     ("noise_hf_share", "noise variance above 50 Hz (share)"),
 )
@@ -80,11 +84,12 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
     row: dict[str, float] = {k: np.nan for k, _ in HANDOVER_STATISTICS}
     n_still = int(0.5 * rate_hz)
     if len(f) >= n_still:
-        seg = f[:n_still]
+        seg = w[:n_still].astype(np.float64)
         x = np.arange(n_still)
-        resid = (
+        detrended = (
             seg - np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyfit(x, seg, 1)).T
         )
+        resid = detrended[:, :3]
         std = resid.std(axis=0)
         lag1 = [
             np.corrcoef(r[:-1], r[1:])[0, 1] if s > 0 else np.nan
@@ -95,6 +100,7 @@ def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOn
         hf = spec[freqs > 50.0].sum(axis=0) / np.maximum(spec[1:].sum(axis=0), 1e-300)
         row.update(
             noise_std_n=float(std.mean()),
+            noise_std_nm=float(detrended[:, 3:].std(axis=0).mean()),
             noise_lag1=float(np.nanmean(lag1)),
             noise_hf_share=float(hf.mean()),
         )

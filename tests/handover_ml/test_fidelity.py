@@ -19,6 +19,7 @@ def _handover() -> np.ndarray:
     w = np.zeros((2201, 6), dtype=np.float32)
     k = np.arange(250)
     w[:250, 1] = 0.1 * np.sin(2 * np.pi * 100.0 * k / RATE)  # 100 Hz "noise", first 0.5 s
+    w[:250, 3] = 0.006 * np.sin(2 * np.pi * 50.0 * k / RATE)  # and on tx
     ramp = np.arange(101)
     w[2000:2101, 0] = 0.2 * ramp  # the pull: 0 → 20 N in 0.2 s
     w[2100:2201, 0] = 20.0 - 0.05 * ramp  # relaxes to 15 N at the key press (2200)
@@ -63,6 +64,7 @@ def test_handover_statistics_have_their_built_values() -> None:
     assert row.noise_std_n == pytest.approx(0.1 / math.sqrt(2) / 3, rel=1e-2)
     assert row.noise_lag1 == pytest.approx(math.cos(2 * math.pi * 100 / RATE), abs=1e-2)
     assert row.noise_hf_share == pytest.approx(1 / 3, abs=1e-3)
+    assert row.noise_std_nm == pytest.approx(0.006 / math.sqrt(2) / 3, rel=1e-2)
     imp = st.impacts.iloc[0]
     assert imp.impact_peak_n == pytest.approx(10.0, abs=1e-4)
     # sin(pi k / 100) > 0.2 for k = 7 ... 93.
