@@ -174,8 +174,8 @@ class ObjectSpec(RangeModel):
     pull_yaw_deg_range: tuple[float, float] | None = None
     # Where the hand's pull acts, from the handle site, in the object's frame (None: at
     # the handle). A hand that holds a tool by its face also turns it: its wrench is
-    # the pull at this point. It moves the pull's torque only, not the weight's, the
-    # impacts' or the sensor noise's (which a torque point would).
+    # the pull at this point. It moves the pull's torque only, not the weight's or the
+    # impacts' (which a torque point would).
     pull_offset_x_m_range: tuple[float, float] | None = None
     pull_offset_y_m_range: tuple[float, float] | None = None
     pull_offset_z_m_range: tuple[float, float] | None = None

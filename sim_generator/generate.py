@@ -51,20 +51,15 @@ NAN = float("nan")
 MAX_ATTEMPTS = 5
 
 
-def torque_about(wrench: np.ndarray, point_m: tuple[float, float, float]) -> np.ndarray:
-    """Flange-frame readings (n, 6) with the torque about the point `point_m` (flange
-    frame) instead of the flange origin: τ' = τ - p × F."""
-    return shift_torques(wrench, point_m, -1.0)
-
-
 def to_store_frame(
     wrench: np.ndarray, store_frame: str, torque_point_m: tuple[float, float, float]
 ) -> np.ndarray:
     """Flange-frame readings (n, 6) as the store holds them (`episodes.store_frame`,
     torques about the episode's `torque_point_m`): what a detector trained on
-    simulated episodes expects, in the generator and in the closed loop alike."""
+    simulated episodes expects, in the generator and in the closed loop alike
+    (τ' = τ - p × F)."""
     out = (
-        torque_about(wrench, torque_point_m)
+        shift_torques(wrench, torque_point_m, -1.0)
         if any(torque_point_m)
         else np.array(wrench, dtype=np.float64)
     )
