@@ -197,7 +197,8 @@ def tune_threshold(
     k0, k1 = max(runs, key=lambda r: edges[r[1] + 1] - edges[r[0]])
     a, b = edges[k0], edges[k1 + 1]
     if np.isfinite(a) and np.isfinite(b):
-        theta = 0.5 * (a + b)
+        # Between two adjacent doubles the midpoint rounds to b, outside [a, b).
+        theta = 0.5 * (a + b) if 0.5 * (a + b) < b else a
     elif np.isfinite(a):  # above every score: just above the highest one
         theta = a + max(1e-6, 1e-3 * abs(a))
     elif np.isfinite(b):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from handover_ml.thresholds import event_extremes, hold_scores, tune_threshold
@@ -119,6 +119,7 @@ def test_hold_scores_is_min_over_hold(values, hold) -> None:
     st.lists(st.tuples(st.floats(0, 10), st.floats(0, 10)), min_size=1, max_size=12),
     st.sampled_from([0.5, 1.0, 1000.0]),
 )
+@example([(9.999999999999998, 10.0)], 0.5)  # the interval is two adjacent doubles
 def test_tuned_threshold_achieves_its_reported_counts(pairs, cost) -> None:
     pre = [p for p, _ in pairs]
     win = [w for _, w in pairs]
