@@ -40,8 +40,11 @@ train: &train
   lstm: {hidden_size: 64, num_layers: 1, head_size: 256, pool: 10, reference: episode_start}
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 20, patience: 50, monitor: train_loss,
     samples_per_epoch: 20480, lr_schedule: cosine}
+  # On a store that records each pull's start (`t_pull_s`, the simulator's) the onset is
+  # searched from it on: an impact before the pull is not taken for its onset.
   target:
     pull: {level_n: 8.0, hold_readings: 5, lag_readings: 500, ref_readings: 50}
+    pull_after_recorded_start: true
   augment:
     impacts: true
     probability: 0.5
@@ -63,26 +66,23 @@ train: &train
   torch_threads: 2
 
 # The closed loop's detector, trained on the simulated episodes: the same LSTM with the
-# published label target, 12 epochs at a constant rate, on every simulated episode. The
-# simulated person takes the load with a force change that passes the pull-onset rule
-# long before the scenario's release (target.pull on the simulated store left 71 of 759
-# tuning episodes on time, and the compliant controller failed every release), so the
-# pull target is for the real recordings only. Its rule is the classifier's own
-# boundary, P(open) > 0.5, for 2 decisions (40 ms): a rule tuned on simulated
-# validation episodes swung from P > 0.002 to 0.99 and 1 to 8 decisions with the
-# training seed and did not carry over to the recordings; the hold of 2 is the one
+# same pull target (searched from each episode's recorded pull start: from the episode
+# start, half the simulated handovers' impacts passed for the pull, and 86 of 250
+# recordings were released prematurely), 12 epochs at a constant rate, on every
+# simulated episode. Its rule is the classifier's own boundary, P(open) > 0.5, for 3
+# decisions (60 ms): a rule tuned on simulated validation episodes swung with the
+# training seed and did not carry over to the recordings; the hold of 3 is the one
 # that, over three training seeds, keeps the most recordings on time with the fewest
 # premature (docs/simulator.md, "Sim-to-real").
 train_sim:
   <<: *train
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
     samples_per_epoch: 20480}
-  target: {}
   # impacts only: the held pulls and the drift were measured for the real recordings
   augment: {impacts: true, probability: 0.5, scale_range: [0.5, 1.5], min_overlap: 25,
     rotate: true, stretch_range: [0.7, 1.5], synthetic: 200}
   members: 1
-  fixed: {threshold: 0.5, hold_decisions: 2}
+  fixed: {threshold: 0.5, hold_decisions: 3}
 
 
 eval: {seed: 0, early_tol: 250}

@@ -16,7 +16,7 @@ train: &train
   lstm: {hidden_size: 16, num_layers: 1, head_size: 16, pool: 10, reference: episode_start}
   optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256,
     lr_schedule: cosine}
-  target: {pull: {level_n: 8.0}}
+  target: {pull: {level_n: 8.0}, pull_after_recorded_start: true}
   augment: {impacts: true}
   tuning: {cross_fit_folds: 2, impact_copies: 1, premature_budget: 0.01, score_space: logit,
     margin: 0.5}
@@ -24,7 +24,6 @@ train: &train
 train_sim:
   <<: *train
   optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256}
-  target: {}
   tuning: {}
 eval: {seed: 0, early_tol: 250}
 controller: {}

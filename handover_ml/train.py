@@ -158,6 +158,13 @@ class TargetConfig(StrictModel):
             "detector learns to react to the pull, the evaluation's tolerance decides"
         ),
     )
+    pull_after_recorded_start: bool = Field(
+        False,
+        description=(
+            "search the pull onset only from the store's `t_pull_s` on, where it has one "
+            "(simulated stores): an impact before the pull is not taken for its onset"
+        ),
+    )
 
 
 class FixedRule(StrictModel):
@@ -283,11 +290,18 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
     if tc.positive_readings is not None or tc.pull is not None:
         p = tc.positive_readings or rule.open_len
         labels = np.zeros_like(labels)
-        for o, r in zip(offs[:-1], releases, strict=True):
+        starts = _recorded_pull_starts(store) if tc.pull_after_recorded_start else None
+        for i, (o, r) in enumerate(zip(offs[:-1], releases, strict=True)):
             if r is None:
                 continue
             first = max(0, r - p + 1)
-            onset = None if tc.pull is None else pull_onset(wrench[o : o + r + 1, :3], tc.pull)
+            onset = None
+            if tc.pull is not None:
+                # The reference lies lag_readings back: the slice keeps it for an onset
+                # searched from the recorded pull start on.
+                a = 0 if starts is None else max(0, starts[i] - tc.pull.lag_readings)
+                onset = pull_onset(wrench[o + a : o + r + 1, :3], tc.pull)
+                onset = None if onset is None else a + onset
             if onset is not None:
                 first = min(first, onset)
             labels[o + first : o + r + 1] = 1
@@ -309,6 +323,14 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
             for o, r in zip(offs[:-1], releases, strict=True)
         ],
     )
+
+
+def _recorded_pull_starts(store: EpisodeStore) -> list[int]:
+    """Per episode the first reading of its recorded pull (`t_pull_s`), 0 where none."""
+    if "t_pull_s" not in store.episodes:
+        return [0] * len(store.episodes)
+    t = pd.to_numeric(store.episodes["t_pull_s"], errors="coerce").to_numpy(dtype=np.float64)
+    return [0 if np.isnan(x) else int(np.ceil(x * store.rate_hz)) for x in t]
 
 
 def _first_open(labels: np.ndarray) -> int | None:

@@ -46,7 +46,9 @@ def episodes_of(store: EpisodeStore, kind: str | None = None) -> list[Episode]:
 
 
 def strip(e: Episode) -> Episode:
-    """The episode without producer columns (stores of mixed producers share a schema)."""
+    """The episode without producer columns (stores of mixed producers share a schema),
+    but for the pull's recorded start, which the pull target searches its onset from."""
+    keep = {k: e.extra[k] for k in ("t_pull_s",) if k in e.extra}
     return Episode(
         episode_id=e.episode_id,
         source=e.source,
@@ -56,6 +58,7 @@ def strip(e: Episode) -> Episode:
         input_rate_hz=e.input_rate_hz,
         release_index=e.release_index,
         object=e.object,
+        extra=keep,
     )
 
 

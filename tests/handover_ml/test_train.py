@@ -294,6 +294,44 @@ def test_own_target_labels(few_store) -> None:
     assert int(_prepare(few_store, TrainConfig()).labels.sum()) == 12 * 100
 
 
+def test_pull_target_searched_from_the_recorded_pull_start() -> None:
+    """An impact before the pull is not its onset where the store records the pull start."""
+    from handover_ml.config import LabelRule
+    from handover_ml.store import Episode, build_store
+    from handover_ml.train import _prepare
+
+    n, rate = 3400, 500.0
+    t = np.arange(n)
+    fx = np.zeros(n)
+    hit = (t >= 1500) & (t <= 1600)
+    fx[hit] = 13.0 * np.sin(np.pi * (t[hit] - 1500) / 100)  # a 13 N, 0.2 s impact
+    fx[t >= 3000] = np.minimum(0.1 * (t[t >= 3000] - 3000), 15.0)  # 15 N in 0.3 s
+    wrench = np.zeros((n, 6), np.float32)
+    wrench[:, 0] = fx
+
+    def episode(name: str, extra: dict) -> Episode:
+        return Episode(name, "test", "handover", wrench, rate, rate, n - 1, extra=extra)
+
+    store = build_store(
+        [episode("sim", {"t_pull_s": 3000 / rate}), episode("real", {})], LabelRule(), rate, "t"
+    )
+    pull = {"level_n": 8.0, "hold_readings": 5}
+
+    def first_open(flag: bool) -> list[int]:
+        cfg = parse_config(
+            TrainConfig, {"target": {"pull": pull, "pull_after_recorded_start": flag}}
+        )
+        data = _prepare(store, cfg)
+        return [
+            int(np.flatnonzero(data.labels[a:b])[0])
+            for a, b in zip(data.offsets[:-1], data.offsets[1:], strict=True)
+        ]
+
+    # 13 sin(π k/100) > 8 from k = 22 (fifth reading: 1526); 0.1 k > 8 from k = 81 (3085).
+    assert first_open(False) == [1526, 1526]
+    assert first_open(True) == [3085, 1526]  # the episode without a recorded start: as before
+
+
 @pytest.mark.parametrize("space", ["logit", "probability"])
 def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
     from handover_ml.train import _finish_learned, _Fit
@@ -324,20 +362,20 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
     assert (tt["tuned_on_time"], tt["tuned_premature"], tt["split"]) == (1, 0, "test")
 
 
-def test_simulated_detector_section_is_train_with_its_own_target() -> None:
-    # configs/cpu.yaml's train_sim takes train as its base (YAML merge key) and
-    # overrides the target, the optimizer, the decision rule (one model at P > 0.5) and
-    # the augmentation (impacts only: no held pulls, no drift), nothing else.
+def test_simulated_detector_section_is_train_with_its_own_rule() -> None:
+    # configs/cpu.yaml's train_sim takes train as its base (YAML merge key), the pull
+    # target included, and overrides the optimizer, the decision rule (one model at
+    # P > 0.5) and the augmentation (impacts only: no held pulls, no drift), nothing else.
     real = load_train_config(Path("configs/cpu.yaml"), "train").model_dump()
     sim = load_train_config(Path("configs/cpu.yaml"), "train_sim").model_dump()
     differ = {k for k in real if real[k] != sim[k]}
-    assert differ == {"target", "optim", "members", "fixed", "augment"}
+    assert differ == {"optim", "members", "fixed", "augment"}
     same = {k for k in real["augment"] if real["augment"][k] == sim["augment"][k]}
     assert set(real["augment"]) - same == {"hold", "drift"}
     assert sim["augment"]["hold"]["probability"] == sim["augment"]["drift"]["probability"] == 0
     assert (sim["members"], sim["use_threshold"]) == (1, "fixed")
-    assert sim["fixed"] == {"threshold": 0.5, "hold_decisions": 2}
-    assert sim["target"] == {"positive_readings": None, "pull": None}
+    assert sim["fixed"] == {"threshold": 0.5, "hold_decisions": 3}
+    assert sim["target"]["pull_after_recorded_start"] and sim["target"]["pull"]["level_n"] == 8
     assert sim["optim"]["lr_schedule"] == "constant"
 
 
