@@ -70,10 +70,10 @@ train: &train
 # start, half the simulated handovers' impacts passed for the pull, and 86 of 250
 # recordings were released prematurely), 12 epochs at a constant rate, on every
 # simulated episode. Its rule is the classifier's own boundary, P(open) > 0.5, for 3
-# decisions (60 ms): a rule tuned on simulated validation episodes swung with the
-# training seed and did not carry over to the recordings; the hold of 3 is the one
-# that, over three training seeds, keeps the most recordings on time with the fewest
-# premature (docs/simulator.md, "Sim-to-real").
+# decisions (60 ms): a rule tuned on simulated validation episodes (P > 0.91-0.99 for
+# 1-5 decisions over three training seeds) kept 12 fewer recordings on time; the hold
+# of 3 is the one that, over three training seeds, keeps the most recordings on time
+# with the fewest premature (docs/simulator.md, "Sim-to-real").
 train_sim:
   <<: *train
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
