@@ -1,5 +1,5 @@
 # The default detector, lstm-cpu: what `handover-ml train` uses without --config.
-# The same as the `train` section of configs/cpu.yaml (tests/handover_ml/test_train.py
+# The same as the `train` section of configs/cpu.yaml (tests/handover_ml/test_cli.py
 # checks), where every key is explained.
 detector: lstm
 name: lstm-cpu
@@ -13,6 +13,7 @@ optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 20, patience: 50, mon
   samples_per_epoch: 20480, lr_schedule: cosine}
 target:
   pull: {level_n: 8.0, hold_readings: 5, lag_readings: 500, ref_readings: 50}
+  pull_after_recorded_start: true
 augment:
   impacts: true
   probability: 0.5
