@@ -26,19 +26,21 @@ class PullOnsetConfig(StrictModel):
     ref_readings: int = Field(50, ge=1, description="readings averaged into the reference")
 
 
-def pull_onset(force_n: np.ndarray, cfg: PullOnsetConfig) -> int | None:
+def pull_onset(force_n: np.ndarray, cfg: PullOnsetConfig, start: int = 0) -> int | None:
     """First reading of the pull in (n, 3) forces, or None (module docstring).
 
     The reading returned is the last of the `hold_readings` above the level: the first
-    at which a causal detector could know it.
+    at which a causal detector could know it. Only readings from `start` on are
+    searched (where the pull is known to begin no earlier, e.g. a simulated episode's
+    recorded pull start); their references still lie `lag_readings` back.
     """
     lag, k = cfg.lag_readings, cfg.ref_readings
     n = len(force_n)
-    if n <= lag or k > lag:
+    if n <= max(lag, start) or k > lag:
         return None
     f = np.asarray(force_n, dtype=np.float64)
     c = np.vstack([np.zeros((1, 3)), np.cumsum(f, axis=0)])
-    t = np.arange(lag, n)
+    t = np.arange(max(lag, start), n)
     ref = (c[t - lag + k] - c[t - lag]) / k
     above = np.linalg.norm(f[t] - ref, axis=1) > cfg.level_n
     run = np.convolve(above.astype(int), np.ones(cfg.hold_readings, dtype=int), mode="full")

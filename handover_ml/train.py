@@ -295,13 +295,13 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
             if r is None:
                 continue
             first = max(0, r - p + 1)
-            onset = None
-            if tc.pull is not None:
-                # The reference lies lag_readings back: the slice keeps it for an onset
-                # searched from the recorded pull start on.
-                a = 0 if starts is None else max(0, starts[i] - tc.pull.lag_readings)
-                onset = pull_onset(wrench[o + a : o + r + 1, :3], tc.pull)
-                onset = None if onset is None else a + onset
+            onset = (
+                None
+                if tc.pull is None
+                else pull_onset(
+                    wrench[o : o + r + 1, :3], tc.pull, 0 if starts is None else starts[i]
+                )
+            )
             if onset is not None:
                 first = min(first, onset)
             labels[o + first : o + r + 1] = 1
