@@ -198,7 +198,8 @@ def tune_threshold(
     a, b = edges[k0], edges[k1 + 1]
     if np.isfinite(a) and np.isfinite(b):
         # Between two adjacent doubles the midpoint rounds to b, outside [a, b).
-        theta = 0.5 * (a + b) if 0.5 * (a + b) < b else a
+        mid = 0.5 * (a + b)
+        theta = mid if mid < b else a
     elif np.isfinite(a):  # above every score: just above the highest one
         theta = a + max(1e-6, 1e-3 * abs(a))
     elif np.isfinite(b):
