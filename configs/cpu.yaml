@@ -65,15 +65,17 @@ train: &train
   fixed: {threshold: 0.9525741268, hold_decisions: 5}  # logit 3: scripts/crossval.py --sweep
   torch_threads: 2
 
-# The closed loop's detector, trained on the simulated episodes: the same LSTM with the
-# same pull target (searched from each episode's recorded pull start: from the episode
-# start, half the simulated handovers' impacts passed for the pull, and 86 of 250
-# recordings were released prematurely), 12 epochs at a constant rate, on every
-# simulated episode. Its rule is the classifier's own boundary, P(open) > 0.5, for 3
-# decisions (60 ms): a rule tuned on simulated validation episodes (P > 0.91-0.99 for
-# 1-5 decisions over three training seeds) kept 12 fewer recordings on time; the hold
-# of 3 is the one that, over three training seeds, keeps the most recordings on time
-# with the fewest premature (docs/simulator.md, "Sim-to-real").
+# The closed loop's detector, trained on the simulated episodes: the same LSTM with a
+# pull target searched from each episode's recorded pull start (from the episode start,
+# half the simulated handovers' impacts passed for the pull, and 86 of 250 recordings
+# were released prematurely), 12 epochs at a constant rate, on every simulated episode.
+# Its onset is 10 N held for 10 readings (train's 8 N for 5 gave the same on-time mean
+# over three training seeds with 3 more premature releases, 12.0 against 9.0: on the
+# recordings the key press comes later than 0.7 s after the 8 N onset in 13 of 250,
+# after the 10 N onset in 7). Its rule is the classifier's own boundary, P(open) > 0.5,
+# for 3 decisions (60 ms): a rule tuned on simulated validation episodes (P > 0.91-0.99
+# for 1-5 decisions over three training seeds) kept 12 fewer recordings on time
+# (docs/simulator.md, "Sim-to-real").
 train_sim:
   <<: *train
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,
@@ -81,6 +83,9 @@ train_sim:
   # impacts only: the held pulls and the drift were measured for the real recordings
   augment: {impacts: true, probability: 0.5, scale_range: [0.5, 1.5], min_overlap: 25,
     rotate: true, stretch_range: [0.7, 1.5], synthetic: 200}
+  target:
+    pull: {level_n: 10.0, hold_readings: 10, lag_readings: 500, ref_readings: 50}
+    pull_after_recorded_start: true
   members: 1
   fixed: {threshold: 0.5, hold_decisions: 3}
 

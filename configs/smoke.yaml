@@ -24,6 +24,7 @@ train: &train
 train_sim:
   <<: *train
   optim: {learning_rate: 0.004, batch_size: 64, max_epochs: 2, patience: 50, samples_per_epoch: 256}
+  target: {pull: {level_n: 10.0, hold_readings: 10}, pull_after_recorded_start: true}
   tuning: {}
 eval: {seed: 0, early_tol: 250}
 controller: {}

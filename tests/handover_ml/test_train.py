@@ -363,19 +363,25 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
 
 
 def test_simulated_detector_section_is_train_with_its_own_rule() -> None:
-    # configs/cpu.yaml's train_sim takes train as its base (YAML merge key), the pull
-    # target included, and overrides the optimizer, the decision rule (one model at
-    # P > 0.5) and the augmentation (impacts only: no held pulls, no drift), nothing else.
+    # configs/cpu.yaml's train_sim takes train as its base (YAML merge key) and
+    # overrides the optimizer, the pull onset's level and hold (10 N for 10 readings),
+    # the decision rule (one model at P > 0.5) and the augmentation (impacts only: no
+    # held pulls, no drift), nothing else.
     real = load_train_config(Path("configs/cpu.yaml"), "train").model_dump()
     sim = load_train_config(Path("configs/cpu.yaml"), "train_sim").model_dump()
     differ = {k for k in real if real[k] != sim[k]}
-    assert differ == {"optim", "members", "fixed", "augment"}
+    assert differ == {"optim", "members", "fixed", "augment", "target"}
+    pull_real, pull_sim = real["target"].pop("pull"), sim["target"].pop("pull")
+    assert real["target"] == sim["target"]
+    assert {k for k in pull_real if pull_real[k] != pull_sim[k]} == {"level_n", "hold_readings"}
+    assert (pull_real["level_n"], pull_real["hold_readings"]) == (8, 5)
+    assert (pull_sim["level_n"], pull_sim["hold_readings"]) == (10, 10)
     same = {k for k in real["augment"] if real["augment"][k] == sim["augment"][k]}
     assert set(real["augment"]) - same == {"hold", "drift"}
     assert sim["augment"]["hold"]["probability"] == sim["augment"]["drift"]["probability"] == 0
     assert (sim["members"], sim["use_threshold"]) == (1, "fixed")
     assert sim["fixed"] == {"threshold": 0.5, "hold_decisions": 3}
-    assert sim["target"]["pull_after_recorded_start"] and sim["target"]["pull"]["level_n"] == 8
+    assert sim["target"]["pull_after_recorded_start"]
     assert sim["optim"]["lr_schedule"] == "constant"
 
 
