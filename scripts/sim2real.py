@@ -27,13 +27,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from pydantic import ValidationError
 
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
 from handover_ml.events import markdown_table, pool_events
 from handover_ml.store import Episode, EpisodeStore, build_store, read_store
-from handover_ml.train import TrainConfig, load_train_config, train
+from handover_ml.train import FixedRule, TrainConfig, load_train_config, train
 from handover_ml.windowing import grouped_kfold
 
 log = logging.getLogger("sim2real")
@@ -98,7 +99,7 @@ def sim_only(
     cfgs: list[TrainConfig],
     seed: int,
     early_tol: int,
-    rules: tuple[tuple[float, int], ...] = (),
+    rules: tuple[FixedRule, ...] = (),
 ) -> tuple[dict, dict]:
     dets, train_s = [], {}
     for cfg in cfgs:
@@ -110,9 +111,9 @@ def sim_only(
         dets.append(Detector(spec, res.weights))
         # The same network at other decision rules: how much of the figure is the rule
         # tuned on the simulated validation split.
-        for p, hold in rules:
-            name = f"{spec.name} [P > {p:g}, {hold}]"
-            upd = {"name": name, "threshold": p, "hold_decisions": hold}
+        for rule in rules:
+            name = f"{spec.name} [P > {rule.threshold:g}, {rule.hold_decisions}]"
+            upd = {"name": name, **rule.model_dump()}
             dets.append(Detector(spec.model_copy(update=upd), res.weights))
     impacts = [
         i
@@ -162,16 +163,15 @@ def cross_validation(
     return pool_events(pd.concat(events, ignore_index=True)), per_fold
 
 
-def decision_rule(text: str) -> tuple[float, int]:
+def decision_rule(text: str) -> FixedRule:
     """`P,HOLD` of `--rule`: P(open) > P for HOLD consecutive decisions."""
     try:
         p, hold = text.split(",")
-        rule = (float(p), int(hold))
+        return FixedRule(threshold=float(p), hold_decisions=int(hold))
+    except ValidationError:
+        raise argparse.ArgumentTypeError(f"{text!r}: P in (0, 1), HOLD at least 1") from None
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected P,HOLD, e.g. 0.5,1") from None
-    if not 0.0 <= rule[0] < 1.0 or rule[1] < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: P in [0, 1), HOLD at least 1")
-    return rule
 
 
 def main() -> None:
