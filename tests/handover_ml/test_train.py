@@ -362,7 +362,7 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
     assert (tt["tuned_on_time"], tt["tuned_premature"], tt["split"]) == (1, 0, "test")
 
 
-def test_simulated_detector_section_is_train_with_its_own_rule() -> None:
+def test_simulated_detector_section_is_train_with_its_own_onset_and_rule() -> None:
     # configs/cpu.yaml's train_sim takes train as its base (YAML merge key) and
     # overrides the optimizer, the pull onset's level and hold (10 N for 10 readings),
     # the decision rule (one model at P > 0.5) and the augmentation (impacts only: no
