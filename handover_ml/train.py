@@ -290,7 +290,9 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
     if tc.positive_readings is not None or tc.pull is not None:
         p = tc.positive_readings or rule.open_len
         labels = np.zeros_like(labels)
-        starts = _recorded_pull_starts(store) if tc.pull_after_recorded_start else None
+        starts = (
+            _recorded_pull_starts(store) if tc.pull_after_recorded_start else [0] * len(releases)
+        )
         for i, (o, r) in enumerate(zip(offs[:-1], releases, strict=True)):
             if r is None:
                 continue
@@ -298,9 +300,7 @@ def _prepare(store: EpisodeStore, cfg: TrainConfig) -> _Data:
             onset = (
                 None
                 if tc.pull is None
-                else pull_onset(
-                    wrench[o : o + r + 1, :3], tc.pull, 0 if starts is None else starts[i]
-                )
+                else pull_onset(wrench[o : o + r + 1, :3], tc.pull, starts[i])
             )
             if onset is not None:
                 first = min(first, onset)
