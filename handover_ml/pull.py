@@ -35,12 +35,12 @@ def pull_onset(force_n: np.ndarray, cfg: PullOnsetConfig, start: int = 0) -> int
     recorded pull start); their references still lie `lag_readings` back.
     """
     lag, k = cfg.lag_readings, cfg.ref_readings
-    n = len(force_n)
-    if n <= max(lag, start) or k > lag:
+    n, first = len(force_n), max(lag, start)
+    if n <= first or k > lag:
         return None
     f = np.asarray(force_n, dtype=np.float64)
     c = np.vstack([np.zeros((1, 3)), np.cumsum(f, axis=0)])
-    t = np.arange(max(lag, start), n)
+    t = np.arange(first, n)
     ref = (c[t - lag + k] - c[t - lag]) / k
     above = np.linalg.norm(f[t] - ref, axis=1) > cfg.level_n
     run = np.convolve(above.astype(int), np.ones(cfg.hold_readings, dtype=int), mode="full")
