@@ -1,0 +1,97 @@
+"""`--help` renders for every command the app registers and for every script, whatever
+their help texts contain (a bracketed default such as `[/ft_sensor/wrench]` once read
+as a rich closing tag and crashed `serve --help`)."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+from typer.testing import CliRunner
+
+from handover_ml.cli import app
+
+runner = CliRunner()
+
+
+# typer builds its commands on its own copy of click: groups are told by their
+# sub-commands, options by their parameter type name.
+
+
+def _commands(group: Any, path: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    """Every command path of the click tree, the groups themselves included."""
+    out = [path]
+    for name, cmd in group.commands.items():
+        if hasattr(cmd, "commands"):
+            out += _commands(cmd, (*path, name))
+        else:
+            out.append((*path, name))
+    return out
+
+
+def _command(root: Any, path: tuple[str, ...]) -> Any:
+    cmd = root
+    for name in path:
+        cmd = cmd.commands[name]
+    return cmd
+
+
+def _option_names(cmd: Any) -> list[str]:
+    return [
+        opt
+        for p in cmd.params
+        if p.param_type_name == "option" and not p.hidden
+        for opt in (*p.opts, *p.secondary_opts)
+    ]
+
+
+def test_every_command_help_renders() -> None:
+    root = typer.main.get_command(app)
+    paths = _commands(root)
+    # Taken from the app: the test covers every command registered on it.
+    assert {p[0] for p in paths if p} == set(root.commands)
+    for path in paths:
+        r = runner.invoke(app, [*path, "--help"])
+        where = "handover-ml " + " ".join((*path, "--help"))
+        assert r.exit_code == 0, f"{where}: exit {r.exit_code}\n{r.output}{r.exception!r}"
+        assert r.output.startswith("Usage: "), where
+        for opt in _option_names(_command(root, path)):
+            assert opt in r.output, f"{where}: {opt} missing"
+
+
+def test_help_shows_bracketed_defaults_verbatim() -> None:
+    r = runner.invoke(app, ["serve", "--help"])
+    assert r.exit_code == 0
+    assert "[/ft_sensor/wrench]" in r.output and "[/gripper/release]" in r.output
+
+
+def _script_options(text: str) -> list[str]:
+    """The long options an argparse script declares (`add_argument("--name", ...)`)."""
+    return sorted(set(re.findall(r"add_argument\(\s*\"(--[a-z0-9-]+)\"", text)))
+
+
+def test_every_script_help_renders(pytestconfig) -> None:
+    scripts = sorted((pytestconfig.rootpath / "scripts").glob("*.py"))
+    assert scripts
+    # Started together: each spends most of its time importing.
+    procs = {
+        s: subprocess.Popen(
+            [sys.executable, str(s), "--help"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=pytestconfig.rootpath,
+        )
+        for s in scripts
+    }
+    for script, proc in procs.items():
+        out, err = proc.communicate(timeout=120)
+        where = f"python scripts/{script.name} --help"
+        assert proc.returncode == 0, f"{where}: exit {proc.returncode}\n{err}"
+        assert out.startswith("usage: "), where
+        for opt in _script_options(Path(script).read_text()):
+            assert opt in out, f"{where}: {opt} missing"
