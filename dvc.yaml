@@ -6,7 +6,7 @@ stages:
     cmd: >-
       handover-ml simulate --config params.yaml --episodes ${simulate.episodes}
       --seed ${simulate.seed} --workers ${simulate.workers} --out data/processed/sim
-    deps: [sim_generator, robot_model, handover_ml/mcap_log.py]
+    deps: [sim_generator, handover_robot, handover_ml/mcap_log.py]
     params: [sim, simulate]
     outs: [data/processed/sim]
 
@@ -29,7 +29,7 @@ stages:
     cmd: >-
       handover-ml train --data data/processed/real_train --config params.yaml
       --section train --seed ${seed} --out models/lstm
-    deps: &detector_code [data/processed/real_train, handover_ml/train.py, handover_ml/nets.py,
+    deps: &detector_code [data/processed/real_train, handover_ml/train.py, handover_ml/lstm.py,
                           handover_ml/detector.py, handover_ml/artifact.py,
                           handover_ml/augment.py, handover_ml/features.py,
                           handover_ml/thresholds.py, handover_ml/trees.py,
@@ -65,7 +65,7 @@ stages:
     cmd: >-
       handover-ml train --data data/processed/sim --config params.yaml
       --section train_sim --seed ${seed} --out models/lstm-sim
-    deps: [data/processed/sim, handover_ml/train.py, handover_ml/nets.py,
+    deps: [data/processed/sim, handover_ml/train.py, handover_ml/lstm.py,
            handover_ml/detector.py, handover_ml/artifact.py, handover_ml/augment.py,
            handover_ml/features.py, handover_ml/thresholds.py, handover_ml/trees.py,
            handover_ml/windowing.py, handover_ml/events.py]
@@ -132,8 +132,8 @@ stages:
       --controller stiff --detector models/force-threshold-sim
       --episodes ${closed_loop.episodes} --seed ${closed_loop.seed} --impacts
       --out results/replay
-    deps: [models/lstm, models/lstm-sim, models/force-threshold-sim, closed_loop, controller,
-           sim_generator, robot_model, handover_ml/mcap_log.py]
+    deps: [models/lstm, models/lstm-sim, models/force-threshold-sim, handover_closed_loop, controller,
+           sim_generator, handover_robot, handover_ml/mcap_log.py]
     params: [controller, replay, sim, closed_loop]
     outs: [results/replay/compliant-lstm/mcap, results/replay/compliant-lstm-sim/mcap,
            results/replay/stiff-fz-threshold/mcap, results/replay/stiff-force-threshold-sim/mcap]

@@ -75,7 +75,7 @@ replay:
   plot_episodes: 3            # time-series plots of the first episodes
   workers: 1                  # episodes side by side in processes (same results)
 
-# handover-ml replay --faults (closed_loop/faults.py: FaultConfig): uniform ranges.
+# handover-ml replay --faults (handover_closed_loop/faults.py: FaultConfig): uniform ranges.
 faults:
   ft_stall_s: [0.010, 0.5]        # from the FT watchdog's age (ft_max_age_s) to a 0.5 s dropout
   ft_drop_fraction: [0.01, 0.2]   # readings lost on a loaded network link

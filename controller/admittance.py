@@ -5,7 +5,7 @@
     q_dot_adm  = J^-1(q) x_dot_adm                  (damped least squares near singularities)
 
 x = (position of the tool point, orientation); the orientation part of x_des - x is the
-quaternion error of `robot_model.kinematics.quaternion_error`. F_ext is the wrench as
+quaternion error of `handover_robot.kinematics.quaternion_error`. F_ext is the wrench as
 the wrist sensor reports it (sensor convention: the wrench the flange side exerts on
 the tool, so a payload at rest reads -m g; MuJoCo's force/torque sensors on a site of
 the tool body report exactly this), rotated into the
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_model.kinematics import (
+from handover_robot.kinematics import (
     Vec3,
     cross3,
     quaternion_error_values,

@@ -3,7 +3,7 @@
 One source of truth per parameter; every default is the published value where the paper
 gives one (admittance M, D, K and the FT dead zone: paper Sec. III and the published
 controller's parameters), a datasheet value (joint limits come from
-`robot_model.robot.UR10E`, not from here), or an ISO/TS 15066 quantity with its clause.
+`handover_robot.robot.UR10E`, not from here), or an ISO/TS 15066 quantity with its clause.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ class KinematicsConfig(StrictModel):
 class LimitsConfig(StrictModel):
     """Joint acceleration limits and the share of the joint speed limits the planner uses.
 
-    The speed limits themselves are the UR10e's (`robot_model.robot.UR10E`). UR's manual
+    The speed limits themselves are the UR10e's (`handover_robot.robot.UR10E`). UR's manual
     gives no joint acceleration limit; 3 rad/s² keeps a 2 ms step under 0.006 rad/s.
     """
 

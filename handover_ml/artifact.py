@@ -30,7 +30,7 @@ from handover_ml import __version__
 from handover_ml.config import LabelRule, StrictModel, WindowConfig
 from handover_ml.errors import ArtifactError
 from handover_ml.features import FeatureConfig
-from handover_ml.nets import LSTMConfig
+from handover_ml.lstm import LSTMConfig
 from handover_ml.thresholds import ForceThresholdConfig, FzThresholdConfig
 
 FORMAT = "handover-ml-detector"

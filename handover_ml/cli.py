@@ -519,8 +519,8 @@ def replay(
     ),
 ) -> None:
     """Run the handover controller against the simulated person, or a detector on a log."""
-    from closed_loop.faults import FaultConfig, parse_faults
-    from closed_loop.replay import parse_pairs, replay_closed_loop, run_open_loop
+    from handover_closed_loop.faults import FaultConfig, parse_faults
+    from handover_closed_loop.replay import parse_pairs, replay_closed_loop, run_open_loop
     from controller.config import load_controller_config, load_replay_config
 
     fault_names = None if faults is None else parse_faults(faults)
@@ -594,8 +594,8 @@ def serve(
 ) -> None:
     """Run a release detector as a ROS 2 node over DDS (no ROS installation needed)."""
     from handover_ml.detector import Detector
-    from live.serve import ServeConfig
-    from live.serve import serve as run_serve
+    from handover_live.serve import ServeConfig
+    from handover_live.serve import serve as run_serve
 
     cfg = load_section(ServeConfig, config, "serve")
     topics = _given(
@@ -646,8 +646,8 @@ def play(
     config: Path | None = typer.Option(None, "--config", help="YAML with a `play` section."),
 ) -> None:
     """Publish recordings as a ROS 2 FT driver would, a start message before each handover."""
-    from live.play import PlayConfig, load_episodes
-    from live.play import play as run_play
+    from handover_live.play import PlayConfig, load_episodes
+    from handover_live.play import play as run_play
 
     cfg = with_overrides(
         load_section(PlayConfig, config, "play"),

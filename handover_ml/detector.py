@@ -31,7 +31,7 @@ import torch
 from handover_ml.artifact import ArtifactSpec, load_artifact
 from handover_ml.errors import ArtifactError, InputError
 from handover_ml.features import window_features
-from handover_ml.nets import probability_open
+from handover_ml.lstm import probability_open
 from handover_ml.thresholds import ForceThresholdConfig, FzThresholdConfig
 from handover_ml.trees import TreeEnsemble
 

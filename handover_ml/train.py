@@ -68,7 +68,7 @@ from handover_ml.config import StrictModel, WindowConfig
 from handover_ml.detector import Detector
 from handover_ml.errors import StoreError
 from handover_ml.features import FeatureConfig, window_features
-from handover_ml.nets import LSTMConfig
+from handover_ml.lstm import LSTMConfig
 from handover_ml.pull import PullOnsetConfig, pull_onset
 from handover_ml.store import EpisodeStore
 from handover_ml.thresholds import (

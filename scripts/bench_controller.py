@@ -17,7 +17,7 @@ run, interleaved, so that other work on the CPU affects both alike.
    `velocity_scaling_values` that the controller calls) against the same LP through
    `scipy.optimize.linprog` (HiGHS), as the published code solved it at every tick, on
    the same random cases; time per call and the ratios.
-4. Closed loop (`--episodes` > 0): `closed_loop.replay.run_closed_loop` against the
+4. Closed loop (`--episodes` > 0): `handover_closed_loop.replay.run_closed_loop` against the
    simulator, with and without the MCAP files, alternating; the real-time factor
    (simulated / wall time) of each, and simulated time per CPU second of the process
    (what a free core would give; on a shared machine the wall clock mostly measures
@@ -46,15 +46,15 @@ from controller.safety import (
     velocity_scaling_linprog,
     velocity_scaling_values,
 )
-from controller.sequence import ControllerInput, HandoverController
-from robot_model.kinematics import (
+from controller.handover import ControllerInput, HandoverController
+from handover_robot.kinematics import (
     Kinematics,
     dls_solve,
     dls_solve_fast,
     ik_nearest,
     ik_pose,
 )
-from robot_model.robot import UR10E
+from handover_robot.robot import UR10E
 
 log = logging.getLogger("bench_controller")
 DT = 0.002
@@ -213,7 +213,7 @@ def bench_alpha(n_cases: int) -> dict[str, float]:
 
 def bench_closed_loop(detector, detector_name: str, mode: str, episodes: int) -> dict:
     """Real-time factor of `run_closed_loop`, with the MCAP files and without."""
-    from closed_loop.replay import run_closed_loop
+    from handover_closed_loop.replay import run_closed_loop
     from sim_generator.config import SimConfig
 
     cfg = ControllerConfig.model_validate({"mode": mode})
@@ -259,12 +259,12 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
-    from closed_loop.replay import single_thread_inference
+    from handover_closed_loop.replay import single_thread_inference
     from handover_ml.detector import Detector
 
     single_thread_inference()  # as `handover-ml replay` runs it
     detector = Detector.load(args.detector)
-    gc.freeze()  # as `handover-ml replay` does after loading (closed_loop.replay)
+    gc.freeze()  # as `handover-ml replay` does after loading (handover_closed_loop.replay)
     load_before = os.getloadavg()
     steps, pieces, alphas, loops = [], [], [], []
     for r in range(args.runs):

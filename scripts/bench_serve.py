@@ -26,8 +26,8 @@ import numpy as np
 
 from handover_ml.detector import Detector
 from handover_ml.store import read_store
-from live.dds import Transport, close, matched
-from live.msgs import Bool, Empty, Float64, WrenchStamped, wrench_stamped
+from handover_live.dds import Transport, close, matched
+from handover_live.msgs import Bool, Empty, Float64, WrenchStamped, wrench_stamped
 
 log = logging.getLogger("bench_serve")
 

@@ -15,7 +15,7 @@ from pydantic import Field, field_validator, model_validator
 
 from handover_ml.config import LabelRule, StrictModel, load_section, read_yaml
 from handover_ml.errors import ConfigError
-from robot_model.robot import ROBOTIQ_2F85
+from handover_robot.robot import ROBOTIQ_2F85
 
 Range = tuple[float, float]
 

@@ -170,7 +170,7 @@ def simulate_episode(
     cfg: SimConfig, seed: int, index: int, mcap_dir: Path | None = None
 ) -> Episode:
     """Episode `index` of the run seeded `seed`, through the sensor model; also written
-    as a ROS 2 MCAP file under `mcap_dir` if given (`sim_generator.rosout`).
+    as a ROS 2 MCAP file under `mcap_dir` if given (`sim_generator.mcap_export`).
 
     A strong, off-centre impact can knock a light tool out of a friction grip; such
     a draw is not a usable episode, so the index is drawn again (attempt 1, 2, ...),
@@ -238,7 +238,7 @@ def simulate_episode(
         extra=extra,
     )
     if mcap_dir is not None:
-        from sim_generator.rosout import write_episode_mcap
+        from sim_generator.mcap_export import write_episode_mcap
 
         write_episode_mcap(episode, run.q, mcap_dir)
     return episode

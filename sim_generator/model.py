@@ -1,6 +1,6 @@
 """The MuJoCo world as MJCF, built from the project's robot parameters.
 
-UR10e from its standard DH parameters (`robot_model.robot.UR10E`): body ``link{i}``
+UR10e from its standard DH parameters (`handover_robot.robot.UR10E`): body ``link{i}``
 sits at DH frame i-1 and carries hinge ``joint{i}`` about its z axis, so that the
 frame of body ``tool`` (and its site ``flange``) is DH frame 6, the tool flange in UR
 convention, and world = DH frame 0 (robot base at the origin). Link masses and
@@ -9,7 +9,7 @@ centres of mass are the published ones (given in DH frame i, moved here into bod
 each link (radius ``LINK_RADIUS_M``), an approximation that only shapes the arm's own
 dynamics, never the FT reading, which measures the tool side of the flange.
 
-The gripper (Robotiq 2F-85 mass, stroke, grip force; `robot_model.robot.ROBOTIQ_2F85`)
+The gripper (Robotiq 2F-85 mass, stroke, grip force; `handover_robot.robot.ROBOTIQ_2F85`)
 is body ``tool``: a base plus two fingers on slide joints closing along flange y,
 force-limited position servos (the grip force). The FT sensor is MuJoCo's
 ``force``/``torque`` pair on site ``flange``: it reads what the tool subtree (gripper,
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from robot_model.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
+from handover_robot.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
 from sim_generator.config import ArmConfig, SimConfig
 
 # Cylinder radius per link used for the (unpublished) link inertias and visuals.

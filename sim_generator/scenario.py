@@ -20,8 +20,8 @@ from typing import Literal
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from robot_model.kinematics import Kinematics
-from robot_model.robot import UR10E, RobotParams
+from handover_robot.kinematics import Kinematics
+from handover_robot.robot import UR10E, RobotParams
 from sim_generator.config import ImpactConfig, SimConfig
 from sim_generator.model import ObjectGeometry
 

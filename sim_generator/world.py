@@ -60,7 +60,7 @@ import numpy as np
 from mujoco import rollout
 
 from handover_ml.errors import HandoverMLError
-from robot_model.robot import ROBOTIQ_2F85, UR10E
+from handover_robot.robot import ROBOTIQ_2F85, UR10E
 from sim_generator.config import SimConfig
 from sim_generator.model import build_model
 from sim_generator.scenario import Pulse, Scenario

@@ -9,7 +9,14 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-PACKAGES = ("handover_ml", "robot_model", "controller", "sim_generator", "closed_loop", "live")
+PACKAGES = (
+    "handover_ml",
+    "handover_robot",
+    "controller",
+    "sim_generator",
+    "handover_closed_loop",
+    "handover_live",
+)
 ENTRY_POINT = Path("handover_ml") / "cli.py"
 
 
@@ -36,9 +43,9 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
     # The layers, bottom up; each imports only those below it.
     assert deps == {
         "handover_ml": set(),
-        "robot_model": set(),
-        "controller": {"handover_ml", "robot_model"},
-        "sim_generator": {"handover_ml", "robot_model"},
-        "closed_loop": {"controller", "handover_ml", "sim_generator"},
-        "live": {"handover_ml"},
+        "handover_robot": set(),
+        "controller": {"handover_ml", "handover_robot"},
+        "sim_generator": {"handover_ml", "handover_robot"},
+        "handover_closed_loop": {"controller", "handover_ml", "sim_generator"},
+        "handover_live": {"handover_ml"},
     }

@@ -25,8 +25,8 @@ COPY = (
     "handover_ml",
     "sim_generator",
     "controller",
-    "robot_model",
-    "closed_loop",
+    "handover_robot",
+    "handover_closed_loop",
 )
 
 

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from robot_model.robot import ROBOTIQ_2F85, UR10E
+from handover_robot.robot import ROBOTIQ_2F85, UR10E
 from sim_generator.config import SimConfig
 from sim_generator.model import ObjectGeometry, build_model
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from handover_ml.errors import ConfigError
-from robot_model.robot import UR10E
+from handover_robot.robot import UR10E
 from sim_generator.config import ImpactConfig, SimConfig
 from sim_generator.scenario import flange_x_world, sample_scenario
 from sim_generator.world import HandoverWorld

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from robot_model.robot import ROBOTIQ_2F85
+from handover_robot.robot import ROBOTIQ_2F85
 from sim_generator.config import SimConfig
 from sim_generator.model import ObjectGeometry
 from sim_generator.scenario import Pulse, Scenario, sample_scenario

@@ -3,7 +3,7 @@
 Subscribes `geometry_msgs/WrenchStamped` readings and start messages (`std_msgs/Empty`
 or `std_msgs/Bool` true, both accepted on the start topic); publishes `std_msgs/Bool`
 true on the release topic once per handover and each decision's score as
-`std_msgs/Float64`. The release logic is `live.node.ReleaseNode`; this module is the
+`std_msgs/Float64`. The release logic is `handover_live.node.ReleaseNode`; this module is the
 loop that feeds it from DDS and publishes what it asks for.
 """
 
@@ -23,7 +23,7 @@ from threadpoolctl import threadpool_limits
 
 from handover_ml.detector import Detector
 from handover_ml.progress import progress_bar
-from live.dds import (
+from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
     Transport,
@@ -33,8 +33,8 @@ from live.dds import (
     take_raw,
     wait_ns,
 )
-from live.msgs import Bool, Empty, Float64, WrenchStamped, decode_wrench_stamped
-from live.node import Event, NodeConfig, ReleaseNode
+from handover_live.msgs import Bool, Empty, Float64, WrenchStamped, decode_wrench_stamped
+from handover_live.node import Event, NodeConfig, ReleaseNode
 
 log = logging.getLogger(__name__)
 

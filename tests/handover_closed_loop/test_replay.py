@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from closed_loop.replay import (
+from handover_closed_loop.replay import (
     OUTCOMES,
     parse_pairs,
     replay_closed_loop,
@@ -22,8 +22,8 @@ from closed_loop.replay import (
 from controller.config import ControllerConfig, ReplayConfig
 from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.errors import ConfigError
-from robot_model.kinematics import Kinematics, frame_matrix, point_jacobian_rows
-from robot_model.robot import UR10E
+from handover_robot.kinematics import Kinematics, frame_matrix, point_jacobian_rows
+from handover_robot.robot import UR10E
 from sim_generator.config import SimConfig
 from sim_generator.scenario import sample_scenario
 from sim_generator.world import HandoverWorld
@@ -182,7 +182,7 @@ def test_workers_give_the_results_of_one_loop(tmp_path):
 
 class _FailingDetector:
     """Fails to reset for its second episode (outside the controller's step, which
-    turns a failing `push` into an abort: tests/closed_loop/test_faults.py)."""
+    turns a failing `push` into an abort: tests/handover_closed_loop/test_faults.py)."""
 
     probability = float("nan")
 
@@ -201,7 +201,7 @@ class _FailingDetector:
 def test_an_episode_error_is_the_one_reported(tmp_path, caplog):
     # The writer process fails as well (the first episode's file cannot be written):
     # the episode's error, not the writer's, reaches the caller; the writer's is logged.
-    from closed_loop.replay import run_closed_loop
+    from handover_closed_loop.replay import run_closed_loop
 
     (tmp_path / "mcap" / "episode_000.mcap").mkdir(parents=True)
     cfg = ReplayConfig(plot_episodes=0)
@@ -275,7 +275,7 @@ def test_hand_packed_cdr_equals_rosbags_serializer(tmp_path):
 def test_closed_loop_detector_reads_the_store_frame(store_frame):
     # The detector in the closed loop must see what it was trained on: readings
     # transformed exactly as the episode generator stores them.
-    from closed_loop.replay import StoreFrameDetector
+    from handover_closed_loop.replay import StoreFrameDetector
     from sim_generator.generate import to_store_frame
 
     class Recorder:

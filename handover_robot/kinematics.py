@@ -1,7 +1,7 @@
 """Forward kinematics, geometric Jacobians and damped least squares for a DH arm.
 
 Standard DH convention (the one of Universal Robots' "DH parameters for calculations of
-kinematics and dynamics" page, `robot_model.robot.UR10E`): the transform from frame i-1
+kinematics and dynamics" page, `handover_robot.robot.UR10E`): the transform from frame i-1
 to frame i is  Rot_z(q_i) · Trans_z(d_i) · Trans_x(a_i) · Rot_x(alpha_i); frame 0 is
 the robot base, frame n the tool flange. Jacobians are geometric (Siciliano et al.,
 "Robotics: Modelling, Planning and Control", Sec. 3.1.3): linear velocity of a point and
@@ -29,7 +29,7 @@ import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dpotrf as _dpotrf
 
-from robot_model.robot import RobotParams
+from handover_robot.robot import RobotParams
 
 Vec3 = tuple[float, float, float]
 # A frame as plain floats: its x, y, z axes and its origin, all in the base frame (the

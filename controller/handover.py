@@ -53,7 +53,7 @@ from controller.safety import (
     velocity_scaling_values,
 )
 from controller.trajectory import PathFollower, SplinePath, quintic_duration
-from robot_model.kinematics import (
+from handover_robot.kinematics import (
     Frame,
     Kinematics,
     Vec3,
@@ -67,7 +67,7 @@ from robot_model.kinematics import (
     quaternion_from_axes,
     twist_sums,
 )
-from robot_model.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
+from handover_robot.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
 
 log = logging.getLogger(__name__)
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from robot_model.kinematics import (
+from handover_robot.kinematics import (
     Kinematics,
     cross3,
     dls_solve,
@@ -26,7 +26,7 @@ from robot_model.kinematics import (
     twist_sums,
     ur_ik_solutions,
 )
-from robot_model.robot import UR10E
+from handover_robot.robot import UR10E
 
 KIN = Kinematics(UR10E)
 joint_angles = arrays(np.float64, 6, elements=st.floats(-np.pi, np.pi))

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
 
-from live.msgs import (
+from handover_live.msgs import (
     MESSAGES,
     Bool,
     Empty,

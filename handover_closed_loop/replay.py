@@ -17,7 +17,7 @@ Outcomes, per episode:
   FAULT (non-finite joint states, a failed detector): the arm stopped, the gripper
   stayed as it was.
 
-Faults (`closed_loop.faults`, `--faults`): one seeded fault per episode between the
+Faults (`handover_closed_loop.faults`, `--faults`): one seeded fault per episode between the
 simulated cell and the controller (sensor, ticks, tracking, detector) or in the
 person's scenario; `episodes.csv` records it, the summary counts per fault.
 
@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from closed_loop.faults import (
+from handover_closed_loop.faults import (
     FAULT_STREAM,
     NO_RELEASE_FAULTS,
     STOPPING_FAULTS,
@@ -57,7 +57,7 @@ from closed_loop.faults import (
     faulted_scenario,
 )
 from controller.config import ControllerConfig, ReplayConfig
-from controller.sequence import ControllerInput, HandoverController, Phase, ReleaseDetector
+from controller.handover import ControllerInput, HandoverController, Phase, ReleaseDetector
 from handover_ml.config import parse_config
 from handover_ml.errors import InputError
 
@@ -320,7 +320,7 @@ def run_episode(
     fault_cfg: FaultConfig | None = None,
 ) -> tuple[EpisodeResult, Trace | None]:
     """One closed-loop handover; `sim_cfg` as from `replay_sim_config`; with
-    `fault_name`, that fault drawn for the episode (`closed_loop.faults`)."""
+    `fault_name`, that fault drawn for the episode (`handover_closed_loop.faults`)."""
     from sim_generator.scenario import episode_rng, sample_scenario
     from sim_generator.world import HandoverWorld
 
@@ -520,7 +520,7 @@ def run_closed_loop(
     fault_cfg: FaultConfig | None = None,
 ) -> ReplayRun:
     """`episodes` closed-loop handovers; MCAP files go to `out_dir/mcap` when given;
-    `faults`: each episode's fault (`closed_loop.faults.fault_plan`)."""
+    `faults`: each episode's fault (`handover_closed_loop.faults.fault_plan`)."""
     scfg = replay_sim_config(sim_cfg, impacts)
     mcap_dir = None
     if out_dir is not None and replay_cfg.mcap:

@@ -7,7 +7,7 @@ import pytest
 
 from controller.config import ControllerConfig
 from controller.safety import HumanPoint, point_limits, speeds_towards, velocity_scaling_detail
-from controller.sequence import ControllerInput, HandoverController, Phase
+from controller.handover import ControllerInput, HandoverController, Phase
 from handover_ml.config import parse_config
 from handover_ml.errors import ConfigError
 
@@ -366,7 +366,7 @@ def test_the_lp_gets_the_iso_limit_less_the_speed_margin(monkeypatch, margin):
     # The measured motion lags the command (velocity loop, one period) while v_max
     # moves with the hand: the LP plans against (1 − margin) v_max, replay checks the
     # measured speed against v_max itself.
-    import controller.sequence as seq
+    import controller.handover as seq
 
     seen: list[list[float]] = []
     real = seq.velocity_scaling_values

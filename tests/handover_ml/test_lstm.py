@@ -6,7 +6,7 @@ import pydantic
 import pytest
 import torch
 
-from handover_ml.nets import LSTMConfig
+from handover_ml.lstm import LSTMConfig
 
 
 def _model(reference: str) -> torch.nn.Module:

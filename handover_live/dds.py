@@ -41,7 +41,7 @@ from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
 from handover_ml.errors import ConfigError, TransportError
-from live.msgs import ros_name_of, ros_type_name
+from handover_live.msgs import ros_name_of, ros_type_name
 
 log = logging.getLogger(__name__)
 
@@ -156,7 +156,7 @@ def take_raw(reader: DataReader, n: int) -> list[tuple[bytes, int]]:
     """Up to n samples as serialized bytes with their source timestamps (ns).
 
     `DataReader.take` deserializes in pure Python (~30-100 µs for a WrenchStamped);
-    a 500 Hz subscriber decodes the bytes itself (`live.msgs.decode_wrench_stamped`).
+    a 500 Hz subscriber decodes the bytes itself (`handover_live.msgs.decode_wrench_stamped`).
     This is the call `DataReader.take` makes, minus the deserialization.
     """
     ret = ddspy_take(reader._ref, _ANY_SAMPLE, n)

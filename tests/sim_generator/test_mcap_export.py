@@ -11,7 +11,7 @@ from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.ingest import ingest
 from sim_generator.config import SimConfig
 from sim_generator.generate import generate_store
-from sim_generator.rosout import DISTURBANCE_DIR
+from sim_generator.mcap_export import DISTURBANCE_DIR
 
 
 @pytest.mark.parametrize("release_topic", [None, "/gripper/command"])

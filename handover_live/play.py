@@ -27,7 +27,7 @@ from handover_ml.errors import InputError
 from handover_ml.ingest import ingest
 from handover_ml.progress import progress_bar
 from handover_ml.store import META_FILE, Episode, read_store
-from live.dds import (
+from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
     Transport,
@@ -36,7 +36,7 @@ from live.dds import (
     matched,
     stop_on_signals,
 )
-from live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
+from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
 
 log = logging.getLogger(__name__)
 

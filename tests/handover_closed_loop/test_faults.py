@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from closed_loop.faults import (
+from handover_closed_loop.faults import (
     FAULT_NAMES,
     Fault,
     FaultConfig,
@@ -21,7 +21,7 @@ from closed_loop.faults import (
     faulted_scenario,
     parse_faults,
 )
-from closed_loop.replay import OUTCOMES, replay_closed_loop, run_episode
+from handover_closed_loop.replay import OUTCOMES, replay_closed_loop, run_episode
 from controller.config import ControllerConfig, ReplayConfig
 from handover_ml.detector import Detector
 from handover_ml.errors import ConfigError
