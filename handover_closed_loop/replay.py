@@ -45,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from controller.config import ControllerConfig, ReplayConfig
+from controller.handover import ControllerInput, HandoverController, Phase, ReleaseDetector
 from handover_closed_loop.faults import (
     FAULT_STREAM,
     NO_RELEASE_FAULTS,
@@ -56,8 +58,6 @@ from handover_closed_loop.faults import (
     fault_plan,
     faulted_scenario,
 )
-from controller.config import ControllerConfig, ReplayConfig
-from controller.handover import ControllerInput, HandoverController, Phase, ReleaseDetector
 from handover_ml.config import parse_config
 from handover_ml.errors import InputError
 

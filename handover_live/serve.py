@@ -21,8 +21,6 @@ from typing import IO, Any
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from threadpoolctl import threadpool_limits
 
-from handover_ml.detector import Detector
-from handover_ml.progress import progress_bar
 from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
@@ -35,6 +33,8 @@ from handover_live.dds import (
 )
 from handover_live.msgs import Bool, Empty, Float64, WrenchStamped, decode_wrench_stamped
 from handover_live.node import Event, NodeConfig, ReleaseNode
+from handover_ml.detector import Detector
+from handover_ml.progress import progress_bar
 
 log = logging.getLogger(__name__)
 

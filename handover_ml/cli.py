@@ -519,9 +519,9 @@ def replay(
     ),
 ) -> None:
     """Run the handover controller against the simulated person, or a detector on a log."""
+    from controller.config import load_controller_config, load_replay_config
     from handover_closed_loop.faults import FaultConfig, parse_faults
     from handover_closed_loop.replay import parse_pairs, replay_closed_loop, run_open_loop
-    from controller.config import load_controller_config, load_replay_config
 
     fault_names = None if faults is None else parse_faults(faults)
     fault_cfg = load_section(FaultConfig, config, "faults")
@@ -593,9 +593,9 @@ def serve(
     config: Path | None = typer.Option(None, "--config", help="YAML with a `serve` section."),
 ) -> None:
     """Run a release detector as a ROS 2 node over DDS (no ROS installation needed)."""
-    from handover_ml.detector import Detector
     from handover_live.serve import ServeConfig
     from handover_live.serve import serve as run_serve
+    from handover_ml.detector import Detector
 
     cfg = load_section(ServeConfig, config, "serve")
     topics = _given(

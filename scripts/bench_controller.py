@@ -41,12 +41,12 @@ from pathlib import Path
 import numpy as np
 
 from controller.config import ControllerConfig, ReplayConfig
+from controller.handover import ControllerInput, HandoverController
 from controller.safety import (
     velocity_scaling,
     velocity_scaling_linprog,
     velocity_scaling_values,
 )
-from controller.handover import ControllerInput, HandoverController
 from handover_robot.kinematics import (
     Kinematics,
     dls_solve,

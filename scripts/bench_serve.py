@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from handover_ml.detector import Detector
-from handover_ml.store import read_store
 from handover_live.dds import Transport, close, matched
 from handover_live.msgs import Bool, Empty, Float64, WrenchStamped, wrench_stamped
+from handover_ml.detector import Detector
+from handover_ml.store import read_store
 
 log = logging.getLogger("bench_serve")
 

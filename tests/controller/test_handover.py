@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerConfig
-from controller.safety import HumanPoint, point_limits, speeds_towards, velocity_scaling_detail
 from controller.handover import ControllerInput, HandoverController, Phase
+from controller.safety import HumanPoint, point_limits, speeds_towards, velocity_scaling_detail
 from handover_ml.config import parse_config
 from handover_ml.errors import ConfigError
 

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from controller.config import ControllerConfig, ReplayConfig
 from handover_closed_loop.faults import (
     FAULT_NAMES,
     Fault,
@@ -22,7 +23,6 @@ from handover_closed_loop.faults import (
     parse_faults,
 )
 from handover_closed_loop.replay import OUTCOMES, replay_closed_loop, run_episode
-from controller.config import ControllerConfig, ReplayConfig
 from handover_ml.detector import Detector
 from handover_ml.errors import ConfigError
 from sim_generator.config import SimConfig

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from controller.config import ControllerConfig, ReplayConfig
 from handover_closed_loop.replay import (
     OUTCOMES,
     parse_pairs,
@@ -19,7 +20,6 @@ from handover_closed_loop.replay import (
     run_open_loop,
     tool_point_in_flange,
 )
-from controller.config import ControllerConfig, ReplayConfig
 from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.errors import ConfigError
 from handover_robot.kinematics import Kinematics, frame_matrix, point_jacobian_rows

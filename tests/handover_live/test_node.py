@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from handover_live.node import NodeConfig, ReleaseNode
 from handover_ml.detector import Detector
 from handover_ml.store import Episode
-from handover_live.node import NodeConfig, ReleaseNode
 
 PERIOD_NS = 2_000_000  # 500 Hz
 T0 = 1_700_000_000_000_000_000

@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from handover_live.dds import Transport, close, matched
+from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
+from handover_live.play import PlayConfig, play
 from handover_ml.augment import ImpactConfig, store_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import injected_condition
 from handover_ml.store import Episode, EpisodeStore, build_store
-from handover_live.dds import Transport, close, matched
-from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
-from handover_live.play import PlayConfig, play
 
 # A domain of its own per test run, so that parallel runs on one host do not meet.
 DOMAIN = 100 + os.getpid() % 100
