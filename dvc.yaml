@@ -29,7 +29,7 @@ stages:
     cmd: >-
       handover-ml train --data data/processed/real_train --config params.yaml
       --section train --seed ${seed} --out models/lstm
-    deps: &detector_code [data/processed/real_train, handover_ml/train.py, handover_ml/lstm.py,
+    deps: &detector_code [data/processed/real_train, handover_ml/train, handover_ml/lstm.py,
                           handover_ml/detector.py, handover_ml/artifact.py,
                           handover_ml/augment.py, handover_ml/features.py,
                           handover_ml/thresholds.py, handover_ml/trees.py,
@@ -65,7 +65,7 @@ stages:
     cmd: >-
       handover-ml train --data data/processed/sim --config params.yaml
       --section train_sim --seed ${seed} --out models/lstm-sim
-    deps: [data/processed/sim, handover_ml/train.py, handover_ml/lstm.py,
+    deps: [data/processed/sim, handover_ml/train, handover_ml/lstm.py,
            handover_ml/detector.py, handover_ml/artifact.py, handover_ml/augment.py,
            handover_ml/features.py, handover_ml/thresholds.py, handover_ml/trees.py,
            handover_ml/windowing.py, handover_ml/events.py]
@@ -76,7 +76,7 @@ stages:
     cmd: >-
       handover-ml train --data data/processed/sim
       --config configs/force-threshold.yaml --seed ${seed} --out models/force-threshold-sim
-    deps: [data/processed/sim, handover_ml/train.py, handover_ml/thresholds.py,
+    deps: [data/processed/sim, handover_ml/train, handover_ml/thresholds.py,
            handover_ml/detector.py, handover_ml/artifact.py, handover_ml/augment.py]
     params:
       - seed

@@ -30,6 +30,7 @@ from pydantic import Field, model_validator
 from scipy.ndimage import median_filter
 
 from handover_ml.config import StrictModel
+from handover_ml.events import on_time_start
 from handover_ml.store import EpisodeStore
 
 log = logging.getLogger(__name__)
@@ -272,11 +273,6 @@ def _vary(delta: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np
     return out.astype(np.float32, copy=False)
 
 
-def pull_start(release_index: int, open_len: int, early_tol: int) -> int:
-    """First reading of the on-time window; impacts must end before it."""
-    return release_index - open_len + 1 - early_tol
-
-
 def inject_impact(
     wrench: np.ndarray,
     release_index: int | None,
@@ -292,7 +288,8 @@ def inject_impact(
     Returns (new wrench, impact start) or None when the episode has no room for it.
     """
     n = wrench.shape[0]
-    last_end = n if release_index is None else pull_start(release_index, open_len, early_tol)
+    # Impacts end before the on-time window, so a release they cause is premature.
+    last_end = n if release_index is None else on_time_start(release_index, open_len, early_tol)
     hi = last_end - impact.length  # latest start
     if hi < earliest_start:
         return None
@@ -300,6 +297,25 @@ def inject_impact(
     out = wrench.copy()
     out[start : start + impact.length] += scale * impact.delta
     return out, start
+
+
+def inject_random_impact(
+    wrench: np.ndarray,
+    release_index: int | None,
+    impacts: Sequence[Impact],
+    rng: np.random.Generator,
+    open_len: int,
+    early_tol: int,
+    earliest_start: int,
+) -> tuple[np.ndarray, int] | None:
+    """One impact drawn from `impacts` with `rng`, then placed by `inject_impact`.
+
+    The one rule for "this handover with an impact" that the evaluation's impact
+    condition and the threshold tuning's impact copies share: the same draws from the
+    same generator give the same episode in both.
+    """
+    imp = impacts[int(rng.integers(len(impacts)))]
+    return inject_impact(wrench, release_index, imp, rng, open_len, early_tol, earliest_start)
 
 
 def augment_windows(

@@ -30,15 +30,28 @@ import torch
 
 from handover_ml.artifact import ArtifactSpec, load_artifact
 from handover_ml.errors import ArtifactError, InputError
+from handover_ml.events import first_true
 from handover_ml.features import window_features
 from handover_ml.lstm import probability_open
-from handover_ml.thresholds import ForceThresholdConfig, FzThresholdConfig
+from handover_ml.thresholds import ForceThresholdConfig, FzThresholdConfig, force_change_n
 from handover_ml.trees import TreeEnsemble
 
 log = logging.getLogger(__name__)
 
 BUILTIN = ("fz-threshold", "force-threshold")
 BATCH_WINDOWS = 1024
+
+
+def episode_baseline(wrench: np.ndarray, readings: int) -> np.ndarray:
+    """W0 (F0): the mean of an episode's first `readings` readings, (6,) float64.
+
+    Zeros while fewer readings exist (or for `readings` 0). The readings are taken as
+    float32, as the store and `Detector.push` hold them, and averaged in float64: the
+    one definition training, `Detector.push` and the evaluation share.
+    """
+    if readings == 0 or wrench.shape[0] < readings:
+        return np.zeros(6, dtype=np.float64)
+    return np.asarray(wrench[:readings], dtype=np.float32).astype(np.float64).mean(axis=0)
 
 
 class Scorer(Protocol):
@@ -65,8 +78,8 @@ class ForceChangeScorer:
         self.history = hold
 
     def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
-        x = windows[..., :3].astype(np.float64) - baseline[:, None, :3]
-        return np.sqrt(np.einsum("bhc,bhc->bh", x, x)).min(axis=1)
+        d = force_change_n(windows[..., :3].astype(np.float64), baseline[:, None, :3])
+        return d.min(axis=1)
 
 
 class LSTMScorer:
@@ -111,7 +124,8 @@ class LSTMScorer:
             x = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32))
             ref = torch.from_numpy(baseline.astype(np.float32)) if self.use_reference else None
             # The sigmoid in float64, as the streaming path: float32 rounds p to 1 for
-            # logits above ~17, and tuned thresholds sit near 1 (train._finish_learned).
+            # logits above ~17, and tuned thresholds sit near 1
+            # (handover_ml.train.rules.finish_learned).
             if len(self.models) == 1 and not self.offsets[0]:
                 return probability_open(self.model(x, ref).double()).numpy()
             z = torch.stack([m(x, ref)[:, 1].double() for m in self.models], dim=1)
@@ -475,7 +489,7 @@ class Detector:
         if n < b:
             self._first[n] = self._buf[i]
             if n == b - 1:
-                self._baseline = self._first[:b].astype(np.float64).mean(axis=0)
+                self._baseline = episode_baseline(self._first, b)
         st = self._streaming
         if st is not None:
             st.push(n, self._buf, i, self._baseline)
@@ -496,10 +510,7 @@ class Detector:
         return np.arange(self.min_readings - 1, n_samples, self.decision_period)
 
     def baseline(self, wrench: np.ndarray) -> np.ndarray:
-        b = self.baseline_readings
-        if b == 0 or wrench.shape[0] < b:
-            return np.zeros(6, dtype=np.float64)
-        return wrench[:b].astype(np.float32).astype(np.float64).mean(axis=0)
+        return episode_baseline(wrench, self.baseline_readings)
 
     def held(self, raw: np.ndarray, hold: int | None = None) -> np.ndarray:
         """Decision scores from raw ones: the minimum over the last `hold` decisions."""
@@ -539,5 +550,4 @@ class Detector:
         return np.nan_to_num(s, nan=-np.inf) > self.threshold
 
     def first_release(self, wrench: np.ndarray) -> int | None:
-        d = np.flatnonzero(self.decisions(wrench))
-        return int(d[0]) if len(d) else None
+        return first_true(self.decisions(wrench))

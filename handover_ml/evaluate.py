@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from sklearn.metrics import (
     accuracy_score,
     confusion_matrix,
@@ -39,11 +38,13 @@ from sklearn.metrics import (
     roc_auc_score,
 )
 
-from handover_ml.augment import Impact, inject_impact
-from handover_ml.detector import Detector
+from handover_ml.augment import Impact, inject_random_impact
+from handover_ml.detector import Detector, episode_baseline
 from handover_ml.errors import StoreError
-from handover_ml.events import first_true, score_event, summarize
+from handover_ml.events import first_true, label_window_start, score_event, summarize_outcomes
+from handover_ml.progress import progress_bar
 from handover_ml.store import EpisodeStore
+from handover_ml.thresholds import force_change_n
 
 log = logging.getLogger(__name__)
 
@@ -86,8 +87,9 @@ def injected_condition(
         rel = None if pd.isna(r) else int(r)
         inj = None
         if rel is not None:
-            imp = impacts[int(rng.integers(len(impacts)))]
-            inj = inject_impact(w, rel, imp, rng, rule.open_len, early_tol, earliest_start)
+            inj = inject_random_impact(
+                w, rel, impacts, rng, rule.open_len, early_tol, earliest_start
+            )
             skipped += inj is None
         ws.append(w if inj is None else inj[0])
         starts.append(None if inj is None else inj[1])
@@ -128,23 +130,15 @@ def evaluate(
     """Score `detectors` on `store` (module docstring)."""
     if not detectors:
         raise StoreError("no detectors to evaluate")
-    rule = store.label_rule
-    rate = store.rate_hz
-    ids = [str(x) for x in store.episodes["episode_id"]]
-    releases = [None if pd.isna(r) else int(r) for r in store.episodes["release_index"]]
-    offs, wrench, labels = store.offsets, store.wrench(), store.labels()
-    conditions = [
-        Condition(
-            "clean", [wrench[offs[i] : offs[i + 1]] for i in range(len(ids))], [None] * len(ids)
-        )
-    ]
+    offs, wrench = store.offsets, store.wrench()
+    n = len(store.episodes)
+    conditions = [Condition("clean", [wrench[offs[i] : offs[i + 1]] for i in range(n)], [None] * n)]
     if impacts is not None:
         conditions.append(injected_condition(store, impacts, seed, early_tol))
-    rows: list[dict[str, Any]] = []
     metrics: dict[str, Any] = {
         "early_tol": early_tol,
-        "rate_hz": rate,
-        "open_len": rule.open_len,
+        "rate_hz": store.rate_hz,
+        "open_len": store.label_rule.open_len,
         "seed": seed,
         "detectors": {},
     }
@@ -155,87 +149,119 @@ def evaluate(
             "count": len(impacts),
             "sources": sorted({i.source for i in impacts}),
         }
-    traces: dict[str, list[dict[str, Any]]] = {}
-    confusion: dict[str, dict[str, np.ndarray]] = {}
-    total = sum(len(ids) for _ in detectors) * len(conditions)
-    prog = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        disable=not progress,
-    )
-    with prog:
-        task = prog.add_task("evaluating", total=total)
+    run = _Run(store, early_tol, trace_episodes, exclude_training)
+    with progress_bar(progress) as prog:
+        task = prog.add_task("evaluating", total=len(detectors) * len(conditions) * n, status="")
+
+        def advance(description: str) -> None:
+            prog.update(task, advance=1, description=description)
+
         for det in detectors:
-            seen = set(det.spec.train_episodes) | set(det.spec.val_episodes)
-            use = [i for i in range(len(ids)) if not (exclude_training and ids[i] in seen)]
-            if not use:
-                raise StoreError(f"{det.name}: every episode of the store was used in training")
-            if len(use) < len(ids):
-                log.info(
-                    "%s: skipping %d episodes it was trained on", det.name, len(ids) - len(use)
-                )
-            dm: dict[str, Any] = {
-                "threshold": det.threshold,
-                "episodes": len(use),
-                "decision_period": det.decision_period,
-            }
-            win_cfg = det.spec.window
-            sample_ids = set(use[:: max(1, len(use) // trace_episodes)][:trace_episodes])
-            for cond in conditions:
-                outcomes, lats, ys, ss, ps = [], [], [], [], []
-                for i in use:
-                    prog.update(task, advance=1, description=f"{det.name} [{cond.name}]")
-                    if cond.name != "clean" and releases[i] is None:
-                        continue  # disturbances are scored once, clean
-                    w = cond.wrench[i]
-                    s = det.scores(w)
-                    dec = np.nan_to_num(s, nan=-np.inf) > det.threshold
-                    r = first_true(dec)
-                    outcome, lat = score_event(r, releases[i], rule.open_len, early_tol, rate)
-                    outcomes.append(outcome)
-                    lats.append(lat)
-                    rows.append(
-                        {
-                            "episode_id": ids[i],
-                            "detector": det.name,
-                            "release_index": r,
-                            "outcome": outcome,
-                            "latency_ms": lat,
-                            "condition": cond.name,
-                            "impact_start": cond.impact_start[i],
-                        }
-                    )
-                    n = len(w)
-                    ends = np.arange(win_cfg.sequence_length - 1, n, win_cfg.stride)
-                    held = pd.Series(s).ffill().to_numpy()[ends]
-                    ys.append(labels[offs[i] + ends])
-                    ss.append(np.nan_to_num(held, nan=-np.inf))
-                    ps.append(np.nan_to_num(held, nan=-np.inf) > det.threshold)
-                    if i in sample_ids:
-                        traces.setdefault(f"{cond.name}", []).append(
-                            {
-                                "episode_id": ids[i],
-                                "detector": det.name,
-                                "scores": s,
-                                "wrench": w,
-                                "release": r,
-                                "release_index": releases[i],
-                                "threshold": det.threshold,
-                                "impact_start": cond.impact_start[i],
-                                "baseline_readings": det.baseline_readings or 50,
-                            }
-                        )
-                y, sc, pr = np.concatenate(ys), np.concatenate(ss), np.concatenate(ps)
-                wm = _window_metrics(y, sc, pr)
-                confusion.setdefault(det.name, {})[cond.name] = np.array(wm["confusion_matrix"])
-                dm[cond.name] = {"events": summarize(outcomes, lats), "windows": wm}
-            metrics["detectors"][det.name] = dm
-    events = pd.DataFrame(rows, columns=[*EVENT_COLUMNS, "condition", "impact_start"])
+            metrics["detectors"][det.name] = run.detector(det, conditions, advance)
+    events = pd.DataFrame(run.rows, columns=[*EVENT_COLUMNS, "condition", "impact_start"])
     events["release_index"] = events["release_index"].astype("Int64")
     events["impact_start"] = events["impact_start"].astype("Int64")
-    return EvalResult(metrics, events, traces, confusion)
+    return EvalResult(metrics, events, run.traces, run.confusion)
+
+
+@dataclass
+class _Run:
+    """What `evaluate` gathers over its detectors: event rows, traces, confusion."""
+
+    store: EpisodeStore
+    early_tol: int
+    trace_episodes: int
+    exclude_training: bool
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    traces: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    confusion: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        eps = self.store.episodes
+        self.ids = [str(x) for x in eps["episode_id"]]
+        self.releases = [None if pd.isna(r) else int(r) for r in eps["release_index"]]
+        self.labels = self.store.labels()
+
+    def episodes_for(self, det: Detector) -> list[int]:
+        """The store's episodes `det` never saw in training (all with exclude_training off)."""
+        ids = self.ids
+        seen = set(det.spec.train_episodes) | set(det.spec.val_episodes)
+        use = [i for i in range(len(ids)) if not (self.exclude_training and ids[i] in seen)]
+        if not use:
+            raise StoreError(f"{det.name}: every episode of the store was used in training")
+        if len(use) < len(ids):
+            log.info("%s: skipping %d episodes it was trained on", det.name, len(ids) - len(use))
+        return use
+
+    def detector(
+        self, det: Detector, conditions: Sequence[Condition], advance: Callable[[str], None]
+    ) -> dict[str, Any]:
+        """The metrics of one detector under every condition."""
+        use = self.episodes_for(det)
+        dm: dict[str, Any] = {
+            "threshold": det.threshold,
+            "episodes": len(use),
+            "decision_period": det.decision_period,
+        }
+        k = self.trace_episodes
+        sample_ids = set(use[:: max(1, len(use) // k)][:k])
+        for cond in conditions:
+            outcomes, lats, ys, ss = [], [], [], []
+            for i in use:
+                advance(f"{det.name} [{cond.name}]")
+                if cond.name != "clean" and self.releases[i] is None:
+                    continue  # disturbances are scored once, clean
+                outcome, lat, y, held = self.episode(det, cond, i, i in sample_ids)
+                outcomes.append(outcome)
+                lats.append(lat)
+                ys.append(y)
+                ss.append(held)
+            y, sc = np.concatenate(ys), np.concatenate(ss)
+            wm = _window_metrics(y, sc, sc > det.threshold)
+            self.confusion.setdefault(det.name, {})[cond.name] = np.array(wm["confusion_matrix"])
+            dm[cond.name] = {"events": summarize_outcomes(outcomes, lats), "windows": wm}
+        return dm
+
+    def episode(
+        self, det: Detector, cond: Condition, i: int, trace: bool
+    ) -> tuple[str, float | None, np.ndarray, np.ndarray]:
+        """One episode: its event row (recorded), outcome and latency, and the window
+        labels with the score the detector holds at each window's last reading."""
+        rule, rate = self.store.label_rule, self.store.rate_hz
+        w = cond.wrench[i]
+        s = det.scores(w)
+        r = first_true(np.nan_to_num(s, nan=-np.inf) > det.threshold)
+        outcome, lat = score_event(r, self.releases[i], rule.open_len, self.early_tol, rate)
+        self.rows.append(
+            {
+                "episode_id": self.ids[i],
+                "detector": det.name,
+                "release_index": r,
+                "outcome": outcome,
+                "latency_ms": lat,
+                "condition": cond.name,
+                "impact_start": cond.impact_start[i],
+            }
+        )
+        if trace:
+            self.traces.setdefault(f"{cond.name}", []).append(
+                {
+                    "episode_id": self.ids[i],
+                    "detector": det.name,
+                    "scores": s,
+                    "wrench": w,
+                    "release": r,
+                    "release_index": self.releases[i],
+                    "threshold": det.threshold,
+                    "impact_start": cond.impact_start[i],
+                    "baseline_readings": det.baseline_readings or 50,
+                }
+            )
+        win_cfg = det.spec.window
+        ends = np.arange(win_cfg.sequence_length - 1, len(w), win_cfg.stride)
+        held = pd.Series(s).ffill().to_numpy()[ends]
+        y = self.labels[self.store.offsets[i] + ends]
+        return outcome, lat, y, np.nan_to_num(held, nan=-np.inf)
 
 
 def write_evaluation(result: EvalResult, out: Path) -> Path:
@@ -266,12 +292,12 @@ def _plots(result: EvalResult, out: Path) -> None:
             w = ts[0]["wrench"]
             t_s = np.arange(len(w)) / result.metrics["rate_hz"]
             b = ts[0]["baseline_readings"]
-            d = np.linalg.norm(w[:, :3] - w[:b, :3].mean(axis=0), axis=1)
+            d = force_change_n(w[:, :3].astype(np.float64), episode_baseline(w, b)[:3])
             ax.plot(t_s, d, color="0.4", lw=0.8, label="|F − F0| (N)")
             ax.set_ylabel("N")
             rel = ts[0]["release_index"]
             if rel is not None:
-                s0 = (rel - result.metrics["open_len"] + 1) / result.metrics["rate_hz"]
+                s0 = label_window_start(rel, result.metrics["open_len"]) / result.metrics["rate_hz"]
                 ax.axvspan(
                     s0, rel / result.metrics["rate_hz"], color="g", alpha=0.2, label="label window"
                 )

@@ -24,8 +24,26 @@ DISTURBANCE_OUTCOMES = ("false_release", "no_release")
 
 
 def first_true(decisions: np.ndarray) -> int | None:
+    """Index of the first true (non-zero) entry, None where there is none."""
     hits = np.flatnonzero(decisions)
     return int(hits[0]) if len(hits) else None
+
+
+def label_window_start(release_index: int, open_len: int) -> int:
+    """s: the first of the last `open_len` readings up to the release (the label rule,
+    `handover_ml.config.LabelRule`); it may be negative in an episode shorter than that."""
+    return release_index - open_len + 1
+
+
+def on_time_start(release_index: int, open_len: int, early_tol: int) -> int:
+    """s − early_tol: the first reading at which a release is on time (module docstring).
+
+    The one definition of the on-time window: `score_event` scores against it, the
+    threshold tuning (`handover_ml.thresholds.event_extremes`) and the label bound
+    (`scripts/label_ceiling.py`) split an episode at it, and injected impacts end
+    before it (`handover_ml.augment.inject_impact`).
+    """
+    return label_window_start(release_index, open_len) - early_tol
 
 
 def score_event(
@@ -40,12 +58,13 @@ def score_event(
         return ("no_release" if release is None else "false_release"), None
     if release is None:
         return "missed", None
-    s = release_index - open_len + 1
+    s = label_window_start(release_index, open_len)
     latency_ms = (release - s) / rate_hz * 1000.0
-    return ("premature" if release < s - early_tol else "on_time"), latency_ms
+    premature = release < on_time_start(release_index, open_len, early_tol)
+    return ("premature" if premature else "on_time"), latency_ms
 
 
-def summarize(outcomes: Sequence[str], latencies_ms: Sequence[float | None]) -> dict:
+def summarize_outcomes(outcomes: Sequence[str], latencies_ms: Sequence[float | None]) -> dict:
     """Counts and rates; rates of handover outcomes are over handover episodes."""
     out: dict = {
         k: int(sum(o == k for o in outcomes)) for k in HANDOVER_OUTCOMES + DISTURBANCE_OUTCOMES
@@ -71,7 +90,7 @@ def pool_events(events: pd.DataFrame) -> dict:
     out: dict = {}
     for (name, cond), g in events.groupby(["detector", "condition"], sort=False):
         lat = [None if pd.isna(x) else float(x) for x in g["latency_ms"]]
-        out.setdefault(name, {})[cond] = summarize(g["outcome"].tolist(), lat)
+        out.setdefault(name, {})[cond] = summarize_outcomes(g["outcome"].tolist(), lat)
     return out
 
 

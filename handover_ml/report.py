@@ -26,7 +26,7 @@ from handover_ml import __version__
 from handover_ml.config import WindowConfig
 from handover_ml.errors import StoreError
 from handover_ml.store import read_store
-from handover_ml.summary import summarize
+from handover_ml.summary import summarize_store
 
 # Ferrari, Pupa, Secchi, Sec. VI-B ("Handover Fails"): failures out of 60 handovers.
 PAPER_FAILURES = {"compliant + LSTM (paper)": (2, 60), "PD + force threshold (paper)": (16, 60)}
@@ -183,7 +183,7 @@ def _dataset_section(stores: Mapping[str, Path]) -> str:
     rows = []
     for name, path in stores.items():
         store = read_store(path)
-        s = summarize(store, WindowConfig())
+        s = summarize_store(store, WindowConfig())
         objects = ", ".join(f"{o} {n}" for o, n in s["objects"].items())
         rows.append(
             [

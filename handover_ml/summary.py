@@ -11,7 +11,7 @@ from handover_ml.store import EpisodeStore
 from handover_ml.windowing import build_window_index
 
 
-def summarize(store: EpisodeStore, window: WindowConfig) -> dict[str, Any]:
+def summarize_store(store: EpisodeStore, window: WindowConfig) -> dict[str, Any]:
     """Counts per kind and object, durations, labels and windows of `store`."""
     eps = store.episodes
     rate = store.rate_hz

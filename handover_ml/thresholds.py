@@ -32,6 +32,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from handover_ml.config import StrictModel
+from handover_ml.events import on_time_start
 
 
 class FzThresholdConfig(StrictModel):
@@ -131,10 +132,31 @@ def event_extremes(
     s = np.where(np.isnan(scores), -np.inf, scores)
     if release_index is None:
         return (float(s.max()) if len(s) else -np.inf), -np.inf
-    first_ok = max(0, release_index - open_len + 1 - early_tol)
+    first_ok = max(0, on_time_start(release_index, open_len, early_tol))
     pre = float(s[:first_ok].max()) if first_ok > 0 else -np.inf
     win = float(s[first_ok : release_index + 1].max()) if release_index >= first_ok else -np.inf
     return pre, win
+
+
+def tune_on_events(
+    scored: Sequence[tuple[np.ndarray, int | None]],
+    open_len: int,
+    tuning: TuningConfig,
+    lo: float | None,
+    hi: float | None,
+) -> tuple[Tuned, list[float], list[float]]:
+    """The best threshold in (lo, hi) for per-reading scores of episodes, and each
+    episode's (pre, win) extremes: `event_extremes` then `tune_threshold` with the
+    tuning's cost, budget and margin. Every decision rule `train` tunes goes through it.
+    """
+    pre, win = [], []
+    for scores, release in scored:
+        p, q = event_extremes(scores, release, open_len, tuning.early_tol)
+        pre.append(p)
+        win.append(q)
+    t = tuning
+    tuned = tune_threshold(pre, win, t.premature_cost, lo, hi, t.premature_budget, t.margin)
+    return tuned, pre, win
 
 
 def tuning_objective(
@@ -242,6 +264,16 @@ def _tune_with_margin(
     run = max(runs, key=len)
     k = int(run[len(run) // 2])
     return Tuned(float(grid[k]), int(on[k]), int(prem[k]), len(pre))
+
+
+def force_change_n(forces: np.ndarray, baseline_force: np.ndarray) -> np.ndarray:
+    """|F − F₀| in N, over the last axis: the force-threshold rule's signal.
+
+    `forces` (..., 3) and `baseline_force` (3,) or broadcastable, float64. The one
+    definition that `Detector.push` (`ForceChangeScorer`), the force threshold's
+    training and the evaluation's load curves use.
+    """
+    return np.linalg.norm(forces - baseline_force, axis=-1)
 
 
 def hold_scores(force_change_n: np.ndarray, hold: int) -> np.ndarray:

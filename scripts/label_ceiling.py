@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from handover_ml.events import on_time_start
 from handover_ml.pull import PullOnsetConfig, pull_onset
 from handover_ml.store import read_store
 
@@ -35,7 +36,7 @@ def score_delays(
     for d in delays:
         on = pre = miss = 0
         for o, r in zip(onsets, releases, strict=True):
-            first_ok = r - open_len + 1 - early_tol
+            first_ok = on_time_start(r, open_len, early_tol)
             if o is None or o + d > r:
                 miss += 1
             elif o + d < first_ok:

@@ -33,6 +33,7 @@ from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate
 from handover_ml.events import markdown_table, pool_events
+from handover_ml.split import share_disturbances
 from handover_ml.store import Episode, EpisodeStore, build_store, read_store
 from handover_ml.train import FixedRule, TrainConfig, load_train_config, train
 from handover_ml.windowing import grouped_kfold
@@ -61,32 +62,6 @@ def strip(e: Episode) -> Episode:
         object=e.object,
         extra=keep,
     )
-
-
-def halves(dist: list[Episode], cfg: ImpactConfig) -> list[list[Episode]]:
-    """Each disturbance recording cut in two between its middle impacts."""
-    out: list[list[Episode]] = [[], []]
-    for ep in dist:
-        imps = find_impacts(ep.wrench, cfg)
-        if len(imps) < 2:
-            out[0].append(ep)
-            continue
-        k = len(imps) // 2
-        cut = (imps[k - 1].start + imps[k - 1].length + imps[k].start) // 2
-        for h, (a, b) in enumerate(((0, cut), (cut, ep.n_samples))):
-            out[h].append(
-                Episode(
-                    episode_id=f"{ep.episode_id}#{'ab'[h]}",
-                    source=ep.source,
-                    kind="disturbance",
-                    wrench=ep.wrench[a:b],
-                    rate_hz=ep.rate_hz,
-                    input_rate_hz=ep.input_rate_hz,
-                    release_index=None,
-                    object=ep.object,
-                )
-            )
-    return out
 
 
 def store_of(eps: list[Episode], like: EpisodeStore) -> EpisodeStore:
@@ -134,7 +109,8 @@ def cross_validation(
     early_tol: int,
 ) -> tuple[dict, list]:
     hand = episodes_of(real, "handover")
-    half = halves(episodes_of(real, "disturbance"), cfgs[0].impacts)
+    # The disturbance recording cut in two as the pipeline's split cuts it.
+    half = share_disturbances(real, cfgs[0].impacts)
     sim_eps = episodes_of(sim)
     events, per_fold = [], []
     for f, (tr, te) in enumerate(grouped_kfold(len(hand), folds, seed)):

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from handover_ml.errors import HandoverMLError
-from handover_ml.events import HANDOVER_OUTCOMES, summarize
+from handover_ml.events import HANDOVER_OUTCOMES, summarize_outcomes
 from handover_ml.pull import PullOnsetConfig, pull_onset
 from handover_ml.store import EpisodeStore, read_store
 
@@ -70,7 +70,7 @@ def condition_table(h: pd.DataFrame) -> str:
     groups = [(a, b) for a in ("still", "moving") for b in ("no impact", "1-2 impacts")]
     for a, b in [*groups, ("all", "all")]:
         sel = h if a == "all" else h[(arm == a) & (hits == b)]
-        st = summarize(sel["outcome"].tolist(), [None] * len(sel))
+        st = summarize_outcomes(sel["outcome"].tolist(), [None] * len(sel))
         n = st["handover_episodes"]
         cells = [f"{st[o]} ({st[o + '_rate']:.1%})" if n else "0" for o in HANDOVER_OUTCOMES]
         rows.append(f"| {a} | {b} | {n} | " + " | ".join(cells) + " |")

@@ -22,15 +22,6 @@ from handover_ml.errors import InputError
 FT_STEM = "ft_sensor_data.csv"
 JOINT_STEM = "joint_states_data.csv"
 FT_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz")
-# UR joint order, as in the published joint_states_data.csv header.
-UR_JOINT_NAMES = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
 # The published recordings have no timestamps: one reading every 2 ms (README).
 CSV_RATE_HZ = 500.0
 

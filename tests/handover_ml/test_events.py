@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from handover_ml.events import score_event, summarize
+from handover_ml.events import score_event, summarize_outcomes
 
 # Release (last reading before opening) at 999, open_len 100: label window 900..999,
 # early_tol 250: on time from reading 650.
@@ -29,7 +29,7 @@ def test_score_event(release, release_index, outcome, latency_ms) -> None:
 def test_summarize_counts_and_rates() -> None:
     outcomes = [c[2] for c in CASES]
     lat = [c[3] for c in CASES]
-    s = summarize(outcomes, lat)
+    s = summarize_outcomes(outcomes, lat)
     assert (s["on_time"], s["premature"], s["missed"]) == (3, 2, 1)
     assert (s["false_release"], s["no_release"]) == (1, 1)
     assert s["handover_episodes"] == 6 and s["disturbance_episodes"] == 2

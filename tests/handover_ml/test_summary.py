@@ -9,11 +9,11 @@ from typer.testing import CliRunner
 from handover_ml.cli import app
 from handover_ml.config import WindowConfig
 from handover_ml.store import write_store
-from handover_ml.summary import summarize
+from handover_ml.summary import summarize_store
 
 
 def test_summary_of_real_recordings(real_store) -> None:
-    s = summarize(real_store, WindowConfig())
+    s = summarize_store(real_store, WindowConfig())
     assert s["episodes"] == 251 and s["handover"] == 250 and s["disturbance"] == 1
     assert s["objects"] == {
         "box": 63,

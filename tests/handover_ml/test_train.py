@@ -259,10 +259,10 @@ def test_cross_fit_folds_are_validated() -> None:
 
 
 def test_own_target_labels(few_store) -> None:
-    from handover_ml.train import _prepare
+    from handover_ml.train.data import prepare
 
     cfg = parse_config(TrainConfig, {"target": {"positive_readings": 350}})
-    data = _prepare(few_store, cfg)
+    data = prepare(few_store, cfg)
     store_labels = few_store.labels()
     for i, r in enumerate(data.releases):
         lab = data.labels[data.offsets[i] : data.offsets[i + 1]]
@@ -276,7 +276,7 @@ def test_own_target_labels(few_store) -> None:
     from handover_ml.pull import PullOnsetConfig, pull_onset
 
     cfg = parse_config(TrainConfig, {"target": {"pull": {"level_n": 8.0}}})
-    data = _prepare(few_store, cfg)
+    data = prepare(few_store, cfg)
     earlier = 0
     for i, r in enumerate(data.releases):
         lab = data.labels[data.offsets[i] : data.offsets[i + 1]]
@@ -291,14 +291,14 @@ def test_own_target_labels(few_store) -> None:
     assert earlier == 9  # of the 12 pulls, 9 begin before the key press's last 200 ms
     # The store keeps the published rule.
     assert int(store_labels.sum()) == 12 * 100
-    assert int(_prepare(few_store, TrainConfig()).labels.sum()) == 12 * 100
+    assert int(prepare(few_store, TrainConfig()).labels.sum()) == 12 * 100
 
 
 def test_pull_target_searched_from_the_recorded_pull_start() -> None:
     """An impact before the pull is not its onset where the store records the pull start."""
     from handover_ml.config import LabelRule
     from handover_ml.store import Episode, build_store
-    from handover_ml.train import _prepare
+    from handover_ml.train.data import prepare
 
     n, rate = 3400, 500.0
     t = np.arange(n)
@@ -321,7 +321,7 @@ def test_pull_target_searched_from_the_recorded_pull_start() -> None:
         cfg = parse_config(
             TrainConfig, {"target": {"pull": pull, "pull_after_recorded_start": flag}}
         )
-        data = _prepare(store, cfg)
+        data = prepare(store, cfg)
         return [
             int(np.flatnonzero(data.labels[a:b])[0])
             for a, b in zip(data.offsets[:-1], data.offsets[1:], strict=True)
@@ -334,7 +334,8 @@ def test_pull_target_searched_from_the_recorded_pull_start() -> None:
 
 @pytest.mark.parametrize("space", ["logit", "probability"])
 def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
-    from handover_ml.train import _finish_learned, _Fit
+    from handover_ml.train.result import Fit
+    from handover_ml.train.rules import finish_learned
 
     res = lstm_result
     det_spec = res.spec.model_copy(update={"hold_decisions": 1})
@@ -349,8 +350,8 @@ def test_threshold_plateau_middle_in_logit_space(lstm_result, space) -> None:
     cfg = parse_config(
         TrainConfig, {**res.spec.train_config, "tuning": {"hold_grid": [1], "score_space": space}}
     )
-    fit = _Fit(det_spec, res.weights, [], {}, [])
-    out = _finish_learned(fit, [(raw, n - 1)], "test", cfg)
+    fit = Fit(det_spec, res.weights, [], {}, [])
+    out = finish_learned(fit, [(raw, n - 1)], "test", cfg)
     logit = lambda p: np.log(p / (1 - p))  # noqa: E731
     expect = (
         1 / (1 + np.exp(-(logit(0.9) + logit(0.99999)) / 2))
