@@ -133,6 +133,7 @@ stages:
       --episodes ${closed_loop.episodes} --seed ${closed_loop.seed} --impacts
       --out results/replay
     deps: [models/lstm, models/lstm-sim, models/force-threshold-sim, handover_closed_loop, controller,
+           handover_ml/open_loop.py,
            sim_generator, handover_robot, handover_ml/mcap_log.py]
     params: [controller, replay, sim, closed_loop]
     outs: [results/replay/compliant-lstm/mcap, results/replay/compliant-lstm-sim/mcap,

@@ -94,7 +94,7 @@ eval: {seed: 0, early_tol: 250}
 
 # controller.config.ControllerConfig (configs/controller.yaml documents every key).
 controller: {}
-# controller.config.ReplayConfig: scoring of closed-loop episodes.
+# handover_closed_loop.config.ReplayConfig: scoring of closed-loop episodes.
 replay: {}
 # Closed-loop runs: episodes per controller/detector pair, all with impacts (the
 # closed loop runs near real time on 2 cores; the 60-handover comparison of the paper

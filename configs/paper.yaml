@@ -49,7 +49,7 @@ eval: {seed: 0, early_tol: 250}
 
 # controller.config.ControllerConfig (configs/controller.yaml documents every key).
 controller: {}
-# controller.config.ReplayConfig: scoring of closed-loop episodes.
+# handover_closed_loop.config.ReplayConfig: scoring of closed-loop episodes.
 replay: {}
 # Closed-loop runs: episodes per controller/detector pair, all with impacts.
 closed_loop: {episodes: 60, seed: 0}

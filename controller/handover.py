@@ -296,34 +296,14 @@ class HandoverController:
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="fault")
         q, qdot, wrench = _floats(inp.q), _floats(inp.qdot), _floats(inp.wrench)
         hand_in = None if inp.hand_pos_m is None else _floats(inp.hand_pos_m)
-        total = sum(q) + sum(qdot) + inp.t_s
-        if not math.isfinite(total + (sum(hand_in) if hand_in is not None else 0.0)):
-            log.warning("t=%.3f s: non-finite input: stopping (FAULT)", inp.t_s)
-            self._set_phase(Phase.FAULT, inp.t_s)
+        if not self._inputs_finite(inp, q, qdot, hand_in):
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
-
-        # New FT readings go to the detector, each once; an implausible one is dropped
-        # as a lost packet, and the FT watchdog counts from the last accepted one.
-        decision = False
-        accepted = False
-        if self._last_ft_t is None or inp.wrench_t_s > self._last_ft_t:
-            self._last_ft_t = inp.wrench_t_s
-            if self._plausible(wrench):
-                accepted = True
-                self._valid_ft_t = inp.wrench_t_s
-                try:
-                    decision = bool(self.detector.push(np.asarray(inp.wrench, dtype=float)))
-                except Exception as err:  # noqa: BLE001 - any detector failure stops the arm
-                    log.error(
-                        "t=%.3f s: the detector failed (%s: %s): stopping (FAULT)",
-                        inp.t_s,
-                        type(err).__name__,
-                        err,
-                    )
-                    self._set_phase(Phase.FAULT, inp.t_s)
-                    return StepOutput(
-                        np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="detector_error"
-                    )
+        reading = self._take_reading(inp, wrench)
+        if reading is None:
+            return StepOutput(
+                np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="detector_error"
+            )
+        decision, accepted = reading
         fresh_ft = self._valid_ft_t is not None and inp.t_s - self._valid_ft_t <= seq.ft_max_age_s
         # The admittance acts on the last accepted reading (zero before the first).
         wrench = self._ft_prev if self._ft_prev is not None else [0.0] * 6
@@ -372,12 +352,7 @@ class HandoverController:
                 frames, tcp, sums_meas[n], qdot, wrench, q_des, qd_des, qdd_des
             )
         else:
-            st = self.cfg.stiff
-            kp, kd = st.kp_per_s, st.kd
-            qdot_adm = [
-                vd + kp * (qd_ - qq) + kd * (vd - v)
-                for qd_, vd, qq, v in zip(q_des, qd_des, q, qdot, strict=True)
-            ]
+            qdot_adm = self._stiff_command(q, qdot, q_des, qd_des)
         out = self._scaled(inp.t_s, frames, qdot, sums_meas, qdot_adm, hand)
         if out is None:
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
@@ -386,6 +361,60 @@ class HandoverController:
         out.f_ext_n = math.hypot(f_ext[0], f_ext[1], f_ext[2])
         out.tcp_to_hand_m = dist
         return out
+
+    def _inputs_finite(
+        self,
+        inp: ControllerInput,
+        q: list[float],
+        qdot: list[float],
+        hand_in: list[float] | None,
+    ) -> bool:
+        """False (and FAULT, latched) when a joint value, the time or the hand is not
+        finite."""
+        total = sum(q) + sum(qdot) + inp.t_s
+        if not math.isfinite(total + (sum(hand_in) if hand_in is not None else 0.0)):
+            log.warning("t=%.3f s: non-finite input: stopping (FAULT)", inp.t_s)
+            self._set_phase(Phase.FAULT, inp.t_s)
+            return False
+        return True
+
+    def _take_reading(self, inp: ControllerInput, wrench: list[float]) -> tuple[bool, bool] | None:
+        """A new FT reading goes to the detector, once; an implausible one is dropped as
+        a lost packet, and the FT watchdog counts from the last accepted one.
+
+        Returns (the detector's release decision, whether a reading was accepted now),
+        or None when the detector failed (FAULT)."""
+        decision = False
+        accepted = False
+        if self._last_ft_t is None or inp.wrench_t_s > self._last_ft_t:
+            self._last_ft_t = inp.wrench_t_s
+            if self._plausible(wrench):
+                accepted = True
+                self._valid_ft_t = inp.wrench_t_s
+                try:
+                    decision = bool(self.detector.push(np.asarray(inp.wrench, dtype=float)))
+                except Exception as err:  # noqa: BLE001 - any detector failure stops the arm
+                    log.error(
+                        "t=%.3f s: the detector failed (%s: %s): stopping (FAULT)",
+                        inp.t_s,
+                        type(err).__name__,
+                        err,
+                    )
+                    self._set_phase(Phase.FAULT, inp.t_s)
+                    return None
+        return decision, accepted
+
+    def _stiff_command(
+        self, q: list[float], qdot: list[float], q_des: list[float], qd_des: list[float]
+    ) -> list[float]:
+        """The paper's comparison, a stiff joint PD around the path:
+        q_dot_des + Kp (q_des - q) + Kd (q_dot_des - q_dot)."""
+        st = self.cfg.stiff
+        kp, kd = st.kp_per_s, st.kd
+        return [
+            vd + kp * (qd_ - qq) + kd * (vd - v)
+            for qd_, vd, qq, v in zip(q_des, qd_des, q, qdot, strict=True)
+        ]
 
     def _start_on_request(
         self,

@@ -15,8 +15,9 @@ import logging
 from dataclasses import dataclass
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from handover_ml.config import StrictModel
 from handover_ml.detector import Detector
 
 log = logging.getLogger(__name__)
@@ -26,10 +27,8 @@ NS_PER_MS = 1_000_000
 EventName = Literal["start", "release", "stale", "stamp_gap", "rate"]
 
 
-class NodeConfig(BaseModel):
+class NodeConfig(StrictModel):
     """When the node stops trusting its input (the detector needs an unbroken stream)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     max_age_ms: float = Field(10.0, gt=0, description="no reading for this long: stale input")
     max_stamp_gap_ms: float = Field(

@@ -20,7 +20,7 @@ from typing import Literal
 
 import numpy as np
 from cyclonedds.util import duration
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from handover_live.dds import (
     MAX_DOMAIN_ID,
@@ -32,7 +32,7 @@ from handover_live.dds import (
     stop_on_signals,
 )
 from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
-from handover_ml.config import IngestConfig, WindowConfig
+from handover_ml.config import IngestConfig, StrictModel, WindowConfig
 from handover_ml.errors import InputError
 from handover_ml.ingest import ingest
 from handover_ml.progress import progress_bar
@@ -45,9 +45,7 @@ log = logging.getLogger(__name__)
 SPIN_S = 2e-4
 
 
-class PlayConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+class PlayConfig(StrictModel):
     wrench_topic: str = "/ft_sensor/wrench"
     start_topic: str = "/handover/start"
     start_type: Literal["empty", "bool"] = "empty"

@@ -18,7 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from cyclonedds.core import WaitSet
+from cyclonedds.idl import IdlStruct
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from pydantic import Field, field_validator
 from threadpoolctl import threadpool_limits
 
 from handover_live.dds import (
@@ -33,6 +37,7 @@ from handover_live.dds import (
 )
 from handover_live.msgs import Bool, Empty, Float64, WrenchStamped, decode_wrench_stamped
 from handover_live.node import Event, NodeConfig, ReleaseNode
+from handover_ml.config import StrictModel
 from handover_ml.detector import Detector
 from handover_ml.progress import progress_bar
 
@@ -42,9 +47,7 @@ log = logging.getLogger(__name__)
 TAKE_BATCH = 256
 
 
-class Topics(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+class Topics(StrictModel):
     wrench: str = "/ft_sensor/wrench"
     start: str = "/handover/start"
     release: str = "/gripper/release"
@@ -56,10 +59,8 @@ class Topics(BaseModel):
         return check_topic(v)
 
 
-class ServeConfig(BaseModel):
+class ServeConfig(StrictModel):
     """Everything `serve` needs besides the detector."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     topics: Topics = Topics()
     domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
@@ -129,6 +130,83 @@ def serve(
         return _serve(detector, cfg, events_out, stop, on_ready, progress)
 
 
+@dataclass(frozen=True)
+class _Endpoints:
+    """The node's readers and writers, and the types each topic may carry."""
+
+    wrench: DataReader
+    starts: list[DataReader]
+    release: DataWriter
+    probability: DataWriter
+    waitset: WaitSet
+    expected: dict[str, list[type[IdlStruct]]]
+
+
+def _open_endpoints(transport: Transport, cfg: ServeConfig) -> _Endpoints:
+    """Subscribe the wrench and start topics, and publish the release and probability
+    ones (`cfg.topics`)."""
+    t = cfg.topics
+    wrench_r = transport.reader(t.wrench, WrenchStamped, cfg.qos, cfg.queue_depth)
+    start_rs = [transport.reader(t.start, Empty), transport.reader(t.start, Bool)]
+    return _Endpoints(
+        wrench=wrench_r,
+        starts=start_rs,
+        release=transport.writer(t.release, Bool),
+        probability=transport.writer(t.probability, Float64, cfg.qos),
+        waitset=transport.waitset([wrench_r, *start_rs]),
+        expected={
+            t.wrench: [WrenchStamped],
+            t.start: [Empty, Bool],
+            t.release: [Bool],
+            t.probability: [Float64],
+        },
+    )
+
+
+def _take_in_order(ep: _Endpoints) -> list[tuple[int, int, Any]]:
+    """The start messages (kind 0) and raw readings (kind 1) waiting, as (source
+    timestamp, kind, sample) in publication order: a reading published before the
+    start is not its."""
+    batch: list[tuple[int, int, Any]] = []
+    for r in ep.starts:
+        for s in r.take(N=TAKE_BATCH):
+            if isinstance(s, (Empty, Bool)) and getattr(s, "data", True):
+                batch.append((s.sample_info.source_timestamp, 0, s))
+    for raw, src_ns in take_raw(ep.wrench, TAKE_BATCH):
+        batch.append((src_ns, 1, raw))
+    batch.sort(key=lambda x: (x[0], x[1]))
+    return batch
+
+
+def _feed(
+    node: ReleaseNode, batch: list[tuple[int, int, Any]], now: int, ep: _Endpoints, out: _EventLog
+) -> None:
+    """Each start and reading of `batch` (woken at `now`, perf_counter ns) to the node,
+    and what it asks for to the release and probability topics and the event log."""
+    for src_ns, kind, s in batch:
+        if kind == 0:
+            out.write(_record(node.start(src_ns)))
+            continue
+        values, stamp = decode_wrench_stamped(s)
+        step = node.reading(values, stamp, now)
+        # The release first: it is the message a gripper waits for.
+        if step.release:
+            ep.release.write(Bool(True))
+            latency_us = (time.perf_counter_ns() - now) / 1e3
+            ev = step.event
+            log.info(
+                "handover %d: release at reading %d (p_open %.4f)",
+                ev.handover,
+                ev.reading,
+                step.probability if step.probability is not None else float("nan"),
+            )
+            out.write(_record(ev, latency_us))
+        elif step.event is not None:
+            out.write(_record(step.event))
+        if step.probability is not None:
+            ep.probability.write(Float64(step.probability))
+
+
 def _serve(
     detector: Detector,
     cfg: ServeConfig,
@@ -142,17 +220,7 @@ def _serve(
     transport = Transport(cfg.domain_id)
     out = _EventLog(events_out)
     try:
-        wrench_r = transport.reader(t.wrench, WrenchStamped, cfg.qos, cfg.queue_depth)
-        start_rs = [transport.reader(t.start, Empty), transport.reader(t.start, Bool)]
-        release_w = transport.writer(t.release, Bool)
-        prob_w = transport.writer(t.probability, Float64, cfg.qos)
-        ws = transport.waitset([wrench_r, *start_rs])
-        expected = {
-            t.wrench: [WrenchStamped],
-            t.start: [Empty, Bool],
-            t.release: [Bool],
-            t.probability: [Float64],
-        }
+        ep = _open_endpoints(transport, cfg)
         # Woken at least twice per max age, so that stale input is seen in time.
         timeout = wait_ns(min(cfg.node.max_age_ms / 2, 100.0))
         log.info(
@@ -174,44 +242,14 @@ def _serve(
             while not stop.is_set():
                 if cfg.max_handovers is not None and node.ended >= cfg.max_handovers:
                     break
-                ws.wait(timeout)
+                ep.waitset.wait(timeout)
                 now = time.perf_counter_ns()
-                batch: list[tuple[int, int, Any]] = []
-                for r in start_rs:
-                    for s in r.take(N=TAKE_BATCH):
-                        if isinstance(s, (Empty, Bool)) and getattr(s, "data", True):
-                            batch.append((s.sample_info.source_timestamp, 0, s))
-                for raw, src_ns in take_raw(wrench_r, TAKE_BATCH):
-                    batch.append((src_ns, 1, raw))
-                # In publication order: a reading published before the start is not its.
-                batch.sort(key=lambda x: (x[0], x[1]))
-                for src_ns, kind, s in batch:
-                    if kind == 0:
-                        out.write(_record(node.start(src_ns)))
-                        continue
-                    values, stamp = decode_wrench_stamped(s)
-                    step = node.reading(values, stamp, now)
-                    # The release first: it is the message a gripper waits for.
-                    if step.release:
-                        release_w.write(Bool(True))
-                        latency_us = (time.perf_counter_ns() - now) / 1e3
-                        ev = step.event
-                        log.info(
-                            "handover %d: release at reading %d (p_open %.4f)",
-                            ev.handover,
-                            ev.reading,
-                            step.probability if step.probability is not None else float("nan"),
-                        )
-                        out.write(_record(ev, latency_us))
-                    elif step.event is not None:
-                        out.write(_record(step.event))
-                    if step.probability is not None:
-                        prob_w.write(Float64(step.probability))
+                _feed(node, _take_in_order(ep), now, ep, out)
                 ev = node.tick(time.perf_counter_ns())
                 if ev is not None:
                     out.write(_record(ev))
                 if time.monotonic() >= next_check:
-                    transport.check_types(expected)
+                    transport.check_types(ep.expected)
                     next_check = time.monotonic() + cfg.type_check_s
                     bar.update(
                         task,

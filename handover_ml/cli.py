@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -329,10 +329,10 @@ def info(
 
     from handover_ml.config import load_window
     from handover_ml.store import read_store
-    from handover_ml.summary import summarize
+    from handover_ml.summary import summarize_store
 
     window = load_window(config)
-    typer.echo(json.dumps(summarize(read_store(store_dir), window), indent=2))
+    typer.echo(json.dumps(summarize_store(read_store(store_dir), window), indent=2))
 
 
 @app.command("train")
@@ -485,6 +485,28 @@ def simulate(
     )
 
 
+def _parse_pairs(detectors: Sequence[str], controllers: Sequence[str]) -> list[tuple[str, str]]:
+    """`replay`'s (controller, detector) runs: equal-length lists pair up, a single value
+    broadcasts."""
+    from handover_ml.errors import ConfigError
+
+    for c in controllers:
+        if c not in ("compliant", "stiff"):
+            raise ConfigError(f"--controller: expected compliant or stiff, got {c!r}")
+    if not detectors:
+        raise ConfigError("--detector: at least one detector is needed")
+    if len(controllers) == 1:
+        controllers = list(controllers) * len(detectors)
+    if len(detectors) == 1:
+        detectors = list(detectors) * len(controllers)
+    if len(detectors) != len(controllers):
+        raise ConfigError(
+            f"--detector given {len(detectors)} times and --controller {len(controllers)} "
+            "times: give them equally often, or one of them once"
+        )
+    return list(zip(controllers, detectors, strict=True))
+
+
 @app.command()
 @handle_errors
 def replay(
@@ -519,16 +541,18 @@ def replay(
     ),
 ) -> None:
     """Run the handover controller against the simulated person, or a detector on a log."""
-    from controller.config import load_controller_config, load_replay_config
+    from controller.config import load_controller_config
+    from handover_closed_loop.config import load_replay_config
     from handover_closed_loop.faults import FaultConfig, parse_faults
-    from handover_closed_loop.replay import parse_pairs, replay_closed_loop, run_open_loop
+    from handover_closed_loop.runner import replay_closed_loop
+    from handover_ml.open_loop import run_open_loop
 
     fault_names = None if faults is None else parse_faults(faults)
     fault_cfg = load_section(FaultConfig, config, "faults")
     ctrl_cfg = load_controller_config(config)
     replay_cfg = load_replay_config(config)
     replay_cfg = with_overrides(replay_cfg, workers=workers)
-    pairs = parse_pairs(detector, controller)
+    pairs = _parse_pairs(detector, controller)
     if log_path is not None:
         from handover_ml.detector import Detector
 

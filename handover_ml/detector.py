@@ -33,7 +33,12 @@ from handover_ml.errors import ArtifactError, InputError
 from handover_ml.events import first_true
 from handover_ml.features import window_features
 from handover_ml.lstm import probability_open
-from handover_ml.thresholds import ForceThresholdConfig, FzThresholdConfig, force_change_n
+from handover_ml.thresholds import (
+    ForceThresholdConfig,
+    FzThresholdConfig,
+    force_change_n,
+    hold_scores,
+)
 from handover_ml.trees import TreeEnsemble
 
 log = logging.getLogger(__name__)
@@ -80,6 +85,14 @@ class ForceChangeScorer:
     def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
         d = force_change_n(windows[..., :3].astype(np.float64), baseline[:, None, :3])
         return d.min(axis=1)
+
+    def episode_scores(
+        self, wrench: np.ndarray, baseline: np.ndarray, ends: np.ndarray
+    ) -> np.ndarray:
+        """`score` at readings `ends` of a whole episode, without gathering its windows:
+        |F − F0| once per reading, then its rolling minimum (the same numbers)."""
+        d = force_change_n(wrench[:, :3].astype(np.float64), baseline[:3])
+        return hold_scores(d, self.history)[ends]
 
 
 class LSTMScorer:
@@ -537,6 +550,9 @@ class Detector:
         if not len(ends):
             return out
         base = self.baseline(wrench)
+        if isinstance(self.scorer, ForceChangeScorer):
+            out[ends] = self.scorer.episode_scores(wrench, base, ends)
+            return out
         offs = np.arange(-self.history + 1, 1)
         for k in range(0, len(ends), batch):
             e = ends[k : k + batch]

@@ -278,94 +278,103 @@ def _plots(result: EvalResult, out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     for cond, traces in result.traces.items():
-        by_ep: dict[str, list[dict[str, Any]]] = {}
-        for t in traces:
-            by_ep.setdefault(t["episode_id"], []).append(t)
-        n = len(by_ep)
-        if not n:
-            continue
-        fig, axes = plt.subplots(n, 1, figsize=(10, 2.4 * n), squeeze=False)
-        for ax, (eid, ts) in zip(axes[:, 0], by_ep.items(), strict=True):
-            w = ts[0]["wrench"]
-            t_s = np.arange(len(w)) / result.metrics["rate_hz"]
-            b = ts[0]["baseline_readings"]
-            d = force_change_n(w[:, :3].astype(np.float64), episode_baseline(w, b)[:3])
-            ax.plot(t_s, d, color="0.4", lw=0.8, label="|F − F0| (N)")
-            ax.set_ylabel("N")
-            rel = ts[0]["release_index"]
-            if rel is not None:
-                s0 = label_window_start(rel, result.metrics["open_len"]) / result.metrics["rate_hz"]
-                ax.axvspan(
-                    s0, rel / result.metrics["rate_hz"], color="g", alpha=0.2, label="label window"
-                )
-            if ts[0]["impact_start"] is not None:
-                ax.axvline(
-                    ts[0]["impact_start"] / result.metrics["rate_hz"],
-                    color="r",
-                    ls=":",
-                    label="injected impact",
-                )
-            ax2 = ax.twinx()
-            for k, tr in enumerate(ts):
-                s = tr["scores"]
-                m = np.isfinite(s)
-                color = f"C{k}"
-                if (
-                    tr["detector"] in ("fz-threshold", "force-threshold")
-                    or np.nanmax(np.abs(s)) > 1.0
-                ):
-                    ax.plot(
-                        t_s[m],
-                        s[m],
-                        color=color,
-                        lw=0.8,
-                        alpha=0.7,
-                        label=f"{tr['detector']} score",
-                    )
-                else:
-                    ax2.plot(t_s[m], s[m], color=color, lw=0.9, label=tr["detector"])
-                if tr["release"] is not None:
-                    ax.axvline(tr["release"] / result.metrics["rate_hz"], color=color, lw=1.5)
-            ax2.set_ylim(-0.05, 1.05)
-            ax2.set_ylabel("P(open)")
-            ax.set_title(f"{eid} [{cond}]", fontsize=8)
-            ax.legend(fontsize=6, loc="upper left")
-            if ax2.get_legend_handles_labels()[0]:
-                ax2.legend(fontsize=6, loc="center left")
-        axes[-1, 0].set_xlabel("time (s)")
-        fig.tight_layout()
-        fig.savefig(out / f"load_curves_{cond}.png", dpi=90)
-        plt.close(fig)
-    names = list(result.confusion)
-    conds = sorted({c for v in result.confusion.values() for c in v})
-    if names:
-        fig, axes = plt.subplots(
-            len(conds), len(names), figsize=(3 * len(names), 3 * len(conds)), squeeze=False
-        )
-        for j, name in enumerate(names):
-            for k, cond in enumerate(conds):
-                ax = axes[k, j]
-                cm = result.confusion[name].get(cond)
-                if cm is None:
-                    ax.axis("off")
-                    continue
-                ax.imshow(cm, cmap="Blues")
-                for (a, b), v in np.ndenumerate(cm):
-                    ax.text(b, a, str(v), ha="center", va="center", fontsize=8)
-                ax.set_xticks([0, 1], ["keep", "open"])
-                ax.set_yticks([0, 1], ["keep", "open"])
-                ax.set_title(f"{name} [{cond}]", fontsize=8)
-                ax.set_xlabel("predicted")
-                ax.set_ylabel("label")
-        fig.tight_layout()
-        fig.savefig(out / "confusion_matrices.png", dpi=90)
-        plt.close(fig)
-    ev = result.events
+        if traces:
+            _plot_load_curves(cond, traces, result.metrics, out / f"load_curves_{cond}.png")
+    if result.confusion:
+        _plot_confusion(result.confusion, out / "confusion_matrices.png")
+    _plot_latency(result.events, out / "latency_histogram.png")
+
+
+def _plot_load_curves(
+    cond: str, traces: list[dict[str, Any]], metrics: dict[str, Any], path: Path
+) -> None:
+    """Per traced episode: |F − F0|, the label window, the impact, each detector's score
+    and release."""
+    import matplotlib.pyplot as plt
+
+    by_ep: dict[str, list[dict[str, Any]]] = {}
+    for t in traces:
+        by_ep.setdefault(t["episode_id"], []).append(t)
+    n = len(by_ep)
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.4 * n), squeeze=False)
+    for ax, (eid, ts) in zip(axes[:, 0], by_ep.items(), strict=True):
+        _load_curve(ax, ts, metrics)
+        ax.set_title(f"{eid} [{cond}]", fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _load_curve(ax: Any, ts: list[dict[str, Any]], metrics: dict[str, Any]) -> None:
+    rate = metrics["rate_hz"]
+    w = ts[0]["wrench"]
+    t_s = np.arange(len(w)) / rate
+    b = ts[0]["baseline_readings"]
+    d = force_change_n(w[:, :3].astype(np.float64), episode_baseline(w, b)[:3])
+    ax.plot(t_s, d, color="0.4", lw=0.8, label="|F − F0| (N)")
+    ax.set_ylabel("N")
+    rel = ts[0]["release_index"]
+    if rel is not None:
+        s0 = label_window_start(rel, metrics["open_len"]) / rate
+        ax.axvspan(s0, rel / rate, color="g", alpha=0.2, label="label window")
+    if ts[0]["impact_start"] is not None:
+        ax.axvline(ts[0]["impact_start"] / rate, color="r", ls=":", label="injected impact")
+    ax2 = ax.twinx()
+    for k, tr in enumerate(ts):
+        s = tr["scores"]
+        m = np.isfinite(s)
+        color = f"C{k}"
+        # Thresholds on a force (N) share the force axis; probabilities get their own.
+        if tr["detector"] in ("fz-threshold", "force-threshold") or np.nanmax(np.abs(s)) > 1.0:
+            label = f"{tr['detector']} score"
+            ax.plot(t_s[m], s[m], color=color, lw=0.8, alpha=0.7, label=label)
+        else:
+            ax2.plot(t_s[m], s[m], color=color, lw=0.9, label=tr["detector"])
+        if tr["release"] is not None:
+            ax.axvline(tr["release"] / rate, color=color, lw=1.5)
+    ax2.set_ylim(-0.05, 1.05)
+    ax2.set_ylabel("P(open)")
+    ax.legend(fontsize=6, loc="upper left")
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(fontsize=6, loc="center left")
+
+
+def _plot_confusion(confusion: dict[str, dict[str, np.ndarray]], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    names = list(confusion)
+    conds = sorted({c for v in confusion.values() for c in v})
+    fig, axes = plt.subplots(
+        len(conds), len(names), figsize=(3 * len(names), 3 * len(conds)), squeeze=False
+    )
+    for j, name in enumerate(names):
+        for k, cond in enumerate(conds):
+            ax = axes[k, j]
+            cm = confusion[name].get(cond)
+            if cm is None:
+                ax.axis("off")
+                continue
+            ax.imshow(cm, cmap="Blues")
+            for (a, b), v in np.ndenumerate(cm):
+                ax.text(b, a, str(v), ha="center", va="center", fontsize=8)
+            ax.set_xticks([0, 1], ["keep", "open"])
+            ax.set_yticks([0, 1], ["keep", "open"])
+            ax.set_title(f"{name} [{cond}]", fontsize=8)
+            ax.set_xlabel("predicted")
+            ax.set_ylabel("label")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_latency(events: pd.DataFrame, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    for (name, cond), g in ev.groupby(["detector", "condition"]):
+    for (name, cond), g in events.groupby(["detector", "condition"]):
         lat = g.loc[g["outcome"] == "on_time", "latency_ms"].dropna()
         if len(lat):
             ax.hist(lat, bins=30, alpha=0.5, label=f"{name} [{cond}]")
@@ -374,5 +383,5 @@ def _plots(result: EvalResult, out: Path) -> None:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "latency_histogram.png", dpi=90)
+    fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -17,7 +17,7 @@ run, interleaved, so that other work on the CPU affects both alike.
    `velocity_scaling_values` that the controller calls) against the same LP through
    `scipy.optimize.linprog` (HiGHS), as the published code solved it at every tick, on
    the same random cases; time per call and the ratios.
-4. Closed loop (`--episodes` > 0): `handover_closed_loop.replay.run_closed_loop` against the
+4. Closed loop (`--episodes` > 0): `handover_closed_loop.runner.run_closed_loop` against the
    simulator, with and without the MCAP files, alternating; the real-time factor
    (simulated / wall time) of each, and simulated time per CPU second of the process
    (what a free core would give; on a shared machine the wall clock mostly measures
@@ -40,13 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.config import ControllerConfig, ReplayConfig
+from controller.config import ControllerConfig
 from controller.handover import ControllerInput, HandoverController
 from controller.safety import (
     velocity_scaling,
     velocity_scaling_linprog,
     velocity_scaling_values,
 )
+from handover_closed_loop.config import ReplayConfig
 from handover_robot.kinematics import (
     Kinematics,
     dls_solve,
@@ -213,7 +214,7 @@ def bench_alpha(n_cases: int) -> dict[str, float]:
 
 def bench_closed_loop(detector, detector_name: str, mode: str, episodes: int) -> dict:
     """Real-time factor of `run_closed_loop`, with the MCAP files and without."""
-    from handover_closed_loop.replay import run_closed_loop
+    from handover_closed_loop.runner import run_closed_loop
     from sim_generator.config import SimConfig
 
     cfg = ControllerConfig.model_validate({"mode": mode})
@@ -247,7 +248,7 @@ def _median(runs: list[dict], *path: str) -> float:
     return float(np.median(vals))
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--detector", default="force-threshold")
     ap.add_argument("--mode", default="compliant", choices=["compliant", "stiff"])
@@ -256,15 +257,19 @@ def main() -> None:
     ap.add_argument("--lp-cases", type=int, default=300)
     ap.add_argument("--episodes", type=int, default=3, help="closed-loop episodes (0: skip)")
     ap.add_argument("--out", default=None)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
-    from handover_closed_loop.replay import single_thread_inference
+    from handover_closed_loop.runner import single_thread_inference
     from handover_ml.detector import Detector
 
     single_thread_inference()  # as `handover-ml replay` runs it
     detector = Detector.load(args.detector)
-    gc.freeze()  # as `handover-ml replay` does after loading (handover_closed_loop.replay)
+    gc.freeze()  # as `handover-ml replay` does after loading (handover_closed_loop.runner)
     load_before = os.getloadavg()
     steps, pieces, alphas, loops = [], [], [], []
     for r in range(args.runs):

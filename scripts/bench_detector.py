@@ -106,7 +106,7 @@ def bench(det: Detector, w: np.ndarray, pace_hz: float | None = None) -> dict:
     }
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--detector", action="append", default=[], help="artifact or built-in")
     ap.add_argument(
@@ -126,7 +126,11 @@ def main() -> None:
         help="push at this rate, sleeping between readings (default: back to back)",
     )
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     torch.set_num_threads(args.threads)
     w = readings(args.data, args.readings)
     dets = [Detector.load(d) for d in args.detector] + [untrained(c) for c in args.config]

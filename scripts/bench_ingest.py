@@ -25,11 +25,15 @@ from handover_ml.store import read_store
 from handover_ml.windowing import build_window_index
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="?", default="../shared/datasets/blind_handover")
     ap.add_argument("--repeats", type=int, default=5)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     exe = Path(sys.executable).with_name("handover-ml")
     walls, rss = [], []
     with tempfile.TemporaryDirectory() as tmp:

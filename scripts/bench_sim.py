@@ -84,7 +84,7 @@ def store_run(cfg_path: Path | None, n: int, seed: int, workers: int) -> None:
     )
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("--overhead-episodes", type=int, default=20)
@@ -92,7 +92,11 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--skip-store", action="store_true")
-    args = p.parse_args()
+    return p
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     log.info(
         "load average at start: %s", " ".join(f"{x:.2f}" for x in __import__("os").getloadavg())

@@ -40,7 +40,7 @@ from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate, injected_condition
 from handover_ml.events import first_true, markdown_table, pool_events, score_event
 from handover_ml.split import share_disturbances
-from handover_ml.store import Episode, EpisodeStore, build_store
+from handover_ml.store import Episode, EpisodeStore, build_store, read_store
 from handover_ml.train import load_train_config, train, write_training
 from handover_ml.windowing import grouped_kfold
 
@@ -152,7 +152,7 @@ def sweep_tables(rows: pd.DataFrame, budget: float) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
@@ -188,25 +188,110 @@ def main() -> None:
         "--sweep", action="store_true", help="score the learned detectors at a grid of rules"
     )
     ap.add_argument("--sweep-budget", type=float, default=0.01)
-    args = ap.parse_args()
+    return ap
+
+
+def merge_runs(runs: list[Path], out: Path) -> dict:
+    """Pool the events of earlier runs (e.g. folds run in parallel) into `out`."""
+    events = pd.concat([pd.read_csv(d / "events.csv") for d in runs], ignore_index=True)
+    events["release_index"] = events["release_index"].astype("Int64")
+    events.to_csv(out / "events.csv", index=False)
+    pooled = pool_events(events)
+    folds = []
+    for d in runs:
+        folds += json.loads((d / "crossval.json").read_text())["folds"]
+    (out / "crossval.json").write_text(json.dumps({"folds": folds, "pooled": pooled}, indent=2))
+    (out / "crossval.md").write_text(markdown_table(pooled) + "\n")
+    return pooled
+
+
+def train_fold(
+    f: int, train_store: EpisodeStore, cfgs: list, args: argparse.Namespace, fold: dict
+) -> list[Detector]:
+    """fz-threshold (unless `--no-fz`) and the detectors of `cfgs` trained on the fold's
+    training store; each training's time goes to `fold["train_s"]`."""
+    dets = [] if args.no_fz else [Detector.load("fz-threshold")]
+    for cfg in cfgs:
+        t0 = time.perf_counter()
+        res = train(train_store, cfg, seed=args.seed + f, progress=False)
+        fold["train_s"][cfg.name] = time.perf_counter() - t0
+        log.info(
+            "fold %d: trained %s in %.0f s (threshold %.4f)",
+            f,
+            cfg.name,
+            fold["train_s"][cfg.name],
+            res.spec.threshold,
+        )
+        dets.append(Detector(res.spec, res.weights))
+        if args.save_models:
+            write_training(res, args.out / "models" / f"fold{f}-{cfg.name}")
+    return dets
+
+
+def sweep_fold(
+    f: int,
+    dets: list[Detector],
+    test_store: EpisodeStore,
+    test_impacts: list,
+    args: argparse.Namespace,
+    sweep: list[dict],
+) -> None:
+    """Add the fold's learned detectors' rows of the rule grid to `sweep`, and write
+    OUT/sweep.csv and OUT/sweep.md with all rows so far."""
+    for det in dets:
+        if det.spec.detector in ("lstm", "gbt-features"):
+            rows = sweep_rules(det, test_store, test_impacts, args.seed + 100 + f, args.early_tol)
+            sweep += [r | {"fold": f} for r in rows]
+    table = pd.DataFrame(sweep)
+    table.to_csv(args.out / "sweep.csv", index=False)
+    (args.out / "sweep.md").write_text(sweep_tables(table, args.sweep_budget))
+
+
+def log_fold(f: int, metrics: dict) -> None:
+    for name, dm in metrics["detectors"].items():
+        for cond in ("clean", "impacts"):
+            s = dm[cond]["events"]
+            log.info(
+                "fold %d %-16s %-8s on time %d/%d premature %d missed %d false %d",
+                f,
+                name,
+                cond,
+                s["on_time"],
+                s["handover_episodes"],
+                s["premature"],
+                s["missed"],
+                s["false_release"],
+            )
+
+
+def write_results(
+    all_events: list[pd.DataFrame], per_fold: list[dict], args: argparse.Namespace
+) -> dict:
+    """OUT/events.csv, OUT/crossval.json and OUT/crossval.md of the folds run so far."""
+    events = pd.concat(all_events, ignore_index=True)
+    events.to_csv(args.out / "events.csv", index=False)
+    pooled = pool_events(events)
+    (args.out / "crossval.json").write_text(
+        json.dumps(
+            {
+                "folds": per_fold,
+                "pooled": pooled,
+                "args": {k: str(v) for k, v in vars(args).items()},
+            },
+            indent=2,
+        )
+    )
+    (args.out / "crossval.md").write_text(markdown_table(pooled) + "\n")
+    return pooled
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
     if args.merge is not None:
-        events = pd.concat([pd.read_csv(d / "events.csv") for d in args.merge], ignore_index=True)
-        events["release_index"] = events["release_index"].astype("Int64")
-        events.to_csv(args.out / "events.csv", index=False)
-        pooled = pool_events(events)
-        folds = []
-        for d in args.merge:
-            folds += json.loads((d / "crossval.json").read_text())["folds"]
-        (args.out / "crossval.json").write_text(
-            json.dumps({"folds": folds, "pooled": pooled}, indent=2)
-        )
-        (args.out / "crossval.md").write_text(markdown_table(pooled) + "\n")
-        print(markdown_table(pooled))
+        print(markdown_table(merge_runs(args.merge, args.out)))
         return
-    from handover_ml.store import read_store
-
     store = read_store(args.data)
     cfgs = [load_train_config(p) for p in args.config]
     if args.threads is not None:
@@ -220,22 +305,8 @@ def main() -> None:
         train_store = merged(hand, tr, train_dist)
         test_store = merged(hand, te, test_dist)
         test_impacts = [i for ep in test_dist for i in find_impacts(ep.wrench, ImpactConfig())]
-        dets = [] if args.no_fz else [Detector.load("fz-threshold")]
         fold = {"fold": f, "train": len(tr), "test": len(te), "train_s": {}}
-        for cfg in cfgs:
-            t0 = time.perf_counter()
-            res = train(train_store, cfg, seed=args.seed + f, progress=False)
-            fold["train_s"][cfg.name] = time.perf_counter() - t0
-            log.info(
-                "fold %d: trained %s in %.0f s (threshold %.4f)",
-                f,
-                cfg.name,
-                fold["train_s"][cfg.name],
-                res.spec.threshold,
-            )
-            dets.append(Detector(res.spec, res.weights))
-            if args.save_models:
-                write_training(res, args.out / "models" / f"fold{f}-{cfg.name}")
+        dets = train_fold(f, train_store, cfgs, args, fold)
         ev = evaluate(
             dets,
             test_store,
@@ -247,45 +318,11 @@ def main() -> None:
         ev.events["fold"] = f
         all_events.append(ev.events)
         if args.sweep:
-            for det in dets:
-                if det.spec.detector in ("lstm", "gbt-features"):
-                    rows = sweep_rules(
-                        det, test_store, test_impacts, args.seed + 100 + f, args.early_tol
-                    )
-                    sweep += [r | {"fold": f} for r in rows]
-            table = pd.DataFrame(sweep)
-            table.to_csv(args.out / "sweep.csv", index=False)
-            (args.out / "sweep.md").write_text(sweep_tables(table, args.sweep_budget))
+            sweep_fold(f, dets, test_store, test_impacts, args, sweep)
         fold["metrics"] = ev.metrics
         per_fold.append(fold)
-        for name, dm in ev.metrics["detectors"].items():
-            for cond in ("clean", "impacts"):
-                s = dm[cond]["events"]
-                log.info(
-                    "fold %d %-16s %-8s on time %d/%d premature %d missed %d false %d",
-                    f,
-                    name,
-                    cond,
-                    s["on_time"],
-                    s["handover_episodes"],
-                    s["premature"],
-                    s["missed"],
-                    s["false_release"],
-                )
-        events = pd.concat(all_events, ignore_index=True)
-        events.to_csv(args.out / "events.csv", index=False)
-        pooled = pool_events(events)
-        (args.out / "crossval.json").write_text(
-            json.dumps(
-                {
-                    "folds": per_fold,
-                    "pooled": pooled,
-                    "args": {k: str(v) for k, v in vars(args).items()},
-                },
-                indent=2,
-            )
-        )
-        (args.out / "crossval.md").write_text(markdown_table(pooled) + "\n")
+        log_fold(f, ev.metrics)
+        pooled = write_results(all_events, per_fold, args)
     print(markdown_table(pooled))
 
 

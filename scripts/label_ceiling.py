@@ -47,7 +47,7 @@ def score_delays(
     return out
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
@@ -56,7 +56,11 @@ def main() -> None:
     ap.add_argument("--lag", type=int, default=500, help="reference this many readings back")
     ap.add_argument("--early-tol", type=int, default=250)
     ap.add_argument("--premature-budget", type=float, default=0.02)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     store = read_store(args.data)
     open_len = store.label_rule.open_len

@@ -73,14 +73,18 @@ def release_figure(real: Path, sim: Path, out: Path, before: int = 800) -> None:
     plt.close(fig)
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--episodes", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     p.add_argument("--out", type=Path, default=Path("docs/figures/sim_episodes.png"))
     p.add_argument("--release", type=Path, nargs=2, metavar=("REAL_STORE", "SIM_STORE"))
-    args = p.parse_args()
+    return p
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.release:
         release_figure(*args.release, args.out)

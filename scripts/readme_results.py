@@ -23,12 +23,16 @@ from handover_ml.report import splice_results
 log = logging.getLogger("readme_results")
 
 
-def main() -> int:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--summary", type=Path, default=Path("results/summary.md"))
     ap.add_argument("--readme", type=Path, default=Path("README.md"))
     ap.add_argument("--crossval", type=Path, default=None, help="scripts/crossval.py's table")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> int:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     blocks = [("results", args.summary, "run `make demo` first")]
     if args.crossval is not None:

@@ -150,7 +150,7 @@ def decision_rule(text: str) -> FixedRule:
         raise argparse.ArgumentTypeError(f"{text!r}: expected P,HOLD, e.g. 0.5,1") from None
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--real", type=Path, required=True)
     ap.add_argument("--sim", type=Path, required=True)
@@ -174,7 +174,11 @@ def main() -> None:
         metavar="P,HOLD",
         help="sim only: also score each detector at P(open) > P for HOLD decisions",
     )
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     cfgs = [load_train_config(p, args.section) for p in args.config or [Path("configs/cpu.yaml")]]
     real, sim = read_store(args.real), read_store(args.sim)

@@ -35,13 +35,17 @@ from handover_ml.store import read_store  # noqa: E402
 log = logging.getLogger("sim_fidelity")
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--real", type=Path, required=True)
     ap.add_argument("--sim", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True, help="PNG of the ECDF panels")
     ap.add_argument("--table", type=Path, required=True, help="Markdown table to write")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     real, sim = signal_statistics(read_store(args.real)), signal_statistics(read_store(args.sim))
     table = compare(real, sim)

@@ -97,12 +97,16 @@ def pull_table(h: pd.DataFrame) -> str:
     return "\n".join(rows)
 
 
-def main() -> int:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--events", type=Path, required=True, help="handover-ml eval's events.csv")
     ap.add_argument("--store", type=Path, required=True, help="the simulated store it scored")
     ap.add_argument("--detector", default="lstm-cpu")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> int:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         events = pd.read_csv(args.events)

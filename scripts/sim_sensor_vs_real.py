@@ -228,7 +228,7 @@ def signature_report(real: EpisodeStore, sim: EpisodeStore) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, default=Path("../shared/datasets/blind_handover"))
     p.add_argument("--config", type=Path, default=None)
@@ -243,7 +243,11 @@ def main() -> None:
         metavar=("REAL_STORE", "SIM_STORE"),
         help="compare the last second before the release of two episode stores instead",
     )
-    args = p.parse_args()
+    return p
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.signature:
         real_store, sim_store = (read_store(x) for x in args.signature)

@@ -345,7 +345,7 @@ class PersonConfig(RangeModel):
 ImpactDistribution = Literal["uniform", "log_uniform", "log_normal"]
 
 
-class ImpactConfig(RangeModel):
+class SimImpactConfig(RangeModel):
     """Short force pulses on the object or the gripper (half-sine).
 
     Peak force and duration stay within `force_n_range` and `duration_s_range` (the
@@ -381,7 +381,7 @@ class ImpactConfig(RangeModel):
     log_spread: float = Field(0.3, gt=0, description="log_normal: std of the log")
 
     @model_validator(mode="after")
-    def _positive_for_log(self) -> ImpactConfig:
+    def _positive_for_log(self) -> SimImpactConfig:
         if (
             self.distribution != "uniform"
             and min(self.force_n_range[0], self.duration_s_range[0]) <= 0
@@ -539,7 +539,7 @@ class SimConfig(StrictModel):
     gripper: GripperConfig = GripperConfig()
     objects: ObjectConfig = ObjectConfig()
     person: PersonConfig = PersonConfig()
-    impacts: ImpactConfig = ImpactConfig()
+    impacts: SimImpactConfig = SimImpactConfig()
     sensor: SensorConfig = SensorConfig()
     episodes: EpisodeMixConfig = EpisodeMixConfig()
     label: LabelRule = LabelRule()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -31,7 +31,6 @@ from handover_ml.progress import progress_bar
 from handover_ml.store import Episode, EpisodeStore, build_store
 from sim_generator.config import SimConfig
 from sim_generator.scenario import Scenario, sample_scenario
-from sim_generator.sensor import shift_torques
 from sim_generator.world import LOOSE_M, HandoverWorld, SimulationError
 
 log = logging.getLogger(__name__)
@@ -47,25 +46,39 @@ RELEASE_DEFINITION = (
 )
 # The recordings' frame from the flange frame (turned 180° about x): fx -fy -fz tx -ty -tz.
 RECORDINGS_SIGN = np.array([1.0, -1.0, -1.0, 1.0, -1.0, -1.0], dtype=np.float32)
+_RECORDINGS_SIGN_FLOATS = tuple(RECORDINGS_SIGN.tolist())  # the one-reading path's
 NAN = float("nan")
 MAX_ATTEMPTS = 5
+
+
+def store_frame_channels(
+    channels: Sequence[Any], store_frame: str, torque_point_m: tuple[float, float, float]
+) -> list[Any]:
+    """The store-frame rule: the six flange-frame channels (fx, fy, fz, tx, ty, tz) as the
+    store holds them (`episodes.store_frame`, torques about the episode's
+    `torque_point_m`: τ' = τ - p × F, then the recordings' signs). What a detector
+    trained on simulated episodes expects, in the generator (`to_store_frame`: columns
+    of a whole episode) and in the closed loop (`handover_closed_loop.episode.
+    StoreFrameDetector`: the floats of one reading a tick) alike."""
+    fx, fy, fz, tx, ty, tz = channels
+    if any(torque_point_m):
+        px, py, pz = torque_point_m
+        # τ' = τ - p × F, term for term as `sim_generator.sensor.shift_torques(w, p, -1)`.
+        tx = tx - (py * fz - pz * fy)
+        ty = ty - (pz * fx - px * fz)
+        tz = tz - (px * fy - py * fx)
+    out = [fx, fy, fz, tx, ty, tz]
+    if store_frame == "recordings":
+        return [v * k for v, k in zip(out, _RECORDINGS_SIGN_FLOATS, strict=True)]
+    return out
 
 
 def to_store_frame(
     wrench: np.ndarray, store_frame: str, torque_point_m: tuple[float, float, float]
 ) -> np.ndarray:
-    """Flange-frame readings (n, 6) as the store holds them (`episodes.store_frame`,
-    torques about the episode's `torque_point_m`): what a detector trained on
-    simulated episodes expects, in the generator and in the closed loop alike
-    (τ' = τ - p × F)."""
-    out = (
-        shift_torques(wrench, torque_point_m, -1.0)
-        if any(torque_point_m)
-        else np.array(wrench, dtype=np.float64)
-    )
-    if store_frame == "recordings":
-        out *= RECORDINGS_SIGN
-    return out
+    """Flange-frame readings (n, 6) as the store holds them (`store_frame_channels`)."""
+    columns = np.array(wrench, dtype=np.float64).T
+    return np.stack(store_frame_channels(list(columns), store_frame, torque_point_m), axis=1)
 
 
 def episode_id(seed: int, index: int) -> str:

@@ -22,7 +22,14 @@ from scipy.special import ndtr, ndtri
 
 from handover_robot.kinematics import Kinematics
 from handover_robot.robot import UR10E, RobotParams
-from sim_generator.config import ImpactConfig, SimConfig
+from sim_generator.config import (
+    ArmConfig,
+    ObjectConfig,
+    ObjectSpec,
+    PersonConfig,
+    SimConfig,
+    SimImpactConfig,
+)
 from sim_generator.model import ObjectGeometry
 
 ScenarioKind = Literal["handover", "no_grasp", "disturbance"]
@@ -159,7 +166,7 @@ def flange_x_world(robot: RobotParams, q: np.ndarray) -> np.ndarray:
 
 
 def _impact_direction(
-    rng: np.random.Generator, imp: ImpactConfig, towards_person: np.ndarray
+    rng: np.random.Generator, imp: SimImpactConfig, towards_person: np.ndarray
 ) -> Vec3:
     """A hit's direction (world): from the person's side (`imp.from_person_fraction`)
     or uniform on the sphere."""
@@ -189,7 +196,7 @@ def _pulse(
     target: Literal["object", "gripper"],
     direction: Vec3 | None = None,
     spread_m: float = 0.03,
-    impacts: ImpactConfig | None = None,
+    impacts: SimImpactConfig | None = None,
 ) -> Pulse:
     """A pulse with uniform duration and force (bumps), or drawn as `impacts` says."""
     off = rng.uniform(-spread_m, spread_m, size=3)
@@ -210,34 +217,44 @@ def _pulse(
     )
 
 
-def sample_scenario(
-    cfg: SimConfig, seed: int, index: int, mode: Mode = "episode", attempt: int = 0
-) -> Scenario:
-    """Draw episode `index` of the run seeded `seed`.
+@dataclass(frozen=True)
+class _PersonDraw:
+    """The person's draws of one scenario (`_draw_person`), before the mode adjusts them."""
 
-    `mode="closed_loop"` starts the arm away from the handover pose (the controller
-    brings the object to the hand), and the person reaches early and waits for it;
-    everything else is drawn the same way. `attempt` > 0 draws a fresh scenario for
-    the same index (the generator's deterministic retry when an impact knocked the
-    object out of the gripper).
-    """
-    rng = episode_rng(seed, index, 0, attempt)
-    mix = cfg.episodes
-    person = cfg.person
+    reach_start_s: float
+    reach_duration_s: float
+    reach_error_m: np.ndarray
+    fumble_duration_s: float
+    transfer_duration_s: float
+    pull_delay_s: float
+    pull_force_max_n: float
+    pull_rate_n_per_s: float
+    release_delay_s: float
+    pull_direction_obj: np.ndarray
+    no_grasp_linger_s: float
+    tracking_lost_s: tuple[float, float] | None
+
+
+def _draw_kind(rng: np.random.Generator, cfg: SimConfig) -> ScenarioKind:
+    """Disturbance, no-grasp or handover, from one uniform draw."""
+    mix, person = cfg.episodes, cfg.person
     u = rng.uniform()
-    kind: ScenarioKind
     if u < mix.disturbance_fraction:
-        kind = "disturbance"
-    elif u < mix.disturbance_fraction + (1 - mix.disturbance_fraction) * person.no_grasp_fraction:
-        kind = "no_grasp"
-    else:
-        kind = "handover"
+        return "disturbance"
+    if u < mix.disturbance_fraction + (1 - mix.disturbance_fraction) * person.no_grasp_fraction:
+        return "no_grasp"
+    return "handover"
 
-    names = sorted(cfg.objects.catalogue)
+
+def _draw_object(
+    rng: np.random.Generator, objects: ObjectConfig
+) -> tuple[ObjectSpec, ObjectGeometry]:
+    """A tool of the catalogue, its mass and size scaled."""
+    names = sorted(objects.catalogue)
     name = names[int(rng.integers(len(names)))]
-    spec = cfg.objects.catalogue[name]
-    ms = _u(rng, cfg.objects.mass_scale_range)
-    ss = _u(rng, cfg.objects.size_scale_range)
+    spec = objects.catalogue[name]
+    ms = _u(rng, objects.mass_scale_range)
+    ss = _u(rng, objects.size_scale_range)
     obj = ObjectGeometry(
         name=name,
         mass_kg=spec.mass_kg * ms,
@@ -246,19 +263,33 @@ def sample_scenario(
         body_offset_m=spec.body_offset_m * ss,
         mass_fraction_body=spec.mass_fraction_body,
     )
-    grip_force = _u(rng, cfg.gripper.grip_force_n_range)
+    return spec, obj
 
-    arm = cfg.arm
+
+def _draw_handover_pose(rng: np.random.Generator, arm: ArmConfig) -> np.ndarray:
+    """The handover pose: the configured one jittered, the wrist turned as drawn."""
     q_h = np.array(arm.handover_q_rad, dtype=float)
     q_h[:5] += rng.uniform(-arm.pose_jitter_rad, arm.pose_jitter_rad, size=5)
     rots = arm.wrist_rotations_deg
     q_h[5] += np.deg2rad(rots[int(rng.integers(len(rots)))])
+    return q_h
 
+
+def _draw_arm_motion(
+    rng: np.random.Generator, arm: ArmConfig, kind: ScenarioKind
+) -> tuple[bool, np.ndarray, float]:
+    """Whether the arm still moves when the hand arrives (never drawn for a disturbance),
+    the start pose's offset from the handover pose and the motion's duration."""
     moving = kind != "disturbance" and rng.uniform() < arm.moving_fraction
     offset = rng.uniform(-1.0, 1.0, size=6) * arm.move_amplitude_rad
     offset[5] = 0.0
     move_duration = _u(rng, arm.move_duration_s_range)
+    return moving, offset, move_duration
 
+
+def _draw_person(rng: np.random.Generator, person: PersonConfig, spec: ObjectSpec) -> _PersonDraw:
+    """The reach, the fumbling, the transfer, the pull and its direction, the release,
+    the linger of a hand that never closes and a loss of tracking."""
     reach_start = _u(rng, person.reach_start_s_range)
     reach_duration = _u(rng, person.reach_duration_s_range)
     err = rng.uniform(-person.reach_error_m, person.reach_error_m, size=3)
@@ -279,17 +310,40 @@ def sample_scenario(
     if rng.uniform() < person.tracking_loss_fraction:
         lost_start = float(rng.uniform(0.0, reach_duration + fumble))
         lost = (lost_start, lost_start + _u(rng, person.tracking_loss_s_range))
+    return _PersonDraw(
+        reach_start_s=reach_start,
+        reach_duration_s=reach_duration,
+        reach_error_m=err,
+        fumble_duration_s=fumble,
+        transfer_duration_s=transfer,
+        pull_delay_s=pull_delay,
+        pull_force_max_n=pull_max,
+        pull_rate_n_per_s=pull_rate,
+        release_delay_s=release_delay,
+        pull_direction_obj=d,
+        no_grasp_linger_s=linger,
+        tracking_lost_s=lost,
+    )
 
-    # Bumps of the fumbling hand, on the object, pushing roughly away from the person.
+
+def _draw_bumps(
+    rng: np.random.Generator,
+    person: PersonConfig,
+    kind: ScenarioKind,
+    fumble_s: float,
+    pull_dir: np.ndarray,
+) -> list[Pulse]:
+    """Bumps of the fumbling hand, on the object, pushing roughly away from the person
+    (their number is drawn for every kind; none for a disturbance)."""
     n_bumps = int(rng.integers(person.bumps_range[0], person.bumps_range[1] + 1))
     bumps = []
     for _ in range(n_bumps if kind != "disturbance" else 0):
-        push = -d + 0.5 * np.array(_unit(rng))
+        push = -pull_dir + 0.5 * np.array(_unit(rng))
         push /= np.linalg.norm(push)
         bumps.append(
             _pulse(
                 rng,
-                rng.uniform(0.0, fumble),
+                rng.uniform(0.0, fumble_s),
                 person.bump_duration_s_range,
                 person.bump_force_n_range,
                 "object",
@@ -297,13 +351,24 @@ def sample_scenario(
             )
         )
     bumps.sort(key=lambda p: p.start_s)
+    return bumps
 
+
+def _draw_impacts(
+    rng: np.random.Generator,
+    cfg: SimConfig,
+    kind: ScenarioKind,
+    q_h: np.ndarray,
+    fumble_s: float,
+) -> tuple[float, list[Pulse]]:
+    """The disturbance recording's duration (drawn for every kind, first), then the
+    impacts: spread over a disturbance recording, or those of a handover (if any)."""
     imp = cfg.impacts
     impacts = []
     # Towards the person: the tool's axis at the handover pose, made horizontal.
     towards = flange_x_world(UR10E, q_h) * np.array([1.0, 1.0, 0.0])
     towards /= max(float(np.linalg.norm(towards)), 1e-9)
-    duration = _u(rng, mix.disturbance_duration_s_range)
+    duration = _u(rng, cfg.episodes.disturbance_duration_s_range)
 
     def impact_at(t: float) -> Pulse:
         # Draw order (target, direction, then the pulse) is part of the seeded episode.
@@ -322,10 +387,24 @@ def sample_scenario(
         n = int(rng.integers(imp.per_handover_range[0], imp.per_handover_range[1] + 1))
         for _ in range(n):
             # Relative to the hand's arrival; before the grasp, while fumbling.
-            t = rng.uniform(-imp.lead_s, fumble)
+            t = rng.uniform(-imp.lead_s, fumble_s)
             impacts.append(impact_at(t))
     impacts.sort(key=lambda p: p.start_s)
+    return duration, impacts
 
+
+def _draw_arm_start(
+    rng: np.random.Generator,
+    mode: Mode,
+    moving: bool,
+    q_h: np.ndarray,
+    offset: np.ndarray,
+    move_duration: float,
+    person: _PersonDraw,
+) -> tuple[np.ndarray, float, float, float]:
+    """The start pose, the reach's start (early in the closed loop: the person waits for
+    the arm) and the arm's last approach (start, duration; 0: it holds still)."""
+    reach_start = person.reach_start_s
     if mode == "closed_loop":
         q_start = q_h + offset * 2.0
         reach_start = min(reach_start, 1.0)
@@ -334,32 +413,78 @@ def sample_scenario(
     elif moving:
         q_start = q_h + offset
         # The arm still moves when the hand arrives: its motion ends while fumbling.
-        arrive = reach_start + reach_duration
-        move_end = arrive + rng.uniform(0.0, fumble)
+        arrive = reach_start + person.reach_duration_s
+        move_end = arrive + rng.uniform(0.0, person.fumble_duration_s)
         move_start = max(0.2, move_end - move_duration)
         move_duration_out = move_end - move_start
     else:
         q_start = q_h
         move_start = 0.0
         move_duration_out = 0.0
+    return q_start, reach_start, move_start, move_duration_out
 
-    if kind == "no_grasp":
-        duration = reach_start + reach_duration + fumble + reach_duration + linger
-    # Drawn last: the draws above are those of the scenarios before it was added.
+
+def _draw_late_additions(
+    rng: np.random.Generator, cfg: SimConfig, spec: ObjectSpec
+) -> tuple[Vec3, float, float, Vec3]:
+    """The torque point, the pull's relaxation, the hand's load share and the pull's
+    offset: drawn last, so that the draws before them are those of the scenarios from
+    before they were added."""
     point_ranges = [
-        getattr(spec, f"torque_point_{a}_m_range") or getattr(mix, f"torque_point_{a}_m_range")
+        getattr(spec, f"torque_point_{a}_m_range")
+        or getattr(cfg.episodes, f"torque_point_{a}_m_range")
         for a in "xyz"
     ]
     torque_point = tuple(_u(rng, r) for r in point_ranges)
-    relax = _u(rng, person.pull_relax_fraction_range)
-    load_share = _u(rng, person.load_share_range)
+    relax = _u(rng, cfg.person.pull_relax_fraction_range)
+    load_share = _u(rng, cfg.person.load_share_range)
     # Drawn only for a tool with its own offset, after every other draw: the other
     # tools' scenarios stay those without it.
     pull_offset = tuple(
         0.0 if r is None else _u(rng, r)
         for r in (getattr(spec, f"pull_offset_{a}_m_range") for a in "xyz")
     )
+    return torque_point, relax, load_share, pull_offset  # type: ignore[return-value]
 
+
+def sample_scenario(
+    cfg: SimConfig, seed: int, index: int, mode: Mode = "episode", attempt: int = 0
+) -> Scenario:
+    """Draw episode `index` of the run seeded `seed`.
+
+    `mode="closed_loop"` starts the arm away from the handover pose (the controller
+    brings the object to the hand), and the person reaches early and waits for it;
+    everything else is drawn the same way. `attempt` > 0 draws a fresh scenario for
+    the same index (the generator's deterministic retry when an impact knocked the
+    object out of the gripper).
+
+    The stages draw from one generator in this order, which is part of every seeded
+    episode: change it and every scenario changes.
+    """
+    rng = episode_rng(seed, index, 0, attempt)
+    kind = _draw_kind(rng, cfg)
+    spec, obj = _draw_object(rng, cfg.objects)
+    grip_force = _u(rng, cfg.gripper.grip_force_n_range)
+    q_h = _draw_handover_pose(rng, cfg.arm)
+    moving, offset, move_duration = _draw_arm_motion(rng, cfg.arm, kind)
+    p = _draw_person(rng, cfg.person, spec)
+    bumps = _draw_bumps(rng, cfg.person, kind, p.fumble_duration_s, p.pull_direction_obj)
+    duration, impacts = _draw_impacts(rng, cfg, kind, q_h, p.fumble_duration_s)
+    q_start, reach_start, move_start, move_duration_out = _draw_arm_start(
+        rng, mode, moving, q_h, offset, move_duration, p
+    )
+    if kind == "no_grasp":
+        # The hand reaches, fumbles, withdraws (as long as it reached) and lingers.
+        duration = (
+            reach_start
+            + p.reach_duration_s
+            + p.fumble_duration_s
+            + p.reach_duration_s
+            + p.no_grasp_linger_s
+        )
+    torque_point, relax, load_share, pull_offset = _draw_late_additions(rng, cfg, spec)
+
+    err, d = p.reach_error_m, p.pull_direction_obj
     return Scenario(
         seed=int(seed),
         index=int(index),
@@ -372,25 +497,25 @@ def sample_scenario(
         move_start_s=float(move_start),
         move_duration_s=float(move_duration_out),
         reach_start_s=reach_start,
-        reach_duration_s=reach_duration,
+        reach_duration_s=p.reach_duration_s,
         reach_error_m=(float(err[0]), float(err[1]), float(err[2])),
-        fumble_duration_s=fumble,
-        transfer_duration_s=transfer,
-        pull_delay_s=pull_delay,
-        pull_rate_n_per_s=pull_rate,
-        pull_force_max_n=pull_max,
-        release_delay_s=release_delay,
+        fumble_duration_s=p.fumble_duration_s,
+        transfer_duration_s=p.transfer_duration_s,
+        pull_delay_s=p.pull_delay_s,
+        pull_rate_n_per_s=p.pull_rate_n_per_s,
+        pull_force_max_n=p.pull_force_max_n,
+        release_delay_s=p.release_delay_s,
         pull_direction_obj=(float(d[0]), float(d[1]), float(d[2])),
-        no_grasp_linger_s=linger,
-        tracking_lost_s=lost,
+        no_grasp_linger_s=p.no_grasp_linger_s,
+        tracking_lost_s=p.tracking_lost_s,
         bumps=tuple(bumps),
         impacts=tuple(impacts),
         duration_s=float(duration),
         attempt=int(attempt),
-        torque_point_m=torque_point,  # type: ignore[arg-type]
-        pull_offset_m=pull_offset,  # type: ignore[arg-type]
+        torque_point_m=torque_point,
+        pull_offset_m=pull_offset,
         pull_relax_fraction=relax,
-        pull_relax_tau_s=person.pull_relax_tau_s,
+        pull_relax_tau_s=cfg.person.pull_relax_tau_s,
         load_share=load_share,
         sensor_seed=int(
             np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0]

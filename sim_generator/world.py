@@ -406,39 +406,18 @@ class HandoverWorld:
         t = self.t_s
         if t < self._quiet_until_s:
             return  # nothing moves, pushes or changes until then (most of an episode)
+        force = self._person_force(t)
+        impact_obj, impact_tool = self._impact_forces(t)
+        self._set_forces(t, force, impact_obj, impact_tool)
+
+    def _person_force(self, t: float) -> np.ndarray | None:
+        """The person's phase transitions at time t, and the hand's force (3,) on the
+        object at the handle for the coming period (None: none)."""
         sc, d = self.scenario, self.data
-        force = None  # (3,) on the object at the handle, or None
-        if self.phase == "idle" and t >= sc.reach_start_s:
-            self._enter("reaching")
-        if self.phase == "reaching" and t >= sc.reach_start_s + sc.reach_duration_s:
-            self._enter("waiting")
-        if self.phase == "waiting":
-            handle = d.site_xpos[self._handle_site]
-            if np.linalg.norm(handle - self.hand_target_m) <= self.cfg.person.grasp_radius_m:
-                self.truth.arrival_s = t
-                self._bump_times = [(t + b.start_s, b) for b in sc.bumps]
-                if sc.bumps:
-                    self.truth.first_contact_s = self._bump_times[0][0]
-                self._enter("fumbling")
+        self._reach(t)
+        force = None
         if self.phase == "fumbling":
-            for tb, b in self._bump_times:
-                f = _half_sine(b, t - tb)
-                if f > 0.0:
-                    r = d.xmat[self._obj_body].reshape(3, 3)
-                    v = f * (r @ np.array(b.direction))
-                    force = v if force is None else force + v
-            if t - self._t_phase >= sc.fumble_duration_s:
-                force = None
-                if sc.kind == "no_grasp":
-                    self._withdraw_from = d.site_xpos[self._handle_site].copy()
-                    self._enter("withdrawing")
-                else:
-                    self.truth.grasp_s = t
-                    if self.truth.first_contact_s is None:
-                        self.truth.first_contact_s = t
-                    if sc.mode == "closed_loop":
-                        self._set_pull()
-                    self._enter("transfer")
+            force = self._fumble(t)
         if self.phase == "withdrawing" and t - self._t_phase >= sc.reach_duration_s:
             self._enter("gone")
         if (
@@ -454,8 +433,53 @@ class HandoverWorld:
             force = self._grasp_force(t)
         elif self.phase == "holding":
             force = self._holding_force(t)
+        return force
 
-        # Impacts (half-sine pulses) on the object or the gripper.
+    def _reach(self, t: float) -> None:
+        """Idle -> reaching -> waiting -> fumbling: the hand arrives when the handle is
+        within `grasp_radius_m` of where it reached to."""
+        sc, d = self.scenario, self.data
+        if self.phase == "idle" and t >= sc.reach_start_s:
+            self._enter("reaching")
+        if self.phase == "reaching" and t >= sc.reach_start_s + sc.reach_duration_s:
+            self._enter("waiting")
+        if self.phase == "waiting":
+            handle = d.site_xpos[self._handle_site]
+            if np.linalg.norm(handle - self.hand_target_m) <= self.cfg.person.grasp_radius_m:
+                self.truth.arrival_s = t
+                self._bump_times = [(t + b.start_s, b) for b in sc.bumps]
+                if sc.bumps:
+                    self.truth.first_contact_s = self._bump_times[0][0]
+                self._enter("fumbling")
+
+    def _fumble(self, t: float) -> np.ndarray | None:
+        """Fumbling: the bumps' force on the object (None: none now); when the fumbling
+        is over, the hand withdraws (no grasp) or closes on the object (None)."""
+        sc, d = self.scenario, self.data
+        force = None
+        for tb, b in self._bump_times:
+            f = _half_sine(b, t - tb)
+            if f > 0.0:
+                r = d.xmat[self._obj_body].reshape(3, 3)
+                v = f * (r @ np.array(b.direction))
+                force = v if force is None else force + v
+        if t - self._t_phase >= sc.fumble_duration_s:
+            force = None
+            if sc.kind == "no_grasp":
+                self._withdraw_from = d.site_xpos[self._handle_site].copy()
+                self._enter("withdrawing")
+            else:
+                self.truth.grasp_s = t
+                if self.truth.first_contact_s is None:
+                    self.truth.first_contact_s = t
+                if sc.mode == "closed_loop":
+                    self._set_pull()
+                self._enter("transfer")
+        return force
+
+    def _impact_forces(self, t: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The impacts' (half-sine pulses) forces at time t on the object and on the
+        gripper (None: none); their total magnitude goes to `_impact_force_n`."""
         impact_obj = impact_tool = None
         self._impact_force_n = 0.0
         if t >= self._next_impact_s:
@@ -475,7 +499,18 @@ class HandoverWorld:
                 self._next_impact_s = min(
                     (ti for ti, p in self._impacts if ti + p.duration_s > t), default=np.inf
                 )
+        return impact_obj, impact_tool
 
+    def _set_forces(
+        self,
+        t: float,
+        force: np.ndarray | None,
+        impact_obj: np.ndarray | None,
+        impact_tool: np.ndarray | None,
+    ) -> None:
+        """Apply the hand's and the impacts' forces for the coming period (or clear
+        them), and when none acts, note when anything can next happen."""
+        d = self.data
         self._hand_force_n = 0.0 if force is None else float(np.linalg.norm(force))
         if self.phase == "holding":
             force = None  # applied by _holding_force (with its torque)

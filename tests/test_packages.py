@@ -49,3 +49,54 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
         "handover_closed_loop": {"controller", "handover_ml", "sim_generator"},
         "handover_live": {"handover_ml"},
     }
+
+
+# Inside the two packages split by concern, each module imports only those before it
+# (imports for type checking alone excepted): configs and results first, the stage last.
+MODULE_LAYERS = {
+    "handover_ml.train": (
+        "config",
+        "result",
+        "data",
+        "gbt",
+        "lstm_fit",
+        "rules",
+        "force",
+        "stage",
+    ),
+    "handover_closed_loop": (
+        "config",
+        "faults",
+        "episode",
+        "plots",
+        "results",
+        "runner",
+        "replay",
+    ),
+}
+
+
+def _runtime_nodes(tree: ast.AST):
+    """Every node but those under `if TYPE_CHECKING:`."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            continue
+        yield node
+        yield from _runtime_nodes(node)
+
+
+def test_modules_of_a_split_package_import_only_those_before_them(pytestconfig) -> None:
+    for pkg, order in MODULE_LAYERS.items():
+        folder = pytestconfig.rootpath.joinpath(*pkg.split("."))
+        modules = {p.stem for p in folder.glob("*.py")} - {"__init__"}
+        assert modules == set(order), f"{pkg}: modules {sorted(modules)} against {order}"
+        for k, name in enumerate(order):
+            tree = ast.parse((folder / f"{name}.py").read_text())
+            used = {
+                node.module.removeprefix(pkg + ".")
+                for node in _runtime_nodes(tree)
+                if isinstance(node, ast.ImportFrom)
+                and node.module
+                and node.module.startswith(pkg + ".")
+            }
+            assert used <= set(order[:k]), f"{pkg}.{name} imports {sorted(used - set(order[:k]))}"

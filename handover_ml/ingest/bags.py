@@ -21,8 +21,8 @@ import numpy as np
 
 from handover_ml.config import IngestConfig
 from handover_ml.errors import InputError
-from handover_ml.store import UR_JOINT_NAMES
 from handover_ml.ingest.resample import Stream
+from handover_ml.store import UR_JOINT_NAMES
 
 log = logging.getLogger(__name__)
 

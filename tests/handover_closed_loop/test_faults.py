@@ -11,7 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.config import ControllerConfig, ReplayConfig
+from controller.config import ControllerConfig
+from handover_closed_loop.config import ReplayConfig
+from handover_closed_loop.episode import OUTCOMES, run_episode
 from handover_closed_loop.faults import (
     FAULT_NAMES,
     Fault,
@@ -22,7 +24,7 @@ from handover_closed_loop.faults import (
     faulted_scenario,
     parse_faults,
 )
-from handover_closed_loop.replay import OUTCOMES, replay_closed_loop, run_episode
+from handover_closed_loop.runner import replay_closed_loop
 from handover_ml.detector import Detector
 from handover_ml.errors import ConfigError
 from sim_generator.config import SimConfig

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import click
 import pytest
+import tomllib
 import typer
 from typer.testing import CliRunner
 
@@ -57,6 +58,12 @@ def test_every_readme_command_parses(pytestconfig) -> None:
 def test_version() -> None:
     r = runner.invoke(app, ["--version"])
     assert r.exit_code == 0 and r.output == f"handover-ml {__version__}\n"
+
+
+def test_version_is_pyproject_s(pytestconfig) -> None:
+    # The installed distribution's version, written only in pyproject.toml.
+    with (pytestconfig.rootpath / "pyproject.toml").open("rb") as f:
+        assert __version__ == tomllib.load(f)["project"]["version"]
 
 
 def test_default_train_config_is_the_pipelines(pytestconfig) -> None:

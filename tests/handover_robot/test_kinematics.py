@@ -85,7 +85,7 @@ def test_point_jacobians_agree_with_single_point_jacobian(q, offset):
 )
 def test_float_chain_equals_the_numpy_frames(q, qdot, offset):
     # The 500 Hz path's floats against the numpy frames and Jacobians (which equal
-    # MuJoCo's, test_replay.py): every frame, and every point's position, Jacobian and
+    # MuJoCo's, test_episode.py): every frame, and every point's position, Jacobian and
     # velocity from the joint-velocity sums.
     fr = KIN.frames(q)
     chain = KIN.chain(q.tolist())

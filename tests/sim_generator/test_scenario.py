@@ -11,7 +11,7 @@ import pytest
 
 from handover_ml.errors import ConfigError
 from handover_robot.robot import UR10E
-from sim_generator.config import ImpactConfig, SimConfig
+from sim_generator.config import SimConfig, SimImpactConfig
 from sim_generator.scenario import flange_x_world, sample_scenario
 from sim_generator.world import HandoverWorld
 
@@ -189,4 +189,4 @@ def test_uniform_impacts_are_still_available() -> None:
     force = np.array([p.force_n for p in _impacts(cfg)])
     assert force.min() >= 5.0 and force.max() <= 40.0
     assert np.median(force) == pytest.approx(22.5, rel=0.15)
-    assert ImpactConfig().distribution == "log_normal"
+    assert SimImpactConfig().distribution == "log_normal"

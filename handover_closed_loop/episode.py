@@ -1,0 +1,487 @@
+"""One closed-loop episode: the controller against the simulated person (`run_episode`).
+
+A closed-loop scenario of the simulator (`sim_generator.scenario.sample_scenario(...,
+mode="closed_loop")`: the arm starts away from the handover pose, the person reaches,
+fumbles, takes the load and pulls), the controller at 500 Hz in the loop: observation
+-> `HandoverController.step` -> `HandoverWorld.step(qdot_cmd, gripper_open)`. The
+controller sees what a real one would: joint states, the FT reading through the sensor
+model, the tracked hand (with the scenario's tracking losses); the person's request is
+the start of the reach. The detector reads the FT readings in the frame of the episode
+store it was trained on (`StoreFrameDetector`).
+
+The episode's outcome (success, drop, failed_release, timeout, abort) is decided by
+`episode_outcome`, after every step of the world.
+
+ISO check at every tick (`_Tally.tick`): for every robot point the measured speed
+towards the hand (joint velocities of the simulated arm through the controller's
+Jacobians) against the limit v_max = max(SSM, PFL) of that instant; an excess beyond
+`iso_tolerance_m_s` is a violation. The commanded speed is checked the same way (it is
+bounded by construction).
+
+With a fault (`handover_closed_loop.faults`): the person's faults change the scenario
+before the world is built; the others act between the simulated cell and the
+controller (`FaultInjector`, `FailingDetector`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.config import ControllerConfig
+from controller.handover import ControllerInput, HandoverController, Phase, ReleaseDetector
+from handover_closed_loop.config import ReplayConfig
+from handover_closed_loop.faults import (
+    FAULT_STREAM,
+    STOPPING_FAULTS,
+    FailingDetector,
+    Fault,
+    FaultConfig,
+    FaultInjector,
+    draw_fault,
+    faulted_scenario,
+)
+from handover_ml.config import parse_config
+
+OUTCOMES = ("success", "drop", "failed_release", "timeout", "abort")
+
+
+@dataclass
+class EpisodeResult:
+    """One closed-loop episode (a row of `episodes.csv`)."""
+
+    episode: int
+    seed: int
+    object: str
+    outcome: str
+    impacts: int
+    bumps: int
+    release_s: float  # NaN: never released
+    ideal_release_s: float  # NaN: the person never pulled
+    release_delay_s: float  # release - ideal (negative: before the pull called for it)
+    completion_s: float  # the controller reached DONE (NaN: did not)
+    duration_s: float
+    peak_ft_change_n: float  # largest |F - F(0)| at the wrist (true, not the sensor model)
+    peak_hand_force_n: float  # largest force of the person's hand on the object
+    max_speed_toward_m_s: float  # at the tick of the largest excess over the limit
+    limit_at_max_m_s: float
+    max_iso_excess_m_s: float  # max over ticks and points of v - v_max (measured)
+    max_cmd_excess_m_s: float  # the same for the command
+    iso_violation_ticks: int
+    lp_infeasible_ticks: int
+    watchdog_ticks: int
+    step_p50_us: float
+    step_p99_us: float
+    wall_s: float
+    cpu_s: float  # CPU time of this process over the episode
+    # The episode's fault (empty: none), and what it did.
+    fault: str = ""
+    fault_t_s: float = float("nan")
+    fault_duration_s: float = float("nan")
+    fault_magnitude: float = float("nan")
+    released_during_fault: bool = False
+    released_with_object_in_hand: bool | None = None  # None: never released
+    stop_ms: float = float("nan")  # fault onset to a zero command, for stopping faults
+
+
+@dataclass
+class Trace:
+    """Per-tick signals of one episode, for plots."""
+
+    t_s: list[float] = field(default_factory=list)
+    force_n: list[float] = field(default_factory=list)
+    probability: list[float] = field(default_factory=list)
+    alpha: list[float] = field(default_factory=list)
+    speed_toward_m_s: list[float] = field(default_factory=list)
+    limit_m_s: list[float] = field(default_factory=list)
+    gripper_open: list[bool] = field(default_factory=list)
+
+
+def tool_point_in_flange(world: Any) -> np.ndarray:
+    """Where the person grasps the object (the `object_handle` site), in the flange frame."""
+    import mujoco
+
+    m, d = world.model, world.data
+    mujoco.mj_forward(m, d)
+    f = m.site("flange").id
+    h = m.site("object_handle").id
+    rot = d.site_xmat[f].reshape(3, 3)
+    return rot.T @ (d.site_xpos[h] - d.site_xpos[f])
+
+
+def with_tool(cfg: ControllerConfig, tcp_m: np.ndarray) -> ControllerConfig:
+    """`cfg` with the tool point (the object's handle, in the flange frame) at `tcp_m`."""
+    data = cfg.model_dump()
+    data["kinematics"]["tcp_m"] = tuple(float(x) for x in tcp_m)
+    return parse_config(ControllerConfig, data, "replay tool point")
+
+
+def replay_sim_config(sim_cfg: Any, impacts: bool) -> Any:
+    """The simulator's config for handovers: no disturbance-only or no-grasp episodes;
+    with `impacts` every handover gets impacts, without them none (bumps of the
+    fumbling hand stay: they are part of every blind handover)."""
+    from sim_generator.config import SimConfig
+
+    data = sim_cfg.model_dump()
+    data["episodes"]["disturbance_fraction"] = 0.0
+    data["person"]["no_grasp_fraction"] = 0.0
+    data["impacts"]["handover_probability"] = 1.0 if impacts else 0.0
+    return parse_config(SimConfig, data, "replay simulator config")
+
+
+class StoreFrameDetector:
+    """A detector fed the readings as the simulated episode store holds them.
+
+    The controller's admittance reads the wrench in the flange frame (DH frame 6); a
+    detector trained on simulated episodes learned them in the store's frame
+    (`episodes.store_frame`, torques about the episode's torque point), as one trained
+    on the real robot learned its sensor's frame. Without this the closed loop showed
+    the detector mirrored readings (fy, fz, ty, tz flipped): it never released. The
+    rule is the generator's own (`sim_generator.generate.store_frame_channels`).
+    """
+
+    def __init__(
+        self,
+        detector: ReleaseDetector,
+        store_frame: str,
+        torque_point_m: tuple[float, float, float],
+    ) -> None:
+        from sim_generator.generate import store_frame_channels
+
+        self._rule = store_frame_channels
+        self.detector = detector
+        self._frame = store_frame
+        self._p = tuple(float(x) for x in torque_point_m)
+
+    @property
+    def probability(self) -> float:
+        return float(getattr(self.detector, "probability", float("nan")))
+
+    def reset(self) -> None:
+        self.detector.reset()
+
+    def push(self, wrench: np.ndarray) -> bool:
+        # One reading on floats (the 500 Hz path: six channels a tick).
+        w = wrench.tolist() if type(wrench) is np.ndarray else [float(v) for v in wrench]
+        return bool(
+            self.detector.push(np.array(self._rule(w, self._frame, self._p), dtype=np.float64))
+        )
+
+
+def _nan(x: float | None) -> float:
+    return float("nan") if x is None else float(x)
+
+
+@dataclass
+class _Tally:
+    """What one episode's ticks add up to (the ISO check, peaks, the release time)."""
+
+    f0: tuple[float, float, float]  # the true force at the start
+    tol_m_s: float
+    peak_ft2: float = 0.0  # the largest |F - F(0)|^2
+    peak_hand: float = 0.0
+    worst: tuple[float, float, float] = (-math.inf, 0.0, 0.0)  # (excess, speed, limit)
+    worst_cmd: float = -math.inf
+    n_viol: int = 0
+    n_infeasible: int = 0
+    n_watchdog: int = 0
+    t_open: float | None = None
+    in_hand_at_open: bool | None = None  # did the hand hold the object at the opening?
+    gripper_open: bool = False
+    t_done: float | None = None  # the controller back at rest after the release settled
+
+    def tick(self, obs: Any, out: Any) -> None:
+        # The ISO check: the controller's largest excess at this tick.
+        k_worst = out.iso_point
+        if k_worst >= 0:
+            e = out.iso_excess_m_s
+            if e > self.worst[0]:
+                self.worst = (
+                    e,
+                    float(out.v_meas_toward_m_s[k_worst]),
+                    float(out.v_max_m_s[k_worst]),
+                )
+            self.worst_cmd = max(self.worst_cmd, out.cmd_excess_m_s)
+            self.n_viol += e > self.tol_m_s
+        self.n_infeasible += not out.lp_feasible
+        self.n_watchdog += bool(out.watchdog)
+        w0, w1, w2 = obs.wrench_true[:3].tolist()
+        f00, f01, f02 = self.f0
+        self.peak_ft2 = max(self.peak_ft2, (w0 - f00) ** 2 + (w1 - f01) ** 2 + (w2 - f02) ** 2)
+        if not self.gripper_open:
+            self.peak_hand = max(self.peak_hand, obs.hand_force_n)
+        if out.gripper_open and self.t_open is None:
+            self.t_open = obs.t_s
+            self.in_hand_at_open = bool(obs.object_in_hand)
+        self.gripper_open = out.gripper_open
+
+    def after_step(self, t_s: float, ctrl_phase: Phase, settle_s: float) -> None:
+        """Note when the controller is back at rest (DONE), `settle_s` after the release."""
+        if (
+            self.t_done is None
+            and self.t_open is not None
+            and t_s - self.t_open >= settle_s
+            and ctrl_phase is Phase.DONE
+        ):
+            self.t_done = t_s
+
+
+def episode_outcome(
+    obs: Any, out: Any, tally: _Tally, cfg: ReplayConfig, out_of_time: bool
+) -> str | None:
+    """The outcome of an episode once the world has stepped (None: it goes on).
+
+    - `drop`: the object fell (released before the hand held it), or was not in the
+      person's hand once it settled after the release;
+    - `abort`: the controller latched FAULT (non-finite joint states, a failed
+      detector): the arm stopped, the gripper stayed as it was;
+    - `failed_release`: the person pulled for more than `failed_pull_s`, or with more
+      than `failed_force_n`, without a release (the handover would be interrupted);
+    - `success`: the gripper opened while the person held the object, and it did not
+      fall: the person holds it `settle_s` after the release and the controller is back
+      at rest (or `max_duration_s` has passed since the release);
+    - `timeout`: none of these by the last tick (`out_of_time`: `max_duration_s`).
+    """
+    if obs.object_dropped:
+        return "drop"
+    if out.phase is Phase.FAULT:
+        return "abort"
+    if not tally.gripper_open and (
+        obs.person_pulling_s > cfg.failed_pull_s or obs.hand_force_n > cfg.failed_force_n
+    ):
+        return "failed_release"
+    t_open = tally.t_open
+    if (
+        t_open is not None
+        and obs.t_s - t_open >= cfg.settle_s
+        and (tally.t_done is not None or obs.t_s - t_open >= cfg.max_duration_s)
+    ):
+        return "success" if obs.phase == "holding" else "drop"
+    return "timeout" if out_of_time else None
+
+
+def _trace_tick(tr: Trace, obs: Any, out: Any) -> None:
+    k_worst = out.iso_point
+    tr.t_s.append(obs.t_s)
+    tr.force_n.append(math.hypot(*obs.wrench[:3].tolist()))
+    tr.probability.append(out.probability)
+    tr.alpha.append(out.alpha)
+    if k_worst >= 0:
+        tr.speed_toward_m_s.append(float(out.v_meas_toward_m_s[k_worst]))
+        tr.limit_m_s.append(float(out.v_max_m_s[k_worst]))
+    else:
+        tr.speed_toward_m_s.append(float("nan"))
+        tr.limit_m_s.append(float("nan"))
+    tr.gripper_open.append(out.gripper_open)
+
+
+def _open_mcap(mcap_path: Path | None, mcap_pool: Any) -> Any:
+    if mcap_path is None:
+        return None
+    from handover_ml.mcap_log import DeferredEpisodeMcap, EpisodeMcap
+
+    if mcap_pool is not None:
+        return DeferredEpisodeMcap(mcap_path, mcap_pool).__enter__()
+    return EpisodeMcap(mcap_path).__enter__()
+
+
+@dataclass
+class _Episode:
+    """One episode's cell, controller and bookkeeping, as `_start_episode` sets them up."""
+
+    scenario: Any
+    fault: Fault | None
+    world: Any
+    ctrl: HandoverController
+    inject: FaultInjector
+    clock_s: list[float]  # the time the faults see (`FailingDetector` reads it)
+    tally: _Tally
+    trace: Trace | None
+    obs: Any  # the world's first observation
+
+
+def _start_episode(
+    ctrl_cfg: ControllerConfig,
+    sim_cfg: Any,
+    detector: ReleaseDetector,
+    seed: int,
+    index: int,
+    fault_name: str | None,
+    fault_cfg: FaultConfig,
+    trace: bool,
+) -> _Episode:
+    """The scenario (with its fault), the world at rest, the controller on the object's
+    handle with the detector reading the store's frame."""
+    from sim_generator.scenario import episode_rng, sample_scenario
+    from sim_generator.world import HandoverWorld
+
+    sc = sample_scenario(sim_cfg, seed, index, mode="closed_loop")
+    fault = None
+    if fault_name is not None:
+        fault = draw_fault(fault_name, fault_cfg, sc, seed, index, 1.0 / ctrl_cfg.rate_hz)
+        sc = faulted_scenario(sc, fault)
+    world = HandoverWorld(sim_cfg, sc)
+    obs = world.reset()
+    cfg = with_tool(ctrl_cfg, tool_point_in_flange(world))
+    det: Any = StoreFrameDetector(detector, sim_cfg.episodes.store_frame, sc.torque_point_m)
+    clock_s = [obs.t_s]
+    if fault is not None and fault.name == "detector_error":
+        det = FailingDetector(det, fault, clock_s)
+    inject = FaultInjector(fault, episode_rng(seed, index, FAULT_STREAM, 2))
+    ctrl = HandoverController(cfg, det)
+    ctrl.reset(obs.q)
+    f0 = np.asarray(obs.wrench_true[:3], dtype=float).copy()
+    tally = _Tally(tuple(f0.tolist()), cfg.safety.iso_tolerance_m_s)
+    tr = Trace() if trace else None
+    return _Episode(sc, fault, world, ctrl, inject, clock_s, tally, tr, obs)
+
+
+@dataclass
+class _LoopEnd:
+    """How the tick loop ended."""
+
+    outcome: str
+    obs: Any  # the last observation
+    step_us: list[float]  # the controller's step times
+    stop_ms: float  # a stopping fault's onset to a zero command (NaN: none)
+
+
+def _tick_loop(
+    ep: _Episode, replay_cfg: ReplayConfig, fault_cfg: FaultConfig, writer: Any
+) -> _LoopEnd:
+    """The 500 Hz loop until `episode_outcome` decides: what the controller sees (through
+    the fault), its step, the MCAP tick, the tally, the world's step."""
+    world, ctrl, tally, tr = ep.world, ep.ctrl, ep.tally, ep.trace
+    fault, inject, obs = ep.fault, ep.inject, ep.obs
+    hand_pos, hand_t = None, -math.inf
+    step_us: list[float] = []
+    stop_ms = math.nan
+    stopping = fault is not None and fault.name in STOPPING_FAULTS
+    n_ticks = round(replay_cfg.max_duration_s / world.dt_s)
+    clock = time.perf_counter
+    out = None
+    for tick in range(n_ticks):
+        if fault is not None:
+            # A late tick: the world runs on with the last command meanwhile.
+            late = inject.late_ticks(obs.t_s, tick, world.dt_s, fault_cfg.tick_late_every)
+            for _ in range(late):
+                if out is None or obs.object_dropped:
+                    break
+                obs = world.step(out.qdot_cmd, out.gripper_open)
+            tracked, seen = inject.hand(
+                obs.t_s, obs.hand_tracked, obs.hand_pos_m, lambda: world.link_points_m()[-1]
+            )
+            wrench, wrench_t = inject.wrench(obs.t_s, obs.wrench)
+            ep.clock_s[0] = obs.t_s
+        else:
+            tracked, seen, wrench, wrench_t = obs.hand_tracked, obs.hand_pos_m, obs.wrench, obs.t_s
+        if tracked:
+            hand_pos, hand_t = seen, obs.t_s
+        inp = ControllerInput(
+            obs.t_s, obs.q, obs.qdot, wrench, wrench_t, hand_pos, hand_t, obs.phase != "idle"
+        )
+        t0 = clock()
+        out = ctrl.step(inp)
+        step_us.append((clock() - t0) * 1e6)
+        if (
+            stopping
+            and math.isnan(stop_ms)
+            and obs.t_s >= fault.t_s
+            and out.watchdog
+            and not np.any(out.qdot_cmd)
+        ):
+            stop_ms = (obs.t_s - fault.t_s) * 1e3
+        if writer is not None:
+            writer.tick(
+                obs.t_s,
+                obs.wrench,
+                obs.q,
+                obs.qdot,
+                out.gripper_open,
+                obs.hand_pos_m if obs.hand_tracked else None,
+            )
+        tally.tick(obs, out)
+        if tr is not None:
+            _trace_tick(tr, obs, out)
+        obs = world.step(out.qdot_cmd, out.gripper_open)
+        tally.after_step(obs.t_s, ctrl.phase, replay_cfg.settle_s)
+        outcome = episode_outcome(obs, out, tally, replay_cfg, tick == n_ticks - 1)
+        if outcome is not None:
+            return _LoopEnd(outcome, obs, step_us, stop_ms)
+    return _LoopEnd("timeout", obs, step_us, stop_ms)  # max_duration_s under one tick
+
+
+def _episode_result(
+    ep: _Episode, end: _LoopEnd, seed: int, index: int, wall0: float, cpu0: float
+) -> EpisodeResult:
+    """The row of `episodes.csv`: the tally, the release against the ideal one, timings."""
+    tally, sc, fault, obs = ep.tally, ep.scenario, ep.fault, end.obs
+    completion = tally.t_done
+    if ep.ctrl.phase is Phase.DONE and completion is None:
+        completion = obs.t_s
+    ideal = _nan(ep.world.truth.release_ideal_s)
+    rel = _nan(tally.t_open)
+    steps = np.asarray(end.step_us) if end.step_us else np.zeros(1)
+    return EpisodeResult(
+        episode=index,
+        seed=seed,
+        object=sc.obj.name,
+        outcome=end.outcome,
+        impacts=len(sc.impacts),
+        bumps=len(sc.bumps),
+        release_s=rel,
+        ideal_release_s=ideal,
+        release_delay_s=rel - ideal,
+        completion_s=_nan(completion),
+        duration_s=float(obs.t_s),
+        peak_ft_change_n=math.sqrt(tally.peak_ft2),
+        peak_hand_force_n=float(tally.peak_hand),
+        max_speed_toward_m_s=tally.worst[1],
+        limit_at_max_m_s=tally.worst[2],
+        max_iso_excess_m_s=tally.worst[0],
+        max_cmd_excess_m_s=tally.worst_cmd,
+        iso_violation_ticks=tally.n_viol,
+        lp_infeasible_ticks=tally.n_infeasible,
+        watchdog_ticks=tally.n_watchdog,
+        step_p50_us=float(np.percentile(steps, 50)),
+        step_p99_us=float(np.percentile(steps, 99)),
+        wall_s=time.perf_counter() - wall0,
+        cpu_s=time.process_time() - cpu0,
+        released_during_fault=tally.t_open is not None and ep.inject.active(tally.t_open),
+        released_with_object_in_hand=tally.in_hand_at_open,
+        stop_ms=end.stop_ms,
+        **({} if fault is None else fault.record()),
+    )
+
+
+def run_episode(
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    sim_cfg: Any,
+    detector: ReleaseDetector,
+    seed: int,
+    index: int,
+    mcap_path: Path | None = None,
+    trace: bool = False,
+    mcap_pool: Any = None,
+    fault_name: str | None = None,
+    fault_cfg: FaultConfig | None = None,
+) -> tuple[EpisodeResult, Trace | None]:
+    """One closed-loop handover; `sim_cfg` as from `replay_sim_config`; with
+    `fault_name`, that fault drawn for the episode (`handover_closed_loop.faults`)."""
+    wall0 = time.perf_counter()
+    cpu0 = time.process_time()
+    fault_cfg = fault_cfg or FaultConfig()
+    ep = _start_episode(ctrl_cfg, sim_cfg, detector, seed, index, fault_name, fault_cfg, trace)
+    writer = _open_mcap(mcap_path, mcap_pool)
+    try:
+        end = _tick_loop(ep, replay_cfg, fault_cfg, writer)
+    finally:
+        if writer is not None:
+            writer.__exit__(None, None, None)
+    return _episode_result(ep, end, seed, index, wall0, cpu0), ep.trace

@@ -1,0 +1,182 @@
+"""One closed-loop episode: the controller's kinematics against the simulator's MuJoCo
+model, the tool point, and the detector reading the episode store's frame."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from controller.config import ControllerConfig
+from handover_closed_loop.config import ReplayConfig
+from handover_closed_loop.episode import (
+    StoreFrameDetector,
+    replay_sim_config,
+    run_episode,
+    tool_point_in_flange,
+)
+from handover_robot.kinematics import Kinematics, frame_matrix, point_jacobian_rows
+from handover_robot.robot import UR10E
+from sim_generator import generate
+from sim_generator.config import SimConfig
+from sim_generator.generate import simulate_episode, store_frame_channels, to_store_frame
+from sim_generator.scenario import sample_scenario
+from sim_generator.world import HandoverWorld
+
+
+@pytest.fixture(scope="module")
+def world() -> HandoverWorld:
+    cfg = replay_sim_config(SimConfig(), impacts=False)
+    return HandoverWorld(cfg, sample_scenario(cfg, 5, 0, mode="closed_loop"))
+
+
+def test_kinematics_equal_the_simulator_model(world):
+    kin = Kinematics(UR10E)
+    m, d = world.model, world.data
+    site = m.site("flange").id
+    rng = np.random.default_rng(0)
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        d.qpos[:6] = q
+        mujoco.mj_forward(m, d)
+        t = kin.fk(q)
+        np.testing.assert_allclose(d.site_xpos[site], t[:3, 3], atol=1e-6)
+        np.testing.assert_allclose(d.site_xmat[site].reshape(3, 3), t[:3, :3], atol=1e-6)
+        mujoco.mj_jacSite(m, d, jacp, jacr, site)
+        jac = kin.jacobian(q)
+        np.testing.assert_allclose(jacp[:, :6], jac[:3], atol=1e-6)
+        np.testing.assert_allclose(jacr[:, :6], jac[3:], atol=1e-6)
+        # The 500 Hz path's floats (Kinematics.chain and its Jacobian rows) as well.
+        chain = kin.chain(q.tolist())
+        np.testing.assert_allclose(frame_matrix(chain[-1]), t, atol=1e-12)
+        rows = point_jacobian_rows(chain, 6, chain[-1][3])
+        np.testing.assert_allclose(rows[:3], jacp[:, :6], atol=1e-6)
+        np.testing.assert_allclose(rows[3:], jacr[:, :6], atol=1e-6)
+    world.reset()
+
+
+def test_tool_point_is_the_handle_in_the_flange_frame(world):
+    tcp = tool_point_in_flange(world)
+    obj = world.scenario.obj
+    # The object sits between the pads (flange z = pad depth) and its handle along +x.
+    np.testing.assert_allclose(tcp, [obj.body_offset_m, 0.0, 0.14], atol=2e-3)
+
+
+@pytest.mark.parametrize("store_frame", ["recordings", "flange"])
+def test_closed_loop_detector_reads_the_store_frame(store_frame):
+    # The detector in the closed loop must see what it was trained on: readings
+    # transformed exactly as the episode generator stores them.
+    class Recorder:
+        probability = 0.25
+
+        def __init__(self) -> None:
+            self.seen: list[np.ndarray] = []
+            self.resets = 0
+
+        def reset(self) -> None:
+            self.resets += 1
+
+        def push(self, wrench: np.ndarray) -> bool:
+            self.seen.append(np.array(wrench))
+            return len(self.seen) == 3
+
+    rec = Recorder()
+    point = (0.01, -0.02, 0.12)
+    det = StoreFrameDetector(rec, store_frame, point)
+    w = np.random.default_rng(0).normal(size=(5, 6)) * 10.0
+    det.reset()
+    fired = [det.push(r) for r in w]
+    assert fired == [False, False, True, False, False] and rec.resets == 1
+    assert det.probability == 0.25
+    np.testing.assert_allclose(
+        np.array(rec.seen), to_store_frame(w, store_frame, point), atol=1e-12
+    )
+    if store_frame == "recordings":
+        assert rec.seen[0][1] == pytest.approx(-w[0, 1]) and rec.seen[0][0] == w[0, 0]
+
+
+# A reading worked by hand: p = (0.5, 0.25, 2) m, F = (4, 8, -2) N, tau = (1, 2, 3) N m.
+# p x F = (0.25*-2 - 2*8, 2*4 - 0.5*-2, 0.5*8 - 0.25*4) = (-16.5, 9, 3), so the torques
+# about p are tau - p x F = (17.5, -7, 0); the recordings' frame (the flange turned
+# 180 deg about x) flips fy, fz, ty, tz. All of it exact in binary floating point.
+HAND_POINT_M = (0.5, 0.25, 2.0)
+HAND_READING = [4.0, 8.0, -2.0, 1.0, 2.0, 3.0]
+HAND_STORED = {
+    "flange": [4.0, 8.0, -2.0, 17.5, -7.0, 0.0],
+    "recordings": [4.0, -8.0, 2.0, 17.5, 7.0, 0.0],
+}
+
+
+class _Recorder:
+    probability = 0.0
+
+    def __init__(self) -> None:
+        self.seen: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        pass
+
+    def push(self, wrench: np.ndarray) -> bool:
+        self.seen.append(np.array(wrench))
+        return False
+
+
+@pytest.mark.parametrize("store_frame", ["recordings", "flange"])
+def test_the_store_frame_rule_by_hand(store_frame):
+    expected = HAND_STORED[store_frame]
+    assert store_frame_channels(HAND_READING, store_frame, HAND_POINT_M) == expected
+    # The generator's path (columns of an episode) and the closed loop's (one reading).
+    stored = to_store_frame(np.array([HAND_READING, HAND_READING]), store_frame, HAND_POINT_M)
+    np.testing.assert_array_equal(stored, [expected, expected])
+    rec = _Recorder()
+    StoreFrameDetector(rec, store_frame, HAND_POINT_M).push(np.array(HAND_READING))
+    np.testing.assert_array_equal(rec.seen[0], expected)
+    # No torque point: the torques stay as they are.
+    assert store_frame_channels(HAND_READING, store_frame, (0.0, 0.0, 0.0))[3:] == [
+        1.0,
+        2.0 if store_frame == "flange" else -2.0,
+        3.0 if store_frame == "flange" else -3.0,
+    ]
+
+
+def test_generator_and_closed_loop_both_go_through_the_store_frame_rule(monkeypatch):
+    calls: list[tuple] = []
+    real = generate.store_frame_channels
+
+    def spy(channels, store_frame, torque_point_m):
+        out = real(channels, store_frame, torque_point_m)
+        calls.append((channels, store_frame, torque_point_m, out))
+        return out
+
+    monkeypatch.setattr(generate, "store_frame_channels", spy)
+    sim = SimConfig.model_validate(
+        {"person": {"reach_start_s_range": (0.3, 0.5), "reach_duration_s_range": (0.3, 0.4)}}
+    )
+    # The generator: one call, with the columns of the whole episode.
+    ep = simulate_episode(sim, 0, 0)
+    ((cols, frame, point, out),) = calls
+    assert frame == "recordings" and len(cols) == 6 and len(cols[0]) == ep.n_samples
+    assert point == tuple(ep.extra[f"torque_point_{a}_m"] for a in "xyz")
+    np.testing.assert_array_equal(ep.wrench, np.stack(out, axis=1).astype(np.float32))
+    # The closed loop: one call per reading the controller hands to the detector (ten
+    # ticks), each delivered to the detector as the rule returned it.
+    calls.clear()
+    rec = _Recorder()
+    res, _ = run_episode(
+        ControllerConfig(),
+        ReplayConfig(max_duration_s=0.02, mcap=False, plot_episodes=0),
+        replay_sim_config(sim, impacts=False),
+        rec,
+        seed=0,
+        index=0,
+    )
+    assert res.outcome == "timeout" and len(calls) == len(rec.seen) == 10
+    p = np.array(calls[0][2])
+    for (w, frame, point, out), seen in zip(calls, rec.seen, strict=True):
+        assert frame == "recordings" and point == tuple(p.tolist())
+        np.testing.assert_array_equal(seen, out)
+        # The rule written out once more with numpy: tau - p x F, then the signs.
+        f, tau = np.array(w[:3]), np.array(w[3:])
+        by_hand = np.concatenate([f, tau - np.cross(p, f)]) * [1, -1, -1, 1, -1, -1]
+        np.testing.assert_allclose(seen, by_hand, rtol=0, atol=1e-12)
