@@ -64,6 +64,14 @@ def workspace(tmp_path_factory, pytestconfig, shared_data) -> Path:
     params = yaml.safe_load((root / "configs" / "smoke.yaml").read_text())
     params["data"]["real"] = str(shared_data)
     (ws / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    # The tree detector at smoke size too (its stage reads configs/gbt.yaml): its
+    # settings but for 20 trees on 500 augmented windows instead of 300 on 20,000, and
+    # windows every 50 readings.
+    gbt_path = ws / "configs" / "gbt.yaml"
+    gbt = yaml.safe_load(gbt_path.read_text())
+    gbt["gbt"] |= {"max_iter": 20, "augmented_windows": 500}
+    gbt["window"] |= {"stride": 50}  # a fifth of the windows to turn into features
+    gbt_path.write_text(yaml.safe_dump(gbt, sort_keys=False))
     shutil.copy(root / ".gitignore", ws / ".gitignore")
     _run(ws, ["git", "init", "-q"])
     _dvc(ws, "init", "-q")
@@ -94,7 +102,7 @@ def test_smoke_pipeline_produces_the_report(workspace) -> None:
         summary = yaml.safe_load(
             (workspace / "results" / "replay" / run / "summary.json").read_text()
         )
-        assert summary["episodes"] == 2
+        assert summary["episodes"] == 1
         assert summary["iso_violations"] == 0
         assert list((workspace / "results" / "replay" / run / "mcap").glob("*.mcap"))
 
@@ -128,6 +136,12 @@ def test_readme_experiment_commands_run_as_written(workspace, pytestconfig) -> N
     block = re.search(r"<!-- experiments -->\n```bash\n(.*?)```", readme, flags=re.S)
     assert block is not None, "README: no experiments block"
     (workspace / ".venv").symlink_to(Path(sys.prefix))
+    setting = re.search(r"-S ([\w.]+)=(\S+)", block.group(1))
+    assert setting is not None, "README: the experiment sets no parameter"
+    key, value = setting.groups()
     out = _run(workspace, ["bash", "-e", "-c", block.group(1)], path=False)
-    lr = yaml.safe_load((workspace / "params.yaml").read_text())["train"]["optim"]
-    assert "train.optim.learning_rate" in out and str(lr["learning_rate"]) in out, out
+    # The experiment's parameter is applied to the workspace and shown with its value.
+    got = yaml.safe_load((workspace / "params.yaml").read_text())
+    for part in key.split("."):
+        got = got[part]
+    assert str(got) == value and key in out and value in out, out

@@ -14,11 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 from handover_live.dds import Transport, close, matched
 from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
 from handover_live.play import PlayConfig, play
 from handover_ml.augment import ImpactConfig, store_impacts
+from handover_ml.cli import app
 from handover_ml.detector import Detector
 from handover_ml.evaluate import injected_condition
 from handover_ml.store import Episode, EpisodeStore, build_store
@@ -75,7 +77,7 @@ def server(lstm_artifact: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
 
 
 def fast(**kw) -> PlayConfig:
-    return PlayConfig(domain_id=DOMAIN, rate_factor=2.0, gap_s=0.3, **kw)
+    return PlayConfig(domain_id=DOMAIN, rate_factor=4.0, gap_s=0.3, **kw)
 
 
 def expect(server: Server, before: int, episodes: list[Episode], offline: list[int | None]):
@@ -177,7 +179,7 @@ def test_cli_serve_and_play_a_recording(
     ep = released_handovers[0]
     s = start_server(lstm_artifact, tmp_path, DOMAIN + 1, "--max-handovers", "1")
     played = subprocess.run(
-        [*CLI, "play", ep.source, "--domain-id", str(DOMAIN + 1), "--rate-factor", "2"],
+        [*CLI, "play", ep.source, "--domain-id", str(DOMAIN + 1), "--rate-factor", "4"],
         capture_output=True,
         text=True,
         timeout=120,
@@ -217,9 +219,10 @@ def test_a_topic_with_another_type_is_an_error(lstm_artifact: Path, tmp_path: Pa
     ],
 )
 def test_serve_errors_are_one_line(args: list[str], message: str) -> None:
-    p = subprocess.run([*CLI, "serve", *args], capture_output=True, text=True, timeout=60)
-    assert p.returncode == 2
-    lines = p.stderr.strip().splitlines()
+    # In this process: each error comes before the node would open the network.
+    r = CliRunner().invoke(app, ["serve", *args])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
 
 

@@ -1,18 +1,13 @@
-"""The command line as the README shows it: every documented command parses, the
-version, the default training config, and a plain `pytest` in the venv."""
+"""The command line: the version, the default training config, and a plain `pytest` in
+the venv (every documented command parses: tests/test_docs.py)."""
 
 from __future__ import annotations
 
-import re
-import shlex
 import subprocess
 import sys
 from pathlib import Path
 
-import click
-import pytest
 import tomllib
-import typer
 from typer.testing import CliRunner
 
 from handover_ml import __version__
@@ -21,38 +16,6 @@ from handover_ml.store import write_store
 from handover_ml.train import TrainConfig, default_train_config, load_train_config
 
 runner = CliRunner()
-
-
-def readme_commands(readme: Path) -> list[list[str]]:
-    """Every `handover-ml ...` line of the README's shell blocks, continuations joined."""
-    blocks = re.findall(r"```(?:bash|sh|console)\n(.*?)```", readme.read_text(), flags=re.S)
-    commands = []
-    for block in blocks:
-        for line in block.replace("\\\n", " ").splitlines():
-            words = shlex.split(line, comments=True)
-            if words and words[0] in ("handover-ml", ".venv/bin/handover-ml"):
-                commands.append(words[1:])
-    return commands
-
-
-def test_every_readme_command_parses(pytestconfig) -> None:
-    commands = readme_commands(pytestconfig.rootpath / "README.md")
-    group = typer.main.get_command(app)
-    names = set()
-    for args in commands:
-        words = [w for w in args if w not in ("-v", "--verbose", "-q", "--quiet")]
-        if words == ["--version"]:
-            continue
-        name, rest = words[0], words[1:]
-        sub = group.commands.get(name)
-        assert sub is not None, f"README: handover-ml {shlex.join(args)}: no such command"
-        try:
-            sub.make_context(name, rest)
-        except click.UsageError as err:
-            pytest.fail(f"README: handover-ml {shlex.join(args)}: {err.format_message()}")
-        names.add(name)
-    # Each command has its example in the README.
-    assert names == set(group.commands), sorted(set(group.commands) - names)
 
 
 def test_version() -> None:

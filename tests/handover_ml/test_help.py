@@ -4,12 +4,14 @@ as a rich closing tag and crashed `serve --help`)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
-import subprocess
+import runpy
 import sys
-from pathlib import Path
 from typing import Any
 
+import pytest
 import typer
 from typer.testing import CliRunner
 
@@ -74,24 +76,22 @@ def _script_options(text: str) -> list[str]:
     return sorted(set(re.findall(r"add_argument\(\s*\"(--[a-z0-9-]+)\"", text)))
 
 
-def test_every_script_help_renders(pytestconfig) -> None:
+def test_every_script_help_renders(pytestconfig, monkeypatch) -> None:
+    """`python scripts/NAME.py --help` for every script, run as `__main__` in this
+    process (its imports are this suite's, so it takes a second, not an interpreter
+    start with torch per script)."""
     scripts = sorted((pytestconfig.rootpath / "scripts").glob("*.py"))
     assert scripts
-    # Started together: each spends most of its time importing.
-    procs = {
-        s: subprocess.Popen(
-            [sys.executable, str(s), "--help"],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=pytestconfig.rootpath,
-        )
-        for s in scripts
-    }
-    for script, proc in procs.items():
-        out, err = proc.communicate(timeout=120)
+    monkeypatch.chdir(pytestconfig.rootpath)
+    for script in scripts:
         where = f"python scripts/{script.name} --help"
-        assert proc.returncode == 0, f"{where}: exit {proc.returncode}\n{err}"
-        assert out.startswith("usage: "), where
-        for opt in _script_options(Path(script).read_text()):
-            assert opt in out, f"{where}: {opt} missing"
+        out = io.StringIO()
+        monkeypatch.setattr(sys, "argv", [str(script), "--help"])
+        monkeypatch.setattr(sys, "path", [str(script.parent), *sys.path])
+        with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as done:
+            runpy.run_path(str(script), run_name="__main__")
+        assert done.value.code in (0, None), f"{where}: exit {done.value.code}"
+        text = out.getvalue()
+        assert text.startswith("usage: "), where
+        for opt in _script_options(script.read_text()):
+            assert opt in text, f"{where}: {opt} missing"
