@@ -74,3 +74,9 @@ def real_store(shared_data: Path) -> EpisodeStore:
 def test1_folder(shared_data: Path) -> Path:
     """A real handover test folder that also has joint velocities."""
     return next(shared_data.glob("Test 1 - [[]*"))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The smoke pipeline first: it is the longest file, so with `-n 2 --dist loadfile`
+    one worker runs it while the other works through the rest."""
+    items.sort(key=lambda item: item.nodeid.split("::")[0] != "tests/test_pipeline.py")

@@ -51,6 +51,26 @@ def _dvc(ws: Path, *args: str) -> str:
     return _run(ws, [str(Path(sys.executable).parent / "dvc"), *args])
 
 
+# Every fifth handover recording of each object's tests (50 of 250) and the
+# disturbance recording: the pipeline's stages are the same, at a fifth of their cost.
+SMOKE_EVERY = 5
+
+
+def smoke_recordings(shared: Path, out: Path) -> Path:
+    """A recordings root of links into the shared one: its episodes.csv, its
+    Disturbances/ and every SMOKE_EVERY-th test folder."""
+    out.mkdir()
+    table = (shared / "episodes.csv").read_text().splitlines()
+    keep = [table[0]] + [
+        row for k, row in enumerate(table[1:]) if k % SMOKE_EVERY == 0 or "disturbance" in row
+    ]
+    (out / "episodes.csv").write_text("\n".join(keep) + "\n")
+    for child in shared.iterdir():
+        if child.name == "Disturbances" or any(row.startswith(child.name + ",") for row in keep):
+            (out / child.name).symlink_to(child)
+    return out
+
+
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory, pytestconfig, shared_data) -> Path:
     root = pytestconfig.rootpath
@@ -62,7 +82,7 @@ def workspace(tmp_path_factory, pytestconfig, shared_data) -> Path:
         else:
             shutil.copy(src, ws / name)
     params = yaml.safe_load((root / "configs" / "smoke.yaml").read_text())
-    params["data"]["real"] = str(shared_data)
+    params["data"]["real"] = str(smoke_recordings(shared_data, ws.parent / "recordings"))
     (ws / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     # The tree detector at smoke size too (its stage reads configs/gbt.yaml): its
     # settings but for 20 trees on 500 augmented windows instead of 300 on 20,000, and
@@ -91,7 +111,7 @@ def test_smoke_pipeline_produces_the_report(workspace) -> None:
         "ISO/TS 15066 check",
     ):
         assert f"<h2>{heading}</h2>" in page
-    assert "<td>real</td><td>251</td><td>250</td><td>1</td>" in page
+    assert "<td>real</td><td>51</td><td>50</td><td>1</td>" in page
     assert page.count("data:image/png;base64,") >= 5
     for run in (
         "compliant-lstm",
