@@ -406,6 +406,7 @@ def eval_cmd(
     from handover_ml.augment import ImpactConfig, store_impacts
     from handover_ml.detector import Detector
     from handover_ml.evaluate import evaluate, write_evaluation
+    from handover_ml.events import outcome_lines
     from handover_ml.store import read_store
 
     dets = [Detector.load(d) for d in detector]
@@ -423,20 +424,8 @@ def eval_cmd(
         progress=sys.stderr.isatty(),
     )
     write_evaluation(result, out)
-    for name, dm in result.metrics["detectors"].items():
-        for cond in ("clean", "impacts"):
-            if cond in dm:
-                s = dm[cond]["events"]
-                log.info(
-                    "%s [%s]: on time %d/%d, premature %d, missed %d, false releases %d",
-                    name,
-                    cond,
-                    s["on_time"],
-                    s["handover_episodes"],
-                    s["premature"],
-                    s["missed"],
-                    s["false_release"],
-                )
+    for line in outcome_lines(result.metrics):
+        log.info("%s", line)
 
 
 @app.command()

@@ -85,6 +85,21 @@ def summarize_outcomes(outcomes: Sequence[str], latencies_ms: Sequence[float | N
     return out
 
 
+def outcome_lines(metrics: dict) -> list[str]:
+    """One line per detector and condition of `evaluate`'s metrics: its outcome counts."""
+    lines = []
+    for name, dm in metrics["detectors"].items():
+        for cond in ("clean", "impacts"):
+            if cond in dm:
+                s = dm[cond]["events"]
+                lines.append(
+                    f"{name} [{cond}]: on time {s['on_time']}/{s['handover_episodes']}, "
+                    f"premature {s['premature']}, missed {s['missed']}, "
+                    f"false releases {s['false_release']}"
+                )
+    return lines
+
+
 def pool_events(events: pd.DataFrame) -> dict:
     """Outcome summary per detector and condition over every fold's events."""
     out: dict = {}

@@ -38,7 +38,13 @@ from scipy.special import logit
 from handover_ml.augment import ImpactConfig, find_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import evaluate, injected_condition
-from handover_ml.events import first_true, markdown_table, pool_events, score_event
+from handover_ml.events import (
+    first_true,
+    markdown_table,
+    outcome_lines,
+    pool_events,
+    score_event,
+)
 from handover_ml.split import share_disturbances
 from handover_ml.store import Episode, EpisodeStore, build_store, read_store
 from handover_ml.train import load_train_config, train, write_training
@@ -248,20 +254,8 @@ def sweep_fold(
 
 
 def log_fold(f: int, metrics: dict) -> None:
-    for name, dm in metrics["detectors"].items():
-        for cond in ("clean", "impacts"):
-            s = dm[cond]["events"]
-            log.info(
-                "fold %d %-16s %-8s on time %d/%d premature %d missed %d false %d",
-                f,
-                name,
-                cond,
-                s["on_time"],
-                s["handover_episodes"],
-                s["premature"],
-                s["missed"],
-                s["false_release"],
-            )
+    for line in outcome_lines(metrics):
+        log.info("fold %d %s", f, line)
 
 
 def write_results(

@@ -7,6 +7,7 @@ augment them, and build the tuning set that every decision rule is tuned on.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -226,6 +227,32 @@ def impact_pool(cut: list[Impact], cfg: TrainConfig, rate_hz: float, seed: int) 
     rng = np.random.default_rng(seed)
     return list(cut) + synthetic_impacts(
         cfg.augment.synthetic, cfg.augment.synthetic_impacts, rate_hz, rng
+    )
+
+
+def learned_spec(
+    cfg: TrainConfig,
+    data: TrainData,
+    train_pos: np.ndarray,
+    val_pos: np.ndarray,
+    metrics: dict[str, Any],
+    clock: tuple[float, float],
+    **kw: Any,
+) -> ArtifactSpec:
+    """A learned detector's spec before its decision rule is chosen: at the published
+    threshold, its metrics closed with the wall and CPU time since `clock`
+    (`time.perf_counter()`, `time.process_time()` at its start)."""
+    metrics["train_time_s"] = time.perf_counter() - clock[0]
+    metrics["train_cpu_s"] = time.process_time() - clock[1]
+    return base_spec(
+        cfg,
+        data,
+        train_pos,
+        val_pos,
+        threshold=cfg.published_threshold,
+        published_threshold=cfg.published_threshold,
+        metrics=metrics,
+        **kw,
     )
 
 

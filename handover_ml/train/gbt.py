@@ -21,10 +21,10 @@ from handover_ml.train.config import TrainConfig
 from handover_ml.train.data import (
     TrainData,
     augment_rows,
-    base_spec,
     episode_impacts,
     gather,
     impact_pool,
+    learned_spec,
 )
 from handover_ml.train.result import Fit, val_metrics
 from handover_ml.trees import TreeEnsemble
@@ -85,7 +85,7 @@ def fit_gbt(
     train_pos: np.ndarray,
     val_pos: np.ndarray,
 ) -> Fit:
-    t0, c0 = time.perf_counter(), time.process_time()
+    clock = time.perf_counter(), time.process_time()
     impacts = episode_impacts(data, train_pos, cfg)
     pool = impact_pool(impacts, cfg, data.store.rate_hz, seed + 1)
     index = build_window_index(data.offsets, data.labels, cfg.window)
@@ -117,19 +117,16 @@ def fit_gbt(
     if len(va):
         xv, _ = _features(data, cfg, va, np.arange(len(va)))
         metrics.update(val_metrics(trees.probability(xv), va.label))
-    metrics["train_time_s"] = time.perf_counter() - t0
-    metrics["train_cpu_s"] = time.process_time() - c0
-    spec = base_spec(
+    spec = learned_spec(
         cfg,
         data,
         train_pos,
         val_pos,
+        metrics,
+        clock,
         detector="gbt-features",
         features=cfg.features,
         gbt_baseline=trees.baseline,
         gbt_n_features=trees.n_features,
-        threshold=cfg.published_threshold,
-        published_threshold=cfg.published_threshold,
-        metrics=metrics,
     )
     return Fit(spec, trees.to_arrays(), impacts, metrics, [])

@@ -29,12 +29,12 @@ from handover_ml.train.config import TrainConfig
 from handover_ml.train.data import (
     TrainData,
     augment_rows,
-    base_spec,
     episode_impacts,
     episode_wrench,
     gather,
     hold_rows,
     impact_pool,
+    learned_spec,
     local_start,
 )
 from handover_ml.train.result import Fit, val_metrics
@@ -324,17 +324,7 @@ def fit_lstm(
         "norm_std": std.tolist(),
         **{k: v for k, v in history[best.epoch - 1].items() if k != "epoch"},
     }
-    metrics["train_time_s"] = time.perf_counter() - t0
-    metrics["train_cpu_s"] = time.process_time() - c0
-    spec = base_spec(
-        cfg,
-        data,
-        train_pos,
-        val_pos,
-        detector="lstm",
-        lstm=cfg.lstm,
-        threshold=cfg.published_threshold,
-        published_threshold=cfg.published_threshold,
-        metrics=metrics,
+    spec = learned_spec(
+        cfg, data, train_pos, val_pos, metrics, (t0, c0), detector="lstm", lstm=cfg.lstm
     )
     return Fit(spec, weights, impacts, metrics, history)
