@@ -259,19 +259,24 @@ def replay_closed_loop(
     faults: tuple[str, ...] | None = None,
     fault_rate: float = 1.0,
     fault_cfg: FaultConfig | None = None,
+    device: Any = "cpu",
 ) -> list[ReplayRun]:
     """Every (controller, detector) run on the same episodes; one folder per run under
     `out_dir` (or `out_dir` itself for a single run) and `comparison.csv` for several.
-    With `faults`, each episode gets one of them (`fault_plan`), the same in every run."""
+    With `faults`, each episode gets one of them (`fault_plan`), the same in every run.
+    The detectors' torch windows run on `device` (one process only)."""
     from handover_ml.detector import Detector
     from handover_ml.errors import ConfigError
     from handover_ml.progress import progress_bar
 
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    if str(device) != "cpu" and replay_cfg.workers > 1:
+        raise ConfigError("--device: episodes side by side (--workers > 1) run on the CPU")
     plan = None if faults is None else fault_plan(faults, fault_rate, seed, episodes)
     single_thread_inference()
-    detectors = {name: Detector.load(name) for _, name in pairs}  # fail before any work
+    # Loaded before any work, so that a bad one fails first.
+    detectors = {name: Detector.load(name, device=device) for _, name in pairs}
     # Everything loaded so far (torch, MuJoCo, the detectors: ~250k objects) lives until
     # the process ends; frozen, the cyclic GC no longer walks it on every full
     # collection (one cost ~140 ms, ~3% of a closed-loop run's wall time, measured).

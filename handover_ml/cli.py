@@ -57,6 +57,10 @@ def _given(**options: Any) -> dict[str, Any]:
     return {k: v for k, v in options.items() if v is not None}
 
 
+def _device_option() -> Any:
+    return typer.Option("cpu", "--device", help="auto|cpu|cuda: where torch runs the LSTM [cpu].")
+
+
 def _print_version(value: bool) -> None:
     if value:
         from handover_ml import __version__
@@ -352,9 +356,11 @@ def train_cmd(
         "--section",
         help="Top-level key of the YAML that holds the training config (params files).",
     ),
+    device: str = _device_option(),
 ) -> None:
     """Train a release detector: artifact, train_metrics.json, training_curve.png in OUT."""
     from handover_ml import distributed
+    from handover_ml.device import resolve_device
     from handover_ml.store import read_store
     from handover_ml.train import default_train_config, load_train_config, train, write_training
 
@@ -362,10 +368,12 @@ def train_cmd(
         raise typer.BadParameter("--section needs --config", param_hint="--section")
     # Config errors before any work.
     cfg = default_train_config() if config is None else load_train_config(config, section)
+    torch_device = resolve_device(device)
     store = read_store(data)
     ctx = distributed.init_from_env()  # torchrun: one process of a DDP group
     try:
-        result = train(store, cfg, seed=seed, progress=sys.stderr.isatty() and ctx.is_main)
+        show = sys.stderr.isatty() and ctx.is_main
+        result = train(store, cfg, seed=seed, progress=show, device=torch_device)
     finally:
         distributed.shutdown(ctx)
     if not ctx.is_main:
@@ -401,15 +409,18 @@ def eval_cmd(
     include_training: bool = typer.Option(
         False, "--include-training", help="Also score episodes the detector was trained on."
     ),
+    device: str = _device_option(),
 ) -> None:
     """Evaluate detectors on a store: window metrics, release events, plots."""
     from handover_ml.augment import ImpactConfig, store_impacts
     from handover_ml.detector import Detector
+    from handover_ml.device import resolve_device
     from handover_ml.evaluate import evaluate, write_evaluation
     from handover_ml.events import outcome_lines
     from handover_ml.store import read_store
 
-    dets = [Detector.load(d) for d in detector]
+    torch_device = resolve_device(device)
+    dets = [Detector.load(d, device=torch_device) for d in detector]
     store = read_store(data)
     impacts = None
     if inject_impacts is not None:
@@ -528,14 +539,17 @@ def replay(
     fault_rate: float = typer.Option(
         1.0, "--fault-rate", help="Share of the episodes with a fault (1: every episode)."
     ),
+    device: str = _device_option(),
 ) -> None:
     """Run the handover controller against the simulated person, or a detector on a log."""
     from controller.config import load_controller_config
     from handover_closed_loop.config import load_replay_config
     from handover_closed_loop.faults import FaultConfig, parse_faults
     from handover_closed_loop.runner import replay_closed_loop
+    from handover_ml.device import resolve_device
     from handover_ml.open_loop import run_open_loop
 
+    torch_device = resolve_device(device)
     fault_names = None if faults is None else parse_faults(faults)
     fault_cfg = load_section(FaultConfig, config, "faults")
     ctrl_cfg = load_controller_config(config)
@@ -547,7 +561,7 @@ def replay(
 
         for _, name in pairs:
             run_out = out if len(pairs) == 1 else out / Path(name).name
-            rows = run_open_loop(Detector.load(name), log_path, run_out)
+            rows = run_open_loop(Detector.load(name, device=torch_device), log_path, run_out)
             released = sum(r.release_index is not None for r in rows)
             log.info("%s on %s: %d episodes, %d released", name, log_path, len(rows), released)
         return
@@ -566,6 +580,7 @@ def replay(
         faults=fault_names,
         fault_rate=fault_rate,
         fault_cfg=fault_cfg,
+        device=torch_device,
     )
 
 
@@ -604,11 +619,13 @@ def serve(
         None, "--events-out", help="JSON lines: start, release (reading, stamp_ns, latency_us)."
     ),
     config: Path | None = typer.Option(None, "--config", help="YAML with a `serve` section."),
+    device: str = _device_option(),
 ) -> None:
     """Run a release detector as a ROS 2 node over DDS (no ROS installation needed)."""
     from handover_live.serve import ServeConfig
     from handover_live.serve import serve as run_serve
     from handover_ml.detector import Detector
+    from handover_ml.device import resolve_device
 
     cfg = load_section(ServeConfig, config, "serve")
     topics = _given(
@@ -623,7 +640,7 @@ def serve(
         qos=qos,
         max_handovers=max_handovers,
     )
-    det = Detector.load(detector)
+    det = Detector.load(detector, device=resolve_device(device))
     summary = run_serve(det, cfg, events_out, progress=sys.stderr.isatty())
     typer.echo(
         f"{summary.handovers} handovers, {summary.releases} releases, {summary.readings} readings"

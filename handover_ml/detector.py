@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from handover_ml.artifact import ArtifactSpec, load_artifact
+from handover_ml.device import resolve_device
 from handover_ml.errors import ArtifactError, InputError
 from handover_ml.events import first_true
 from handover_ml.features import window_features
@@ -45,6 +46,7 @@ log = logging.getLogger(__name__)
 
 BUILTIN = ("fz-threshold", "force-threshold")
 BATCH_WINDOWS = 1024
+CPU = torch.device("cpu")
 
 
 def episode_baseline(wrench: np.ndarray, readings: int) -> np.ndarray:
@@ -103,8 +105,14 @@ class LSTMScorer:
     sigmoid(mean_k(logit_k − offset_k)), so every member speaks on its own scale.
     """
 
-    def __init__(self, spec: ArtifactSpec, weights: dict[str, np.ndarray]) -> None:
+    def __init__(
+        self,
+        spec: ArtifactSpec,
+        weights: dict[str, np.ndarray],
+        device: torch.device = CPU,
+    ) -> None:
         assert spec.lstm is not None
+        self.device = device
         self.history = spec.window.sequence_length
         self.use_reference = spec.lstm.reference == "episode_start"
         offsets = spec.member_logit_offsets
@@ -129,20 +137,24 @@ class LSTMScorer:
                     f"{spec.name}: weights do not fit the LSTM config ({msg})"
                 ) from None
             model.eval()
-            self.models.append(model)
+            self.models.append(model.to(device))
         self.model = self.models[0]
 
     def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            x = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32))
-            ref = torch.from_numpy(baseline.astype(np.float32)) if self.use_reference else None
+            x = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32)).to(self.device)
+            ref = (
+                torch.from_numpy(baseline.astype(np.float32)).to(self.device)
+                if self.use_reference
+                else None
+            )
             # The sigmoid in float64, as the streaming path: float32 rounds p to 1 for
             # logits above ~17, and tuned thresholds sit near 1
             # (handover_ml.train.rules.finish_learned).
             if len(self.models) == 1 and not self.offsets[0]:
-                return probability_open(self.model(x, ref).double()).numpy()
+                return probability_open(self.model(x, ref).double()).cpu().numpy()
             z = torch.stack([m(x, ref)[:, 1].double() for m in self.models], dim=1)
-            z = z - torch.from_numpy(self.offsets)
+            z = z - torch.from_numpy(self.offsets).to(self.device)
             return torch.sigmoid(z.mean(dim=1)).numpy()
 
 
@@ -179,7 +191,7 @@ class StreamingLSTM:
     def __init__(self, scorer: LSTMScorer, min_readings: int, baseline_readings: int) -> None:
         # Every array has a leading member axis (one row per model of an ensemble).
         sds = [
-            {k: v.detach().numpy().astype(np.float32) for k, v in m.state_dict().items()}
+            {k: v.detach().cpu().numpy().astype(np.float32) for k, v in m.state_dict().items()}
             for m in scorer.models
         ]
         n = sds[0]["lstm.weight_hh_l0"].shape[1]
@@ -415,14 +427,16 @@ def builtin_spec(name: str) -> ArtifactSpec:
     raise ArtifactError(f"{name}: unknown built-in detector; choose from {', '.join(BUILTIN)}")
 
 
-def make_scorer(spec: ArtifactSpec, weights: dict[str, np.ndarray]) -> Scorer:
+def make_scorer(
+    spec: ArtifactSpec, weights: dict[str, np.ndarray], device: torch.device = CPU
+) -> Scorer:
     if spec.detector == "fz-threshold":
         return FzScorer()
     if spec.detector == "force-threshold":
         assert spec.force is not None
         return ForceChangeScorer(spec.force.hold)
     if spec.detector == "lstm":
-        return LSTMScorer(spec, weights)
+        return LSTMScorer(spec, weights, device)
     return GBTScorer(spec, weights)
 
 
@@ -434,9 +448,12 @@ class Detector:
         spec: ArtifactSpec,
         weights: dict[str, np.ndarray] | None = None,
         threshold: float | None = None,
+        device: torch.device | str = CPU,
     ) -> None:
         self.spec = spec
-        self.scorer = make_scorer(spec, weights or {})
+        # Where torch scores windows (`--device`); the streaming path runs in numpy.
+        self.device = resolve_device(device) if isinstance(device, str) else device
+        self.scorer = make_scorer(spec, weights or {}, self.device)
         self.threshold = spec.threshold if threshold is None else float(threshold)
         self.history = int(self.scorer.history)
         self.baseline_readings = int(spec.baseline_readings)
@@ -462,12 +479,17 @@ class Detector:
         self.reset()
 
     @classmethod
-    def load(cls, path_or_name: str | Path, threshold: float | None = None) -> Detector:
+    def load(
+        cls,
+        path_or_name: str | Path,
+        threshold: float | None = None,
+        device: torch.device | str = CPU,
+    ) -> Detector:
         """An artifact folder, or a built-in name (`fz-threshold`, `force-threshold`)."""
         if str(path_or_name) in BUILTIN and not Path(path_or_name).exists():
-            return cls(builtin_spec(str(path_or_name)), threshold=threshold)
+            return cls(builtin_spec(str(path_or_name)), threshold=threshold, device=device)
         spec, weights = load_artifact(Path(path_or_name))
-        return cls(spec, weights, threshold=threshold)
+        return cls(spec, weights, threshold=threshold, device=device)
 
     @property
     def name(self) -> str:

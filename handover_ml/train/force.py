@@ -42,7 +42,7 @@ def force_spec(
     )
 
 
-def train_force(data: TrainData, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
+def train_force(data: TrainData, cfg: TrainConfig, seed: int) -> TrainResult:
     pos = np.arange(len(data.ids))
     cut = episode_impacts(data, pos, cfg) if cfg.augment.impacts else []
     impacts = impact_pool(cut, cfg, data.store.rate_hz, seed + 2) if cut else []

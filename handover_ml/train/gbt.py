@@ -26,7 +26,7 @@ from handover_ml.train.data import (
     impact_pool,
     learned_spec,
 )
-from handover_ml.train.result import Fit, val_metrics
+from handover_ml.train.result import Fit, TrainRun, val_metrics
 from handover_ml.trees import TreeEnsemble
 from handover_ml.windowing import WindowIndex, build_window_index
 
@@ -81,7 +81,7 @@ def fit_gbt(
     data: TrainData,
     cfg: TrainConfig,
     seed: int,
-    show: bool,
+    run: TrainRun,
     train_pos: np.ndarray,
     val_pos: np.ndarray,
 ) -> Fit:

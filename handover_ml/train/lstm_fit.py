@@ -22,7 +22,7 @@ import torch
 
 from handover_ml import distributed
 from handover_ml.augment import Impact, drift_windows
-from handover_ml.errors import StoreError
+from handover_ml.errors import ConfigError, StoreError
 from handover_ml.lstm import ReleaseLSTM
 from handover_ml.progress import progress_bar
 from handover_ml.train.config import TrainConfig
@@ -37,7 +37,7 @@ from handover_ml.train.data import (
     learned_spec,
     local_start,
 )
-from handover_ml.train.result import Fit, val_metrics
+from handover_ml.train.result import Fit, TrainRun, val_metrics
 from handover_ml.windowing import WindowIndex, balance, build_window_index
 
 log = logging.getLogger(__name__)
@@ -120,6 +120,7 @@ class _Batches:
     cfg: TrainConfig
     pool: list[Impact]
     rng: np.random.Generator
+    device: torch.device
 
     def tensors(
         self, idx: WindowIndex, rows: np.ndarray, aug: bool
@@ -141,7 +142,9 @@ class _Batches:
         ref = torch.from_numpy(data.baseline[idx.episode[rows]].astype(np.float32))
         y = torch.from_numpy(idx.label[rows].astype(np.int64))
         use_ref = cfg.lstm.reference == "episode_start"
-        return torch.from_numpy(np.ascontiguousarray(w)), (ref if use_ref else None), y
+        x = torch.from_numpy(np.ascontiguousarray(w))
+        d = self.device
+        return x.to(d), (ref.to(d) if use_ref else None), y.to(d)
 
 
 def _validation(model: ReleaseLSTM, batches: _Batches, va: WindowIndex) -> dict[str, float]:
@@ -161,7 +164,7 @@ def _validation(model: ReleaseLSTM, batches: _Batches, va: WindowIndex) -> dict[
             )
             losses += float(bce) / 2
             n += len(r)
-            probs.append(torch.sigmoid(logits[:, 1]).numpy())
+            probs.append(torch.sigmoid(logits[:, 1]).cpu().numpy())
     model.train()
     return {"val_loss": losses / n, **val_metrics(np.concatenate(probs), va.label)}
 
@@ -188,11 +191,15 @@ def _optimization(
     std: np.ndarray,
     seed: int,
     ctx: distributed.DistContext,
+    device: torch.device,
 ) -> _Optimization:
+    # Built (its initial weights drawn) on the CPU, then moved: the same seed gives the
+    # same start on every device.
     model = cfg.lstm.build(cfg.window.sequence_length)
     model.set_normalization(
         torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32)
     )
+    model.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.learning_rate)
     net = distributed.wrap(model, ctx)  # DistributedDataParallel under torchrun
     bal = balance(tr.label, cfg.balance, seed)
@@ -204,7 +211,7 @@ def _optimization(
         if cfg.optim.lr_schedule == "cosine"
         else None
     )
-    cw = torch.tensor(bal.class_weight, dtype=torch.float32)
+    cw = torch.tensor(bal.class_weight, dtype=torch.float32, device=device)
     return _Optimization(model, net, opt, sched, cw, bal.rows, per_epoch, n_batches, ctx)
 
 
@@ -249,13 +256,13 @@ def _epochs(
     tr: WindowIndex,
     va: WindowIndex,
     perm_rng: np.random.Generator,
-    show: bool,
+    progress: bool,
     t0: float,
 ) -> tuple[list[dict[str, float]], _Best]:
     """Epochs until `max_epochs` or `patience` epochs without a better monitored loss."""
     history: list[dict[str, float]] = []
     best, stale = _Best(), 0
-    with progress_bar(show) as prog:
+    with progress_bar(progress) as prog:
         ep_task = prog.add_task("epochs", total=cfg.optim.max_epochs, status="")
         b_task = prog.add_task("batches", total=o.n_batches, status="")
         o.model.train()
@@ -294,20 +301,23 @@ def fit_lstm(
     data: TrainData,
     cfg: TrainConfig,
     seed: int,
-    show: bool,
+    run: TrainRun,
     train_pos: np.ndarray,
     val_pos: np.ndarray,
 ) -> Fit:
     t0, c0 = time.perf_counter(), time.process_time()
     torch.manual_seed(seed)
     ctx = distributed.context()
+    if ctx.world_size > 1 and run.device.type != "cpu":
+        raise ConfigError("--device: data-parallel training (torchrun) runs on the CPU")
     rng, perm_rng = _generators(seed, ctx)
     impacts = episode_impacts(data, train_pos, cfg) if cfg.augment.impacts else []
     pool = impact_pool(impacts, cfg, data.store.rate_hz, seed + 1) if impacts else []
     tr, va = _windows(data, cfg, train_pos, val_pos)
     mean, std = normalization(data, cfg, tr, train_pos)
-    o = _optimization(cfg, tr, mean, std, seed, ctx)
-    history, best = _epochs(o, cfg, _Batches(data, cfg, pool, rng), tr, va, perm_rng, show, t0)
+    o = _optimization(cfg, tr, mean, std, seed, ctx, run.device)
+    batches = _Batches(data, cfg, pool, rng, run.device)
+    history, best = _epochs(o, cfg, batches, tr, va, perm_rng, run.progress, t0)
     assert best.state is not None
     o.model.load_state_dict(best.state)
     distributed.check_same_weights(o.model, ctx)

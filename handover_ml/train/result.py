@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import torch
 from sklearn.metrics import accuracy_score, f1_score
 
 from handover_ml.artifact import ArtifactSpec
@@ -15,6 +16,15 @@ from handover_ml.augment import Impact
 if TYPE_CHECKING:
     from handover_ml.train.config import TrainConfig
     from handover_ml.train.data import TrainData
+
+
+@dataclass(frozen=True)
+class TrainRun:
+    """How a training runs, apart from what it learns: progress bars, and where torch
+    fits the LSTM (`--device`; the trees and the threshold run on the CPU)."""
+
+    progress: bool = False
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
 
 
 @dataclass
@@ -39,9 +49,9 @@ class Fit:
     history: list[dict[str, float]]
 
 
-# A detector's fit: (data, cfg, seed, show progress, training positions, validation
-# positions) → Fit; `fit_lstm` and `fit_gbt`.
-FitFn = Callable[["TrainData", "TrainConfig", int, bool, np.ndarray, np.ndarray], Fit]
+# A detector's fit: (data, cfg, seed, run, training positions, validation positions)
+# → Fit; `fit_lstm` and `fit_gbt`.
+FitFn = Callable[["TrainData", "TrainConfig", int, TrainRun, np.ndarray, np.ndarray], Fit]
 
 
 def val_metrics(probs: np.ndarray, labels: np.ndarray) -> dict[str, float]:

@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
+import torch
 from scipy.special import expit
 from scipy.special import logit as logit_fn
 
@@ -30,17 +31,22 @@ from handover_ml.train.config import TrainConfig
 from handover_ml.train.data import TrainData, impact_pool, split_episodes, tuning_set
 from handover_ml.train.gbt import fit_gbt
 from handover_ml.train.lstm_fit import fit_lstm
-from handover_ml.train.result import Fit, FitFn, TrainResult
+from handover_ml.train.result import Fit, FitFn, TrainResult, TrainRun
 from handover_ml.windowing import grouped_kfold
 
 log = logging.getLogger(__name__)
 
 
 def tuning_raws(
-    fit: Fit, data: TrainData, positions: np.ndarray, cfg: TrainConfig, seed: int
+    fit: Fit,
+    data: TrainData,
+    positions: np.ndarray,
+    cfg: TrainConfig,
+    seed: int,
+    device: torch.device,
 ) -> list[tuple[np.ndarray, int | None]]:
     """Raw scores of `fit` on the tuning set of `positions` (clean and with impacts)."""
-    det = Detector(fit.spec, fit.weights)
+    det = Detector(fit.spec, fit.weights, device=device)
     # Tuning impacts: the cut training impacts and synthetic ones drawn independently of
     # the training pool (a stand-in for impacts the model has never seen).
     cut = [i for i in fit.impacts if not i.source.startswith("synthetic-")]
@@ -49,7 +55,7 @@ def tuning_raws(
 
 
 def cross_fit(
-    data: TrainData, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
+    data: TrainData, cfg: TrainConfig, seed: int, run: TrainRun, fit_fn: FitFn
 ) -> list[tuple[Fit, list[tuple[np.ndarray, int | None]]]]:
     """Fold models and their out-of-fold tuning scores, for every training handover.
 
@@ -68,9 +74,9 @@ def cross_fit(
     for j, (a, b) in enumerate(grouped_kfold(len(hand), k, seed)):
         log.info("cross-fit model %d/%d: %d handovers held out", j + 1, k, len(b))
         tr = np.sort(np.concatenate([hand[a], rest]))
-        fit = fit_fn(data, cfg, seed + 1000 * (j + 1), show, tr, np.arange(0))
+        fit = fit_fn(data, cfg, seed + 1000 * (j + 1), run, tr, np.arange(0))
         fit.metrics["held_out"] = len(b)
-        out.append((fit, tuning_raws(fit, data, hand[b], cfg, seed + j)))
+        out.append((fit, tuning_raws(fit, data, hand[b], cfg, seed + j, run.device)))
     return out
 
 
@@ -151,7 +157,7 @@ def stacked(
 
 
 def train_ensemble(
-    data: TrainData, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
+    data: TrainData, cfg: TrainConfig, seed: int, run: TrainRun, fit_fn: FitFn
 ) -> TrainResult:
     """The fold models as one detector, each member opening at its own tuned logit.
 
@@ -160,7 +166,7 @@ def train_ensemble(
     one hold that is best summed over the members is kept, and the ensemble opens
     when the mean of the members' logits above their own thresholds is positive.
     """
-    folds = cross_fit(data, cfg, seed, show, fit_fn)
+    folds = cross_fit(data, cfg, seed, run, fit_fn)
     dets = [Detector(f.spec, f.weights) for f, _ in folds]
 
     def tune(hold: int) -> tuple[float, list[Tuned]]:
@@ -266,7 +272,7 @@ MEMBER_SEED_STEP = 7919
 
 
 def train_fixed(
-    data: TrainData, cfg: TrainConfig, seed: int, show: bool, fit_fn: FitFn
+    data: TrainData, cfg: TrainConfig, seed: int, run: TrainRun, fit_fn: FitFn
 ) -> TrainResult:
     """`members` models on every training episode, at the config's decision rule.
 
@@ -277,7 +283,7 @@ def train_fixed(
     assert cfg.fixed is not None
     everything, none = np.arange(len(data.ids)), np.arange(0)
     fits = [
-        fit_fn(data, cfg, seed + j * MEMBER_SEED_STEP, show, everything, none)
+        fit_fn(data, cfg, seed + j * MEMBER_SEED_STEP, run, everything, none)
         for j in range(cfg.members)
     ]
     first = fits[0]
@@ -310,20 +316,21 @@ def train_fixed(
     return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), weights, history)
 
 
-def train_learned(data: TrainData, cfg: TrainConfig, seed: int, show: bool) -> TrainResult:
+def train_learned(data: TrainData, cfg: TrainConfig, seed: int, run: TrainRun) -> TrainResult:
     """Fit the LSTM or the trees, then tune its threshold (cross-fitted or on val)."""
     fit_fn = fit_lstm if cfg.detector == "lstm" else fit_gbt
     if cfg.use_threshold == "fixed":
-        return train_fixed(data, cfg, seed, show, fit_fn)
+        return train_fixed(data, cfg, seed, run, fit_fn)
     if cfg.tuning.cross_fit_folds and cfg.tuning.ensemble:
-        return train_ensemble(data, cfg, seed, show, fit_fn)
+        return train_ensemble(data, cfg, seed, run, fit_fn)
     if cfg.tuning.cross_fit_folds:
-        folds = cross_fit(data, cfg, seed, show, fit_fn)
+        folds = cross_fit(data, cfg, seed, run, fit_fn)
         raws = [r for _, fold_raws in folds for r in fold_raws]
-        fit = fit_fn(data, cfg, seed, show, np.arange(len(data.ids)), np.arange(0))
+        fit = fit_fn(data, cfg, seed, run, np.arange(len(data.ids)), np.arange(0))
         fit.metrics["cross_fit"] = fold_metrics(folds)
         return finish_learned(fit, raws, f"cross-fit-{cfg.tuning.cross_fit_folds}", cfg)
     train_pos, val_pos = split_episodes(data, cfg, seed)
-    fit = fit_fn(data, cfg, seed, show, train_pos, val_pos)
+    fit = fit_fn(data, cfg, seed, run, train_pos, val_pos)
     tune_pos, split = (val_pos, "val") if len(val_pos) else (train_pos, "train")
-    return finish_learned(fit, tuning_raws(fit, data, tune_pos, cfg, seed), split, cfg)
+    raws = tuning_raws(fit, data, tune_pos, cfg, seed, run.device)
+    return finish_learned(fit, raws, split, cfg)

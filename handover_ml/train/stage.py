@@ -9,21 +9,28 @@ from pathlib import Path
 import torch
 
 from handover_ml.artifact import save_artifact
+from handover_ml.device import describe_device, resolve_device
 from handover_ml.errors import StoreError
 from handover_ml.store import EpisodeStore
 from handover_ml.train.config import TrainConfig
 from handover_ml.train.data import prepare
 from handover_ml.train.force import train_force
-from handover_ml.train.result import TrainResult
+from handover_ml.train.result import TrainResult, TrainRun
 from handover_ml.train.rules import train_learned
 
 log = logging.getLogger(__name__)
 
 
 def train(
-    store: EpisodeStore, cfg: TrainConfig, seed: int = 0, progress: bool = True
+    store: EpisodeStore,
+    cfg: TrainConfig,
+    seed: int = 0,
+    progress: bool = True,
+    device: torch.device | str = "cpu",
 ) -> TrainResult:
-    """Train (or calibrate) the detector `cfg.detector` on `store`."""
+    """Train (or calibrate) the detector `cfg.detector` on `store`; torch fits the LSTM
+    on `device` (`handover_ml.device`), and the artifact's metrics record which."""
+    run = TrainRun(progress, resolve_device(device) if isinstance(device, str) else device)
     if store.rate_hz <= 0:
         raise StoreError("store rate must be positive")
     if cfg.torch_threads:
@@ -32,8 +39,12 @@ def train(
     if not any(k == "handover" for k in data.kinds):
         raise StoreError("the training store has no handover episodes")
     if cfg.detector == "force-threshold":
-        return train_force(data, cfg, seed, progress)
-    return train_learned(data, cfg, seed, progress)
+        result = train_force(data, cfg, seed)
+    else:
+        result = train_learned(data, cfg, seed, run)
+    used = describe_device(run.device) if cfg.detector == "lstm" else "cpu"
+    spec = result.spec.model_copy(update={"metrics": {**result.spec.metrics, "device": used}})
+    return TrainResult(spec, result.weights, result.history)
 
 
 def write_training(result: TrainResult, out: Path) -> Path:
