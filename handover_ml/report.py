@@ -216,20 +216,108 @@ def _dataset_section(stores: Mapping[str, Path]) -> str:
 
 
 def _train_section(train: Mapping[str, Path]) -> str:
+    """Each detector's own training record: its decision rule and what the rule was
+    chosen on, its members' losses, and its training curve where it has one."""
     parts = ["<h2>Training</h2>"]
     for name, path in train.items():
         path = Path(path)
-        metrics_file = path / "train_metrics.json"
-        m = _read_json(metrics_file) if metrics_file.is_file() else {}
-        flat = {k: v for k, v in m.items() if isinstance(v, int | float | str)}
+        spec = _read_json(path / "detector.json")
+        record = path / "train_metrics.json"
+        m = _read_json(record) if record.is_file() else {"metrics": spec.get("metrics", {})}
+        metrics = m.get("metrics", {})
         parts.append(f"<h3>{html.escape(name)}</h3>")
-        if flat:
-            parts.append(
-                _table(["metric", "value"], [[html.escape(k), _fmt(v)] for k, v in flat.items()])
-            )
+        parts.append(
+            _table(["", ""], [[html.escape(k), v] for k, v in _summary_rows(spec, metrics)])
+        )
+        parts.append(_tuning_table(spec, metrics))
+        members = metrics.get("members")
+        if members:
+            rows = [
+                [
+                    str(j),
+                    _fmt(x.get("best_epoch")),
+                    _fmt(x.get("train_loss")),
+                    _fmt(x.get("train_time_s")),
+                ]
+                for j, x in enumerate(members)
+            ]
+            parts.append(_table(["member", "best epoch", "training loss", "time (s)"], rows))
         for png in sorted(path.glob("*.png")):
             parts.append(_img(png, f"{name}: {png.stem.replace('_', ' ')}"))
     return "".join(parts)
+
+
+def _rule_text(spec: dict[str, Any]) -> str:
+    """The decision rule the artifact deploys, in words."""
+    kind = spec["detector"]
+    if kind == "force-threshold":
+        f = spec["force"]
+        return f"|F − F0| > {f['tau_n']:.2f} N for {f['hold']} readings"
+    if kind == "fz-threshold":
+        return f"Fz > {spec['threshold']:.2f} N"
+    members = len(spec.get("member_logit_offsets") or []) or 1
+    score = "P(open)" if members == 1 else f"P(open) of {members} members' mean logit"
+    return f"{score} > {spec['threshold']:.4g} for {spec['hold_decisions']} decisions"
+
+
+def _summary_rows(spec: dict[str, Any], metrics: dict[str, Any]) -> list[tuple[str, str]]:
+    rows = [
+        ("detector", html.escape(spec["detector"])),
+        ("decision rule", html.escape(_rule_text(spec))),
+    ]
+    tuning = metrics.get("threshold_tuning") or {}
+    if tuning.get("split") == "fixed":
+        rows.append(("rule chosen", "fixed in the config (cross-validation's held-out folds)"))
+    elif tuning:
+        rows.append(
+            (
+                "rule chosen",
+                html.escape(f"tuned on {tuning['episodes']} episodes ({tuning['split']})"),
+            )
+        )
+    elif "tuning" in metrics:
+        t = metrics["tuning"]
+        rows.append(
+            (
+                "rule chosen",
+                html.escape(
+                    f"τ and h tuned on {t['episodes']} training episodes, "
+                    f"clean and with {t['impacts']} impacts"
+                ),
+            )
+        )
+    for key, label in (
+        ("train_windows", "training windows"),
+        ("trees", "trees"),
+        ("impacts", "impacts cut from its disturbances"),
+        ("epochs", "epochs"),
+        ("best_epoch", "best epoch"),
+        ("train_loss", "training loss (best epoch)"),
+        ("device", "device"),
+        ("train_time_s", "training time (s)"),
+    ):
+        if key in metrics:
+            rows.append((label, _fmt(metrics[key])))
+    return rows
+
+
+def _tuning_table(spec: dict[str, Any], metrics: dict[str, Any]) -> str:
+    """The figures a tuned rule was chosen on: per hold, its threshold and outcomes."""
+    force = metrics.get("tuning", {}).get("per_hold")
+    if force:
+        rows = [
+            [h, _fmt(x["tau_n"]), str(x["on_time"]), str(x["premature"])] for h, x in force.items()
+        ]
+        return _table(["hold (readings)", "τ (N)", "on time", "premature"], rows)
+    per_hold = (metrics.get("threshold_tuning") or {}).get("per_hold")
+    if not per_hold:
+        return ""
+    rows = []
+    for h, x in per_hold.items():
+        for j, y in enumerate(x if isinstance(x, list) else [x]):
+            label = h if not isinstance(x, list) else f"{h} (member {j})"
+            rows.append([label, _fmt(y["threshold"]), str(y["on_time"]), str(y["premature"])])
+    return _table(["hold (decisions)", "threshold", "on time", "premature"], rows)
 
 
 def _eval_section(evals: Mapping[str, Path]) -> str:

@@ -64,7 +64,10 @@ def plot_curve(history: list[dict[str, float]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    # A second panel only for a run that validated (use_threshold: tuned, cross_fit 0).
+    validated = "val_f1" in history[0]
+    fig, ax = plt.subplots(1, 2 if validated else 1, figsize=(10 if validated else 6, 3.5))
+    ax = ax if validated else [ax]
     members = sorted({h["member"] for h in history if "member" in h})
     for m in members:  # an ensemble: one training curve per member
         hs = [h for h in history if h.get("member") == m]
@@ -77,7 +80,7 @@ def plot_curve(history: list[dict[str, float]], path: Path) -> None:
     ax[0].set_xlabel("epoch")
     ax[0].set_ylabel("BCE")
     ax[0].legend()
-    if "val_f1" in history[0]:
+    if validated:
         ax[1].plot(ep, [h["val_f1"] for h in history], label="validation F1")
         ax[1].plot(ep, [h["val_accuracy"] for h in history], label="validation accuracy")
         ax[1].set_xlabel("epoch")

@@ -13,6 +13,7 @@ from handover_ml.cli import app
 from handover_ml.errors import StoreError
 from handover_ml.report import splice_results
 from handover_ml.store import write_store
+from tests.conftest import SMOKE_LSTM
 
 
 def test_report_from_stage_outputs(real_store, tmp_path) -> None:
@@ -146,3 +147,60 @@ def test_splice_results_replaces_only_between_the_markers() -> None:
     assert splice_results(out, "| a |\n") == out
     with pytest.raises(StoreError, match="no <!-- results:begin -->"):
         splice_results("# x\n", "| a |\n")
+
+
+def _png_width(path) -> int:
+    # PNG header: the IHDR chunk's width, big-endian, at bytes 16-20.
+    return int.from_bytes(path.read_bytes()[16:20], "big")
+
+
+def test_training_section_shows_each_detectors_rule_and_record(
+    tmp_path, few_store, lstm_result, gbt_result
+) -> None:
+    from handover_ml.config import parse_config
+    from handover_ml.report import ReportInputs, build_report
+    from handover_ml.train import TrainConfig, train, write_training
+
+    force_cfg = {"detector": "force-threshold", "name": "force-threshold"}
+    force = train(few_store, parse_config(TrainConfig, force_cfg), progress=False)
+    members = train(
+        few_store,
+        parse_config(
+            TrainConfig,
+            {
+                **SMOKE_LSTM,
+                "name": "lstm-members",
+                "members": 2,
+                "use_threshold": "fixed",
+                "fixed": {"threshold": 0.9, "hold_decisions": 3},
+            },
+        ),
+        progress=False,
+    )
+    dirs = {
+        r.spec.name: write_training(r, tmp_path / r.spec.name)
+        for r in (lstm_result, gbt_result, force, members)
+    }
+    page = build_report(ReportInputs(train=dirs))
+    section = page[page.index("<h2>Training</h2>") :]
+    f = force.spec.force
+    assert f"|F − F0| &gt; {f.tau_n:.2f} N for {f.hold} readings" in section
+    tuning = force.metrics["tuning"]
+    assert f"τ and h tuned on {tuning['episodes']} training episodes" in section
+    assert f"<td>{f.hold}</td><td>{f.tau_n:.3g}</td>" in section  # its row of the hold table
+    assert "P(open) of 2 members&#x27; mean logit &gt; 0.9 for 3 decisions" in section
+    assert "fixed in the config" in section
+    assert "<th>member</th><th>best epoch</th>" in section
+    gbt = gbt_result.spec
+    assert f"P(open) &gt; {gbt.threshold:.4g} for {gbt.hold_decisions} decisions" in section
+    assert f"<td>trees</td><td>{gbt_result.metrics['trees']}</td>" in section
+    # Each heading has its record under it; no curve has an empty validation panel.
+    for name in dirs:
+        block = section.split(f"<h3>{name}</h3>")[1].split("<h3>")[0]
+        assert "<table>" in block, name
+    # The fixed rule trains on every episode: one panel, its loss per member. The smoke
+    # LSTM tunes its threshold on a validation split: its validation metrics beside.
+    assert _png_width(dirs["lstm-members"] / "training_curve.png") == 600
+    assert "val_f1" in lstm_result.history[0]
+    assert _png_width(dirs["lstm-smoke"] / "training_curve.png") == 1000
+    assert not (dirs["force-threshold"] / "training_curve.png").exists()
