@@ -60,7 +60,7 @@ stages:
   # The closed loop replays the detector trained on the real recordings (the design's
   # "closed-loop episodes with the trained model") and, beside it, detectors trained on
   # simulated episodes (params.yaml's train_sim section: the same LSTM, a pull target
-  # at 10 N, one member at its own decision rule); docs/simulator.md compares them.
+  # at 10 N, one member at its own decision rule); docs/notes/sim-to-real.md compares them.
   train_sim:
     cmd: >-
       handover-ml train --data data/processed/sim --config params.yaml

@@ -28,7 +28,7 @@ ingest: {}
 # the published rule). Three members from different seeds, trained on every training
 # handover, score by their mean logit; the decision rule (P(open) > 0.9526, logit 3,
 # for 5 decisions) is the one cross-validation picks on held-out folds
-# (docs/detectors.md: what each of these is worth).
+# (docs/notes/decision-rules.md, docs/notes/lstm-variants.md: what each is worth).
 train: &train
   detector: lstm
   name: lstm-cpu
@@ -75,7 +75,7 @@ train: &train
 # after the 10 N onset in 7). Its rule is the classifier's own boundary, P(open) > 0.5,
 # for 3 decisions (60 ms): a rule tuned on simulated validation episodes (P > 0.91-0.99
 # for 1-5 decisions over three training seeds) kept 12 fewer recordings on time
-# (docs/simulator.md, "Sim-to-real").
+# (docs/notes/sim-to-real.md).
 train_sim:
   <<: *train
   optim: {learning_rate: 0.004, batch_size: 256, max_epochs: 12, patience: 50, monitor: train_loss,

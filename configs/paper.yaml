@@ -1,11 +1,13 @@
-# Pipeline with the published hyper-parameters (paper Sec. V): GPU-sized; the LSTM
-# trains correctly on a CPU, not fast. Same layout as configs/cpu.yaml.
+# Pipeline with the published hyper-parameters (paper Sec. V). Same layout as
+# configs/cpu.yaml. Its LSTM trains correctly on the CPU, slowly (`--device cuda` puts it
+# on a GPU where there is one).
 # lstm-paper: the published network and hyper-parameters (paper Sec. V, Fig. 3).
 # LSTM(6 → 512, 1 layer) on the raw 500×6 window, last step → Linear 512→256 → ReLU →
 # Linear 256→2 → Sigmoid; BCE on one-hot targets; Adam 4e-3 (the published config
 # file says 1e-3); batch 256; early stopping with patience 50 on the training loss;
-# P(open) > 0.9 opens, decided at every reading. GPU-sized: it trains correctly on a
-# CPU, not fast (one window costs ~85 ms on one core; see docs/detectors.md).
+# decided at every reading; the threshold is tuned on the validation split (the
+# published P(open) > 0.9 is kept as the reference). One window costs ~100 ms of CPU
+# (docs/notes/detector-cost.md): it cannot decide at 500 Hz on a CPU.
 
 # Seeds the training split, sampling and augmentation of every detector.
 seed: 0

@@ -31,7 +31,7 @@ sim:
   objects:
     # A tool may carry its own torque_point_{x,y,z}_m_range and pull_yaw_deg_range
     # (unset: the episodes' and the person's) and pull_offset_{x,y,z}_m_range (unset:
-    # the hand pulls at the handle): docs/simulator.md, "The fidelity table", per tool.
+    # the hand pulls at the handle): docs/notes/sim-fidelity.md, per tool.
     catalogue:
       pliers:
         mass_kg: 0.27

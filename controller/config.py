@@ -191,7 +191,7 @@ class SequenceConfig(StrictModel):
         0.15, gt=0, description="releases are honoured only this close to the hand"
     )
     # A release is a hand pulling the tool: in the 250 recordings the force change at
-    # the key press is 7.0-19.3 N (5-95%, docs/simulator.md's fidelity table). A
+    # the key press is 7.0-19.3 N (5-95%, docs/notes/sim-fidelity.md). A
     # decision with less external force on the tool (gravity-compensated, the tare at
     # the request) has nobody pulling behind it: an impact that has passed, a hand
     # that let go. 0 honours every decision.

@@ -78,7 +78,7 @@ class HoldConfig(StrictModel):
     time constant `relax_tau_s`, plus the sensor noise of the episode's own start (its
     first `still_readings`, detrended), so the noise keeps the recording's spectrum. The
     relaxation continues the recordings' own: at the key press they are 18% (0.5-51%)
-    below their peak (docs/simulator.md, fidelity table).
+    below their peak (docs/notes/sim-fidelity.md).
     """
 
     probability: float = Field(
@@ -118,7 +118,7 @@ class DriftConfig(StrictModel):
     """Slow drift of the sensor offset added to training windows.
 
     The recordings drift (offset slope over the first 2 s: median 0.17 N/s, 5-95%
-    0.039-1.65 N/s, docs/simulator.md fidelity table) and a detector referenced to the
+    0.039-1.65 N/s, docs/notes/sim-fidelity.md) and a detector referenced to the
     episode start must not take a drift for the load moving to the hand. A drifted
     window gets, per channel, a constant rate drawn from a normal of `rate_std_per_s`
     (the simulated sensor's spread, `configs/sim.yaml`, fitted to the recordings'

@@ -4,7 +4,7 @@
 episodes) by what a detector can see in the wrist force; `compare(a, b)` sets the two
 distributions side by side with the two-sample Kolmogorov–Smirnov statistic
 (`scipy.stats.ks_2samp`: D = the largest gap between the empirical CDFs; 0 = alike,
-1 = disjoint). `scripts/sim_fidelity.py` writes the table of docs/simulator.md.
+1 = disjoint). `scripts/sim_fidelity.py` writes the table of docs/notes/sim-fidelity.md.
 
 Per handover, with the pull onset t₀ of `handover_ml.pull` (the force has left its mean
 of 1 s earlier by 8 N) and its reference F_ref (that mean), g(t) = |F(t) − F_ref| (N):
@@ -240,7 +240,7 @@ def compare_by_object(
 
 
 def markdown(table: pd.DataFrame, name_a: str = "real", name_b: str = "simulated") -> str:
-    """`compare`'s table as Markdown (docs/simulator.md)."""
+    """`compare`'s table as Markdown (docs/notes/sim-fidelity.md)."""
 
     def rng(r: pd.Series, s: str) -> str:
         if np.isnan(r[f"median_{s}"]):

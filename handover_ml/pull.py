@@ -1,7 +1,7 @@
 """The pull: where a person starts taking the object, read from the wrist force alone.
 
 The shared recordings end when the operator pressed a key, anywhere from ~0.1 s to
-~0.9 s after the person's pull has risen (docs/detectors.md, `scripts/label_ceiling.py`).
+~0.9 s after the person's pull has risen (docs/notes/label-bound.md, `scripts/label_ceiling.py`).
 The pull is what a detector reading only the wrist force can react to; its onset is the
 first reading where the force has left its mean over `ref_readings` readings `lag_readings`
 earlier by more than `level_n` for `hold_readings` consecutive readings. Measured against

@@ -16,7 +16,7 @@ among the equally good ones, the middle of the plateau in score space (the large
 margin either side).
 
 Why a budget: the labels are a key press. In some of the shared recordings the
-person pulls for more than 0.7 s before the operator pressed (see docs/detectors.md),
+person pulls for more than 0.7 s before the operator pressed (docs/notes/label-bound.md),
 so no release keyed to the pull can be on time there; with a zero budget a single such
 tuning episode lifts the threshold above its whole pull and costs the detector many
 on-time releases elsewhere. The budget is the premature rate the evaluation accepts.

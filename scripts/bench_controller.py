@@ -1,4 +1,4 @@
-"""Benchmark of the handover controller (the figures of docs/controller.md and the README).
+"""Benchmark of the handover controller (the figures of docs/notes/controller-cost.md).
 
 Every figure is repeated (`--runs`) and reported as the median over the runs, with the
 load average printed beside it; comparisons are ratios of two things timed in the same

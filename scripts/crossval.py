@@ -12,7 +12,7 @@ the first part and inject the impacts of the second into the test handovers (and
 count false releases on it), odd folds the other way round.
 
 Writes OUT/crossval.json (per fold and pooled), OUT/events.csv and OUT/crossval.md
-(the results table for docs/detectors.md).
+(the results table of docs/notes/detector-crossval.md).
 
 `--sweep` also scores each learned detector of each fold at every decision rule of a
 grid (threshold in logit units × hold), clean and with the same impacts, and picks a

@@ -5,7 +5,7 @@
 
 Every statistic of `handover_ml.fidelity` (what a detector can see of the pull, the
 key press, the fumbling, the sensor's noise and drift, the impacts), measured on every
-handover and impact of both stores: the Markdown table of docs/simulator.md (medians,
+handover and impact of both stores: the Markdown table of docs/notes/sim-fidelity.md (medians,
 5-95% ranges, two-sample Kolmogorov-Smirnov D), the pull's direction and torques per
 tool below it, and one empirical-CDF panel per statistic.
 """

@@ -228,7 +228,7 @@ def _default_objects() -> dict[str, ObjectSpec]:
             # point of the pull force over the last 0.7 s sits at (0.09, 0.06, -0.04) m
             # in the recordings' frame, the tools' about (0.06, 0.01, -0.10) m. The
             # ranges give the box's rows of the per-tool fidelity table (ty/fx, tz/fx):
-            # docs/simulator.md, "The fidelity table".
+            # docs/notes/sim-fidelity.md.
             torque_point_x_m_range=(-0.12, -0.04),
             torque_point_y_m_range=(0.03, 0.11),
             torque_point_z_m_range=(0.05, 0.14),
@@ -265,7 +265,7 @@ class PersonConfig(RangeModel):
     Load take-over 300-700 ms: human-human handover studies (Chan et al., HRI 2012).
     The pull and the release are matched to the last second of the 250 real
     recordings, where the release is the operator's key press
-    (`scripts/sim_sensor_vs_real.py --signature`, docs/simulator.md): the force
+    (`scripts/sim_sensor_vs_real.py --signature`, docs/notes/sim-release-fit.md): the force
     change rises about 10 N within 0.1-0.4 s to a peak of 11-22 N and relaxes, and the key
     press comes 0.25-0.75 s after the rise began (median force change 0.8 N 0.7 s before
     it, 9.5 N 0.3 s before, 13.4 N 0.1 s before). Before that the recordings move

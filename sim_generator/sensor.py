@@ -22,7 +22,7 @@ episode store refers its torques to: the sensor of the recordings is there, seen
 the simulated flange. The model takes w about that point (τ - p × F), adds its terms
 and refers the reading back to the flange origin (τ + p × F). Adding them about the
 flange origin instead let the force noise into the stored torques through the lever
-p: the still segments' torque noise came out 1.7-2× the recordings' (docs/simulator.md,
+p: the still segments' torque noise came out 1.7-2× the recordings' (docs/notes/sim-sensor.md,
 sensor-noise table).
 """
 

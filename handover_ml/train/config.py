@@ -71,7 +71,7 @@ class TargetConfig(StrictModel):
     onset on, so the detector learns to tell that the person pulls (what the wrist
     force shows) instead of guessing, 200 ms ahead, when the operator will press.
     A fixed `positive_readings` over the whole 700 ms labels the same pull both ways in
-    episodes whose pull is longer (docs/detectors.md: measured worse).
+    episodes whose pull is longer (docs/notes/lstm-variants.md: measured worse).
     """
 
     positive_readings: int | None = Field(

@@ -162,7 +162,7 @@ def train_ensemble(
     """The fold models as one detector, each member opening at its own tuned logit.
 
     A threshold tuned on one model's scores does not carry over to another model
-    (docs/detectors.md): each fold model is tuned on its own held-out handovers, the
+    (docs/notes/lstm-variants.md): each fold model is tuned on its own held-out handovers, the
     one hold that is best summed over the members is kept, and the ensemble opens
     when the mean of the members' logits above their own thresholds is positive.
     """
@@ -276,7 +276,7 @@ def train_fixed(
 ) -> TrainResult:
     """`members` models on every training episode, at the config's decision rule.
 
-    A threshold tuned on some models does not carry over to others (docs/detectors.md):
+    A threshold tuned on some models does not carry over to others (docs/notes/lstm-variants.md):
     their scores crowd against 1 at different places. The mean logit of several seeds
     is steadier, and the rule is chosen on the held-out folds of cross-validation.
     """
