@@ -33,7 +33,8 @@ stages:
                           handover_ml/detector.py, handover_ml/artifact.py,
                           handover_ml/augment.py, handover_ml/features.py,
                           handover_ml/thresholds.py, handover_ml/trees.py,
-                          handover_ml/windowing.py, handover_ml/events.py]
+                          handover_ml/windowing.py, handover_ml/events.py,
+                          handover_ml/device.py]
     params: [train, seed]
     outs: [models/lstm]
 
@@ -68,7 +69,7 @@ stages:
     deps: [data/processed/sim, handover_ml/train, handover_ml/lstm.py,
            handover_ml/detector.py, handover_ml/artifact.py, handover_ml/augment.py,
            handover_ml/features.py, handover_ml/thresholds.py, handover_ml/trees.py,
-           handover_ml/windowing.py, handover_ml/events.py]
+           handover_ml/windowing.py, handover_ml/events.py, handover_ml/device.py]
     params: [train_sim, seed]
     outs: [models/lstm-sim]
 

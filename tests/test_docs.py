@@ -417,3 +417,9 @@ def test_readme_keeps_its_generated_blocks_and_markers() -> None:
     assert quick is not None
     lines = [ln.split("#")[0].strip() for ln in quick.group(1).splitlines()]
     assert lines == ["make demo", "make test"]
+
+
+def test_params_yaml_is_the_link_the_readme_names(pytestconfig) -> None:
+    # README: "`params.yaml` (a link to `configs/cpu.yaml`)"; `ln -sf` switches it.
+    link = pytestconfig.rootpath / "params.yaml"
+    assert link.is_symlink() and os.readlink(link) == "configs/cpu.yaml"

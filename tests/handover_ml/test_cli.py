@@ -38,7 +38,7 @@ def test_default_train_config_is_the_pipelines(pytestconfig) -> None:
 def test_train_without_config_trains_the_default(monkeypatch, few_store, tmp_path) -> None:
     seen: list[TrainConfig] = []
 
-    def fake_train(store, cfg, seed, progress):
+    def fake_train(store, cfg, seed, progress, device):
         seen.append(cfg)
         raise SystemExit(0)  # the config is what is checked; training is tested elsewhere
 
