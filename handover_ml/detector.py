@@ -155,7 +155,7 @@ class LSTMScorer:
                 return probability_open(self.model(x, ref).double()).cpu().numpy()
             z = torch.stack([m(x, ref)[:, 1].double() for m in self.models], dim=1)
             z = z - torch.from_numpy(self.offsets).to(self.device)
-            return torch.sigmoid(z.mean(dim=1)).numpy()
+            return torch.sigmoid(z.mean(dim=1)).cpu().numpy()
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:

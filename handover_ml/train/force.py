@@ -25,21 +25,10 @@ from handover_ml.train.rules import best_hold, objective
 log = logging.getLogger(__name__)
 
 
-def force_spec(
-    cfg: TrainConfig, data: TrainData, tau_n: float, hold: int, **kw: Any
-) -> ArtifactSpec:
-    """The force-threshold artifact spec at (τ, hold), trained on every episode."""
-    return base_spec(
-        cfg,
-        data,
-        np.arange(len(data.ids)),
-        np.arange(0),
-        detector="force-threshold",
-        force=cfg.force.model_copy(update={"tau_n": tau_n, "hold": hold}),
-        threshold=tau_n,
-        decision_period=1,
-        **kw,
-    )
+def _at(spec: ArtifactSpec, tau_n: float, hold: int, **update: Any) -> ArtifactSpec:
+    """`spec` with the rule |F − F0| > `tau_n` for `hold` readings."""
+    force = spec.force.model_copy(update={"tau_n": tau_n, "hold": hold})  # type: ignore[union-attr]
+    return spec.model_copy(update={"force": force, "threshold": tau_n, **update})
 
 
 def train_force(data: TrainData, cfg: TrainConfig, seed: int) -> TrainResult:
@@ -50,13 +39,22 @@ def train_force(data: TrainData, cfg: TrainConfig, seed: int) -> TrainResult:
     open_len = data.store.label_rule.open_len
     tc = cfg.tuning
 
-    untuned = force_spec(cfg, data, cfg.force.tau_n, cfg.force.hold)
+    # The artifact's spec, trained on every episode; the tuning varies only its rule.
+    untuned = base_spec(
+        cfg,
+        data,
+        pos,
+        np.arange(0),
+        detector="force-threshold",
+        force=cfg.force,
+        threshold=cfg.force.tau_n,
+        decision_period=1,
+    )
 
     def tune(hold: int) -> tuple[float, Tuned]:
         # The deployed rule's own scores (`Detector.raw_scores`, equal to pushing the
         # readings one by one): no decision before the baseline is known.
-        force = untuned.force.model_copy(update={"hold": hold})  # type: ignore[union-attr]
-        det = Detector(untuned.model_copy(update={"force": force}))
+        det = Detector(_at(untuned, cfg.force.tau_n, hold))
         scored = [(det.raw_scores(w), r) for w, r in episodes]
         tuned = tune_on_events(scored, open_len, tc, tc.min_threshold, tc.max_threshold)[0]
         return objective(tuned, cfg), tuned
@@ -83,4 +81,5 @@ def train_force(data: TrainData, cfg: TrainConfig, seed: int) -> TrainResult:
             "impacts": len(impacts),
         }
     }
-    return TrainResult(force_spec(cfg, data, tuned.threshold, hold, metrics=metrics), {})
+    spec = _at(untuned, tuned.threshold, hold, metrics=metrics)
+    return TrainResult(ArtifactSpec.model_validate(spec.model_dump()), {})
