@@ -29,26 +29,29 @@ controller:
   stiff:
     kp_per_s: 10.0
     kd: 0.0
-  safety:                     # ISO/TS 15066
-    max_decel_m_s2: 2.5
-    reaction_time_s: 0.1
-    intrusion_m: 0.0
-    human_uncertainty_m: 0.03
-    robot_uncertainty_m: 0.01
-    body_region: hands_and_fingers
+  safety:                     # ISO/TS 15066 (controller/config.py: SafetyConfig)
+    stopping: joint_limits    # S_s = v_r T_s / 2, T_s = max_j |q'_j| / qdd_max_j (+ 1 period) | constant_decel
+    max_decel_m_s2: 2.5       # a_max of constant_decel (the paper's eq. 2)
+    arm_reaction_s: 0.012     # T_r = tracking_max_age_s + person_speed_filter_s + 1/rate_hz + this
+    intrusion_m: 0.0          # C: the parts' radii take in the fingers and the forearm
+    human_uncertainty_m: 0.03 # Z_d
+    robot_uncertainty_m: 0.01 # Z_r
     contact: quasi_static
-    contact_area_cm2: null
-    hand_radius_m: 0.05
-    hand_speed_filter_s: 0.02
-    points:                   # arm points checked against the hand (the tool point always is)
-      - {link: 2, offset_m: [0.0, 0.0, 0.0], radius_m: 0.07}   # elbow
-      - {link: 3, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # wrist 1
-      - {link: 4, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # wrist 2
-      - {link: 5, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # wrist 3
-      - {link: 6, offset_m: [0.0, 0.0, 0.0], radius_m: 0.05}   # flange
-      - {link: 6, offset_m: [0.0, 0.0, 0.08], radius_m: 0.05}  # gripper body
-    tool_radius_m: 0.0
+    tool_contact_area_cm2: 2.88   # a 2F-85 fingertip's end face, 24 x 12 mm: F <= p_max A
+    tracked_points: [hand, wrist, elbow, head]   # what the tracker gives; the hand first
+    person_parts:             # spheres about one point or capsules between two
+      - {name: hand, points: [hand], radius_m: 0.11, body_region: hands_and_fingers, contact_area_cm2: 0.5}
+      - {name: forearm, points: [wrist, elbow], radius_m: 0.05, body_region: lower_arms_and_wrists}
+      - {name: head, points: [head], radius_m: 0.13, body_region: skull_and_forehead}
+    person_speed_filter_s: 0.02
+    link_radii_m: [0.10, 0.10, 0.09, 0.08, 0.08, 0.08]   # capsules around the DH segments
+    tool_capsules:            # flange frame; replay puts the scenario's object in "object"
+      - {name: gripper, a_m: [0.0, 0.0, 0.0], b_m: [0.0, 0.0, 0.10], radius_m: 0.045}
+      - {name: fingers, a_m: [0.0, -0.06, 0.13], b_m: [0.0, 0.06, 0.13], radius_m: 0.04}
+      - {name: object, a_m: [0.0, 0.0, 0.14], b_m: [0.0, 0.0, 0.17], radius_m: 0.05}
+    fallback_regions: null    # untracked: every speed within the smallest PFL of these (null: all)
     iso_tolerance_m_s: 0.0
+    speed_margin: 0.05
   sequence:
     home_q_rad: [0.0, -1.9, 1.9, -1.57, -1.57, 0.0]
     handover_offset_m: [0.0, 0.0, 0.0]
@@ -61,7 +64,7 @@ controller:
     ft_max_step_nm: 1.5
     ft_max_rejected: 3
     tare_window_s: 1.0        # median of the readings before the request: the sensor offset
-    tracking_max_age_s: 0.1
+    tracking_max_age_s: 0.1     # older tracking stops the arm (APPROACH, CONTACT) or bounds it
     open_duration_s: 0.3
     payload_mass_kg: 0.3
 

@@ -115,41 +115,138 @@ class StiffConfig(StrictModel):
     kd: float = Field(0.0, ge=0)
 
 
-class RobotPointConfig(StrictModel):
-    """A point of the arm checked against the person: frame (1..6) and offset in it.
+class CapsuleConfig(StrictModel):
+    """A capsule of the tool, fixed to the flange (DH frame 6): its segment's ends and
+    radius (a sphere where the ends coincide)."""
 
-    The tool point (`kinematics.tcp_m`) is always checked as well, after these."""
+    name: str
+    a_m: Vec3
+    b_m: Vec3
+    radius_m: float = Field(gt=0)
 
-    link: int = Field(ge=1, le=6)
-    offset_m: Vec3 = (0.0, 0.0, 0.0)
-    radius_m: float = Field(0.06, ge=0, description="link radius around the point")
+
+class PersonPartConfig(StrictModel):
+    """A part of the person: a sphere around one tracked point or a capsule between two
+    (names from `SafetyConfig.tracked_points`), in one ISO/TS 15066 body region."""
+
+    name: str
+    points: tuple[str] | tuple[str, str]
+    radius_m: float = Field(gt=0)
+    body_region: str
+    contact_area_cm2: float | None = Field(
+        None, gt=0, description="the part's own contact patch, where smaller than the tool's"
+    )
+
+    @field_validator("body_region")
+    @classmethod
+    def _known_region(cls, v: str) -> str:
+        return _check_region(v)
+
+
+def _check_region(v: str) -> str:
+    from controller.safety import ISO_TS_15066_BODY_REGIONS
+
+    if v not in ISO_TS_15066_BODY_REGIONS:
+        raise ValueError(f"unknown body region {v!r}; one of {sorted(ISO_TS_15066_BODY_REGIONS)}")
+    return v
+
+
+# The Robotiq 2F-85 on the flange: its base (a 0.10 m long, 0.04 m radius cylinder
+# along z), the fingers across y at the pads' depth (open: the pads' outer faces at
+# +-0.067 m), and the held object at the tool point. As `sim_generator.model` builds
+# them; `handover-ml replay` replaces the object's capsule by the scenario's object.
+DEFAULT_TOOL_CAPSULES = (
+    CapsuleConfig(name="gripper", a_m=(0.0, 0.0, 0.0), b_m=(0.0, 0.0, 0.10), radius_m=0.045),
+    CapsuleConfig(name="fingers", a_m=(0.0, -0.06, 0.13), b_m=(0.0, 0.06, 0.13), radius_m=0.04),
+    CapsuleConfig(name="object", a_m=(0.0, 0.0, 0.14), b_m=(0.0, 0.0, 0.17), radius_m=0.05),
+)
+
+# A person's tracked parts: the hand as a sphere about the palm's centre that takes in
+# the outstretched fingers (a 95th-percentile adult hand is about 0.21 m long, wrist
+# crease to fingertip), the forearm from wrist to elbow, the head.
+DEFAULT_PERSON_PARTS = (
+    PersonPartConfig(
+        name="hand",
+        points=("hand",),
+        radius_m=0.11,
+        body_region="hands_and_fingers",
+        contact_area_cm2=0.5,  # a fingertip: the smallest patch of the hand
+    ),
+    PersonPartConfig(
+        name="forearm",
+        points=("wrist", "elbow"),
+        radius_m=0.05,
+        body_region="lower_arms_and_wrists",
+    ),
+    PersonPartConfig(
+        name="head", points=("head",), radius_m=0.13, body_region="skull_and_forehead"
+    ),
+)
 
 
 class SafetyConfig(StrictModel):
-    """ISO/TS 15066 SSM (clause 5.5.4) and PFL (Annex A) parameters."""
+    """ISO/TS 15066 SSM (clause 5.5.4) and PFL (Annex A) parameters, and what is checked.
 
-    max_decel_m_s2: float = Field(2.5, gt=0, description="a_max, robot braking deceleration")
-    reaction_time_s: float = Field(
-        0.1, ge=0, description="T_r: tracking latency plus the robot's reaction"
+    T_r, the reaction time of SSM, is the sum of its parts (`ControllerConfig.reaction_time_s`):
+    the age the person's tracking may have (`sequence.tracking_max_age_s`), the speed
+    filter's time constant (`person_speed_filter_s`), one control period and the arm's
+    reaction to a command (`arm_reaction_s`)."""
+
+    stopping: Literal["joint_limits", "constant_decel"] = Field(
+        "joint_limits",
+        description=(
+            "joint_limits: the arm stops within T_s = max_j |q'_j| / q''_max_j (+ one period) "
+            "covering S_s = v_r T_s / 2 (the LP's own joint deceleration limits); "
+            "constant_decel: S_s = v_r^2 / (2 max_decel_m_s2), the paper's eq. 2"
+        ),
     )
-    intrusion_m: float = Field(0.0, ge=0, description="C: the hand is tracked, not detected")
-    human_uncertainty_m: float = Field(0.03, ge=0, description="Z_d: hand tracking error")
+    max_decel_m_s2: float = Field(
+        2.5, gt=0, description="a_max of the constant_decel stopping model (the paper's eq. 2)"
+    )
+    arm_reaction_s: float = Field(
+        0.012,
+        ge=0,
+        description=(
+            "a command's effect on the arm: one 2 ms UR control cycle to take it plus the "
+            "joint velocity loop (the simulated servo's step response reaches 90 % in 10 ms)"
+        ),
+    )
+    intrusion_m: float = Field(
+        0.0, ge=0, description="C: 0, the tracked parts' radii take in the fingers and forearm"
+    )
+    human_uncertainty_m: float = Field(0.03, ge=0, description="Z_d: tracking error")
     robot_uncertainty_m: float = Field(0.01, ge=0, description="Z_r")
-    body_region: str = Field("hands_and_fingers", description="ISO/TS 15066 Table A.2 region")
     contact: Literal["quasi_static", "transient"] = "quasi_static"
-    contact_area_cm2: float | None = Field(None, gt=0)
-    hand_radius_m: float = Field(0.05, ge=0)
-    hand_speed_filter_s: float = Field(0.02, gt=0, description="time constant, hand speed")
-    points: tuple[RobotPointConfig, ...] = (
-        RobotPointConfig(link=2, offset_m=(0.0, 0.0, 0.0), radius_m=0.07),
-        RobotPointConfig(link=3, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
-        RobotPointConfig(link=4, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
-        RobotPointConfig(link=5, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
-        RobotPointConfig(link=6, offset_m=(0.0, 0.0, 0.0), radius_m=0.05),
-        RobotPointConfig(link=6, offset_m=(0.0, 0.0, 0.08), radius_m=0.05),  # gripper body
+    tool_contact_area_cm2: float = Field(
+        2.88,
+        gt=0,
+        description=(
+            "the tool's smallest contact face: a 2F-85 fingertip's end, 24 x 12 mm as "
+            "modelled (sim_generator.model.PAD_HALF_M); caps the force at p_max A"
+        ),
     )
-    tool_radius_m: float = Field(
-        0.0, ge=0, description="radius at the tool point (always checked, after `points`)"
+    tracked_points: tuple[str, ...] = Field(
+        ("hand", "wrist", "elbow", "head"),
+        description="the person's points the tracker gives; the first is the hand",
+    )
+    person_parts: tuple[PersonPartConfig, ...] = DEFAULT_PERSON_PARTS
+    person_speed_filter_s: float = Field(
+        0.02, gt=0, description="time constant of the tracked points' speed filter"
+    )
+    link_radii_m: Vec6 = Field(
+        (0.10, 0.10, 0.09, 0.08, 0.08, 0.08),
+        description=(
+            "capsule radius around each link's DH segment: the simulated arm's link "
+            "cylinders (radius 0.075-0.045 m, 0.06 m half-height at the joints) fit inside"
+        ),
+    )
+    tool_capsules: tuple[CapsuleConfig, ...] = DEFAULT_TOOL_CAPSULES
+    fallback_regions: tuple[str, ...] | None = Field(
+        None,
+        description=(
+            "regions the arm can reach while the person is not tracked (null: all 12); "
+            "then every point's speed is bounded by the smallest of their PFL speeds"
+        ),
     )
     iso_tolerance_m_s: float = Field(
         0.0, ge=0, description="excess over v_max counted as a violation in replay"
@@ -164,16 +261,17 @@ class SafetyConfig(StrictModel):
         ),
     )
 
-    @field_validator("body_region")
-    @classmethod
-    def _known_region(cls, v: str) -> str:
-        from controller.safety import ISO_TS_15066_BODY_REGIONS
-
-        if v not in ISO_TS_15066_BODY_REGIONS:
-            raise ValueError(
-                f"unknown body region {v!r}; one of {sorted(ISO_TS_15066_BODY_REGIONS)}"
-            )
-        return v
+    @model_validator(mode="after")
+    def _parts_use_tracked_points(self) -> SafetyConfig:
+        if not self.tracked_points or self.tracked_points[0] != "hand":
+            raise ValueError("tracked_points must start with 'hand' (the handover target)")
+        for part in self.person_parts:
+            missing = [p for p in part.points if p not in self.tracked_points]
+            if missing:
+                raise ValueError(f"person part {part.name!r} uses untracked points {missing}")
+        for r in self.fallback_regions or ():
+            _check_region(r)
+        return self
 
 
 class SequenceConfig(StrictModel):
@@ -213,7 +311,9 @@ class SequenceConfig(StrictModel):
     tare_window_s: float = Field(
         1.0, gt=0, description="FT readings before the request whose median is the offset"
     )
-    tracking_max_age_s: float = Field(0.1, gt=0, description="hand-tracking watchdog")
+    tracking_max_age_s: float = Field(
+        0.1, gt=0, description="tracking watchdog: older data of the person stops the arm"
+    )
     open_duration_s: float = Field(
         0.3, ge=0, description="time the arm holds still after opening, before retreat"
     )
@@ -238,6 +338,19 @@ class ControllerConfig(StrictModel):
     @property
     def dt_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def reaction_time_s(self) -> float:
+        """T_r of SSM: the tracking's allowed age, the speed filter, one period and the
+        arm's reaction (ISO/TS 15066 clause 5.5.4: the time from the person's position
+        to the robot's response)."""
+        sc = self.safety
+        return (
+            self.sequence.tracking_max_age_s
+            + sc.person_speed_filter_s
+            + self.dt_s
+            + sc.arm_reaction_s
+        )
 
     @model_validator(mode="after")
     def _ft_watchdog_vs_period(self) -> ControllerConfig:

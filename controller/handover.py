@@ -44,12 +44,22 @@ from controller.admittance import (
     sensor_to_base_values,
 )
 from controller.config import ControllerConfig
+from controller.coverage import (
+    PersonPart,
+    RobotCapsule,
+    arm_capsules,
+    capsule_ends,
+    pair_rows,
+    row_speed,
+)
 from controller.safety import (
     ISO_TS_15066_BODY_REGIONS,
     SafetyParams,
+    joint_stop_time_s,
     pfl_speed_limit,
-    point_limits_values,
     robot_effective_mass,
+    ssm_speed_limit,
+    ssm_speed_limit_stop_time,
     velocity_scaling_values,
 )
 from controller.trajectory import PathFollower, SplinePath, quintic_duration
@@ -98,7 +108,9 @@ class ControllerInput(NamedTuple):
     NamedTuple: one is built every 2 ms, and a frozen dataclass costs several us).
 
     `wrench` is the latest FT reading (sensor = flange frame, sensor convention) taken at
-    `wrench_t_s`; `hand_pos_m` the tracked hand (base frame) seen at `hand_t_s`, or None.
+    `wrench_t_s`; `hand_pos_m` the tracked hand (base frame) seen at `hand_t_s`, or None;
+    `body_m` the person's other tracked points (`safety.tracked_points[1:]`, base frame)
+    seen at `hand_t_s` too, or None (not tracked).
     """
 
     t_s: float
@@ -109,6 +121,7 @@ class ControllerInput(NamedTuple):
     hand_pos_m: np.ndarray | None
     hand_t_s: float
     request: bool = True
+    body_m: Sequence[np.ndarray] | None = None
 
 
 @dataclass(slots=True)
@@ -123,12 +136,14 @@ class StepOutput:
     watchdog: str = ""
     probability: float = float("nan")
     release_decision: bool = False
-    # ISO check at this tick: per-point limits and speeds towards the person.
+    # ISO check at this tick, one entry per row of the LP (a pair of a robot capsule and
+    # a person part, or a capsule's end while the person is not tracked): the limits and
+    # the speeds they bound.
     v_max_m_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v_cmd_toward_m_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v_meas_toward_m_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     # Their largest excesses (speed towards the person minus its limit; -inf: no point
-    # checked): measured, at `iso_point` (the first of the largest), and commanded.
+    # checked): measured, at row `iso_point` (the first of the largest), and commanded.
     iso_excess_m_s: float = -math.inf
     iso_point: int = -1
     cmd_excess_m_s: float = -math.inf
@@ -145,15 +160,6 @@ def _floats(x: np.ndarray | Sequence[float]) -> list[float]:
 
 def _norm3(v: Vec3) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
-def _towards(direction: Vec3, v: Vec3) -> float:
-    """Speed of a point towards the person: n . v, or |v| where n = 0 (in contact, or
-    no person tracked), as `controller.safety.speeds_towards`."""
-    n0, n1, n2 = direction
-    if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
-        return _norm3(v)
-    return n0 * v[0] + n1 * v[1] + n2 * v[2]
 
 
 class HandoverController:
@@ -182,36 +188,31 @@ class HandoverController:
             np.asarray(adm.mass), np.asarray(adm.damping), np.asarray(adm.stiffness)
         )
         sc = cfg.safety
-        self.region = ISO_TS_15066_BODY_REGIONS[sc.body_region]
         # The admittance works in the reaction convention (paper eq. 5's -F_ext).
         self._ft_sign = -1.0 if adm.ft_convention == "load" else 1.0
         moving_mass = float(sum(robot.link_mass_kg))
         self.safety = SafetyParams(
             max_decel_m_s2=sc.max_decel_m_s2,
-            reaction_time_s=sc.reaction_time_s,
+            reaction_time_s=cfg.reaction_time_s,
             intrusion_m=sc.intrusion_m,
             human_uncertainty_m=sc.human_uncertainty_m,
             robot_uncertainty_m=sc.robot_uncertainty_m,
             contact=sc.contact,
-            contact_area_cm2=sc.contact_area_cm2,
+            contact_area_cm2=sc.tool_contact_area_cm2,
             robot_mass_kg=robot_effective_mass(
                 moving_mass, gripper.mass_kg + cfg.sequence.payload_mass_kg
             ),
         )
-        # Checked points: the configured ones, then the tool point (last row).
-        self._pt_links = np.asarray([p.link for p in sc.points] + [robot.n_joints])
-        self._pt_offsets = np.asarray(
-            [p.offset_m for p in sc.points] + [cfg.kinematics.tcp_m], dtype=float
-        )
-        self._pt_radii = np.asarray([p.radius_m for p in sc.points] + [sc.tool_radius_m])
-        self._pfl = pfl_speed_limit(
-            self.region, self.safety.robot_mass_kg, sc.contact, sc.contact_area_cm2
+        self.capsules, self.parts = self._coverage(robot)
+        # The person not tracked: every point's speed within the smallest PFL speed of
+        # the regions the arm can reach (contact anywhere on the body stays within limits).
+        self.fallback_m_s = min(
+            self._pfl(ISO_TS_15066_BODY_REGIONS[r], None)
+            for r in (sc.fallback_regions or tuple(ISO_TS_15066_BODY_REGIONS))
         )
         # Every parameter of the 500 Hz path as plain floats, read once here.
         self._tcp_l: Vec3 = tuple(float(x) for x in cfg.kinematics.tcp_m)  # type: ignore[assignment]
-        self._pt_links_l: list[int] = self._pt_links.tolist()
-        self._pt_offsets_l: list[list[float]] = self._pt_offsets.tolist()
-        self._pt_radii_l: list[float] = self._pt_radii.tolist()
+        self._qdd_l: list[float] = self.qdd_max.tolist()
         self._qd_max_l: list[float] = self.qd_max.tolist()
         # q_ddot_max dt: the acceleration constraint per period (the LP's, paper eq. 7).
         self._acc_l: list[float] = (self.qdd_max * self.dt_s).tolist()
@@ -222,6 +223,34 @@ class HandoverController:
             self.gains.stiffness.tolist(),
         )
         self.reset(np.asarray(cfg.sequence.home_q_rad))
+
+    def _pfl(self, region: object, part_area_cm2: float | None) -> float:
+        """The PFL speed of `region` for this arm: the force capped by the pressure on the
+        smaller of the tool's contact face and the part's own patch."""
+        area = self.safety.contact_area_cm2
+        if part_area_cm2 is not None and area is not None:
+            area = min(area, part_area_cm2)
+        return pfl_speed_limit(region, self.safety.robot_mass_kg, self.safety.contact, area)  # type: ignore[arg-type]
+
+    def _coverage(self, robot: RobotParams) -> tuple[list[RobotCapsule], list[PersonPart]]:
+        """The arm's and tool's capsules and the person's parts, from the config."""
+        sc = self.cfg.safety
+        caps = arm_capsules(robot, sc.link_radii_m)
+        caps += [
+            RobotCapsule(c.name, robot.n_joints, c.a_m, c.b_m, c.radius_m) for c in sc.tool_capsules
+        ]
+        index = {name: i for i, name in enumerate(sc.tracked_points)}
+        parts = [
+            PersonPart(
+                p.name,
+                tuple(index[x] for x in p.points),
+                p.radius_m,
+                p.body_region,
+                self._pfl(ISO_TS_15066_BODY_REGIONS[p.body_region], p.contact_area_cm2),
+            )
+            for p in sc.person_parts
+        ]
+        return caps, parts
 
     # ---- state -------------------------------------------------------------------------
     def reset(self, q0: np.ndarray) -> None:
@@ -240,8 +269,9 @@ class HandoverController:
         self._ft_rejected_run = 0
         self.ft_rejected = 0  # readings dropped as implausible since the reset
         self._hand_plan: list[float] | None = None
-        self._hand_prev: tuple[float, list[float]] | None = None
-        self._hand_vel: Vec3 = (0.0, 0.0, 0.0)
+        # The tracked points' last (stamp, positions) and their filtered velocities.
+        self._person_prev: tuple[float, list[Vec3]] | None = None
+        self._person_vel: list[Vec3] = []
         self._phase_t0 = 0.0
         self._gripper_open = False
         self._held = False  # a watchdog held the arm: re-plan from rest when it clears
@@ -309,9 +339,9 @@ class HandoverController:
         wrench = self._ft_prev if self._ft_prev is not None else [0.0] * 6
         prob = float(getattr(self.detector, "probability", float("nan")))
 
-        tracked = hand_in is not None and inp.t_s - inp.hand_t_s <= seq.tracking_max_age_s
-        hand = hand_in if tracked else None
-        self._update_hand_velocity(inp.hand_t_s, hand)
+        person = self._tracked_person(inp, hand_in)
+        hand = hand_in if person is not None else None
+        self._update_person_velocity(inp.hand_t_s, person)
 
         frames = self.kin.chain(q)
         flange = frames[-1]
@@ -353,7 +383,7 @@ class HandoverController:
             )
         else:
             qdot_adm = self._stiff_command(q, qdot, q_des, qd_des)
-        out = self._scaled(inp.t_s, frames, qdot, sums_meas, qdot_adm, hand)
+        out = self._scaled(inp.t_s, frames, qdot, sums_meas, qdot_adm, person)
         if out is None:
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
         out.probability = prob
@@ -369,10 +399,14 @@ class HandoverController:
         qdot: list[float],
         hand_in: list[float] | None,
     ) -> bool:
-        """False (and FAULT, latched) when a joint value, the time or the hand is not
-        finite."""
+        """False (and FAULT, latched) when a joint value, the time or a tracked point is
+        not finite."""
         total = sum(q) + sum(qdot) + inp.t_s
-        if not math.isfinite(total + (sum(hand_in) if hand_in is not None else 0.0)):
+        if hand_in is not None:
+            total += sum(hand_in)
+        if inp.body_m is not None:
+            total += float(np.sum(inp.body_m))
+        if not math.isfinite(total):
             log.warning("t=%.3f s: non-finite input: stopping (FAULT)", inp.t_s)
             self._set_phase(Phase.FAULT, inp.t_s)
             return False
@@ -486,8 +520,10 @@ class HandoverController:
         return True
 
     def _watchdog(self, fresh_ft: bool, hand: list[float] | None) -> str:
-        """Stale FT data, or the hand lost while moving to it: stop here (the arm resumes
-        from rest with a new plan when it clears). '' when all is well."""
+        """Stale FT data, or the person lost while moving to the hand: stop here (the arm
+        resumes from rest with a new plan when it clears). '' when all is well. (Lost
+        after the release, in OPENING and RETREAT, the arm goes on within the fallback
+        limit of `_scaled`.)"""
         watchdog = ""
         if not fresh_ft:
             watchdog = "ft_stale"
@@ -557,52 +593,95 @@ class HandoverController:
             self._hand_plan = hand
             self._replan_t = t_s
 
+    def _tracked_person(
+        self, inp: ControllerInput, hand_in: list[float] | None
+    ) -> list[Vec3] | None:
+        """The tracked points (hand first) when all of them are given and fresh, else None."""
+        if hand_in is None or inp.t_s - inp.hand_t_s > self.cfg.sequence.tracking_max_age_s:
+            return None
+        n_body = len(self.cfg.safety.tracked_points) - 1
+        body = inp.body_m if n_body else ()
+        if body is None or len(body) != n_body:
+            return None
+        pts: list[Vec3] = [(hand_in[0], hand_in[1], hand_in[2])]
+        for p in body:
+            x = _floats(p)
+            pts.append((x[0], x[1], x[2]))
+        return pts
+
+    def _iso_rows(
+        self,
+        frames: Sequence[Frame],
+        qdot: list[float],
+        person: list[Vec3] | None,
+    ) -> tuple[list[tuple[int, Vec3, Vec3, float]], list[float]]:
+        """The LP's ISO rows: (capsule, direction, point, radius) and each one's v_max.
+
+        Tracked: a row per (capsule, part) pair (`controller.coverage.pair_rows`), v_max =
+        max(SSM, PFL of the part's region) (paper eq. 4). Not tracked: both ends of every
+        capsule, their speed in any direction within `fallback_m_s`."""
+        caps = self.capsules
+        ends = capsule_ends(caps, frames)
+        zero: Vec3 = (0.0, 0.0, 0.0)
+        if person is None:
+            specs = [(i, zero, e, caps[i].radius_m) for i, pair in enumerate(ends) for e in pair]
+            return specs, [self.fallback_m_s] * len(specs)
+        rows = pair_rows(caps, ends, self.parts, person, self._person_vel)
+        sp = self.safety
+        if self.cfg.safety.stopping == "joint_limits":
+            # The command of this tick can raise the joint speeds by q''_max T_r at most.
+            t_stop = joint_stop_time_s(qdot, self._qdd_l) + self.dt_s
+        specs, v_max = [], []
+        for r in rows:
+            if self.cfg.safety.stopping == "joint_limits":
+                ssm = ssm_speed_limit_stop_time(
+                    r.separation_m, r.human_speed_m_s, t_stop, sp.reaction_time_s, sp.margin_m
+                )
+            else:
+                ssm = float(
+                    ssm_speed_limit(
+                        r.separation_m,
+                        r.human_speed_m_s,
+                        sp.max_decel_m_s2,
+                        sp.reaction_time_s,
+                        sp.intrusion_m,
+                        sp.human_uncertainty_m,
+                        sp.robot_uncertainty_m,
+                    )
+                )
+            pfl = self.parts[r.part].pfl_m_s
+            specs.append((r.capsule, r.direction, r.point_m, caps[r.capsule].radius_m))
+            v_max.append(ssm if ssm > pfl else pfl)
+        return specs, v_max
+
     def _scaled(
         self,
         t_s: float,
-        frames: Sequence[Sequence[float]],
+        frames: Sequence[Frame],
         qdot: list[float],
         sums_meas: Sequence[Sequence[float]],
         qdot_adm: list[float],
-        hand: list[float] | None,
+        person: list[Vec3] | None,
     ) -> StepOutput | None:
         """The command `qdot_adm` scaled by the safety layer; None if it is not finite."""
-        # Checked points at q (the last is the tool point) and the joint-velocity sums
-        # that give every point's velocity (`twist_sums`).
-        pts = [
-            point_in_frame(frames[k], off)
-            for k, off in zip(self._pt_links_l, self._pt_offsets_l, strict=True)
-        ]
-        # Safety layer: speeds towards the person of the admittance command and of the
-        # measured motion, v_max per point (paper eq. 4), alpha from the LP (eq. 7).
+        # Safety layer: the speeds each ISO row bounds, of the admittance command and of
+        # the measured motion, and alpha from the LP (paper eq. 7).
         sums_adm = twist_sums(frames, qdot_adm)
-        if hand is not None:
-            dirs, _, v_max = point_limits_values(
-                pts,
-                self._pt_radii_l,
-                hand,
-                self._hand_vel,
-                self.cfg.safety.hand_radius_m,
-                self._pfl,
-                self.safety,
-            )
-        else:
-            dirs = [(0.0, 0.0, 0.0)] * len(pts)
-            v_max = [math.inf] * len(pts)
-        toward_adm, toward_meas, iso_a, iso_v = [], [], [], []
+        specs, v_max = self._iso_rows(frames, qdot, person)
+        toward_adm, toward_meas, iso_v = [], [], []
         worst, worst_i = -math.inf, -1
-        for i, (k, p, d, vm) in enumerate(zip(self._pt_links_l, pts, dirs, v_max, strict=True)):
-            a = _towards(d, point_velocity(sums_adm[k], p))
+        keep = self._speed_keep
+        for i, ((c, d, p, r), vm) in enumerate(zip(specs, v_max, strict=True)):
+            k = self.capsules[c].link
+            a = row_speed(d, r, sums_adm[k], p)  # type: ignore[arg-type]
             toward_adm.append(a)
-            m = _towards(d, point_velocity(sums_meas[k], p))
+            m = row_speed(d, r, sums_meas[k], p)  # type: ignore[arg-type]
             toward_meas.append(m)
             if m - vm > worst or worst_i < 0:
                 worst, worst_i = m - vm, i
-            if math.isfinite(vm):
-                iso_a.append(a)
-                iso_v.append(vm * self._speed_keep)
+            iso_v.append(vm * keep)
         alpha, feasible = velocity_scaling_values(
-            iso_a,
+            toward_adm,
             iso_v,
             qdot_adm,
             qdot,
@@ -622,6 +701,7 @@ class HandoverController:
             self.phase,
             alpha=alpha,
             lp_feasible=feasible,
+            watchdog="" if person is not None else "tracking_fallback",
             v_max_m_s=np.array(v_max),
             v_cmd_toward_m_s=np.array(v_cmd),
             v_meas_toward_m_s=np.array(toward_meas),
@@ -631,25 +711,28 @@ class HandoverController:
         )
 
     # ---- pieces ------------------------------------------------------------------------
-    def _update_hand_velocity(self, hand_t_s: float, hand: list[float] | None) -> None:
-        """First-order filtered finite difference of the tracked hand position."""
-        if hand is None:
-            self._hand_prev = None
-            self._hand_vel = (0.0, 0.0, 0.0)
+    def _update_person_velocity(self, t_s: float, pts: list[Vec3] | None) -> None:
+        """First-order filtered finite differences of the tracked points' positions."""
+        if pts is None:
+            self._person_prev = None
+            self._person_vel = []
             return
-        prev = self._hand_prev
-        if prev is not None and hand_t_s > prev[0]:
-            dt = hand_t_s - prev[0]
-            a = dt / (self.cfg.safety.hand_speed_filter_s + dt)
-            v0, v1, v2 = self._hand_vel
-            p0, p1, p2 = prev[1]
-            self._hand_vel = (
-                v0 + a * ((hand[0] - p0) / dt - v0),
-                v1 + a * ((hand[1] - p1) / dt - v1),
-                v2 + a * ((hand[2] - p2) / dt - v2),
-            )
-        if prev is None or hand_t_s > prev[0]:
-            self._hand_prev = (hand_t_s, hand)
+        prev = self._person_prev
+        if prev is None or len(self._person_vel) != len(pts):
+            self._person_vel = [(0.0, 0.0, 0.0)] * len(pts)
+        if prev is not None and t_s > prev[0] and len(prev[1]) == len(pts):
+            dt = t_s - prev[0]
+            a = dt / (self.cfg.safety.person_speed_filter_s + dt)
+            self._person_vel = [
+                (
+                    v[0] + a * ((p[0] - o[0]) / dt - v[0]),
+                    v[1] + a * ((p[1] - o[1]) / dt - v[1]),
+                    v[2] + a * ((p[2] - o[2]) / dt - v[2]),
+                )
+                for v, p, o in zip(self._person_vel, pts, prev[1], strict=True)
+            ]
+        if prev is None or t_s > prev[0]:
+            self._person_prev = (t_s, pts)
 
     def _admittance(
         self,

@@ -102,6 +102,35 @@ def ssm_speed_limit(
     return float(v) if v.ndim == 0 else v
 
 
+def ssm_speed_limit_stop_time(
+    separation_m: float,
+    human_speed_m_s: float,
+    stop_time_s: float,
+    reaction_time_s: float,
+    margin_m: float,
+) -> float:
+    """Largest robot speed towards the person (m/s) that SSM allows, for an arm that
+    brakes linearly to rest in `stop_time_s` (T_s) once it reacts after T_r.
+
+    ISO/TS 15066 clause 5.5.4, eq. 1: S_p = v_h (T_r + T_s) + v_r T_r + S_s + C + Z_d + Z_r,
+    with the stopping distance S_s = v_r T_s / 2 of a linear stop, is linear in v_r:
+    v_r = (S - C - Z_d - Z_r - v_h (T_r + T_s)) / (T_r + T_s / 2), 0 where negative.
+    `margin_m` = C + Z_d + Z_r; a person moving away (v_h < 0) is taken as standing still.
+    """
+    vh = human_speed_m_s if human_speed_m_s > 0.0 else 0.0
+    den = reaction_time_s + 0.5 * stop_time_s
+    if den <= 0.0:
+        raise ValueError("T_r + T_s / 2 must be positive")
+    v = (separation_m - margin_m - vh * (reaction_time_s + stop_time_s)) / den
+    return v if v > 0.0 else 0.0
+
+
+def joint_stop_time_s(qdot: Sequence[float], qdd_max: Sequence[float]) -> float:
+    """T_s of a stop at the joint deceleration limits that keeps the path (every joint
+    reaches rest together): max_j |q'_j| / q''_max_j."""
+    return max((abs(v) / a for v, a in zip(qdot, qdd_max, strict=True)), default=0.0)
+
+
 def robot_effective_mass(moving_mass_kg: float, payload_kg: float) -> float:
     """ISO/TS 15066 eq. A.6: m_R = M/2 + m_L."""
     return 0.5 * moving_mass_kg + payload_kg
@@ -331,25 +360,34 @@ class SafetyParams:
     contact_area_cm2: float | None
     robot_mass_kg: float  # m_R of eq. A.6
 
+    @property
+    def margin_m(self) -> float:
+        """C + Z_d + Z_r."""
+        return self.intrusion_m + self.human_uncertainty_m + self.robot_uncertainty_m
+
 
 @dataclass(frozen=True)
 class PointLimits:
-    """Per robot point: unit direction to the person (rows), the separation, v_max."""
+    """One row per (robot point, human point) pair: the robot point, the unit direction
+    to the human point, the separation and v_max."""
 
-    directions: np.ndarray  # (m, 3); zero row: in contact, speed bounded in every direction
-    separation_m: np.ndarray  # (m,)
-    v_max_m_s: np.ndarray  # (m,)
+    robot_index: np.ndarray  # (r,) the robot point of each row
+    directions: np.ndarray  # (r, 3); zero row: in contact, speed bounded in every direction
+    separation_m: np.ndarray  # (r,)
+    v_max_m_s: np.ndarray  # (r,)
 
 
 def point_limits(
     points_m: np.ndarray, radii_m: np.ndarray, humans: list[HumanPoint], p: SafetyParams
 ) -> PointLimits:
-    """For each robot point: the governing human point, its direction and
-    v_max = max(SSM, PFL) (paper eq. 4); with several human points the smallest v_max."""
+    """For every robot point and every human point: the direction between them and
+    v_max = max(SSM, PFL) (paper eq. 4), SSM with the constant deceleration of eq. 2.
+
+    Every pair is a row: a robot point must keep every human point's limit along that
+    point's direction (keeping only the most restrictive human point's direction would
+    leave its motion towards the others unbounded)."""
     m = points_m.shape[0]
-    dirs = np.zeros((m, 3))
-    sep = np.full(m, np.inf)
-    vmax = np.full(m, np.inf)
+    idx, dirs, seps, vmax = [], [], [], []
     for hp in humans:
         pfl = hp.pfl_m_s
         if pfl is None:
@@ -357,9 +395,9 @@ def point_limits(
         delta = hp.position_m[None, :] - points_m
         dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
         s_i = np.maximum(dist - radii_m - hp.radius_m, 0.0)
-        safe = dist > 1e-9
+        apart = (dist > 1e-9) & (s_i > 0.0)
         n_i = np.zeros_like(delta)
-        n_i[safe] = delta[safe] / dist[safe, None]
+        n_i[apart] = delta[apart] / dist[apart, None]
         v_h = -(n_i @ hp.velocity_m_s)  # the person's speed towards each robot point
         ssm = ssm_speed_limit(
             s_i,
@@ -370,52 +408,15 @@ def point_limits(
             p.human_uncertainty_m,
             p.robot_uncertainty_m,
         )
-        lim = np.maximum(ssm, pfl)
-        better = lim < vmax
-        vmax[better], sep[better], dirs[better] = lim[better], s_i[better], n_i[better]
-    return PointLimits(dirs, sep, vmax)
-
-
-def point_limits_values(
-    points_m: Sequence[Sequence[float]],
-    radii_m: Sequence[float],
-    hand_m: Sequence[float],
-    hand_vel_m_s: Sequence[float],
-    hand_radius_m: float,
-    pfl_m_s: float,
-    p: SafetyParams,
-) -> tuple[list[tuple[float, float, float]], list[float], list[float]]:
-    """`point_limits` for one human point, on floats: (directions, separations, v_max).
-
-    The same rule per robot point: separation s = |h - p| - r_p - r_h (>= 0), unit
-    direction n to the person (zero where the points coincide: contact), the person's
-    speed towards the point -n . v_h, and v_max = max(SSM, PFL).
-    """
-    a, tr = p.max_decel_m_s2, p.reaction_time_s
-    margin = p.intrusion_m + p.human_uncertainty_m + p.robot_uncertainty_m
-    atr = a * tr
-    atr2 = atr * atr
-    h0, h1, h2 = hand_m
-    u0, u1, u2 = hand_vel_m_s
-    dirs: list[tuple[float, float, float]] = []
-    seps: list[float] = []
-    vmax: list[float] = []
-    for (p0, p1, p2), r in zip(points_m, radii_m, strict=True):
-        d0, d1, d2 = h0 - p0, h1 - p1, h2 - p2
-        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        s_i = dist - r - hand_radius_m
-        if s_i < 0.0:
-            s_i = 0.0
-        n = (d0 / dist, d1 / dist, d2 / dist) if dist > 1e-9 else (0.0, 0.0, 0.0)
-        vh = -(n[0] * u0 + n[1] * u1 + n[2] * u2)
-        if vh < 0.0:
-            vh = 0.0  # moving away: taken as standing still (as `ssm_speed_limit`)
-        arg = vh * vh + atr2 - 2.0 * a * (margin - s_i)
-        ssm = max(math.sqrt(arg) - atr - vh, 0.0) if arg > 0.0 else 0.0
-        dirs.append(n)
+        idx.append(np.arange(m))
+        dirs.append(n_i)
         seps.append(s_i)
-        vmax.append(ssm if ssm > pfl_m_s else pfl_m_s)
-    return dirs, seps, vmax
+        vmax.append(np.maximum(ssm, pfl))
+    if not humans:
+        return PointLimits(np.zeros(0, int), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    return PointLimits(
+        np.concatenate(idx), np.concatenate(dirs), np.concatenate(seps), np.concatenate(vmax)
+    )
 
 
 def speeds_towards(directions: np.ndarray, point_vel_m_s: np.ndarray) -> np.ndarray:

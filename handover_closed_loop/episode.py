@@ -12,11 +12,13 @@ store it was trained on (`StoreFrameDetector`).
 The episode's outcome (success, drop, failed_release, timeout, abort) is decided by
 `episode_outcome`, after every step of the world.
 
-ISO check at every tick (`_Tally.tick`): for every robot point the measured speed
-towards the hand (joint velocities of the simulated arm through the controller's
-Jacobians) against the limit v_max = max(SSM, PFL) of that instant; an excess beyond
-`iso_tolerance_m_s` is a violation. The commanded speed is checked the same way (it is
-bounded by construction).
+ISO check at every tick (`_Tally.tick`), outside the controller: the monitor
+`handover_closed_loop.iso_monitor.IsoMonitor` reads the simulator's true state (every
+robot geom against every geom of the person's body, MuJoCo's distances, true
+velocities) and counts an excess of the true speed towards the person over its limit
+v_max = max(SSM, PFL) beyond `iso_tolerance_m_s` as a violation, tracked or not. The
+controller's own figure (its rows, its view of the person) is kept beside it as a
+diagnostic (`ctrl_max_iso_excess_m_s`), with the commanded excess.
 
 With a fault (`handover_closed_loop.faults`): the person's faults change the scenario
 before the world is built; the others act between the simulated cell and the
@@ -46,6 +48,7 @@ from handover_closed_loop.faults import (
     draw_fault,
     faulted_scenario,
 )
+from handover_closed_loop.iso_monitor import IsoMonitor
 from handover_ml.config import parse_config
 
 OUTCOMES = ("success", "drop", "failed_release", "timeout", "abort")
@@ -70,8 +73,10 @@ class EpisodeResult:
     peak_hand_force_n: float  # largest force of the person's hand on the object
     max_speed_toward_m_s: float  # at the tick of the largest excess over the limit
     limit_at_max_m_s: float
-    max_iso_excess_m_s: float  # max over ticks and points of v - v_max (measured)
-    max_cmd_excess_m_s: float  # the same for the command
+    max_iso_excess_m_s: float  # max over ticks and pairs of v - v_max (the monitor's)
+    iso_worst_pair: str  # robot geom : person geom of that excess
+    ctrl_max_iso_excess_m_s: float  # the controller's own largest excess (diagnostic)
+    max_cmd_excess_m_s: float  # the controller's, for its command
     iso_violation_ticks: int
     lp_infeasible_ticks: int
     watchdog_ticks: int
@@ -114,10 +119,41 @@ def tool_point_in_flange(world: Any) -> np.ndarray:
     return rot.T @ (d.site_xpos[h] - d.site_xpos[f])
 
 
-def with_tool(cfg: ControllerConfig, tcp_m: np.ndarray) -> ControllerConfig:
-    """`cfg` with the tool point (the object's handle, in the flange frame) at `tcp_m`."""
+def object_capsule_in_flange(world: Any) -> dict[str, Any]:
+    """A capsule around the held object in the flange frame (`CapsuleConfig` fields): along
+    the object's x axis from the grip box's inner end to the outer box's far end, its
+    radius the larger half-diagonal of the two boxes' cross-sections."""
+    import mujoco
+
+    m, d = world.model, world.data
+    mujoco.mj_forward(m, d)
+    f = m.site("flange").id
+    rot = d.site_xmat[f].reshape(3, 3)
+    body = m.body("object").id
+    x_obj = d.xmat[body].reshape(3, 3)[:, 0]
+    ends, radius = [], 0.0
+    for name in ("object_grip", "object_body"):
+        g = m.geom(name).id
+        hx, hy, hz = m.geom_size[g]
+        c = d.geom_xpos[g]
+        ends += [c - hx * x_obj, c + hx * x_obj]
+        radius = max(radius, float(np.hypot(hy, hz)))
+    along = [float((e - d.xpos[body]) @ x_obj) for e in ends]
+    lo, hi = ends[int(np.argmin(along))], ends[int(np.argmax(along))]
+    to_flange = lambda p: tuple(float(x) for x in rot.T @ (p - d.site_xpos[f]))  # noqa: E731
+    return {"name": "object", "a_m": to_flange(lo), "b_m": to_flange(hi), "radius_m": radius}
+
+
+def with_tool(
+    cfg: ControllerConfig, tcp_m: np.ndarray, object_capsule: dict[str, Any] | None = None
+) -> ControllerConfig:
+    """`cfg` with the tool point (the object's handle, in the flange frame) at `tcp_m` and,
+    given one, the tool capsule named "object" replaced by `object_capsule`."""
     data = cfg.model_dump()
     data["kinematics"]["tcp_m"] = tuple(float(x) for x in tcp_m)
+    if object_capsule is not None:
+        caps = [c for c in data["safety"]["tool_capsules"] if c["name"] != "object"]
+        data["safety"]["tool_capsules"] = (*caps, object_capsule)
     return parse_config(ControllerConfig, data, "replay tool point")
 
 
@@ -183,9 +219,12 @@ class _Tally:
 
     f0: tuple[float, float, float]  # the true force at the start
     tol_m_s: float
+    monitor: Any  # `IsoMonitor` of the episode's world
     peak_ft2: float = 0.0  # the largest |F - F(0)|^2
     peak_hand: float = 0.0
     worst: tuple[float, float, float] = (-math.inf, 0.0, 0.0)  # (excess, speed, limit)
+    worst_pair: str = ""
+    worst_ctrl: float = -math.inf
     worst_cmd: float = -math.inf
     n_viol: int = 0
     n_infeasible: int = 0
@@ -195,19 +234,18 @@ class _Tally:
     gripper_open: bool = False
     t_done: float | None = None  # the controller back at rest after the release settled
 
-    def tick(self, obs: Any, out: Any) -> None:
-        # The ISO check: the controller's largest excess at this tick.
-        k_worst = out.iso_point
-        if k_worst >= 0:
-            e = out.iso_excess_m_s
-            if e > self.worst[0]:
-                self.worst = (
-                    e,
-                    float(out.v_meas_toward_m_s[k_worst]),
-                    float(out.v_max_m_s[k_worst]),
-                )
+    def tick(self, obs: Any, out: Any, data: Any) -> Any:
+        """Add one tick; returns the monitor's worst pair of it (`MonitorTick`)."""
+        # The ISO check from the world's true state (the object is the robot's while
+        # the gripper holds it), and the controller's own figures beside it.
+        mt = self.monitor.tick(data, not self.gripper_open)
+        if mt.excess_m_s > self.worst[0]:
+            self.worst = (mt.excess_m_s, mt.speed_m_s, mt.limit_m_s)
+            self.worst_pair = mt.pair
+        self.n_viol += mt.excess_m_s > self.tol_m_s
+        if out.iso_point >= 0:
+            self.worst_ctrl = max(self.worst_ctrl, out.iso_excess_m_s)
             self.worst_cmd = max(self.worst_cmd, out.cmd_excess_m_s)
-            self.n_viol += e > self.tol_m_s
         self.n_infeasible += not out.lp_feasible
         self.n_watchdog += bool(out.watchdog)
         w0, w1, w2 = obs.wrench_true[:3].tolist()
@@ -219,6 +257,7 @@ class _Tally:
             self.t_open = obs.t_s
             self.in_hand_at_open = bool(obs.object_in_hand)
         self.gripper_open = out.gripper_open
+        return mt
 
     def after_step(self, t_s: float, ctrl_phase: Phase, settle_s: float) -> None:
         """Note when the controller is back at rest (DONE), `settle_s` after the release."""
@@ -265,18 +304,14 @@ def episode_outcome(
     return "timeout" if out_of_time else None
 
 
-def _trace_tick(tr: Trace, obs: Any, out: Any) -> None:
-    k_worst = out.iso_point
+def _trace_tick(tr: Trace, obs: Any, out: Any, mt: Any) -> None:
     tr.t_s.append(obs.t_s)
     tr.force_n.append(math.hypot(*obs.wrench[:3].tolist()))
     tr.probability.append(out.probability)
     tr.alpha.append(out.alpha)
-    if k_worst >= 0:
-        tr.speed_toward_m_s.append(float(out.v_meas_toward_m_s[k_worst]))
-        tr.limit_m_s.append(float(out.v_max_m_s[k_worst]))
-    else:
-        tr.speed_toward_m_s.append(float("nan"))
-        tr.limit_m_s.append(float("nan"))
+    # The monitor's worst pair: the true speed towards the person and its limit.
+    tr.speed_toward_m_s.append(mt.speed_m_s)
+    tr.limit_m_s.append(mt.limit_m_s)
     tr.gripper_open.append(out.gripper_open)
 
 
@@ -327,7 +362,7 @@ def _start_episode(
         sc = faulted_scenario(sc, fault)
     world = HandoverWorld(sim_cfg, sc)
     obs = world.reset()
-    cfg = with_tool(ctrl_cfg, tool_point_in_flange(world))
+    cfg = with_tool(ctrl_cfg, tool_point_in_flange(world), object_capsule_in_flange(world))
     det: Any = StoreFrameDetector(detector, sim_cfg.episodes.store_frame, sc.torque_point_m)
     clock_s = [obs.t_s]
     if fault is not None and fault.name == "detector_error":
@@ -336,7 +371,10 @@ def _start_episode(
     ctrl = HandoverController(cfg, det)
     ctrl.reset(obs.q)
     f0 = np.asarray(obs.wrench_true[:3], dtype=float).copy()
-    tally = _Tally(tuple(f0.tolist()), cfg.safety.iso_tolerance_m_s)
+    monitor = IsoMonitor(
+        world.model, ctrl.safety, cfg.limits.qdd_max_rad_s2, cfg.safety.stopping, world.dt_s
+    )
+    tally = _Tally(tuple(f0.tolist()), cfg.safety.iso_tolerance_m_s, monitor)
     tr = Trace() if trace else None
     return _Episode(sc, fault, world, ctrl, inject, clock_s, tally, tr, obs)
 
@@ -358,7 +396,7 @@ def _tick_loop(
     the fault), its step, the MCAP tick, the tally, the world's step."""
     world, ctrl, tally, tr = ep.world, ep.ctrl, ep.tally, ep.trace
     fault, inject, obs = ep.fault, ep.inject, ep.obs
-    hand_pos, hand_t = None, -math.inf
+    hand_pos, body, hand_t = None, None, -math.inf
     step_us: list[float] = []
     stop_ms = math.nan
     stopping = fault is not None and fault.name in STOPPING_FAULTS
@@ -373,17 +411,27 @@ def _tick_loop(
                 if out is None or obs.object_dropped:
                     break
                 obs = world.step(out.qdot_cmd, out.gripper_open)
-            tracked, seen = inject.hand(
-                obs.t_s, obs.hand_tracked, obs.hand_pos_m, lambda: world.link_points_m()[-1]
+            lunge = inject.lunge_offset(
+                obs.t_s, obs.hand_pos_m - world.person_offset_m, lambda: world.link_points_m()[-1]
             )
+            world.person_offset_m = np.zeros(3) if lunge is None else lunge
+            tracked, seen = inject.hand(obs.t_s, obs.hand_tracked, obs.hand_pos_m)
             wrench, wrench_t = inject.wrench(obs.t_s, obs.wrench)
             ep.clock_s[0] = obs.t_s
         else:
             tracked, seen, wrench, wrench_t = obs.hand_tracked, obs.hand_pos_m, obs.wrench, obs.t_s
         if tracked:
-            hand_pos, hand_t = seen, obs.t_s
+            hand_pos, body, hand_t = seen, obs.body_m, obs.t_s
         inp = ControllerInput(
-            obs.t_s, obs.q, obs.qdot, wrench, wrench_t, hand_pos, hand_t, obs.phase != "idle"
+            obs.t_s,
+            obs.q,
+            obs.qdot,
+            wrench,
+            wrench_t,
+            hand_pos,
+            hand_t,
+            obs.phase != "idle",
+            body,
         )
         t0 = clock()
         out = ctrl.step(inp)
@@ -405,9 +453,9 @@ def _tick_loop(
                 out.gripper_open,
                 obs.hand_pos_m if obs.hand_tracked else None,
             )
-        tally.tick(obs, out)
+        mt = tally.tick(obs, out, world.data)
         if tr is not None:
-            _trace_tick(tr, obs, out)
+            _trace_tick(tr, obs, out, mt)
         obs = world.step(out.qdot_cmd, out.gripper_open)
         tally.after_step(obs.t_s, ctrl.phase, replay_cfg.settle_s)
         outcome = episode_outcome(obs, out, tally, replay_cfg, tick == n_ticks - 1)
@@ -444,6 +492,8 @@ def _episode_result(
         max_speed_toward_m_s=tally.worst[1],
         limit_at_max_m_s=tally.worst[2],
         max_iso_excess_m_s=tally.worst[0],
+        iso_worst_pair=tally.worst_pair,
+        ctrl_max_iso_excess_m_s=tally.worst_ctrl,
         max_cmd_excess_m_s=tally.worst_cmd,
         iso_violation_ticks=tally.n_viol,
         lp_infeasible_ticks=tally.n_infeasible,

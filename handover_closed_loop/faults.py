@@ -300,11 +300,8 @@ class FaultInjector:
         self._last = out
         return out
 
-    def hand(
-        self, t_s: float, tracked: bool, pos: np.ndarray, tool_m: Callable[[], np.ndarray]
-    ) -> tuple[bool, np.ndarray]:
-        """(tracked, position) of the hand the controller gets; `tool_m()` gives the
-        tool's position, asked for once, when a lunge starts."""
+    def hand(self, t_s: float, tracked: bool, pos: np.ndarray) -> tuple[bool, np.ndarray]:
+        """(tracked, position) of the hand the controller gets."""
         f = self.fault
         if f is None or not f.active(t_s):
             return tracked, pos
@@ -312,14 +309,27 @@ class FaultInjector:
             return False, pos
         if f.name == "tracking_jump":
             return tracked, pos + f.magnitude * np.asarray(f.direction)
-        if f.name == "person_lunge":
-            if self._lunge is None:
-                d = tool_m() - pos
-                dist = float(np.linalg.norm(d))
-                self._lunge = (d / max(dist, 1e-9), max(dist - 0.05, 0.0))  # stops 5 cm short
-            direction, room = self._lunge
-            return tracked, pos + min(f.magnitude * (t_s - f.t_s), room) * direction
         return tracked, pos
+
+    def lunge_offset(
+        self, t_s: float, hand_m: np.ndarray, tool_m: Callable[[], np.ndarray]
+    ) -> np.ndarray | None:
+        """The person's displacement by a `person_lunge` (None: none now): the whole arm
+        moves at the fault's speed towards the tool, stopping 5 cm short, for the fault's
+        duration, then draws back at the same speed. The direction and the room are
+        taken once, when the lunge starts, from the hand and the tool's position."""
+        f = self.fault
+        if f is None or f.name != "person_lunge" or t_s < f.t_s:
+            return None
+        if self._lunge is None:
+            d = tool_m() - hand_m
+            dist = float(np.linalg.norm(d))
+            self._lunge = (d / max(dist, 1e-9), max(dist - 0.05, 0.0))
+        direction, room = self._lunge
+        out = min(f.magnitude * (t_s - f.t_s), room)
+        if not f.active(t_s):
+            out = min(f.magnitude * f.duration_s, room) - f.magnitude * (t_s - f.t_s - f.duration_s)
+        return out * direction if out > 0.0 else None
 
     def late_ticks(self, t_s: float, tick: int, dt_s: float, every: int) -> int:
         """Extra world steps before the controller's tick (a late tick)."""

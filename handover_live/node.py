@@ -7,6 +7,12 @@ until the next start: a stream that stops for longer than `max_age_ms` (stale), 
 header stamp that goes back or jumps by more than `max_stamp_gap_ms` (lost or
 reordered readings: the window would join two stretches of force), and a stream whose
 rate is not the detector's.
+
+A reading with a non-finite channel (NaN, ±inf: a corrupted message or a faulted
+sensor) never opens the gripper: `Detector.push` takes no decision on a window that
+holds it. The node keeps the handover armed (the detector scores again once a full
+window of finite readings has followed), counts every such reading and warns at the
+first one of each handover, not at every one of a 500 Hz stream.
 """
 
 from __future__ import annotations
@@ -70,8 +76,10 @@ class ReleaseNode:
         self.ended = 0  # handovers over: released, or stopped trusting the input
         self.releases = 0
         self.readings = 0  # readings received in all, armed or not
+        self.nonfinite = 0  # armed readings with a non-finite channel, in all
         self.armed = False
         self._n = 0
+        self._warned = False  # of a non-finite reading in this handover
         self._first_stamp = 0
         self._last_stamp = 0
         self._last_arrival = 0
@@ -83,6 +91,7 @@ class ReleaseNode:
         self.handover += 1
         self.armed = True
         self._n = 0
+        self._warned = False
         self.detector.reset()
         log.info("handover %d: start", self.handover)
         return Event("start", self.handover, 0, int(stamp_ns))
@@ -117,10 +126,22 @@ class ReleaseNode:
                 detail = f"stream at {rate_hz:.0f} Hz, the detector reads {want:.0f} Hz"
                 return Step(event=self._disarm("rate", stamp_ns, detail))
         self._last_stamp, self._last_arrival = stamp_ns, arrival_ns
-        k = self.detector.decisions_taken
+        k, bad = self.detector.decisions_taken, self.detector.nonfinite_readings
         release = self.detector.push(values)
         n = self._n
         self._n += 1
+        if self.detector.nonfinite_readings > bad:  # as the detector holds it (float32)
+            self.nonfinite += 1
+            if not self._warned:
+                self._warned = True
+                log.warning(
+                    "handover %d: reading %d is not finite %s; no release while it is in "
+                    "the detector's window (%d readings)",
+                    self.handover,
+                    n,
+                    values,
+                    self.detector.history,
+                )
         p = self.detector.probability if self.detector.decisions_taken > k else None
         if not release:
             return Step(probability=p)

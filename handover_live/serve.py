@@ -80,6 +80,7 @@ class ServeSummary:
     handovers: int  # over: released, or ended by input the detector cannot trust
     releases: int
     readings: int  # received, armed or not
+    nonfinite: int  # armed readings with a non-finite channel (none of them released)
 
 
 class _EventLog:
@@ -260,11 +261,12 @@ def _serve(
     finally:
         out.close()
         close(transport)
-    summary = ServeSummary(node.ended, node.releases, node.readings)
+    summary = ServeSummary(node.ended, node.releases, node.readings, node.nonfinite)
     log.info(
-        "served %d handovers: %d releases, %d readings",
+        "served %d handovers: %d releases, %d readings (%d not finite)",
         summary.handovers,
         summary.releases,
         summary.readings,
+        summary.nonfinite,
     )
     return summary

@@ -15,8 +15,19 @@ the score has exceeded the threshold at the last `hold_decisions` decisions (1 =
 published rule: open at the first score above it). `Detector.scores` computes the same scores for a
 whole recording in batches; the two agree (tests/handover_ml/test_detector.py).
 
-Before the first decision `push` returns False and `probability` is NaN. A reading
-with NaN gives a NaN score, which never opens.
+Before the first decision `push` returns False and `probability` is NaN.
+
+A non-finite reading (NaN or ±inf in any channel, as held in float32) never leads to a
+release: a decision whose window holds one, or whose baseline W0 (F0) was averaged over
+one, is not scored; its score is NaN, which never opens and breaks a hold. So after a
+non-finite reading at n the next decision comes at the first decision reading from
+n + `history` on (a full window of finite readings), and one among the first
+`baseline_readings` leaves the whole episode without a release where the score reads the
+baseline (`Scorer.uses_baseline`). The scores cannot be trusted to do this themselves:
+the trees send NaN down their missing-value branch and give a finite P(open), an inf
+force is "above τ" for the thresholds, and the LSTM's saturating gates turn an inf input
+into a finite score. `raw_scores` applies the same rule, so that batch and stream agree;
+on finite readings neither changes a score.
 """
 
 from __future__ import annotations
@@ -63,6 +74,7 @@ def episode_baseline(wrench: np.ndarray, readings: int) -> np.ndarray:
 
 class Scorer(Protocol):
     history: int  # readings each score looks at
+    uses_baseline: bool  # whether a score reads the episode's baseline W0 (F0)
 
     def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
         """(B, history, 6) float32 windows, (B, 6) float64 baselines → (B,) float64."""
@@ -73,6 +85,7 @@ class FzScorer:
     """Score = Fz of the last reading (N)."""
 
     history = 1
+    uses_baseline = False
 
     def score(self, windows: np.ndarray, baseline: np.ndarray) -> np.ndarray:
         return windows[:, -1, 2].astype(np.float64)
@@ -80,6 +93,8 @@ class FzScorer:
 
 class ForceChangeScorer:
     """Score = min over the last `hold` readings of |F − F₀| (N); > τ ⇔ held above τ."""
+
+    uses_baseline = True
 
     def __init__(self, hold: int) -> None:
         self.history = hold
@@ -115,6 +130,7 @@ class LSTMScorer:
         self.device = device
         self.history = spec.window.sequence_length
         self.use_reference = spec.lstm.reference == "episode_start"
+        self.uses_baseline = self.use_reference
         offsets = spec.member_logit_offsets
         parts = (
             [
@@ -387,6 +403,8 @@ class StreamingLSTM:
 class GBTScorer:
     """Score = P(open) of the tree ensemble on the window's features."""
 
+    uses_baseline = True  # the features are of the window minus W0
+
     def __init__(self, spec: ArtifactSpec, weights: dict[str, np.ndarray]) -> None:
         assert spec.features is not None and spec.gbt_baseline is not None
         self.features = spec.features
@@ -461,6 +479,7 @@ class Detector:
         # window, as the published node waited for 500 readings) and the baseline.
         first = spec.window.sequence_length if spec.detector in ("lstm", "gbt-features") else 1
         self.min_readings = max(first, self.history, self.baseline_readings, 1)
+        self._reads_baseline = bool(self.scorer.uses_baseline) and self.baseline_readings > 0
         self.decision_period = int(spec.decision_period)
         self.hold = int(spec.hold_decisions)
         self._recent = np.full(self.hold, -np.inf)
@@ -500,10 +519,18 @@ class Detector:
         """Decisions since the last `reset` (each one updates `probability`)."""
         return self._k
 
+    @property
+    def nonfinite_readings(self) -> int:
+        """Readings with a non-finite channel since the last `reset` (module docstring)."""
+        return self._bad
+
     def reset(self) -> None:
         """Forget the episode: call before every handover."""
         self._n = 0
         self._k = 0  # decisions taken
+        self._bad = 0  # non-finite readings
+        self._last_bad = -1  # the last non-finite reading (-1: none)
+        self._bad_baseline = False  # a non-finite reading among the baseline's
         self._baseline = np.zeros(6, dtype=np.float64)
         self._recent[:] = -np.inf
         self.probability = float("nan")
@@ -520,17 +547,25 @@ class Detector:
             raise InputError("Detector.push", f"expected six numbers ({err})") from None
         n = self._n
         self._n += 1
+        # Checked as held (float32): a float64 beyond its range is inf here.
+        if not np.isfinite(self._buf[i]).all():
+            self._bad += 1
+            self._last_bad = n
         b = self.baseline_readings
         if n < b:
             self._first[n] = self._buf[i]
             if n == b - 1:
                 self._baseline = episode_baseline(self._first, b)
+                self._bad_baseline = self._last_bad >= 0
         st = self._streaming
         if st is not None:
+            # Every reading, finite or not: the stream's state must follow the readings.
             st.push(n, self._buf, i, self._baseline)
         if n + 1 < self.min_readings or (n + 1 - self.min_readings) % self.decision_period:
             return False
-        if st is not None:
+        if n - self._last_bad < h or (self._bad_baseline and self._reads_baseline):
+            score = float("nan")  # it rests on a non-finite reading (module docstring)
+        elif st is not None:
             score = st.decide(n)
         else:
             window = self._buf[i + 1 : i + 1 + h]
@@ -554,7 +589,7 @@ class Detector:
             return raw
         out = np.full_like(raw, np.nan)
         idx = self.decision_readings(len(raw))
-        v = np.nan_to_num(raw[idx], nan=-np.inf)
+        v = np.nan_to_num(raw[idx], nan=-np.inf, neginf=-np.inf)
         if len(v) >= hold:
             out[idx[hold - 1 :]] = np.lib.stride_tricks.sliding_window_view(v, hold).min(axis=1)
         return out
@@ -574,18 +609,26 @@ class Detector:
         base = self.baseline(wrench)
         if isinstance(self.scorer, ForceChangeScorer):
             out[ends] = self.scorer.episode_scores(wrench, base, ends)
-            return out
-        offs = np.arange(-self.history + 1, 1)
-        for k in range(0, len(ends), batch):
-            e = ends[k : k + batch]
-            win = wrench[e[:, None] + offs[None, :]]
-            out[e] = self.scorer.score(win, np.broadcast_to(base, (len(e), 6)))
+        else:
+            offs = np.arange(-self.history + 1, 1)
+            for k in range(0, len(ends), batch):
+                e = ends[k : k + batch]
+                win = wrench[e[:, None] + offs[None, :]]
+                out[e] = self.scorer.score(win, np.broadcast_to(base, (len(e), 6)))
+        bad = ~np.isfinite(wrench).all(axis=1)
+        if bad.any():  # the rule of `push` (module docstring)
+            last_bad = np.maximum.accumulate(np.where(bad, np.arange(n), -1))
+            b = self.baseline_readings
+            if self._reads_baseline and bad[:b].any():
+                out[ends] = np.nan
+            else:
+                out[ends[ends - last_bad[ends] < self.history]] = np.nan
         return out
 
     def decisions(self, wrench: np.ndarray) -> np.ndarray:
         """Per-reading "open now" of a whole episode, equal to pushing it reading by reading."""
         s = self.scores(wrench)
-        return np.nan_to_num(s, nan=-np.inf) > self.threshold
+        return np.nan_to_num(s, nan=-np.inf, neginf=-np.inf) > self.threshold
 
     def first_release(self, wrench: np.ndarray) -> int | None:
         return first_true(self.decisions(wrench))

@@ -18,9 +18,11 @@ object, whatever touches them) exerts on link 6.
 The object is a free body of two boxes (a grip part between the pads and an outer
 part sticking out along flange +x); it collides only with the pads and the floor, so
 a step costs a handful of box-box contacts. The person's hand is a mocap body
-``hand`` without collision: it acts through forces computed by
-`sim_generator.person.Person` (xfrc_applied), which keeps the interaction exact and
-known (ground truth) and the model cheap.
+``hand`` without collision: it acts through forces computed by the world
+(xfrc_applied), which keeps the interaction exact and known (ground truth) and the
+model cheap. The person's body (`sim_generator.person_body`: hand, forearm, upper arm,
+head, torso) is mocap geometry without collision, placed around the hand every tick,
+for the closed loop's ISO/TS 15066 monitor.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 
 from handover_robot.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
 from sim_generator.config import ArmConfig, SimConfig
+from sim_generator.person_body import person_xml
 
 # Cylinder radius per link used for the (unpublished) link inertias and visuals.
 LINK_RADIUS_M: tuple[float, ...] = (0.075, 0.075, 0.06, 0.05, 0.05, 0.045)
@@ -244,10 +247,9 @@ def build_mjcf(
         'contype="0" conaffinity="1" rgba="0.9 0.9 0.9 1"/>'
         + arm_body.replace("{tool}", tool_body)
         + object_xml(obj)
-        + '<body name="hand" mocap="true" pos="1 0 0">'
-        '<geom type="sphere" size="0.04" contype="0" conaffinity="0" rgba="0.9 0.7 0.6 0.6"/>'
-        "</body>"
-        "</worldbody>"
+        + '<body name="hand" mocap="true" pos="1 0 0"><site name="hand" size="0.01"/></body>'
+        + person_xml()
+        + "</worldbody>"
         '<contact><exclude body1="finger_left" body2="finger_right"/></contact>'
         # The 2F-85's fingers are one linkage driven by one motor and are not
         # backdrivable: they move together, so a side push on the object reaches the

@@ -21,7 +21,8 @@ API (stable; the controller of `controller/` and the episode generator both use 
   reading through the sensor model (fx fy fz N, tx ty tz N·m, flange frame = DH frame
   6, the load the tool exerts on the flange: at rest +z carries the tool's weight when
   the flange points down); `wrench_true` (6,) the same without the sensor model;
-  `hand_pos_m` (3,) tracked hand (world), `hand_tracked`; `object_in_hand` (the
+  `hand_pos_m` (3,) tracked hand (world), `hand_tracked`, `body_m` (3, 3) the
+  person's wrist, elbow and head (`sim_generator.person_body`); `object_in_hand` (the
   person holds it), `object_dropped` (fell with nobody holding it, sticky);
   `hand_force_n` (|force of the person's hand on the object|), `impact_force_n`
   (|impact force| acting now), `person_pulling_s` (time the person has been pulling
@@ -63,6 +64,7 @@ from handover_ml.errors import HandoverMLError
 from handover_robot.robot import ROBOTIQ_2F85, UR10E
 from sim_generator.config import SimConfig
 from sim_generator.model import build_model
+from sim_generator.person_body import PersonFrame, part_poses, person_frame, person_points
 from sim_generator.scenario import Pulse, Scenario
 from sim_generator.sensor import SensorModel
 
@@ -109,6 +111,7 @@ class Observation(NamedTuple):
     wrench_true: np.ndarray
     hand_pos_m: np.ndarray
     hand_tracked: bool
+    body_m: np.ndarray  # (3, 3): the person's wrist, elbow and head (as the hand, tracked)
     object_in_hand: bool
     object_dropped: bool
     hand_force_n: float
@@ -190,6 +193,12 @@ class HandoverWorld:
         self._finger0 = int(self._fingers[0])
         self._finger_act = m.actuator("finger_left").id
         self._point_ids = np.array([m.body(n).id for n in LINK_POINTS])
+        self._part_mocap = {
+            name: int(m.body_mocapid[m.body(name).id])
+            for name in ("person_hand", "person_forearm", "person_upper_arm", "person_head")
+            + ("person_torso",)
+        }
+        self.person_offset_m = np.zeros(3)  # a lunge's displacement of the whole arm
         self._half_stroke = ROBOTIQ_2F85.stroke_m / 2
         # The scenario's grip force and a finger speed as the 2F-85's.
         f = scenario.grip_force_n
@@ -234,6 +243,7 @@ class HandoverWorld:
         away = away / max(np.linalg.norm(away), 1e-9)
         self._away = away
         self.hand_rest_m = self.hand_target_m + 0.4 * away - np.array([0.0, 0.0, 0.3])
+        self.person: PersonFrame = person_frame(self.hand_target_m, away)
 
     def _set_pull(self) -> np.ndarray:
         """`pull_dir_world`: the scenario's object-frame pull direction
@@ -287,6 +297,8 @@ class HandoverWorld:
         self._bump_times: list[tuple[float, Pulse]] = []
         self._next_impact_s = min((t for t, _ in self._impacts), default=np.inf)
         d.mocap_pos[self._hand_mocap] = self.hand_rest_m
+        self.person_offset_m = np.zeros(3)
+        self._finger_ctrl = 0.0
         self._quiet_until_s = -1.0
         self.sensor.reset()
         return self._observe()
@@ -310,11 +322,21 @@ class HandoverWorld:
         clipped = [
             -m if v < -m else (m if v > m else v) for v, m in zip(vals, self._qd_max_l, strict=True)
         ]
-        self.advance(clipped, bool(gripper_open))
+        self.advance(clipped, bool(gripper_open), finger_speed_limited=True)
         return self._observe()
 
-    def advance(self, qdot_cmd: np.ndarray | list[float] | None, gripper_open: bool) -> None:
+    def advance(
+        self,
+        qdot_cmd: np.ndarray | list[float] | None,
+        gripper_open: bool,
+        finger_speed_limited: bool = False,
+    ) -> None:
         """`step` without validation or an observation (`None`: keep the last command).
+
+        `finger_speed_limited` (as `step` has it): the fingers' target moves at the
+        2F-85's finger speed (`gripper.finger_speed_m_s`, datasheet 20-150 mm/s) instead
+        of jumping; the force-limited servo alone opens them at ~2 m/s. The generator's
+        episodes end at the opening, where the target's jump is never seen.
 
         The episode generator drives the world through this and reads `wrench_true`
         (the physical reading at the end of the period); the sensor model is applied
@@ -326,6 +348,13 @@ class HandoverWorld:
             d.ctrl[6:12] = qdot_cmd
         if gripper_open != self._gripper_open:
             self._set_gripper(gripper_open)
+        if finger_speed_limited:
+            target = self._half_stroke if self._gripper_open else 0.0
+            dx = self.cfg.gripper.finger_speed_m_s * self.dt_s
+            x = self._finger_ctrl
+            x = min(x + dx, target) if target > x else max(x - dx, target)
+            self._finger_ctrl = x
+            d.ctrl[12:14] = x
         self._person_and_impacts()
         mujoco.mj_step(self.model, d, self.substeps)
         self.k += 1
@@ -685,8 +714,13 @@ class HandoverWorld:
         if not self._gripper_open:
             self._update_dropped()
         wt = -d.sensordata[:6]
-        hand = self._hand_position()
+        hand = self._hand_position() + self.person_offset_m
         d.mocap_pos[self._hand_mocap] = hand  # drawn only: the hand has no collision
+        pts = person_points(self.person, hand)
+        for name, (pos, quat) in part_poses(pts).items():
+            k = self._part_mocap[name]
+            d.mocap_pos[k] = pos
+            d.mocap_quat[k] = quat
         tracked = True
         if sc.tracking_lost_s is not None:
             rel = self.t_s - sc.reach_start_s
@@ -702,6 +736,7 @@ class HandoverWorld:
             wrench_true=wt,
             hand_pos_m=hand,
             hand_tracked=tracked,
+            body_m=np.array([pts["wrist"], pts["elbow"], pts["head"]]),
             object_in_hand=self.phase in HELD_PHASES and not self._dropped,
             object_dropped=self._dropped,
             hand_force_n=self._hand_force_n,

@@ -233,3 +233,146 @@ def test_streaming_lstm_for_every_alignment(
     # Twice: reset forgets the episode.
     _, again = _stream(det, w)
     np.testing.assert_array_equal(again, prob)
+
+
+# Every kind of detector, each on its own scoring path: the thresholds (no baseline, and
+# F0), the streaming LSTM (W0 reference; the window's own, with the force-change channel;
+# an ensemble holding over two decisions), the LSTM scored a window at a time by torch,
+# and the trees.
+KINDS = [
+    "fz-threshold",
+    "force-threshold",
+    "lstm",
+    "lstm-window-start",
+    "lstm-ensemble",
+    "lstm-torch",
+    "gbt",
+]
+# Whether the kind's score reads the episode's baseline: by hand, from the scores' definitions.
+READS_BASELINE = {
+    "fz-threshold": False,
+    "force-threshold": True,
+    "lstm": True,
+    "lstm-window-start": False,
+    "lstm-ensemble": True,
+    "lstm-torch": True,
+    "gbt": True,
+}
+
+
+def _detector(kind, request, threshold=None) -> Detector:
+    if kind in ("fz-threshold", "force-threshold"):
+        return Detector.load(kind, threshold=threshold)
+    if kind == "gbt":
+        res = request.getfixturevalue("gbt_result")
+        return Detector(res.spec, res.weights, threshold=threshold)
+    name = {"lstm-window-start": "lstm_cross_fit_result", "lstm-ensemble": "lstm_ensemble_result"}
+    res = request.getfixturevalue(name.get(kind, "lstm_result"))
+    spec = res.spec
+    if kind == "lstm-window-start":
+        lstm = spec.lstm.model_copy(update={"reference": "window_start"})
+        spec = spec.model_copy(update={"lstm": lstm})
+    if kind == "lstm-ensemble":
+        spec = spec.model_copy(update={"hold_decisions": 2})
+    if kind == "lstm-torch":  # a period other than the pooling: no streaming LSTM
+        spec = spec.model_copy(update={"decision_period": 20})
+    det = Detector(spec, res.weights, threshold=threshold)
+    assert (det._streaming is None) == (kind == "lstm-torch")
+    assert det._reads_baseline == READS_BASELINE[kind]
+    return det
+
+
+def _releasing(kind, request, w: np.ndarray) -> tuple[Detector, int]:
+    """The kind's detector with a threshold that releases on `w` at a reading r whose
+    window starts after the baseline's readings, and r.
+
+    The threshold lies midway in the widest gap between the scores above all those
+    before, so that the streaming LSTM's float32 rounding (1e-6) cannot move a decision.
+    """
+    det = _detector(kind, request)
+    h, b = det.history, det.baseline_readings
+    at = det.decision_readings(len(w))
+    v = det.scores(w)[at]
+    early = np.nanmax(v[at <= h + b - 1])
+    cand = np.r_[early, np.unique(v[(at > h + b - 1) & (v > early)])]
+    k = int(np.argmax(np.diff(cand)))
+    assert cand[k + 1] - cand[k] > 1e-5
+    det = _detector(kind, request, threshold=float(0.5 * (cand[k] + cand[k + 1])))
+    r = det.first_release(w)
+    assert r is not None and r - h + 1 >= b
+    return det, r
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize("where", ["last", "middle", "oldest", "baseline"])
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_nonfinite_reading_never_releases(few_store, request, kind, where, bad) -> None:
+    """A real handover that releases at r, with one reading made non-finite: r itself,
+    one in the middle or at the start of r's window (one channel each), or one of the
+    baseline's readings. No release while it is in the window; the clean stream's
+    decisions elsewhere; for a detector that reads the baseline, none after a bad one."""
+    w = few_store.episode(10).wrench  # the shortest handover
+    det, r = _releasing(kind, request, w)
+    h = det.history
+    m, channel = {"last": (r, 2), "middle": (r - h // 2, 4), "oldest": (r - h + 1, 0)}.get(
+        where, (det.baseline_readings // 2, 1)
+    )
+    # The decisions the rule leaves: the clean stream's, but none that rest on reading m.
+    at = det.decision_readings(len(w))
+    raw = det.raw_scores(w)
+    rests = (at >= m) & (at - h < m)
+    if m < det.baseline_readings and READS_BASELINE[kind]:
+        rests[:] = True
+    raw[at[rests]] = np.nan
+    want = np.nan_to_num(det.held(raw), nan=-np.inf) > det.threshold
+
+    w = w.copy()
+    w[m, channel] = bad
+    dec, prob = _stream(det, w)
+    assert not dec[m : m + h].any() and (where == "baseline" or not dec[r])
+    np.testing.assert_array_equal(dec, want)
+    assert np.isnan(prob[at[rests]]).all()
+    assert det.nonfinite_readings == 1
+    # The batch evaluation takes the same decisions.
+    np.testing.assert_array_equal(det.decisions(w), want)
+    if where == "baseline":
+        assert dec.any() != READS_BASELINE[kind]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_stream_of_nonfinite_readings_never_releases(request, kind, bad) -> None:
+    # Threshold -inf: any score at all would open.
+    det = _detector(kind, request, threshold=-np.inf)
+    w = np.full((det.min_readings + 300, 6), bad, dtype=np.float32)
+    dec, prob = _stream(det, w)
+    assert not dec.any() and np.isnan(prob).all()
+    assert det.decisions_taken == len(det.decision_readings(len(w))) > 0
+    assert det.nonfinite_readings == len(w)
+    assert not det.decisions(w).any()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_decisions_come_back_a_window_after_the_last_nonfinite_reading(request, kind) -> None:
+    """Threshold -inf, so that every decision with a score opens: after a run of bad
+    readings, the first to open is the first decision a whole window after the run's
+    last reading (and the hold's decisions before it)."""
+    det = _detector(kind, request, threshold=-np.inf)
+    h = det.history
+    start = det.min_readings + 3 * det.decision_period + 7  # off the decision grid
+    w = np.zeros((start + 3 * h + 100, 6), dtype=np.float32)
+    w[:, 2] = -5.0  # an object's weight
+    w[start : start + 40, 3] = np.nan
+    w[start + 40] = np.inf
+    last = start + 40
+    at = det.decision_readings(len(w))
+    scored = (at < start) | (at - last >= h)
+    opens = np.zeros(len(w), dtype=bool)
+    opens[at[det.hold - 1 :]] = np.lib.stride_tricks.sliding_window_view(scored, det.hold).all(
+        axis=1
+    )
+    dec, prob = _stream(det, w)
+    np.testing.assert_array_equal(dec, opens)
+    assert opens[:start].any() and opens[last + h :].any() and not opens[start : last + h].any()
+    np.testing.assert_array_equal(np.isnan(prob[at]), ~scored)
+    np.testing.assert_array_equal(det.decisions(w), opens)

@@ -1,0 +1,175 @@
+"""What the safety layer checks: capsules over the whole arm and tool, parts of the person.
+
+The arm is covered by one capsule per link around its DH segment (the origin of frame
+k-1 to the origin of frame k, both fixed in link k; `arm_capsules`) and by capsules of
+the tool in the flange frame (gripper body, fingers, the held object). The person is a
+set of parts, spheres around one tracked point or capsules between two (hand, forearm,
+head, ...), each with its ISO/TS 15066 body region.
+
+For every pair (robot capsule, person part) the rule of `pair_row` gives one row of the
+paper's LP (eq. 7): the closest points c_r (robot segment) and c_h (person segment),
+the separation s = |c_h - c_r| - r_r - r_h and the unit direction n = (c_h - c_r)/|...|.
+The separation of the two capsules shrinks at n . v(c_r) - n . v(c_h): the closest
+points of convex bodies govern their distance (its derivative is that of the closest
+pair, whatever the bodies' rotation), so bounding n . v(c_r) for every pair bounds how
+fast any part of the arm closes on any part of the person. In contact (s <= 0) no
+direction is safe: the row bounds the speed |v(c_r)| + r_r |w| of every point of the
+capsule within r_r of c_r, whatever the direction.
+
+With the person not tracked, `fallback_rows` bounds every capsule's ends the same way
+(|v| + r |w|; the fastest point of a rigid segment is one of its ends) by the smallest
+PFL speed of the regions that can be reached.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from handover_robot.kinematics import Frame, Vec3, point_in_frame, point_velocity
+from handover_robot.robot import RobotParams
+
+# (W_k, C_k) of `handover_robot.kinematics.twist_sums`: a link's velocity sums.
+TwistSum = tuple[float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class RobotCapsule:
+    """A capsule fixed to link `link` (DH frame index 1..n): ends in that frame."""
+
+    name: str
+    link: int
+    a_m: Vec3
+    b_m: Vec3
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class PersonPart:
+    """A part of the person: a sphere around tracked point `points[0]`, or a capsule from
+    `points[0]` to `points[1]` (indices into the tracked points), in one body region."""
+
+    name: str
+    points: tuple[int, ...]
+    radius_m: float
+    region: str
+    pfl_m_s: float  # the region's PFL speed for this robot (`pfl_speed_limit`)
+
+
+@dataclass(frozen=True)
+class PairRow:
+    """One LP row: `coef` . (the joint-velocity sums) gives the speed it bounds."""
+
+    capsule: int
+    part: int
+    separation_m: float
+    direction: Vec3  # (0, 0, 0): contact, the row bounds the speed in every direction
+    point_m: Vec3  # c_r, the robot capsule's closest point
+    human_speed_m_s: float  # the person's speed towards the robot at c_h (>= 0)
+
+
+def dh_segment_in_link(robot: RobotParams, k: int) -> Vec3:
+    """The origin of DH frame k-1 in frame k's coordinates (k = 1..n).
+
+    Frame k = frame k-1 Rot_z(q) Trans_z(d) Trans_x(a) Rot_x(alpha), so frame k-1's
+    origin in frame k is Rot_x(-alpha) (-a, 0, -d) = (-a, -d sin(alpha), -d cos(alpha)),
+    whatever q: both ends of the segment are fixed in link k.
+    """
+    a, d, al = robot.dh_a_m[k - 1], robot.dh_d_m[k - 1], robot.dh_alpha_rad[k - 1]
+    return (-a, -d * math.sin(al), -d * math.cos(al))
+
+
+def arm_capsules(robot: RobotParams, radii_m: Sequence[float]) -> list[RobotCapsule]:
+    """One capsule per link around its DH segment, `radii_m[k-1]` for link k."""
+    if len(radii_m) != robot.n_joints:
+        raise ValueError(f"expected {robot.n_joints} link radii, got {len(radii_m)}")
+    return [
+        RobotCapsule(f"link{k}", k, dh_segment_in_link(robot, k), (0.0, 0.0, 0.0), radii_m[k - 1])
+        for k in range(1, robot.n_joints + 1)
+    ]
+
+
+def closest_segment_points(p0: Vec3, p1: Vec3, q0: Vec3, q1: Vec3) -> tuple[float, float]:
+    """Parameters (s, t) in [0, 1] of the closest points p0 + s (p1 - p0), q0 + t (q1 - q0)
+    of two segments (Ericson, Real-Time Collision Detection, sec. 5.1.9); a segment may
+    be a point."""
+    d1 = (p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2])
+    d2 = (q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2])
+    r = (p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2])
+    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
+    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
+    f = d2[0] * r[0] + d2[1] * r[1] + d2[2] * r[2]
+    eps = 1e-18
+    if a <= eps and e <= eps:
+        return 0.0, 0.0
+    if a <= eps:
+        return 0.0, min(max(f / e, 0.0), 1.0)
+    c = d1[0] * r[0] + d1[1] * r[1] + d1[2] * r[2]
+    if e <= eps:
+        return min(max(-c / a, 0.0), 1.0), 0.0
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    denom = a * e - b * b
+    s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > eps else 0.0
+    t = (b * s + f) / e
+    if t < 0.0:
+        t, s = 0.0, min(max(-c / a, 0.0), 1.0)
+    elif t > 1.0:
+        t, s = 1.0, min(max((b - c) / a, 0.0), 1.0)
+    return s, t
+
+
+def _lerp(p: Vec3, q: Vec3, s: float) -> Vec3:
+    return (p[0] + s * (q[0] - p[0]), p[1] + s * (q[1] - p[1]), p[2] + s * (q[2] - p[2]))
+
+
+def capsule_ends(
+    capsules: Sequence[RobotCapsule], frames: Sequence[Frame]
+) -> list[tuple[Vec3, Vec3]]:
+    """Each capsule's two ends in the base frame at the configuration of `frames`."""
+    return [
+        (point_in_frame(frames[c.link], c.a_m), point_in_frame(frames[c.link], c.b_m))
+        for c in capsules
+    ]
+
+
+def pair_rows(
+    capsules: Sequence[RobotCapsule],
+    ends: Sequence[tuple[Vec3, Vec3]],
+    parts: Sequence[PersonPart],
+    points_m: Sequence[Vec3],
+    velocities_m_s: Sequence[Vec3],
+) -> list[PairRow]:
+    """The rows of every (capsule, part) pair (the module's rule)."""
+    rows = []
+    for j, part in enumerate(parts):
+        h0 = points_m[part.points[0]]
+        h1 = points_m[part.points[-1]]
+        u0 = velocities_m_s[part.points[0]]
+        u1 = velocities_m_s[part.points[-1]]
+        for i, cap in enumerate(capsules):
+            e0, e1 = ends[i]
+            s, t = closest_segment_points(e0, e1, h0, h1)
+            cr, ch = _lerp(e0, e1, s), _lerp(h0, h1, t)
+            d = (ch[0] - cr[0], ch[1] - cr[1], ch[2] - cr[2])
+            dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            sep = dist - cap.radius_m - part.radius_m
+            if sep <= 0.0 or dist < 1e-9:
+                rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), cr, 0.0))
+                continue
+            n = (d[0] / dist, d[1] / dist, d[2] / dist)
+            uh = _lerp(u0, u1, t)
+            vh = -(n[0] * uh[0] + n[1] * uh[1] + n[2] * uh[2])
+            rows.append(PairRow(i, j, sep, n, cr, vh if vh > 0.0 else 0.0))
+    return rows
+
+
+def row_speed(row_dir: Vec3, radius_m: float, sums: TwistSum, p: Vec3) -> float:
+    """The speed a row bounds for the link motion `sums`: n . v(p), or in contact
+    (n = 0) |v(p)| + r |w| (every point of the capsule within r of p)."""
+    v = point_velocity(sums, p)
+    n0, n1, n2 = row_dir
+    if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
+        w = math.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2])
+        return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + radius_m * w
+    return n0 * v[0] + n1 * v[1] + n2 * v[2]
