@@ -237,8 +237,9 @@ class _Tally:
     def tick(self, obs: Any, out: Any, data: Any) -> Any:
         """Add one tick; returns the monitor's worst pair of it (`MonitorTick`)."""
         # The ISO check from the world's true state (the object is the robot's while
-        # the gripper holds it), and the controller's own figures beside it.
-        mt = self.monitor.tick(data, not self.gripper_open)
+        # the gripper holds it: not once released, nor once it fell out of the closed
+        # gripper), and the controller's own figures beside it.
+        mt = self.monitor.tick(data, not self.gripper_open and not obs.object_dropped)
         if mt.excess_m_s > self.worst[0]:
             self.worst = (mt.excess_m_s, mt.speed_m_s, mt.limit_m_s)
             self.worst_pair = mt.pair

@@ -560,7 +560,11 @@ class Detector:
         st = self._streaming
         if st is not None:
             # Every reading, finite or not: the stream's state must follow the readings.
-            st.push(n, self._buf, i, self._baseline)
+            if self._bad:  # NaN and inf run through the cells of the windows that hold them
+                with np.errstate(invalid="ignore", over="ignore"):
+                    st.push(n, self._buf, i, self._baseline)
+            else:
+                st.push(n, self._buf, i, self._baseline)
         if n + 1 < self.min_readings or (n + 1 - self.min_readings) % self.decision_period:
             return False
         if n - self._last_bad < h or (self._bad_baseline and self._reads_baseline):
@@ -606,24 +610,35 @@ class Detector:
         ends = self.decision_readings(n)
         if not len(ends):
             return out
-        base = self.baseline(wrench)
-        if isinstance(self.scorer, ForceChangeScorer):
-            out[ends] = self.scorer.episode_scores(wrench, base, ends)
-        else:
-            offs = np.arange(-self.history + 1, 1)
-            for k in range(0, len(ends), batch):
-                e = ends[k : k + batch]
-                win = wrench[e[:, None] + offs[None, :]]
-                out[e] = self.scorer.score(win, np.broadcast_to(base, (len(e), 6)))
         bad = ~np.isfinite(wrench).all(axis=1)
-        if bad.any():  # the rule of `push` (module docstring)
+        if bad.any():
+            # The windows that hold them are scored, then set to NaN: numpy's warnings
+            # about them say nothing the rule does not handle.
+            with np.errstate(invalid="ignore", over="ignore"):
+                self._score_into(out, wrench, ends, batch)
+            # The rule of `push` (module docstring).
             last_bad = np.maximum.accumulate(np.where(bad, np.arange(n), -1))
-            b = self.baseline_readings
-            if self._reads_baseline and bad[:b].any():
+            if self._reads_baseline and bad[: self.baseline_readings].any():
                 out[ends] = np.nan
             else:
                 out[ends[ends - last_bad[ends] < self.history]] = np.nan
+        else:
+            self._score_into(out, wrench, ends, batch)
         return out
+
+    def _score_into(
+        self, out: np.ndarray, wrench: np.ndarray, ends: np.ndarray, batch: int
+    ) -> None:
+        """`out[ends]` = the scores of the windows ending at `ends` of an episode."""
+        base = self.baseline(wrench)
+        if isinstance(self.scorer, ForceChangeScorer):
+            out[ends] = self.scorer.episode_scores(wrench, base, ends)
+            return
+        offs = np.arange(-self.history + 1, 1)
+        for k in range(0, len(ends), batch):
+            e = ends[k : k + batch]
+            win = wrench[e[:, None] + offs[None, :]]
+            out[e] = self.scorer.score(win, np.broadcast_to(base, (len(e), 6)))
 
     def decisions(self, wrench: np.ndarray) -> np.ndarray:
         """Per-reading "open now" of a whole episode, equal to pushing it reading by reading."""

@@ -91,6 +91,8 @@ DROP_HEIGHT_M = 0.10
 # The object has left its place between the pads (a hit knocked it loose).
 LOOSE_M = 0.01
 GRAVITY_M_S2 = 9.81
+# Where the person's body is put while nobody is in the cell (disturbance episodes).
+ABSENT_OFFSET_M = np.array([100.0, 0.0, 0.0])
 
 
 class SimulationError(HandoverMLError):
@@ -717,6 +719,8 @@ class HandoverWorld:
         hand = self._hand_position() + self.person_offset_m
         d.mocap_pos[self._hand_mocap] = hand  # drawn only: the hand has no collision
         pts = person_points(self.person, hand)
+        if self.phase == "absent":  # disturbance episodes: nobody in the cell
+            pts = {k: v + ABSENT_OFFSET_M for k, v in pts.items()}
         for name, (pos, quat) in part_poses(pts).items():
             k = self._part_mocap[name]
             d.mocap_pos[k] = pos

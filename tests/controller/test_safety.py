@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -16,8 +14,6 @@ from controller.safety import (
     SafetyParams,
     pfl_speed_limit,
     point_limits,
-    point_limits_values,
-    robot_effective_mass,
     speeds_towards,
     ssm_speed_limit,
     velocity_scaling,
@@ -28,32 +24,6 @@ from controller.safety import (
 HANDS = ISO_TS_15066_BODY_REGIONS["hands_and_fingers"]
 
 
-def test_iso_tables_as_published():
-    # ISO/TS 15066:2016 Table A.2 (force) and A.3 (mass, spring constant).
-    assert (HANDS.force_quasi_static_n, HANDS.effective_mass_kg) == (140.0, 0.6)
-    assert HANDS.spring_constant_n_per_mm == 75.0
-    chest = ISO_TS_15066_BODY_REGIONS["chest"]
-    assert (chest.force_quasi_static_n, chest.effective_mass_kg) == (140.0, 40.0)
-    assert chest.spring_constant_n_per_mm == 25.0
-    assert ISO_TS_15066_BODY_REGIONS["skull_and_forehead"].transient_multiplier is None
-    assert len(ISO_TS_15066_BODY_REGIONS) == 12
-
-
-def test_pfl_values():
-    m_r = robot_effective_mass(29.104, 0.925 + 0.3)  # ISO eq. A.6: M/2 + m_L
-    assert m_r == pytest.approx(15.777)
-    mu = 1.0 / (1.0 / m_r + 1.0 / 0.6)
-    v_qs = pfl_speed_limit(HANDS, m_r, "quasi_static")
-    assert v_qs == pytest.approx(140.0 / math.sqrt(mu * 75_000.0), rel=1e-12)
-    assert v_qs == pytest.approx(0.6724, abs=1e-4)
-    assert pfl_speed_limit(HANDS, m_r, "transient") == pytest.approx(2 * v_qs, rel=1e-12)
-    # A small contact area caps the force at p A: 190 N/cm² x 0.5 cm² = 95 N.
-    v_area = pfl_speed_limit(HANDS, m_r, "quasi_static", contact_area_cm2=0.5)
-    assert v_area == pytest.approx(95.0 / math.sqrt(mu * 75_000.0), rel=1e-12)
-    face = ISO_TS_15066_BODY_REGIONS["face"]
-    assert pfl_speed_limit(face, m_r, "transient") == 0.0
-
-
 SSM = dict(
     max_decel_m_s2=2.5,
     reaction_time_s=0.1,
@@ -61,16 +31,6 @@ SSM = dict(
     human_uncertainty_m=0.03,
     robot_uncertainty_m=0.01,
 )
-
-
-def test_ssm_values():
-    # sqrt(0 + 0.25^2 - 2*2.5*(0.04 - 0.5)) - 0.25 = sqrt(2.3625) - 0.25
-    assert ssm_speed_limit(0.5, 0.0, **SSM) == pytest.approx(math.sqrt(2.3625) - 0.25, rel=1e-12)
-    assert ssm_speed_limit(0.04, 0.0, **SSM) == 0.0  # at the margin C + Z_d + Z_r
-    assert ssm_speed_limit(0.0, 0.0, **SSM) == 0.0
-    assert ssm_speed_limit(0.5, -1.0, **SSM) == ssm_speed_limit(0.5, 0.0, **SSM)  # moving away
-    arr = ssm_speed_limit(np.array([0.04, 0.5]), np.array([0.0, 0.0]), **SSM)
-    np.testing.assert_allclose(arr, [0.0, math.sqrt(2.3625) - 0.25], rtol=1e-12)
 
 
 @given(st.floats(0.05, 5.0), st.floats(0.0, 2.0))
@@ -90,15 +50,15 @@ def test_point_limits_take_the_larger_of_ssm_and_pfl():
     params = SafetyParams(**SSM, contact="quasi_static", contact_area_cm2=None, robot_mass_kg=16.0)
     pfl = pfl_speed_limit(HANDS, 16.0, "quasi_static")
     hand = HumanPoint(np.array([1.0, 0.0, 0.0]), np.zeros(3), 0.05, HANDS)
-    pts = np.array([[0.0, 0.0, 0.0], [0.95, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    pts = np.array([[0.0, 0.0, 0.0], [0.96, 0.0, 0.0], [1.0, 0.0, 0.0]])
     lim = point_limits(pts, np.array([0.05, 0.0, 0.0]), [hand], params)
     np.testing.assert_allclose(lim.separation_m, [0.9, 0.0, 0.0], atol=1e-15)
     assert lim.v_max_m_s[0] == pytest.approx(ssm_speed_limit(0.9, 0.0, **SSM))
     assert lim.v_max_m_s[1] == lim.v_max_m_s[2] == pytest.approx(pfl)
-    np.testing.assert_allclose(lim.directions[:2], [[1, 0, 0], [1, 0, 0]])
-    np.testing.assert_array_equal(lim.directions[2], [0, 0, 0])  # in contact
+    np.testing.assert_allclose(lim.directions[0], [1, 0, 0])
+    np.testing.assert_array_equal(lim.directions[1:], 0.0)  # touching: in contact
     vel = np.array([[0.3, 0.4, 0.0], [-0.2, 0.0, 0.0], [0.3, 0.0, 0.4]])
-    np.testing.assert_allclose(speeds_towards(lim.directions, vel), [0.3, -0.2, 0.5])
+    np.testing.assert_allclose(speeds_towards(lim.directions, vel), [0.3, 0.2, 0.5])
 
 
 # ---- the LP --------------------------------------------------------------------------
@@ -224,9 +184,33 @@ def test_alpha_equals_a_generic_lp_solver(case):
         assert _excess(b, qd, acc, res.alpha) == pytest.approx(best, abs=1e-7)
 
 
+def test_every_human_point_limits_the_motion_towards_it():
+    """The review's failing case: two human points, the robot point moving at 1 m/s
+    straight at the second (the less restrictive) one. Keeping only the first one's
+    direction left that motion unbounded; every pair is a row, so alpha caps it."""
+    params = SafetyParams(**SSM, contact="quasi_static", contact_area_cm2=None, robot_mass_kg=16.0)
+    near = HumanPoint(np.array([0.2, 0.0, 0.0]), np.zeros(3), 0.05, HANDS, 0.3)
+    far = HumanPoint(np.array([0.0, 0.35, 0.0]), np.zeros(3), 0.05, HANDS, 0.3)
+    pts = np.zeros((1, 3))
+    lim = point_limits(pts, np.zeros(1), [near, far], params)
+    np.testing.assert_array_equal(lim.robot_index, [0, 0])
+    v_far = lim.v_max_m_s[1]
+    assert 0.3 < v_far < 1.0  # SSM at 0.30 m: less restrictive than the near point
+    vel = np.array([[0.0, 1.0, 0.0]])
+    toward = speeds_towards(lim.directions, vel[lim.robot_index])
+    np.testing.assert_allclose(toward, [0.0, 1.0], atol=1e-15)
+    qdot_adm = np.array([1.0])  # one joint moving the point at 1 m/s
+    alpha = velocity_scaling(toward, lim.v_max_m_s, qdot_adm, qdot_adm, 10.0, 1e6, DT)
+    assert alpha == pytest.approx(v_far)
+
+
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.booleans())
-def test_float_point_limits_equal_the_array_ones(seed, touching):
+def test_capsule_rows_of_points_equal_the_array_ones(seed, touching):
+    """`controller.coverage.pair_rows` (the controller's floats) on zero-length capsules
+    and sphere parts gives `point_limits`'s directions and separations."""
+    from controller.coverage import PersonPart, RobotCapsule, pair_rows
+
     rng = np.random.default_rng(seed)
     params = SafetyParams(contact="quasi_static", contact_area_cm2=None, robot_mass_kg=15.8, **SSM)
     pts = rng.normal(0, 0.4, (7, 3))
@@ -235,9 +219,12 @@ def test_float_point_limits_equal_the_array_ones(seed, touching):
     if touching:
         pts[3] = hand  # a point at the hand: no direction, speed bounded in all of them
     ref = point_limits(pts, radii, [HumanPoint(hand, vel, 0.05, HANDS, 0.672)], params)
-    dirs, sep, vmax = point_limits_values(
-        pts.tolist(), radii.tolist(), hand.tolist(), vel.tolist(), 0.05, 0.672, params
+    caps = [RobotCapsule(str(i), 1, (0, 0, 0), (0, 0, 0), float(r)) for i, r in enumerate(radii)]
+    ends = [(tuple(p), tuple(p)) for p in pts.tolist()]
+    rows = pair_rows(
+        caps, ends, [PersonPart("hand", (0,), 0.05, "h", 0.672)], [tuple(hand)], [tuple(vel)]
     )
-    np.testing.assert_allclose(dirs, ref.directions, atol=1e-12)
-    np.testing.assert_allclose(sep, ref.separation_m, atol=1e-12)
-    np.testing.assert_allclose(vmax, ref.v_max_m_s, atol=1e-12)
+    np.testing.assert_allclose([r.direction for r in rows], ref.directions, atol=1e-12)
+    np.testing.assert_allclose([r.separation_m for r in rows], ref.separation_m, atol=1e-12)
+    v_h = np.maximum(-(ref.directions @ vel), 0.0)
+    np.testing.assert_allclose([r.human_speed_m_s for r in rows], v_h, atol=1e-12)

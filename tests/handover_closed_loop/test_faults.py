@@ -96,10 +96,14 @@ def test_the_injector_changes_only_the_faulted_readings() -> None:
     assert np.isnan(nan.wrench(1.002, w)[0]).all() and not np.isnan(nan.wrench(1.004, w)[0]).any()
     lost = FaultInjector(Fault("tracking_loss", 1.0, 0.5), None)
     p, tool = np.zeros(3), lambda: np.array([1.0, 0.0, 0.0])
-    assert lost.hand(1.2, True, p, tool) == (False, p) and lost.hand(1.5, True, p, tool)[0]
-    lunge = FaultInjector(Fault("person_lunge", 1.0, 1.0, 1.6), None)
-    moved = [lunge.hand(t, True, p, tool)[1][0] for t in (1.0, 1.25, 1.9)]
-    np.testing.assert_allclose(moved, [0.0, 0.4, 0.95])  # 1.6 m/s, stops 5 cm short
+    assert lost.hand(1.2, True, p) == (False, p) and lost.hand(1.5, True, p)[0]
+    # The lunge moves the person (the world), not the tracker's view: 1.6 m/s towards
+    # the tool, stopping 5 cm short, then back at the same speed once it ends.
+    lunge = FaultInjector(Fault("person_lunge", 1.0, 0.5, 1.6), None)
+    assert lunge.lunge_offset(0.99, p, tool) is None
+    moved = [lunge.lunge_offset(t, p, tool)[0] for t in (1.25, 1.5, 1.7)]
+    np.testing.assert_allclose(moved, [0.4, 0.8, 0.48])
+    assert lunge.lunge_offset(2.1, p, tool) is None
     late = FaultInjector(Fault("tick_late", 1.0, 1.0, late_s=0.009), None)
     assert [late.late_ticks(1.1, k, 0.002, 10) for k in (20, 21, 30)] == [4, 0, 4]
 

@@ -3,6 +3,7 @@ release on input the detector was not trained on."""
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -165,3 +166,41 @@ def test_a_new_start_before_a_release_ends_the_handover(
     node.start(T0)
     assert node.ended == 1 and node.handover == 2
     assert feed(node, ep.wrench, t, t)[0] == [r]
+
+
+def _warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+
+
+def test_a_nonfinite_reading_never_opens_the_gripper(
+    lstm_artifact: Path, released_handovers: list[Episode], caplog: pytest.LogCaptureFixture
+) -> None:
+    """NaN, inf and NaN again in the window of the release reading r (one channel each):
+    no release while any is in the window, one warning per handover, each one counted;
+    the handover stays armed, and a clean one after it releases at r."""
+    caplog.set_level(logging.WARNING, logger="handover_live.node")
+    ep = released_handovers[0]
+    node, r, t = armed(lstm_artifact, ep)
+    h = node.detector.history
+    w = ep.wrench.copy()
+    w[r - 300, 2], w[r - 10, 4], w[r, 0] = np.nan, np.inf, np.nan
+    released, events = feed(node, w, t, t)
+    # The offline decisions on the same readings: none until a window after the last one.
+    offline = Detector.load(lstm_artifact).first_release(w)
+    assert offline is None or offline >= r + h
+    assert released == ([] if offline is None else [offline])
+    assert [e.event for e in events] == ([] if offline is None else ["release"])
+    assert node.nonfinite == 3 and node.armed == (offline is None)
+    assert len(_warnings(caplog)) == 1
+    assert f"handover 1: reading {r - 300} is not finite" in _warnings(caplog)[0]
+    # The stream cut 100 readings after r: no release at all, the handover still armed.
+    caplog.clear()
+    node.start(T0)
+    cut = r + 100
+    assert feed(node, w[:cut], t[:cut], t[:cut]) == ([], [])
+    assert node.nonfinite == 6 and node.armed
+    assert [m.split(":")[0] for m in _warnings(caplog) if "not finite" in m] == ["handover 2"]
+    caplog.clear()
+    node.start(T0)
+    assert feed(node, ep.wrench, t, t)[0] == [r]
+    assert node.nonfinite == 6 and not [m for m in _warnings(caplog) if "not finite" in m]

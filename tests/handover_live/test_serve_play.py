@@ -8,12 +8,14 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cyclonedds.util import duration
 from typer.testing import CliRunner
 
 from handover_live.dds import Transport, close, matched
@@ -30,6 +32,8 @@ DOMAIN = 100 + os.getpid() % 100
 CLI = [sys.executable, "-m", "handover_ml.cli"]
 # The e2e runs tolerate a 100 ms hiccup of a loaded CI machine; stale input has its own test.
 MAX_AGE_MS = "100"
+# What a gripper's driver subscribes: `serve`'s release topic (handover_live.serve.Topics).
+RELEASE_TOPIC = "/gripper/release"
 
 
 @dataclass
@@ -140,13 +144,40 @@ def test_with_an_impact_each(
     expect(server, before, episodes, [det.first_release(e.wrench) for e in episodes])
 
 
-def test_a_stale_stream_never_releases(
-    server: Server, lstm_artifact: Path, released_handovers: list[Episode]
-) -> None:
-    """The stream stops for 400 ms (max age 100 ms) 50 readings before the release."""
-    ep = released_handovers[0]
-    r = Detector.load(lstm_artifact).first_release(ep.wrench)
-    before = len(server.records())
+@contextmanager
+def gripper(domain: int) -> Iterator[Callable[[], list[bool]]]:
+    """A subscriber on the release topic in a participant of its own, as a gripper's
+    driver: yields `heard()`, the data of every `std_msgs/Bool` received so far."""
+    transport = Transport(domain)
+    try:
+        reader = transport.reader(RELEASE_TOPIC, Bool)
+        deadline = time.monotonic() + 30
+        while not reader.get_matched_publications():  # serve's release writer
+            assert time.monotonic() < deadline, "no publisher on the release topic"
+            time.sleep(0.01)
+        heard: list[bool] = []
+
+        def take() -> list[bool]:
+            heard.extend(m.data for m in reader.take(N=64) if isinstance(m, Bool))
+            return heard
+
+        yield take
+    finally:
+        close(transport)
+
+
+def heard_after(heard: Callable[[], list[bool]], n: int, settle_s: float = 0.3) -> list[bool]:
+    """`heard()` once it holds n messages (or after 10 s), and `settle_s` more."""
+    deadline = time.monotonic() + 10
+    while len(heard()) < n and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(settle_s)
+    return heard()
+
+
+def publish_handover(wrench: np.ndarray, pause_before: int | None = None) -> None:
+    """A start and the readings at 4x real time (header stamps 2 ms apart), with a 400 ms
+    silence before reading `pause_before`: the test's own FT driver."""
     transport = Transport(DOMAIN)
     try:
         w = transport.writer("/ft_sensor/wrench", WrenchStamped)
@@ -156,20 +187,75 @@ def test_a_stale_stream_never_releases(
         time.sleep(0.2)
         s.write(Empty())
         time.sleep(0.05)
-        t0 = time.time_ns()
-        for i in range(ep.n_samples):
-            if i == r - 50:
+        t0, due = time.time_ns(), time.perf_counter()
+        for i, row in enumerate(wrench):
+            if i == pause_before:
                 time.sleep(0.4)
-            w.write(wrench_stamped(ep.wrench[i], t0 + 2_000_000 * i))
-            time.sleep(0.001)
+                due = time.perf_counter()
+            due += 0.0005
+            while (left := due - time.perf_counter()) > 0:
+                time.sleep(left if left > 2e-4 else 0)
+            w.write(wrench_stamped(row, t0 + 2_000_000 * i))
+        w.wait_for_acks(duration(seconds=2))
         time.sleep(0.3)
     finally:
         close(transport)
-    recs = server.wait_for(before + 2)[before:]
-    assert [x["event"] for x in recs] == ["start", "stale"]
-    assert recs[1]["reading"] == r - 50
-    time.sleep(0.3)
-    assert len(server.records()) == before + 2  # and nothing after it: no release
+
+
+def test_the_gripper_hears_one_release_per_handover(
+    server: Server, lstm_artifact: Path, released_handovers: list[Episode]
+) -> None:
+    """Three handovers, each played after its own start: after each, the release topic
+    has carried exactly one more Bool, true, and nothing else."""
+    det = Detector.load(lstm_artifact)
+    before = len(server.records())
+    with gripper(DOMAIN) as heard:
+        for k, ep in enumerate(released_handovers, start=1):
+            play([ep], fast())
+            expect(server, before + 2 * (k - 1), [ep], [det.first_release(ep.wrench)])
+            assert heard_after(heard, k) == [True] * k
+
+
+def test_a_stale_stream_never_releases(
+    server: Server, lstm_artifact: Path, released_handovers: list[Episode]
+) -> None:
+    """The stream stops for 400 ms (max age 100 ms) 50 readings before the release, then
+    goes on to its end: the gripper hears nothing, and then one true for a clean one."""
+    ep = released_handovers[0]
+    r = Detector.load(lstm_artifact).first_release(ep.wrench)
+    before = len(server.records())
+    with gripper(DOMAIN) as heard:
+        publish_handover(ep.wrench, pause_before=r - 50)
+        recs = server.wait_for(before + 2)[before:]
+        assert [x["event"] for x in recs] == ["start", "stale"]
+        assert recs[1]["reading"] == r - 50
+        assert heard_after(heard, 0) == []
+        assert len(server.records()) == before + 2  # and nothing after it: no release
+        play([ep], fast())
+        expect(server, before + 2, [ep], [r])
+        assert heard_after(heard, 1) == [True]
+
+
+def test_a_nonfinite_reading_never_opens_the_gripper(
+    server: Server, lstm_artifact: Path, released_handovers: list[Episode]
+) -> None:
+    """A NaN 10 readings before the release, the stream ending 100 readings after it
+    (before a whole window of finite readings): no release, stale input at the end;
+    the gripper hears nothing, and then one true for the clean handover."""
+    ep = released_handovers[0]
+    r = Detector.load(lstm_artifact).first_release(ep.wrench)
+    w = ep.wrench[: r + 100].copy()
+    w[r - 10, 2] = np.nan
+    before = len(server.records())
+    with gripper(DOMAIN) as heard:
+        publish_handover(w)
+        recs = server.wait_for(before + 2)[before:]
+        assert [(x["event"], x["reading"]) for x in recs] == [("start", 0), ("stale", r + 100)]
+        assert heard_after(heard, 0) == []
+        assert f"reading {r - 10} is not finite" in server.stderr.read_text()
+        play([ep], fast())
+        expect(server, before + 2, [ep], [r])
+        assert heard_after(heard, 1) == [True]
 
 
 def test_cli_serve_and_play_a_recording(
