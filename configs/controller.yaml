@@ -38,11 +38,13 @@ controller:
     robot_uncertainty_m: 0.01 # Z_r
     contact: quasi_static
     tool_contact_area_cm2: 2.88   # a 2F-85 fingertip's end face, 24 x 12 mm: F <= p_max A
-    tracked_points: [hand, wrist, elbow, head]   # what the tracker gives; the hand first
+    tracked_points: [hand, wrist, elbow, shoulder, head, chest, pelvis]   # what the tracker gives; hand first
     person_parts:             # spheres about one point or capsules between two
       - {name: hand, points: [hand], radius_m: 0.11, body_region: hands_and_fingers, contact_area_cm2: 0.5}
       - {name: forearm, points: [wrist, elbow], radius_m: 0.05, body_region: lower_arms_and_wrists}
+      - {name: upper_arm, points: [elbow, shoulder], radius_m: 0.06, body_region: upper_arms_and_elbows}
       - {name: head, points: [head], radius_m: 0.13, body_region: skull_and_forehead}
+      - {name: trunk, points: [chest, pelvis], radius_m: 0.17, body_region: chest}
     person_speed_filter_s: 0.02
     link_radii_m: [0.10, 0.10, 0.09, 0.08, 0.08, 0.08]   # capsules around the DH segments
     tool_capsules:            # flange frame; replay puts the scenario's object in "object"

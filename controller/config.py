@@ -163,7 +163,9 @@ DEFAULT_TOOL_CAPSULES = (
 
 # A person's tracked parts: the hand as a sphere about the palm's centre that takes in
 # the outstretched fingers (a 95th-percentile adult hand is about 0.21 m long, wrist
-# crease to fingertip), the forearm from wrist to elbow, the head.
+# crease to fingertip), the forearm from wrist to elbow, the upper arm from elbow to
+# shoulder, the head, and the trunk from the chest's marker to the pelvis's (a skeleton
+# tracker's points; list only those your tracker gives).
 DEFAULT_PERSON_PARTS = (
     PersonPartConfig(
         name="hand",
@@ -179,8 +181,16 @@ DEFAULT_PERSON_PARTS = (
         body_region="lower_arms_and_wrists",
     ),
     PersonPartConfig(
+        name="upper_arm",
+        points=("elbow", "shoulder"),
+        radius_m=0.06,
+        body_region="upper_arms_and_elbows",
+    ),
+    PersonPartConfig(
         name="head", points=("head",), radius_m=0.13, body_region="skull_and_forehead"
     ),
+    # Front or back: the chest's limits are the lower (Table A.2: 140 N, k 25 N/mm).
+    PersonPartConfig(name="trunk", points=("chest", "pelvis"), radius_m=0.17, body_region="chest"),
 )
 
 
@@ -226,7 +236,7 @@ class SafetyConfig(StrictModel):
         ),
     )
     tracked_points: tuple[str, ...] = Field(
-        ("hand", "wrist", "elbow", "head"),
+        ("hand", "wrist", "elbow", "shoulder", "head", "chest", "pelvis"),
         description="the person's points the tracker gives; the first is the hand",
     )
     person_parts: tuple[PersonPartConfig, ...] = DEFAULT_PERSON_PARTS

@@ -21,8 +21,9 @@ API (stable; the controller of `controller/` and the episode generator both use 
   reading through the sensor model (fx fy fz N, tx ty tz N·m, flange frame = DH frame
   6, the load the tool exerts on the flange: at rest +z carries the tool's weight when
   the flange points down); `wrench_true` (6,) the same without the sensor model;
-  `hand_pos_m` (3,) tracked hand (world), `hand_tracked`, `body_m` (3, 3) the
-  person's wrist, elbow and head (`sim_generator.person_body`); `object_in_hand` (the
+  `hand_pos_m` (3,) tracked hand (world), `hand_tracked`, `body_m` (6, 3) the
+  person's wrist, elbow, shoulder, head, chest and pelvis
+  (`sim_generator.person_body`); `object_in_hand` (the
   person holds it), `object_dropped` (fell with nobody holding it, sticky);
   `hand_force_n` (|force of the person's hand on the object|), `impact_force_n`
   (|impact force| acting now), `person_pulling_s` (time the person has been pulling
@@ -113,7 +114,7 @@ class Observation(NamedTuple):
     wrench_true: np.ndarray
     hand_pos_m: np.ndarray
     hand_tracked: bool
-    body_m: np.ndarray  # (3, 3): the person's wrist, elbow and head (as the hand, tracked)
+    body_m: np.ndarray  # (6, 3): wrist, elbow, shoulder, head, chest, pelvis (tracked as the hand)
     object_in_hand: bool
     object_dropped: bool
     hand_force_n: float
@@ -740,7 +741,12 @@ class HandoverWorld:
             wrench_true=wt,
             hand_pos_m=hand,
             hand_tracked=tracked,
-            body_m=np.array([pts["wrist"], pts["elbow"], pts["head"]]),
+            body_m=np.array(
+                [
+                    pts[k]
+                    for k in ("wrist", "elbow", "shoulder", "head", "torso_top", "torso_bottom")
+                ]
+            ),
             object_in_hand=self.phase in HELD_PHASES and not self._dropped,
             object_dropped=self._dropped,
             hand_force_n=self._hand_force_n,

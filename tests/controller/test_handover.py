@@ -41,7 +41,15 @@ def _body(hand):
         return None
     h = np.asarray(hand, dtype=float)
     away = np.array([h[0], h[1], 0.0]) / max(float(np.hypot(h[0], h[1])), 1e-9)
-    return (h + 0.08 * away, h + 0.34 * away, h + 0.6 * away + np.array([0.0, 0.0, 0.4]))
+    up = np.array([0.0, 0.0, 1.0])
+    return (
+        h + 0.08 * away,
+        h + 0.34 * away,
+        h + 0.55 * away + 0.15 * up,
+        h + 0.6 * away + 0.4 * up,
+        h + 0.7 * away + 0.1 * up,
+        h + 0.7 * away - 0.4 * up,
+    )
 
 
 def _inp(t, q, qd, w, wt, hand, ht, request=True):

@@ -172,35 +172,63 @@ def _warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
     return [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
 
 
+def _detector(kind: str, request: pytest.FixtureRequest, ep: Episode) -> Detector:
+    """Each kind of detector, with a threshold it releases at on `ep`."""
+    if kind == "lstm":
+        return Detector.load(request.getfixturevalue("lstm_artifact"))
+    if kind == "gbt":
+        res = request.getfixturevalue("gbt_result")
+        return Detector(res.spec, res.weights)
+    if kind == "force-threshold":
+        return Detector.load(kind)
+    # The published 10 N is never reached on these recordings (Fz is the weight, < 0):
+    # a threshold between the two highest Fz of the handover.
+    fz = np.unique(ep.wrench[:, 2].astype(np.float64))
+    return Detector.load(kind, threshold=0.5 * (fz[-1] + fz[-2]))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize("kind", ["lstm", "gbt", "force-threshold", "fz-threshold"])
 def test_a_nonfinite_reading_never_opens_the_gripper(
-    lstm_artifact: Path, released_handovers: list[Episode], caplog: pytest.LogCaptureFixture
+    request: pytest.FixtureRequest,
+    released_handovers: list[Episode],
+    caplog: pytest.LogCaptureFixture,
+    kind: str,
+    bad: float,
 ) -> None:
-    """NaN, inf and NaN again in the window of the release reading r (one channel each):
-    no release while any is in the window, one warning per handover, each one counted;
-    the handover stays armed, and a clean one after it releases at r."""
+    """Two readings made non-finite (fx) in the window of the release reading r: no
+    release while either is in the window, one warning per handover, both counted; the
+    handover stays armed, and a clean one after it releases at r."""
     caplog.set_level(logging.WARNING, logger="handover_live.node")
     ep = released_handovers[0]
-    node, r, t = armed(lstm_artifact, ep)
-    h = node.detector.history
+    det = _detector(kind, request, ep)
+    r = det.first_release(ep.wrench)
+    assert r is not None
+    node = ReleaseNode(det, NodeConfig())
+    node.start(T0)
+    t = grid(ep.n_samples)
+    h = det.history
+    m = r - h // 2  # r itself for the Fz rule (a window of one reading)
     w = ep.wrench.copy()
-    w[r - 300, 2], w[r - 10, 4], w[r, 0] = np.nan, np.inf, np.nan
+    w[[m, m + 1], 0] = bad
     released, events = feed(node, w, t, t)
-    # The offline decisions on the same readings: none until a window after the last one.
-    offline = Detector.load(lstm_artifact).first_release(w)
-    assert offline is None or offline >= r + h
+    # None until a window after the last one; then the offline decisions on these readings.
+    offline = det.first_release(w)
+    assert offline is None or offline >= m + 1 + h
     assert released == ([] if offline is None else [offline])
     assert [e.event for e in events] == ([] if offline is None else ["release"])
-    assert node.nonfinite == 3 and node.armed == (offline is None)
+    assert node.nonfinite == 2 and node.armed == (offline is None)
     assert len(_warnings(caplog)) == 1
-    assert f"handover 1: reading {r - 300} is not finite" in _warnings(caplog)[0]
-    # The stream cut 100 readings after r: no release at all, the handover still armed.
+    assert f"handover 1: reading {m} is not finite" in _warnings(caplog)[0]
+    # The stream cut before a whole window of finite readings follows them: no release
+    # at all, the handover still armed.
     caplog.clear()
     node.start(T0)
-    cut = r + 100
+    cut = m + 1 + h
     assert feed(node, w[:cut], t[:cut], t[:cut]) == ([], [])
-    assert node.nonfinite == 6 and node.armed
-    assert [m.split(":")[0] for m in _warnings(caplog) if "not finite" in m] == ["handover 2"]
+    assert node.nonfinite == 4 and node.armed
+    assert [x.split(":")[0] for x in _warnings(caplog) if "not finite" in x] == ["handover 2"]
     caplog.clear()
     node.start(T0)
     assert feed(node, ep.wrench, t, t)[0] == [r]
-    assert node.nonfinite == 6 and not [m for m in _warnings(caplog) if "not finite" in m]
+    assert node.nonfinite == 4 and not [x for x in _warnings(caplog) if "not finite" in x]

@@ -226,10 +226,10 @@ def test_a_stale_stream_never_releases(
     before = len(server.records())
     with gripper(DOMAIN) as heard:
         publish_handover(ep.wrench, pause_before=r - 50)
+        assert heard_after(heard, 0) == []
         recs = server.wait_for(before + 2)[before:]
         assert [x["event"] for x in recs] == ["start", "stale"]
         assert recs[1]["reading"] == r - 50
-        assert heard_after(heard, 0) == []
         assert len(server.records()) == before + 2  # and nothing after it: no release
         play([ep], fast())
         expect(server, before + 2, [ep], [r])
@@ -239,19 +239,20 @@ def test_a_stale_stream_never_releases(
 def test_a_nonfinite_reading_never_opens_the_gripper(
     server: Server, lstm_artifact: Path, released_handovers: list[Episode]
 ) -> None:
-    """A NaN 10 readings before the release, the stream ending 100 readings after it
-    (before a whole window of finite readings): no release, stale input at the end;
-    the gripper hears nothing, and then one true for the clean handover."""
+    """An inf (Fz) 10 readings before the release, the stream ending 100 readings after
+    it (before a whole window of finite readings): no release, stale input at the end;
+    the gripper hears nothing, and then one true for the clean handover. (An inf: the
+    LSTM's NaN scores never opened, its saturated gates made a finite score of an inf.)"""
     ep = released_handovers[0]
     r = Detector.load(lstm_artifact).first_release(ep.wrench)
     w = ep.wrench[: r + 100].copy()
-    w[r - 10, 2] = np.nan
+    w[r - 10, 2] = np.inf
     before = len(server.records())
     with gripper(DOMAIN) as heard:
         publish_handover(w)
+        assert heard_after(heard, 0) == []
         recs = server.wait_for(before + 2)[before:]
         assert [(x["event"], x["reading"]) for x in recs] == [("start", 0), ("stale", r + 100)]
-        assert heard_after(heard, 0) == []
         assert f"reading {r - 10} is not finite" in server.stderr.read_text()
         play([ep], fast())
         expect(server, before + 2, [ep], [r])

@@ -1,0 +1,199 @@
+"""The safety layer's coverage: capsules over the whole arm and tool, the person's parts.
+
+The property (hypothesis): for random arm poses, commands and person points, once the
+command is scaled by the controller's alpha, no pair of (robot capsule, person part)
+closes faster than its limit. The closing speed is measured outside the code under
+test: the distance between the capsules by dense sampling of both segments (not the
+closed form of `closest_segment_points`), at q and at q + h u, by finite difference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.config import ControllerConfig
+from controller.coverage import closest_segment_points, dh_segment_in_link
+from controller.handover import HandoverController
+from handover_robot.kinematics import Kinematics, point_in_frame, twist_sums
+from handover_robot.robot import UR10E
+from sim_generator.config import SimConfig
+from sim_generator.model import LINK_RADIUS_M, build_model
+from sim_generator.scenario import sample_scenario
+
+
+class _Never:
+    probability = 0.0
+
+    def reset(self) -> None: ...
+
+    def push(self, wrench) -> bool:
+        return False
+
+
+def _sampled_distance(a0, a1, b0, b1, n=400) -> float:
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    pa = np.asarray(a0) + s * (np.asarray(a1) - np.asarray(a0))
+    pb = np.asarray(b0) + s * (np.asarray(b1) - np.asarray(b0))
+    d = pa[:, None, :] - pb[None, :, :]
+    return float(np.sqrt(np.min(np.einsum("ijk,ijk->ij", d, d))))
+
+
+def test_dh_segments_join_the_frame_origins():
+    """Link k's capsule runs from frame k-1's origin to frame k's, whatever q."""
+    kin = Kinematics(UR10E)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        frames = kin.chain(rng.uniform(-3, 3, 6).tolist())
+        for k in range(1, 7):
+            start = point_in_frame(frames[k], dh_segment_in_link(UR10E, k))
+            np.testing.assert_allclose(start, frames[k - 1][3], atol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1, 1), min_size=12, max_size=12))
+def test_closest_points_match_dense_sampling(xs):
+    p0, p1, q0, q1 = (tuple(xs[i : i + 3]) for i in (0, 3, 6, 9))
+    q1 = (q1[0], q1[1], xs[2])  # and some segments parallel-ish / degenerate
+    s, t = closest_segment_points(p0, p1, q0, q1)
+    a = np.asarray(p0) + s * (np.asarray(p1) - np.asarray(p0))
+    b = np.asarray(q0) + t * (np.asarray(q1) - np.asarray(q0))
+    assert np.linalg.norm(a - b) <= _sampled_distance(p0, p1, q0, q1, 300) + 1e-9
+
+
+def test_the_capsules_cover_the_simulated_arm():
+    """Every geom of the simulated arm (its links' cylinders and capsules, the gripper)
+    lies inside the controller's capsules: points sampled on the geoms' surfaces."""
+    import mujoco
+
+    cfg = SimConfig()
+    sc = sample_scenario(cfg, 0, 0, mode="closed_loop")
+    m = build_model(cfg, sc.obj)
+    d = mujoco.MjData(m)
+    ctrl = HandoverController(ControllerConfig(), _Never())
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        q = rng.uniform(-3, 3, 6)
+        d.qpos[:6] = q
+        mujoco.mj_kinematics(m, d)
+        frames = ctrl.kin.chain(q.tolist())
+        caps = [
+            (point_in_frame(frames[c.link], c.a_m), point_in_frame(frames[c.link], c.b_m), c)
+            for c in ctrl.capsules
+            if c.name != "object"
+        ]
+        for g in range(m.ngeom):
+            body = m.body(int(m.geom_bodyid[g])).name
+            if not (body.startswith("link") or body == "tool"):
+                continue
+            # Surface points of the geom: its bounding box's corners, shrunk onto the
+            # geom for cylinders and capsules (radius, half-length).
+            size = m.geom_size[g]
+            kind = m.geom_type[g]
+            if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+                local = [
+                    (size[0] * math.cos(a), size[0] * math.sin(a), z)
+                    for a in ang
+                    for z in (-size[1], size[1])
+                ]
+            elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                local = [
+                    (size[0] * math.cos(a), size[0] * math.sin(a), z)
+                    for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)
+                    for z in (-size[1], 0.0, size[1])
+                ]
+            else:
+                continue
+            rot, pos = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
+            for p in local:
+                x = pos + rot @ np.asarray(p)
+                inside = min(_sampled_distance(a, b, x, x, 200) - c.radius_m for a, b, c in caps)
+                assert inside <= 1e-3, (body, g)
+    assert max(LINK_RADIUS_M) < min(ControllerConfig().safety.link_radii_m)
+
+
+def _rows_and_alpha(ctrl, q, qdot_adm, person, vel):
+    frames = ctrl.kin.chain(q)
+    ctrl._person_vel = vel
+    specs, v_max = ctrl._iso_rows(frames, [0.0] * 6, person)
+    sums = twist_sums(frames, qdot_adm)
+    from controller.coverage import row_speed
+    from controller.safety import velocity_scaling_values
+
+    a = [row_speed(dd, r, sums[ctrl.capsules[c].link], p) for c, dd, p, r in specs]
+    keep = ctrl._speed_keep
+    alpha, _ = velocity_scaling_values(
+        a, [v * keep for v in v_max], qdot_adm, qdot_adm, ctrl._qd_max_l, [1e9] * 6
+    )
+    return specs, v_max, alpha
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_no_part_of_the_arm_closes_on_the_person_faster_than_its_limit(seed):
+    rng = np.random.default_rng(seed)
+    ctrl = HandoverController(ControllerConfig(), _Never())
+    q = rng.uniform(-2.5, 2.5, 6).tolist()
+    qdot_adm = rng.uniform(-1.5, 1.5, 6).tolist()
+    frames = ctrl.kin.chain(q)
+    tool = point_in_frame(frames[6], (0.0, 0.0, 0.17))
+    hand = np.asarray(tool) + rng.normal(0, 0.35, 3)
+    away = rng.normal(0, 1, 3)
+    away /= np.linalg.norm(away)
+    up = np.array([0.0, 0.0, 1.0])
+    offsets = [(0.0, 0.0), (0.08, 0.0), (0.34, 0.0), (0.55, 0.15), (0.6, 0.4), (0.7, 0.1)]
+    person = [tuple(hand + a * away + b * up) for a, b in offsets]
+    person.append(tuple(hand + 0.7 * away - 0.4 * up))
+    vel = [tuple(rng.normal(0, 0.5, 3))] * len(person)  # the person moving as one
+    specs, v_max, alpha = _rows_and_alpha(ctrl, q, qdot_adm, person, vel)
+    u = alpha * np.asarray(qdot_adm)
+    h = 1e-6
+    frames_h = ctrl.kin.chain((np.asarray(q) + h * u).tolist())
+    pts = np.asarray(person)
+    k = 0
+    for part in ctrl.parts:
+        for cap in ctrl.capsules:
+            vm = v_max[k]
+            k += 1
+            ends = [point_in_frame(frames[cap.link], e) for e in (cap.a_m, cap.b_m)]
+            ends_h = [point_in_frame(frames_h[cap.link], e) for e in (cap.a_m, cap.b_m)]
+            b0, b1 = pts[part.points[0]], pts[part.points[-1]]
+            d0 = _sampled_distance(*ends, b0, b1, 300)
+            if d0 - cap.radius_m - part.radius_m <= 0.01:
+                continue  # in contact: bounded in every direction, checked below
+            # The robot's own part of the closing speed (the person's motion moves the
+            # separation by the person's speed, which SSM's v_h accounts for).
+            d_robot = _sampled_distance(*ends_h, b0, b1, 300)
+            closing = (d0 - d_robot) / h
+            assert closing <= vm + 2e-3, (cap.name, part.name, closing, vm)
+    assert k == len(specs)
+
+
+def test_lost_tracking_bounds_every_point_by_the_smallest_pfl():
+    """Not tracked: the fallback rows bound both ends of every capsule (|v| + r |w|) by
+    the smallest PFL speed over the body regions (the face, quasi-static)."""
+    from controller.safety import ISO_TS_15066_BODY_REGIONS, pfl_speed_limit
+
+    ctrl = HandoverController(ControllerConfig(), _Never())
+    face = pfl_speed_limit(
+        ISO_TS_15066_BODY_REGIONS["face"], ctrl.safety.robot_mass_kg, "quasi_static", 2.88
+    )
+    assert ctrl.fallback_m_s == pytest.approx(face)
+    q = [0.3, -1.2, 1.5, -1.0, -1.57, 0.2]
+    qdot_adm = [0.4, -0.3, 0.5, 0.2, 0.1, -0.2]
+    specs, v_max, alpha = _rows_and_alpha(ctrl, q, qdot_adm, None, [])
+    assert len(specs) == 2 * len(ctrl.capsules) and set(v_max) == {face}
+    frames = ctrl.kin.chain(q)
+    sums = twist_sums(frames, (alpha * np.asarray(qdot_adm)).tolist())
+    for cap in ctrl.capsules:
+        w = math.sqrt(sum(x * x for x in sums[cap.link][:3]))
+        for e in (cap.a_m, cap.b_m):
+            from handover_robot.kinematics import point_velocity
+
+            v = point_velocity(sums[cap.link], point_in_frame(frames[cap.link], e))
+            assert math.hypot(*v) + cap.radius_m * w <= face * ctrl._speed_keep + 1e-12
