@@ -61,12 +61,14 @@ class IsoMonitor:
         qdd_max_rad_s2: tuple[float, ...],
         stopping: str,
         dt_s: float,
+        prune: bool = True,
     ) -> None:
         self.model = model
         self.params = params
         self.qdd = list(qdd_max_rad_s2)
         self.stopping = stopping
         self.dt_s = dt_s
+        self.prune = prune  # skip pairs that cannot violate (bounding spheres)
         body_of = model.geom_bodyid
         names = [model.body(int(b)).name for b in body_of]
         self.robot_geoms = [g for g in range(model.ngeom) if names[g] in ARM_BODIES + FINGER_BODIES]
@@ -141,12 +143,13 @@ class IsoMonitor:
         person = self._person_motion(data)
         t_stop = joint_stop_time_s(data.qvel[:6].tolist(), self.qdd)
         robot = self.robot_geoms + (self.object_geoms if object_held_by_robot else [])
-        # Each robot body's twist once: (angular, linear at its origin, origin).
+        # Each robot body's twist once: (angular, linear at its centre of mass, that
+        # centre: `mj_objectVelocity` of a body is taken at its xipos).
         res = self._res
         twist: dict[int, tuple[list[float], list[float], list[float]]] = {}
         for b in {self.geom_body[g] for g in robot}:
             mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
-            twist[b] = (res[:3].tolist(), res[3:].tolist(), data.xpos[b].tolist())
+            twist[b] = (res[:3].tolist(), res[3:].tolist(), data.xipos[b].tolist())
         gpos = data.geom_xpos
         rbound = self.rbound
         worst = MonitorTick()
@@ -164,7 +167,7 @@ class IsoMonitor:
                 # A pair that cannot violate is not queried: its separation is at least
                 # that of the bounding spheres and the limit grows with it.
                 lb = math.dist(gp, ph) - rbound[rg] - rbound[hg]
-                if lb > 0.0 and vr_max <= self._limit(lb, vh_max, t_stop, pfl):
+                if self.prune and lb > 0.0 and vr_max <= self._limit(lb, vh_max, t_stop, pfl):
                     continue
                 dist = mujoco.mj_geomDistance(m, data, rg, hg, DIST_MAX_M, ft)
                 cr, ch = ft[:3].tolist(), ft[3:].tolist()

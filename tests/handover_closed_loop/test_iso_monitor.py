@@ -1,0 +1,117 @@
+"""The independent ISO/TS 15066 monitor on built scenes, distances and speeds by hand.
+
+Scene: one link turning about the world z axis, a capsule of radius 0.05 m from the
+axis to x = 0.5 m; the person's hand box (half sizes 0.042, 0.015, 0.095 m) straight
+ahead of the capsule's tip along +y; the person's other parts far away. The tip's
+surface point nearest the hand is (0.5, 0.05, 0), moving at w x p = (-0.05 w, 0.5 w, 0):
+towards the hand (+y) at 0.5 w.
+
+Parameters: T_r = 0.1 s, C + Z_d + Z_r = 0.04 m, q''_max = 3 rad/s^2 (T_s = w / 3),
+m_R = 20 kg, so the hand's PFL speed is 140 / sqrt(mu 75000) with mu = 1/(1/20 + 1/0.6)
+= 0.582524: 0.669793 m/s (the contact area 2.88 cm^2 caps nothing: 190 x 2.88 > 140 N).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import pytest
+
+from controller.safety import SafetyParams
+from handover_closed_loop.iso_monitor import IsoMonitor
+
+DT = 0.002
+PARAMS = SafetyParams(
+    max_decel_m_s2=2.5,
+    reaction_time_s=0.1,
+    intrusion_m=0.0,
+    human_uncertainty_m=0.03,
+    robot_uncertainty_m=0.01,
+    contact="quasi_static",
+    contact_area_cm2=2.88,
+    robot_mass_kg=20.0,
+)
+
+
+def _scene(hand_y: float) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    far = 'pos="50 50 50" mocap="true"'
+    nc = 'contype="0" conaffinity="0"'
+    xml = f"""<mujoco><worldbody>
+      <body name="link1"><joint name="j" type="hinge" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.05" {nc}/></body>
+      <body name="person_hand" mocap="true" pos="0.5 {hand_y} 0">
+        <geom name="person_hand" type="box" size="0.042 0.015 0.095" {nc}/></body>
+      <body name="person_forearm" {far}><geom name="person_forearm" type="sphere"
+        size="0.04" {nc}/></body>
+      <body name="person_upper_arm" {far}><geom name="person_upper_arm" type="sphere"
+        size="0.04" {nc}/></body>
+      <body name="person_head" {far}><geom name="person_head" type="sphere" size="0.1"
+        {nc}/></body>
+      <body name="person_torso" {far}><geom name="person_torso" type="sphere"
+        size="0.1" {nc}/></body>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    return m, mujoco.MjData(m)
+
+
+def _monitor(m: mujoco.MjModel, prune: bool = False) -> IsoMonitor:
+    return IsoMonitor(m, PARAMS, (3.0,), "joint_limits", DT, prune=prune)
+
+
+def test_far_hand_ssm_governs():
+    # Separation 0.4 - 0.015 - 0.05 = 0.335 m; w = 1: v_r = 0.5, T_s = 1/3 s;
+    # v_SSM = (0.335 - 0.04) / (0.1 + 1/6) = 1.10625 > PFL: excess 0.5 - 1.10625.
+    m, d = _scene(0.4)
+    d.qvel[0] = 1.0
+    mt = _monitor(m).tick(d, True)
+    assert mt.separation_m == pytest.approx(0.335, abs=1e-9)
+    assert mt.speed_m_s == pytest.approx(0.5, abs=1e-9)
+    assert mt.limit_m_s == pytest.approx(1.10625, abs=1e-6)
+    assert mt.excess_m_s == pytest.approx(0.5 - 1.10625, abs=1e-6)
+    assert mt.pair.endswith(":person_hand")
+
+
+def test_near_fast_link_is_a_violation_at_the_pfl_limit():
+    # Separation 0.2 - 0.015 - 0.05 = 0.135 m; w = 2: v_r = 1.0, T_s = 2/3 s;
+    # v_SSM = (0.135 - 0.04) / (0.1 + 1/3) = 0.219231 < PFL 0.669793: excess 0.330207.
+    m, d = _scene(0.2)
+    d.qvel[0] = 2.0
+    mt = _monitor(m).tick(d, True)
+    assert mt.limit_m_s == pytest.approx(0.669793, abs=1e-6)
+    assert mt.excess_m_s == pytest.approx(1.0 - 0.669793, abs=1e-6)
+
+
+def test_a_person_moving_closer_lowers_the_limit():
+    # The hand moves towards the link at 0.3 m/s (-y) between two ticks: v_h = 0.3,
+    # v_SSM = (0.435 - 0.04 - 0.3 (0.1 + 1/3)) / (0.1 + 1/6) = 0.99375 at the second tick
+    # (its separation 0.435 - 0.3 DT), against 1.48125 standing still.
+    m, d = _scene(0.5)
+    d.qvel[0] = 1.0
+    mon = _monitor(m)
+    mon.tick(d, True)
+    d.mocap_pos[0, 1] -= 0.3 * DT
+    mt = mon.tick(d, True)
+    sep = 0.435 - 0.3 * DT
+    expected = (sep - 0.04 - 0.3 * (0.1 + 1 / 3)) / (0.1 + 1 / 6)
+    assert mt.limit_m_s == pytest.approx(expected, abs=1e-6)
+    assert expected == pytest.approx(0.99375 - 0.3 * DT / (0.1 + 1 / 6), abs=1e-12)
+
+
+def test_a_link_at_rest_never_violates_and_contact_takes_the_whole_speed():
+    m, d = _scene(0.05)  # the box overlaps the capsule: contact
+    mt = _monitor(m).tick(d, True)
+    assert mt.speed_m_s == 0.0 and mt.excess_m_s == pytest.approx(-0.669793, abs=1e-6)
+    d.qvel[0] = 1.0  # in contact every direction counts: |v| at the closest point
+    mt = _monitor(m).tick(d, True)
+    assert mt.separation_m == 0.0 and mt.speed_m_s > 0.0
+    assert mt.limit_m_s == pytest.approx(0.669793, abs=1e-6)
+
+
+def test_pruning_skips_only_pairs_that_cannot_violate():
+    for y, w in ((0.4, 1.0), (0.2, 2.0), (0.3, 0.5)):
+        m, d = _scene(y)
+        d.qvel[0] = w
+        full, pruned = _monitor(m).tick(d, True), _monitor(m, prune=True).tick(d, True)
+        if full.excess_m_s > 0.0:
+            assert pruned.excess_m_s == full.excess_m_s
+        else:
+            assert not pruned.excess_m_s > 0.0
