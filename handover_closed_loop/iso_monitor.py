@@ -89,6 +89,7 @@ class IsoMonitor:
         self.geom_body = [int(b) for b in body_of]
         self.rbound = [float(r) for r in model.geom_rbound]
         self._prev: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._data = mujoco.MjData(model)
         self._res = np.zeros(6)
         self._fromto = np.zeros(6)
 
@@ -132,9 +133,18 @@ class IsoMonitor:
             )
         return ssm if ssm > pfl else pfl
 
-    def tick(self, data: mujoco.MjData, object_held_by_robot: bool) -> MonitorTick:
-        """The worst pair at the world's present state (positions and velocities)."""
+    def tick(self, world_data: mujoco.MjData, object_held_by_robot: bool) -> MonitorTick:
+        """The worst pair at the world's present state (positions and velocities).
+
+        The world's data are only read: the monitor works on its own `MjData`, given the
+        world's joint positions, velocities and the person's (mocap) poses, so that it
+        never changes what the world computes next."""
         m = self.model
+        data = self._data
+        data.qpos[:] = world_data.qpos
+        data.qvel[:] = world_data.qvel
+        data.mocap_pos[:] = world_data.mocap_pos
+        data.mocap_quat[:] = world_data.mocap_quat
         # Positions and velocities of the present state (after a step MuJoCo's derived
         # quantities are those of the step's start; the mocap person moved since).
         mujoco.mj_kinematics(m, data)

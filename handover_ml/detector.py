@@ -19,11 +19,11 @@ Before the first decision `push` returns False and `probability` is NaN.
 
 A non-finite reading (NaN or ±inf in any channel, as held in float32) never leads to a
 release: a decision whose window holds one, or whose baseline W0 (F0) was averaged over
-one, is not scored; its score is NaN, which never opens and breaks a hold. So after a
-non-finite reading at n the next decision comes at the first decision reading from
-n + `history` on (a full window of finite readings), and one among the first
-`baseline_readings` leaves the whole episode without a release where the score reads the
-baseline (`Scorer.uses_baseline`). The scores cannot be trusted to do this themselves:
+one, is taken without a score: NaN, which never opens and breaks a hold. So after a
+non-finite reading at n the next scored decision is the first one from n + `history` on
+(a full window of finite readings), and one among the first `baseline_readings` leaves
+the whole episode without a release where the score reads the baseline
+(`Scorer.uses_baseline`). The scores cannot be trusted to do this themselves:
 the trees send NaN down their missing-value branch and give a finite P(open), an inf
 force is "above τ" for the thresholds, and the LSTM's saturating gates turn an inf input
 into a finite score. `raw_scores` applies the same rule, so that batch and stream agree;

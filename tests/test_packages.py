@@ -67,6 +67,7 @@ MODULE_LAYERS = {
     "handover_closed_loop": (
         "config",
         "faults",
+        "iso_monitor",
         "episode",
         "plots",
         "results",

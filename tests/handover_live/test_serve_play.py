@@ -194,7 +194,7 @@ def publish_handover(wrench: np.ndarray, pause_before: int | None = None) -> Non
                 due = time.perf_counter()
             due += 0.0005
             while (left := due - time.perf_counter()) > 0:
-                time.sleep(left if left > 2e-4 else 0)
+                time.sleep(left - 2e-4 if left > 2e-4 else 0)  # then spun, as play does
             w.write(wrench_stamped(row, t0 + 2_000_000 * i))
         w.wait_for_acks(duration(seconds=2))
         time.sleep(0.3)
