@@ -24,7 +24,7 @@ PFL speed of the regions that can be reached.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from handover_robot.kinematics import Frame, Vec3, point_in_frame, point_velocity
@@ -139,15 +139,41 @@ def pair_rows(
     parts: Sequence[PersonPart],
     points_m: Sequence[Vec3],
     velocities_m_s: Sequence[Vec3],
+    speed_bounds_m_s: Sequence[float] | None = None,
+    limit: Callable[[float, float, float], float] | None = None,
 ) -> list[PairRow]:
-    """The rows of every (capsule, part) pair (the module's rule)."""
+    """The rows of the (capsule, part) pairs (the module's rule).
+
+    With `speed_bounds_m_s` (per capsule, a bound on the speed of its segment's points:
+    the larger at its two ends, a rigid segment's velocity being linear along it) and
+    `limit(separation, human_speed, pfl)`, a pair that cannot bind is left out: one
+    whose bounding spheres are apart by lb > 0 while the capsule's speed bound is
+    within the limit at lb for the part's fastest point (the limit grows with the
+    separation and falls with the person's speed, and is never below PFL)."""
+    prune = speed_bounds_m_s is not None and limit is not None
+    if prune:
+        mids = [_lerp(e0, e1, 0.5) for e0, e1 in ends]
+        halves = [
+            0.5 * math.dist(e0, e1) + c.radius_m for (e0, e1), c in zip(ends, capsules, strict=True)
+        ]
     rows = []
     for j, part in enumerate(parts):
         h0 = points_m[part.points[0]]
         h1 = points_m[part.points[-1]]
         u0 = velocities_m_s[part.points[0]]
         u1 = velocities_m_s[part.points[-1]]
+        if prune:
+            h_mid = _lerp(h0, h1, 0.5)
+            h_half = 0.5 * math.dist(h0, h1) + part.radius_m
+            vh_max = max(_norm(u0), _norm(u1))
         for i, cap in enumerate(capsules):
+            if prune:
+                bound = speed_bounds_m_s[i]  # type: ignore[index]
+                if bound <= part.pfl_m_s:
+                    continue
+                lb = math.dist(mids[i], h_mid) - halves[i] - h_half
+                if lb > 0.0 and bound <= limit(lb, vh_max, part.pfl_m_s):  # type: ignore[misc]
+                    continue
             e0, e1 = ends[i]
             s, t = closest_segment_points(e0, e1, h0, h1)
             cr, ch = _lerp(e0, e1, s), _lerp(h0, h1, t)
@@ -162,6 +188,27 @@ def pair_rows(
             vh = -(n[0] * uh[0] + n[1] * uh[1] + n[2] * uh[2])
             rows.append(PairRow(i, j, sep, n, cr, vh if vh > 0.0 else 0.0))
     return rows
+
+
+def _norm(v: Vec3) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def end_speed_bounds(
+    capsules: Sequence[RobotCapsule],
+    ends: Sequence[tuple[Vec3, Vec3]],
+    sums: Sequence[Sequence[TwistSum]],
+) -> list[float]:
+    """Per capsule: the largest speed of its two ends over the link motions `sums`
+    (each a `twist_sums` list: the command's, the measured)."""
+    out = []
+    for c, (e0, e1) in zip(capsules, ends, strict=True):
+        b = 0.0
+        for sm in sums:
+            tw = sm[c.link]
+            b = max(b, _norm(point_velocity(tw, e0)), _norm(point_velocity(tw, e1)))
+        out.append(b)
+    return out
 
 
 def row_speed(row_dir: Vec3, radius_m: float, sums: TwistSum, p: Vec3) -> float:

@@ -49,6 +49,7 @@ from controller.coverage import (
     RobotCapsule,
     arm_capsules,
     capsule_ends,
+    end_speed_bounds,
     pair_rows,
     row_speed,
 )
@@ -614,45 +615,52 @@ class HandoverController:
         frames: Sequence[Frame],
         qdot: list[float],
         person: list[Vec3] | None,
+        sums: Sequence[Sequence[Sequence[float]]] | None = None,
     ) -> tuple[list[tuple[int, Vec3, Vec3, float]], list[float]]:
         """The LP's ISO rows: (capsule, direction, point, radius) and each one's v_max.
 
         Tracked: a row per (capsule, part) pair (`controller.coverage.pair_rows`), v_max =
-        max(SSM, PFL of the part's region) (paper eq. 4). Not tracked: both ends of every
-        capsule, their speed in any direction within `fallback_m_s`."""
+        max(SSM, PFL of the part's region) (paper eq. 4); given the link motions `sums`
+        (the command's and the measured `twist_sums`), the pairs that cannot bind are left
+        out. Not tracked: both ends of every capsule, their speed in any direction within
+        `fallback_m_s`."""
         caps = self.capsules
         ends = capsule_ends(caps, frames)
         zero: Vec3 = (0.0, 0.0, 0.0)
         if person is None:
             specs = [(i, zero, e, caps[i].radius_m) for i, pair in enumerate(ends) for e in pair]
             return specs, [self.fallback_m_s] * len(specs)
-        rows = pair_rows(caps, ends, self.parts, person, self._person_vel)
+        # The command of this tick can raise the joint speeds by q''_max T_r at most.
+        t_stop = joint_stop_time_s(qdot, self._qdd_l) + self.dt_s
+
+        def limit(sep: float, v_h: float, pfl: float) -> float:
+            ssm = self._ssm(sep, v_h, t_stop)
+            return ssm if ssm > pfl else pfl
+
+        bounds = None if sums is None else end_speed_bounds(caps, ends, sums)  # type: ignore[arg-type]
+        rows = pair_rows(caps, ends, self.parts, person, self._person_vel, bounds, limit)
+        specs = [(r.capsule, r.direction, r.point_m, caps[r.capsule].radius_m) for r in rows]
+        v_max = [limit(r.separation_m, r.human_speed_m_s, self.parts[r.part].pfl_m_s) for r in rows]
+        return specs, v_max
+
+    def _ssm(self, separation_m: float, human_speed_m_s: float, t_stop_s: float) -> float:
+        """v_SSM by the configured stopping model (`SafetyConfig.stopping`)."""
         sp = self.safety
         if self.cfg.safety.stopping == "joint_limits":
-            # The command of this tick can raise the joint speeds by q''_max T_r at most.
-            t_stop = joint_stop_time_s(qdot, self._qdd_l) + self.dt_s
-        specs, v_max = [], []
-        for r in rows:
-            if self.cfg.safety.stopping == "joint_limits":
-                ssm = ssm_speed_limit_stop_time(
-                    r.separation_m, r.human_speed_m_s, t_stop, sp.reaction_time_s, sp.margin_m
-                )
-            else:
-                ssm = float(
-                    ssm_speed_limit(
-                        r.separation_m,
-                        r.human_speed_m_s,
-                        sp.max_decel_m_s2,
-                        sp.reaction_time_s,
-                        sp.intrusion_m,
-                        sp.human_uncertainty_m,
-                        sp.robot_uncertainty_m,
-                    )
-                )
-            pfl = self.parts[r.part].pfl_m_s
-            specs.append((r.capsule, r.direction, r.point_m, caps[r.capsule].radius_m))
-            v_max.append(ssm if ssm > pfl else pfl)
-        return specs, v_max
+            return ssm_speed_limit_stop_time(
+                separation_m, human_speed_m_s, t_stop_s, sp.reaction_time_s, sp.margin_m
+            )
+        return float(
+            ssm_speed_limit(
+                separation_m,
+                human_speed_m_s,
+                sp.max_decel_m_s2,
+                sp.reaction_time_s,
+                sp.intrusion_m,
+                sp.human_uncertainty_m,
+                sp.robot_uncertainty_m,
+            )
+        )
 
     def _scaled(
         self,
@@ -667,7 +675,7 @@ class HandoverController:
         # Safety layer: the speeds each ISO row bounds, of the admittance command and of
         # the measured motion, and alpha from the LP (paper eq. 7).
         sums_adm = twist_sums(frames, qdot_adm)
-        specs, v_max = self._iso_rows(frames, qdot, person)
+        specs, v_max = self._iso_rows(frames, qdot, person, (sums_adm, sums_meas))
         toward_adm, toward_meas, iso_v = [], [], []
         worst, worst_i = -math.inf, -1
         keep = self._speed_keep

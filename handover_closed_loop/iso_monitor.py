@@ -162,21 +162,27 @@ class IsoMonitor:
             twist[b] = (res[:3].tolist(), res[3:].tolist(), data.xipos[b].tolist())
         gpos = data.geom_xpos
         rbound = self.rbound
+        # Per robot geom: its centre, bounding radius and a bound on its points' speeds.
+        geoms = []
+        for rg in robot:
+            w, v0, o = twist[self.geom_body[rg]]
+            gp = gpos[rg].tolist()
+            vr_max = _norm(v0) + _norm(w) * (math.dist(gp, o) + rbound[rg])
+            geoms.append((rg, gp, rbound[rg], vr_max, w, v0, o))
         worst = MonitorTick()
         ft = self._fromto
         for j, hg in enumerate(self.person_geoms):
             ph, vh_lin, vh_ang = person[j]
             pfl = self.person_pfl[j]
             # Bounds on the person geom's points' speeds.
-            vh_max = _norm(vh_lin) + _norm(vh_ang) * rbound[hg]
-            for rg in robot:
-                w, v0, o = twist[self.geom_body[rg]]
-                gp = gpos[rg].tolist()
-                lever = math.dist(gp, o) + rbound[rg]
-                vr_max = _norm(v0) + _norm(w) * lever
+            rb_h = rbound[hg]
+            vh_max = _norm(vh_lin) + _norm(vh_ang) * rb_h
+            for rg, gp, rb_r, vr_max, w, v0, o in geoms:
                 # A pair that cannot violate is not queried: its separation is at least
-                # that of the bounding spheres and the limit grows with it.
-                lb = math.dist(gp, ph) - rbound[rg] - rbound[hg]
+                # that of the bounding spheres, and the limit (>= PFL) grows with it.
+                if self.prune and vr_max <= pfl:
+                    continue
+                lb = math.dist(gp, ph) - rb_r - rb_h
                 if self.prune and lb > 0.0 and vr_max <= self._limit(lb, vh_max, t_stop, pfl):
                     continue
                 dist = mujoco.mj_geomDistance(m, data, rg, hg, DIST_MAX_M, ft)

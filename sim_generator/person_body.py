@@ -4,7 +4,7 @@ The person of the scenarios is a hand that reaches, fumbles, grasps and pulls
 (`sim_generator.world`); the rest of the body follows it kinematically, so that the
 closed loop's independent ISO/TS 15066 monitor (`handover_closed_loop.iso_monitor`) and
 the controller's tracked points see a whole arm and a head. The shoulder stands behind
-the handover point, away from the robot along the person's pull, the elbow is placed
+the handover point, away from the robot's base, the elbow is placed
 by the arm's two-link geometry (elbow down), the head and torso hang off the shoulder.
 
 Segment lengths: adult anthropometry rounded (upper arm 0.30 m, forearm 0.26 m, wrist
@@ -58,8 +58,8 @@ class PersonFrame:
 
 
 def person_frame(hand_target_m: np.ndarray, away: np.ndarray) -> PersonFrame:
-    """The person behind the handover point `hand_target_m`, facing along `away`
-    (horizontal, unit); the other shoulder on the side away from the robot's base."""
+    """The person behind the handover point `hand_target_m` along `away` (horizontal,
+    unit, away from the robot); the other shoulder on the side away from the base."""
     shoulder = hand_target_m + SHOULDER_BACK_M * away + np.array([0.0, 0.0, SHOULDER_UP_M])
     side = np.cross(np.array([0.0, 0.0, 1.0]), away)
     # The head and the torso on the side further from the robot's base (the origin).

@@ -246,7 +246,11 @@ class HandoverWorld:
         away = away / max(np.linalg.norm(away), 1e-9)
         self._away = away
         self.hand_rest_m = self.hand_target_m + 0.4 * away - np.array([0.0, 0.0, 0.3])
-        self.person: PersonFrame = person_frame(self.hand_target_m, away)
+        # The person stands beyond the handover point as the robot sees it (the pull's
+        # direction may point anywhere; the person's body does not stand in the arm).
+        radial = np.array([self.hand_target_m[0], self.hand_target_m[1], 0.0])
+        radial = radial / max(float(np.linalg.norm(radial)), 1e-9)
+        self.person: PersonFrame = person_frame(self.hand_target_m, radial)
 
     def _set_pull(self) -> np.ndarray:
         """`pull_dir_world`: the scenario's object-frame pull direction

@@ -197,3 +197,34 @@ def test_lost_tracking_bounds_every_point_by_the_smallest_pfl():
 
             v = point_velocity(sums[cap.link], point_in_frame(frames[cap.link], e))
             assert math.hypot(*v) + cap.radius_m * w <= face * ctrl._speed_keep + 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_leaving_out_pairs_that_cannot_bind_keeps_alpha(seed):
+    """The controller leaves out the pairs whose bounding spheres are far enough apart
+    for the capsule's speed: alpha is the same as with every pair."""
+    from controller.coverage import row_speed
+    from controller.safety import velocity_scaling_values
+
+    rng = np.random.default_rng(seed)
+    ctrl = HandoverController(ControllerConfig(), _Never())
+    q = rng.uniform(-2.5, 2.5, 6).tolist()
+    qdot_adm = rng.uniform(-1.5, 1.5, 6).tolist()
+    qdot = rng.uniform(-1.0, 1.0, 6).tolist()
+    frames = ctrl.kin.chain(q)
+    hand = np.asarray(point_in_frame(frames[6], (0.0, 0.0, 0.17))) + rng.normal(0, 0.5, 3)
+    person = [tuple(hand + rng.normal(0, 0.3, 3)) for _ in range(7)]
+    ctrl._person_vel = [tuple(rng.normal(0, 0.5, 3)) for _ in range(7)]
+    sums_adm, sums_meas = twist_sums(frames, qdot_adm), twist_sums(frames, qdot)
+
+    def alpha(sums):
+        specs, v_max = ctrl._iso_rows(frames, qdot, person, sums)
+        a = [row_speed(d, r, sums_adm[ctrl.capsules[c].link], p) for c, d, p, r in specs]
+        return velocity_scaling_values(a, v_max, qdot_adm, qdot, ctrl._qd_max_l, [1e9] * 6)[0], len(
+            specs
+        )
+
+    full, n_full = alpha(None)
+    pruned, n_pruned = alpha((sums_adm, sums_meas))
+    assert pruned == full and n_pruned <= n_full

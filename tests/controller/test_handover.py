@@ -373,16 +373,20 @@ def test_the_lp_gets_the_iso_limit_less_the_speed_margin(monkeypatch, margin):
         return real(jr, v_max, *args)
 
     monkeypatch.setattr(seq, "velocity_scaling_values", spy)
-    cfg = parse_config(ControllerConfig, {"safety": {"speed_margin": margin}})
+    # The hand as the face's region (0.128 m/s quasi-static): rows bind from the start.
+    part = {"name": "h", "points": ["hand"], "radius_m": 0.1, "body_region": "face"}
+    cfg = parse_config(
+        ControllerConfig,
+        {"safety": {"speed_margin": margin, "tracked_points": ["hand"], "person_parts": [part]}},
+    )
     ctrl = HandoverController(cfg, ScriptedDetector(open_at=100000))
     hand = _hand_near_home(ctrl)
     outs, _ = run(ctrl, lambda t: hand, 300)
     checked = 0
     for o, v in zip(outs, seen, strict=True):
-        if o.v_max_m_s.size:
-            np.testing.assert_allclose(v, (1.0 - margin) * o.v_max_m_s, rtol=1e-15)
-            checked += 1
-    assert checked == 300
+        np.testing.assert_allclose(v, (1.0 - margin) * o.v_max_m_s, rtol=1e-15)
+        checked += o.v_max_m_s.size > 0
+    assert len(seen) == 300 and checked > 0
 
 
 def test_speed_margin_is_validated():
