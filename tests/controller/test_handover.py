@@ -61,8 +61,11 @@ def _tcp(ctrl: HandoverController, q: np.ndarray) -> np.ndarray:
     return t[:3, :3] @ ctrl.tcp_m + t[:3, 3]
 
 
-def run(ctrl, hand_of_t, ticks, wrench_of_t=None, ft_age_of_t=None, track_of_t=None):
-    """Closed loop on an ideal arm; returns the outputs and the joint trajectory."""
+def run(
+    ctrl, hand_of_t, ticks, wrench_of_t=None, ft_age_of_t=None, track_of_t=None, stamp_of_t=None
+):
+    """Closed loop on an ideal arm; returns the outputs and the joint trajectory.
+    `stamp_of_t`: the stamp the tracker puts on the hand (default: fresh)."""
     q = np.asarray(ctrl.cfg.sequence.home_q_rad, dtype=float)
     qd = np.zeros(6)
     outs, qs = [], []
@@ -71,7 +74,9 @@ def run(ctrl, hand_of_t, ticks, wrench_of_t=None, ft_age_of_t=None, track_of_t=N
         w = np.zeros(6) if wrench_of_t is None else wrench_of_t(t, q)
         ft_t = t - (0.0 if ft_age_of_t is None else ft_age_of_t(t))
         tracked = True if track_of_t is None else track_of_t(t)
-        out = ctrl.step(_inp(t, q.copy(), qd.copy(), w, ft_t, hand_of_t(t) if tracked else None, t))
+        stamp = t if stamp_of_t is None else stamp_of_t(t)
+        hand = hand_of_t(t) if tracked else None
+        out = ctrl.step(_inp(t, q.copy(), qd.copy(), w, ft_t, hand, stamp))
         qd = out.qdot_cmd
         q = q + qd * DT
         outs.append(out)
@@ -287,8 +292,10 @@ def test_replans_when_the_hand_moves():
     assert np.max(acc) <= max(cfg.limits.qdd_max_rad_s2) + 1e-6
 
 
-def _push_run(mode):
-    cfg = parse_config(ControllerConfig, {"mode": mode})
+def _push_run(mode, convention="load"):
+    cfg = parse_config(
+        ControllerConfig, {"mode": mode, "admittance": {"ft_convention": convention}}
+    )
     ctrl = HandoverController(cfg, ScriptedDetector(open_at=10**9))
     hand = _hand_near_home(ctrl)
 
@@ -297,7 +304,8 @@ def _push_run(mode):
             return np.zeros(6)
         rot = ctrl.kin.fk(q)[:3, :3]
         f_sensor = rot.T @ np.array([0.0, 10.0, 0.0])  # "load" convention: along the push
-        return np.concatenate((f_sensor, np.cross(ctrl.tcp_m, f_sensor)))
+        w = np.concatenate((f_sensor, np.cross(ctrl.tcp_m, f_sensor)))
+        return w if convention == "load" else -w  # "reaction": the flange's on the tool
 
     outs, qs = run(ctrl, lambda t: hand, 4500, wrench_of_t=wrench)
     return _tcp(ctrl, qs[1499]), _tcp(ctrl, qs[-1])
@@ -392,3 +400,85 @@ def test_the_lp_gets_the_iso_limit_less_the_speed_margin(monkeypatch, margin):
 def test_speed_margin_is_validated():
     with pytest.raises(ConfigError, match="speed_margin"):
         parse_config(ControllerConfig, {"safety": {"speed_margin": 1.0}})
+
+
+def test_both_ft_conventions_give_way_to_a_push():
+    """The same push read in either convention moves the tool along the push: with the
+    sign wrong the arm would push back against the person."""
+    before, after = _push_run("compliant", "reaction")
+    d = after - before
+    assert d[1] > 0.2 and abs(d[0]) < 0.05
+    load_before, load_after = _push_run("compliant", "load")
+    np.testing.assert_allclose(after - before, load_after - load_before, atol=1e-9)
+
+
+def test_a_frozen_tracker_stamp_stops_the_arm():
+    """A tracker that keeps sending the hand with an old stamp: once the stamp is older
+    than `tracking_max_age_s` the arm stops, although a position arrives every tick."""
+    ctrl = HandoverController(ControllerConfig(), ScriptedDetector(open_at=10**9))
+    hand = _hand_near_home(ctrl)
+    outs, qs = run(ctrl, lambda t: hand, 600, stamp_of_t=lambda t: min(t, 0.6))
+    age = ctrl.cfg.sequence.tracking_max_age_s
+    k_stop = round((0.6 + age) / DT) + 1  # the first tick with an older stamp
+    assert all(not o.watchdog for o in outs[: k_stop - 1])
+    assert all(o.watchdog == "tracking_lost" and not np.any(o.qdot_cmd) for o in outs[k_stop:])
+    np.testing.assert_array_equal(qs[k_stop], qs[-1])
+
+
+def test_tracking_lost_in_retreat_bounds_every_point():
+    """After the release the arm retreats beside the person. Lost tracking there does
+    not stop it and does not leave it free: every capsule end moves within the smallest
+    PFL speed of the body (the fallback), and the retreat still ends."""
+    cfg = parse_config(ControllerConfig, NO_PULL_NEEDED)
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=2500))
+    hand = _hand_near_home(ctrl)
+    lost_from = 2500 * DT + cfg.sequence.open_duration_s + 0.05
+    outs, qs = run(ctrl, lambda t: hand, 9000, track_of_t=lambda t: t < lost_from)
+    k0 = round(lost_from / DT) + 1
+    retreat = [o for o in outs[k0:] if o.phase is Phase.RETREAT]
+    assert len(retreat) > 100
+    assert all(o.watchdog == "tracking_fallback" for o in retreat)
+    assert any(np.any(o.qdot_cmd) for o in retreat)  # it moves
+    keep = 1.0 - cfg.safety.speed_margin
+    for o in retreat:
+        assert np.all(o.v_cmd_toward_m_s <= keep * ctrl.fallback_m_s + 1e-12)
+    # Measured from the trajectory: the tool point and the elbow never faster.
+    for k in range(k0, len(qs) - 1):
+        if outs[k].phase is Phase.RETREAT:
+            v_tool = np.linalg.norm(_tcp(ctrl, qs[k]) - _tcp(ctrl, qs[k - 1])) / DT
+            elbow = ctrl.kin.frames(qs[k])[2][:3, 3] - ctrl.kin.frames(qs[k - 1])[2][:3, 3]
+            assert v_tool <= ctrl.fallback_m_s and np.linalg.norm(elbow) / DT <= ctrl.fallback_m_s
+    assert outs[-1].phase is Phase.DONE
+
+
+class _RecordingDetector(ScriptedDetector):
+    """Opens at any reading it is given that is not finite (a tree detector may score
+    NaN as a missing value): the controller must never give it one."""
+
+    def push(self, wrench: np.ndarray) -> bool:
+        if not np.all(np.isfinite(wrench)):
+            return True
+        return super().push(wrench)
+
+
+@pytest.mark.parametrize("detector", ["scripted", "fz-threshold", "force-threshold"])
+def test_a_nonfinite_reading_never_opens_the_gripper(detector):
+    """NaN or inf readings from the moment the tool is at the hand: never pushed to the
+    detector, never an opening (the FT watchdog stops the arm once they outlast it)."""
+    from handover_ml.detector import Detector
+
+    cfg = parse_config(ControllerConfig, NO_PULL_NEEDED)
+    det = _RecordingDetector(10**9) if detector == "scripted" else Detector.load(detector)
+    ctrl = HandoverController(cfg, det)
+    hand = _hand_near_home(ctrl)
+
+    def wrench(t, q):
+        if t < 1.5:
+            return np.zeros(6)
+        bad = np.full(6, np.nan if int(t / DT) % 2 else np.inf)
+        bad[:3] = bad[:3] if int(t / DT) % 3 else [0.0, 0.0, 50.0]  # a 50 N "pull" besides
+        return bad
+
+    outs, _ = run(ctrl, lambda t: hand, 2500, wrench_of_t=wrench)
+    assert not any(o.gripper_open for o in outs)
+    assert outs[-1].watchdog == "ft_stale" and not np.any(outs[-1].qdot_cmd)
