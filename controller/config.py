@@ -214,11 +214,12 @@ class SafetyConfig(StrictModel):
         2.5, gt=0, description="a_max of the constant_decel stopping model (the paper's eq. 2)"
     )
     arm_reaction_s: float = Field(
-        0.012,
+        0.016,
         ge=0,
         description=(
             "a command's effect on the arm: one 2 ms UR control cycle to take it plus the "
-            "joint velocity loop (the simulated servo's step response reaches 90 % in 10 ms)"
+            "joint velocity loop (the simulated joints reach 90 % of a 0.5 rad/s step in "
+            "6-14 ms, the shoulder slowest)"
         ),
     )
     intrusion_m: float = Field(

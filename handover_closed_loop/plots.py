@@ -38,8 +38,9 @@ def plot_outcomes(run: ReplayRun, path: Path) -> None:
 
 
 def plot_trace(tr: Trace, res: EpisodeResult, path: Path) -> None:
-    """One episode: the sensed force and the detector's score, the speed towards the hand
-    against the ISO limit, the scaling α and the gripper; the ideal and actual release."""
+    """One episode: the sensed force and the detector's score, the ISO monitor's worst pair
+    (the true speed towards the person against its limit; gaps: no pair near enough to
+    matter), the scaling α and the gripper; the ideal and actual release."""
     plt = _pyplot()
     t = np.asarray(tr.t_s)
     fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
@@ -48,7 +49,7 @@ def plot_trace(tr: Trace, res: EpisodeResult, path: Path) -> None:
     ax2 = axes[0].twinx()
     ax2.plot(t, tr.probability, color="tab:orange", lw=0.8)
     ax2.set_ylabel("detector score")
-    axes[1].plot(t, tr.speed_toward_m_s, lw=0.8, label="speed towards the hand")
+    axes[1].plot(t, tr.speed_toward_m_s, lw=0.8, label="true speed towards the person (worst pair)")
     axes[1].plot(t, tr.limit_m_s, lw=0.8, label="ISO limit max(SSM, PFL)")
     axes[1].set_ylabel("m/s")
     axes[1].legend(loc="upper right", fontsize=7)
