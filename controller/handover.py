@@ -59,8 +59,7 @@ from controller.safety import (
     joint_stop_time_s,
     pfl_speed_limit,
     robot_effective_mass,
-    ssm_speed_limit,
-    ssm_speed_limit_stop_time,
+    ssm_limit,
     velocity_scaling_values,
 )
 from controller.trajectory import PathFollower, SplinePath, quintic_duration
@@ -645,21 +644,8 @@ class HandoverController:
 
     def _ssm(self, separation_m: float, human_speed_m_s: float, t_stop_s: float) -> float:
         """v_SSM by the configured stopping model (`SafetyConfig.stopping`)."""
-        sp = self.safety
-        if self.cfg.safety.stopping == "joint_limits":
-            return ssm_speed_limit_stop_time(
-                separation_m, human_speed_m_s, t_stop_s, sp.reaction_time_s, sp.margin_m
-            )
-        return float(
-            ssm_speed_limit(
-                separation_m,
-                human_speed_m_s,
-                sp.max_decel_m_s2,
-                sp.reaction_time_s,
-                sp.intrusion_m,
-                sp.human_uncertainty_m,
-                sp.robot_uncertainty_m,
-            )
+        return ssm_limit(
+            self.safety, self.cfg.safety.stopping, separation_m, human_speed_m_s, t_stop_s
         )
 
     def _scaled(

@@ -366,6 +366,34 @@ class SafetyParams:
         return self.intrusion_m + self.human_uncertainty_m + self.robot_uncertainty_m
 
 
+def ssm_limit(
+    p: SafetyParams,
+    stopping: str,
+    separation_m: float,
+    human_speed_m_s: float,
+    stop_time_s: float,
+) -> float:
+    """v_SSM by the stopping model `stopping` (`SafetyConfig.stopping`): "joint_limits",
+    a linear stop in `stop_time_s` (`ssm_speed_limit_stop_time`), or "constant_decel",
+    the paper's eq. 2 at `p.max_decel_m_s2` (`ssm_speed_limit`). The one rule of the
+    controller and of the closed loop's monitor."""
+    if stopping == "joint_limits":
+        return ssm_speed_limit_stop_time(
+            separation_m, human_speed_m_s, stop_time_s, p.reaction_time_s, p.margin_m
+        )
+    return float(
+        ssm_speed_limit(
+            separation_m,
+            human_speed_m_s,
+            p.max_decel_m_s2,
+            p.reaction_time_s,
+            p.intrusion_m,
+            p.human_uncertainty_m,
+            p.robot_uncertainty_m,
+        )
+    )
+
+
 @dataclass(frozen=True)
 class PointLimits:
     """One row per (robot point, human point) pair: the robot point, the unit direction

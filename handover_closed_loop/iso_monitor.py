@@ -28,8 +28,7 @@ from controller.safety import (
     SafetyParams,
     joint_stop_time_s,
     pfl_speed_limit,
-    ssm_speed_limit,
-    ssm_speed_limit_stop_time,
+    ssm_limit,
 )
 from sim_generator.person_body import PERSON_PART_REGIONS
 
@@ -116,21 +115,7 @@ class IsoMonitor:
 
     def _limit(self, sep: float, v_h: float, t_stop: float, pfl: float) -> float:
         """v_max = max(SSM, PFL) at separation `sep` with the person at `v_h` towards."""
-        p = self.params
-        if self.stopping == "joint_limits":
-            ssm = ssm_speed_limit_stop_time(sep, v_h, t_stop, p.reaction_time_s, p.margin_m)
-        else:
-            ssm = float(
-                ssm_speed_limit(
-                    sep,
-                    v_h,
-                    p.max_decel_m_s2,
-                    p.reaction_time_s,
-                    p.intrusion_m,
-                    p.human_uncertainty_m,
-                    p.robot_uncertainty_m,
-                )
-            )
+        ssm = ssm_limit(self.params, self.stopping, sep, v_h, t_stop)
         return ssm if ssm > pfl else pfl
 
     def tick(self, world_data: mujoco.MjData, object_held_by_robot: bool) -> MonitorTick:
