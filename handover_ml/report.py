@@ -437,8 +437,10 @@ def _replay_section(replays: Mapping[str, Path]) -> str:
     iso = _table(["run", "speed-limit violations", "ISO/TS 15066 check"], iso_rows)
     return (
         f"<h2>Closed loop</h2>{table}<h2>ISO/TS 15066 check</h2>"
-        f"<p>Largest robot speed toward the person against the SSM/PFL limit at that "
-        f"instant, every control tick; any excess is a violation.</p>{iso}" + "".join(figs)
+        f"<p>The closed loop's independent monitor, every control tick: the simulator's "
+        f"true speed of every robot geom (arm, gripper, held object) towards every geom of "
+        f"the person's body against the SSM/PFL limit at that instant, tracked or not; any "
+        f"excess is a violation.</p>{iso}" + "".join(figs)
     )
 
 
