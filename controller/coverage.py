@@ -13,10 +13,11 @@ The separation of the two capsules shrinks at n . v(c_r) - n . v(c_h): the close
 points of convex bodies govern their distance (its derivative is that of the closest
 pair, whatever the bodies' rotation), so bounding n . v(c_r) for every pair bounds how
 fast any part of the arm closes on any part of the person. In contact (s <= 0) no
-direction is safe: the row bounds the speed |v(c_r)| + r_r |w| of every point of the
-capsule within r_r of c_r, whatever the direction.
+direction is safe and any point of the capsule may be the one touching: two rows bound
+the speed |v(e)| + r_r |w| at both ends e of the capsule's segment (the fastest point
+of a rigid capsule is within r_r of one of them), whatever the direction.
 
-With the person not tracked, `fallback_rows` bounds every capsule's ends the same way
+With the person not tracked, the controller bounds every capsule's ends the same way
 (|v| + r |w|; the fastest point of a rigid segment is one of its ends) by the smallest
 PFL speed of the regions that can be reached.
 """
@@ -181,7 +182,12 @@ def pair_rows(
             dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             sep = dist - cap.radius_m - part.radius_m
             if sep <= 0.0 or dist < 1e-9:
-                rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), cr, 0.0))
+                # In contact any point of the capsule may be the one touching: bound
+                # the fastest, at one of its ends (a rigid segment's velocity is linear
+                # along it), in every direction.
+                rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), e0, 0.0))
+                if e1 != e0:
+                    rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), e1, 0.0))
                 continue
             n = (d[0] / dist, d[1] / dist, d[2] / dist)
             uh = _lerp(u0, u1, t)

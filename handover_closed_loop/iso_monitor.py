@@ -6,7 +6,8 @@ every pair of a robot geom (the arm's links, the gripper and its fingers, the ob
 while the gripper holds it) and a geom of the person (`sim_generator.person_body`:
 hand, forearm, upper arm, head, torso), MuJoCo's distance query (`mj_geomDistance`)
 gives the separation S and the closest points; their true velocities (the arm's from
-its joint velocities, the person's from its geometry between ticks) give the robot's
+its joint velocities, the held object's as the tool's at its points, the person's from
+its geometry between ticks) give the robot's
 speed towards the person v_r = n . v(c_r) and the person's towards the robot
 v_h = -n . v(c_h). The limit is the standard's (paper eq. 4): v_max = max(v_SSM, v_PFL),
 SSM for an arm that stops at its joint deceleration limits from its true joint speeds
@@ -72,6 +73,9 @@ class IsoMonitor:
         names = [model.body(int(b)).name for b in body_of]
         self.robot_geoms = [g for g in range(model.ngeom) if names[g] in ARM_BODIES + FINGER_BODIES]
         self.object_geoms = [g for g in range(model.ngeom) if names[g] == OBJECT_BODY]
+        bodies = {model.body(b).name: b for b in range(model.nbody)}
+        self.tool_body = bodies.get("tool", -1)
+        self.object_body = bodies.get(OBJECT_BODY, -1)
         self.person_geoms = [model.geom(n).id for n in PERSON_PART_REGIONS]
         self.person_pfl = [
             min(
@@ -142,9 +146,15 @@ class IsoMonitor:
         # centre: `mj_objectVelocity` of a body is taken at its xipos).
         res = self._res
         twist: dict[int, tuple[list[float], list[float], list[float]]] = {}
-        for b in {self.geom_body[g] for g in robot}:
+        bodies = {self.geom_body[g] for g in self.robot_geoms} | {self.tool_body} - {-1}
+        for b in bodies:
             mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
             twist[b] = (res[:3].tolist(), res[3:].tolist(), data.xipos[b].tolist())
+        # The held object moves with the tool: its speed is the tool's motion at its
+        # points. (An impact shakes it within the grip; that motion is the hit's, not
+        # the arm's.)
+        if self.tool_body >= 0:
+            twist[self.object_body] = twist[self.tool_body]
         gpos = data.geom_xpos
         rbound = self.rbound
         # Per robot geom: its centre, bounding radius and a bound on its points' speeds.

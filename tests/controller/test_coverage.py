@@ -125,7 +125,7 @@ def _rows_and_alpha(ctrl, q, qdot_adm, person, vel):
     from controller.coverage import row_speed
     from controller.safety import velocity_scaling_values
 
-    a = [row_speed(dd, r, sums[ctrl.capsules[c].link], p) for c, dd, p, r in specs]
+    a = [row_speed(dd, r, sums[ctrl.capsules[c].link], p) for c, _, dd, p, r in specs]
     keep = ctrl._speed_keep
     alpha, _ = velocity_scaling_values(
         a, [v * keep for v in v_max], qdot_adm, qdot_adm, ctrl._qd_max_l, [1e9] * 6
@@ -155,23 +155,24 @@ def test_no_part_of_the_arm_closes_on_the_person_faster_than_its_limit(seed):
     h = 1e-6
     frames_h = ctrl.kin.chain((np.asarray(q) + h * u).tolist())
     pts = np.asarray(person)
-    k = 0
-    for part in ctrl.parts:
-        for cap in ctrl.capsules:
-            vm = v_max[k]
-            k += 1
+    limits = {}
+    for (c, j, _, _, _), vm in zip(specs, v_max, strict=True):
+        limits[(c, j)] = min(vm, limits.get((c, j), math.inf))
+    assert len(limits) == len(ctrl.capsules) * len(ctrl.parts)  # every pair has a row
+    for j, part in enumerate(ctrl.parts):
+        for i, cap in enumerate(ctrl.capsules):
+            vm = limits[(i, j)]
             ends = [point_in_frame(frames[cap.link], e) for e in (cap.a_m, cap.b_m)]
             ends_h = [point_in_frame(frames_h[cap.link], e) for e in (cap.a_m, cap.b_m)]
             b0, b1 = pts[part.points[0]], pts[part.points[-1]]
             d0 = _sampled_distance(*ends, b0, b1, 300)
             if d0 - cap.radius_m - part.radius_m <= 0.01:
-                continue  # in contact: bounded in every direction, checked below
+                continue  # in contact: bounded in every direction (the fallback test's rule)
             # The robot's own part of the closing speed (the person's motion moves the
             # separation by the person's speed, which SSM's v_h accounts for).
             d_robot = _sampled_distance(*ends_h, b0, b1, 300)
             closing = (d0 - d_robot) / h
             assert closing <= vm + 2e-3, (cap.name, part.name, closing, vm)
-    assert k == len(specs)
 
 
 def test_lost_tracking_bounds_every_point_by_the_smallest_pfl():
@@ -220,7 +221,7 @@ def test_leaving_out_pairs_that_cannot_bind_keeps_alpha(seed):
 
     def alpha(sums):
         specs, v_max = ctrl._iso_rows(frames, qdot, person, sums)
-        a = [row_speed(d, r, sums_adm[ctrl.capsules[c].link], p) for c, d, p, r in specs]
+        a = [row_speed(d, r, sums_adm[ctrl.capsules[c].link], p) for c, _, d, p, r in specs]
         return velocity_scaling_values(a, v_max, qdot_adm, qdot, ctrl._qd_max_l, [1e9] * 6)[0], len(
             specs
         )
@@ -228,3 +229,19 @@ def test_leaving_out_pairs_that_cannot_bind_keeps_alpha(seed):
     full, n_full = alpha(None)
     pruned, n_pruned = alpha((sums_adm, sums_meas))
     assert pruned == full and n_pruned <= n_full
+
+
+def test_in_contact_both_ends_of_the_capsule_are_bounded():
+    """A part touching a capsule: two rows, at the segment's two ends, with no direction
+    (the speed in every direction), the part's PFL speed as their limit."""
+    from controller.coverage import PersonPart, RobotCapsule, pair_rows
+
+    cap = RobotCapsule("c", 1, (0.0, 0.0, 0.0), (0.5, 0.0, 0.0), 0.05)
+    ends = [((0.0, 0.0, 0.0), (0.5, 0.0, 0.0))]
+    part = PersonPart("hand", (0,), 0.1, "hands_and_fingers", 0.45)
+    rows = pair_rows([cap], ends, [part], [(0.3, 0.12, 0.0)], [(0.0, 0.0, 0.0)])
+    assert [r.point_m for r in rows] == [(0.0, 0.0, 0.0), (0.5, 0.0, 0.0)]
+    assert all(r.direction == (0.0, 0.0, 0.0) and r.separation_m == 0.0 for r in rows)
+    apart = pair_rows([cap], ends, [part], [(0.3, 0.2, 0.0)], [(0.0, 0.0, 0.0)])
+    assert len(apart) == 1 and apart[0].separation_m == pytest.approx(0.05)
+    assert apart[0].direction == pytest.approx((0.0, 1.0, 0.0))
