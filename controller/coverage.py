@@ -12,7 +12,9 @@ the separation s = |c_h - c_r| - r_r - r_h and the unit direction n = (c_h - c_r
 The separation of the two capsules shrinks at n . v(c_r) - n . v(c_h): the closest
 points of convex bodies govern their distance (its derivative is that of the closest
 pair, whatever the bodies' rotation), so bounding n . v(c_r) for every pair bounds how
-fast any part of the arm closes on any part of the person. In contact (s <= 0) no
+fast any part of the arm closes on any part of the person; the rows bound
+n . v(c_r) + r_r |w|, which also holds for every point within r_r of c_r (the arm's own
+geometry, inside the capsule, turning with the link). In contact (s <= 0) no
 direction is safe and any point of the capsule may be the one touching: two rows bound
 the speed |v(e)| + r_r |w| at both ends e of the capsule's segment (the fastest point
 of a rigid capsule is within r_r of one of them), whatever the direction.
@@ -145,8 +147,8 @@ def pair_rows(
 ) -> list[PairRow]:
     """The rows of the (capsule, part) pairs (the module's rule).
 
-    With `speed_bounds_m_s` (per capsule, a bound on the speed of its segment's points:
-    the larger at its two ends, a rigid segment's velocity being linear along it) and
+    With `speed_bounds_m_s` (per capsule, a bound on the speed its rows measure:
+    `end_speed_bounds`, a rigid segment's velocity being linear along it) and
     `limit(separation, human_speed, pfl)`, a pair that cannot bind is left out: one
     whose bounding spheres are apart by lb > 0 while the capsule's speed bound is
     within the limit at lb for the part's fastest point (the limit grows with the
@@ -205,24 +207,29 @@ def end_speed_bounds(
     ends: Sequence[tuple[Vec3, Vec3]],
     sums: Sequence[Sequence[TwistSum]],
 ) -> list[float]:
-    """Per capsule: the largest speed of its two ends over the link motions `sums`
-    (each a `twist_sums` list: the command's, the measured)."""
+    """Per capsule: a bound on every row's speed (`row_speed`) over the link motions
+    `sums` (each a `twist_sums` list: the command's, the measured): the larger speed of
+    its two ends plus r |w|."""
     out = []
     for c, (e0, e1) in zip(capsules, ends, strict=True):
         b = 0.0
         for sm in sums:
             tw = sm[c.link]
-            b = max(b, _norm(point_velocity(tw, e0)), _norm(point_velocity(tw, e1)))
+            w = math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
+            ends_v = max(_norm(point_velocity(tw, e0)), _norm(point_velocity(tw, e1)))
+            b = max(b, ends_v + c.radius_m * w)
         out.append(b)
     return out
 
 
 def row_speed(row_dir: Vec3, radius_m: float, sums: TwistSum, p: Vec3) -> float:
-    """The speed a row bounds for the link motion `sums`: n . v(p), or in contact
-    (n = 0) |v(p)| + r |w| (every point of the capsule within r of p)."""
+    """The speed a row bounds for the link motion `sums`: n . v(p) + r |w|, or in contact
+    (n = 0) |v(p)| + r |w|. The r |w| term bounds the points within r of p, whose
+    velocity differs from v(p) by w x (x - p): the arm's own geometry lies inside its
+    capsules, and its points closest to the person turn with the link about p."""
     v = point_velocity(sums, p)
+    w = math.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2])
     n0, n1, n2 = row_dir
     if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
-        w = math.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2])
         return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + radius_m * w
-    return n0 * v[0] + n1 * v[1] + n2 * v[2]
+    return n0 * v[0] + n1 * v[1] + n2 * v[2] + radius_m * w
