@@ -49,7 +49,7 @@ controller:
     link_radii_m: [0.10, 0.10, 0.09, 0.08, 0.08, 0.08]   # capsules around the DH segments
     tool_capsules:            # flange frame; replay puts the scenario's object in "object"
       - {name: gripper, a_m: [0.0, 0.0, 0.0], b_m: [0.0, 0.0, 0.10], radius_m: 0.045}
-      - {name: fingers, a_m: [0.0, -0.06, 0.13], b_m: [0.0, 0.06, 0.13], radius_m: 0.04}
+      - {name: fingers, a_m: [0.0, -0.0545, 0.11], b_m: [0.0, 0.0545, 0.11], radius_m: 0.052}
       - {name: object, a_m: [0.0, 0.0, 0.14], b_m: [0.0, 0.0, 0.17], radius_m: 0.05}
     fallback_regions: null    # untracked: every speed within the smallest PFL of these (null: all)
     iso_tolerance_m_s: 0.0

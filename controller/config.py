@@ -152,12 +152,15 @@ def _check_region(v: str) -> str:
 
 
 # The Robotiq 2F-85 on the flange: its base (a 0.10 m long, 0.04 m radius cylinder
-# along z), the fingers across y at the pads' depth (open: the pads' outer faces at
-# +-0.067 m), and the held object at the tool point. As `sim_generator.model` builds
-# them; `handover-ml replay` replaces the object's capsule by the scenario's object.
+# along z), the fingers across y (open, the fingers' outer faces at +-0.0665 m, their
+# boxes from z 0.075 to 0.158 m: within 0.05 m of the segment y +-0.0545 m at z 0.11 m),
+# and the held object at the tool point. As `sim_generator.model` builds them;
+# `handover-ml replay` replaces the object's capsule by the scenario's object.
 DEFAULT_TOOL_CAPSULES = (
     CapsuleConfig(name="gripper", a_m=(0.0, 0.0, 0.0), b_m=(0.0, 0.0, 0.10), radius_m=0.045),
-    CapsuleConfig(name="fingers", a_m=(0.0, -0.06, 0.13), b_m=(0.0, 0.06, 0.13), radius_m=0.04),
+    CapsuleConfig(
+        name="fingers", a_m=(0.0, -0.0545, 0.11), b_m=(0.0, 0.0545, 0.11), radius_m=0.052
+    ),
     CapsuleConfig(name="object", a_m=(0.0, 0.0, 0.14), b_m=(0.0, 0.0, 0.17), radius_m=0.05),
 )
 

@@ -12,9 +12,11 @@ the separation s = |c_h - c_r| - r_r - r_h and the unit direction n = (c_h - c_r
 The separation of the two capsules shrinks at n . v(c_r) - n . v(c_h): the closest
 points of convex bodies govern their distance (its derivative is that of the closest
 pair, whatever the bodies' rotation), so bounding n . v(c_r) for every pair bounds how
-fast any part of the arm closes on any part of the person; the rows bound
-n . v(c_r) + r_r |w|, which also holds for every point within r_r of c_r (the arm's own
-geometry, inside the capsule, turning with the link). In contact (s <= 0) no
+fast the capsules close. The real arm and person lie inside them: the rows bound
+max(n . v(c_r), 0) + s |v(c_r)| + r_r |w|, s = (r_r + r_h) / |c_h - c_r| the sine of the
+widest angle between n and the real bodies' normal, r_r |w| for the points within r_r
+of c_r turning with the link; the person's speed towards the robot takes the same
+spread. In contact (s <= 0) no
 direction is safe and any point of the capsule may be the one touching: two rows bound
 the speed |v(e)| + r_r |w| at both ends e of the capsule's segment (the fastest point
 of a rigid capsule is within r_r of one of them), whatever the direction.
@@ -70,6 +72,9 @@ class PairRow:
     direction: Vec3  # (0, 0, 0): contact, the row bounds the speed in every direction
     point_m: Vec3  # c_r, the robot capsule's closest point
     human_speed_m_s: float  # the person's speed towards the robot at c_h (>= 0)
+    # sin of the widest angle between n and the normal of the real bodies inside the two
+    # capsules, min(1, (r_r + r_h) / |c_h - c_r|) (1 in contact).
+    spread: float = 1.0
 
 
 def dh_segment_in_link(robot: RobotParams, k: int) -> Vec3:
@@ -192,9 +197,10 @@ def pair_rows(
                     rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), e1, 0.0))
                 continue
             n = (d[0] / dist, d[1] / dist, d[2] / dist)
+            spread = (cap.radius_m + part.radius_m) / dist
             uh = _lerp(u0, u1, t)
-            vh = -(n[0] * uh[0] + n[1] * uh[1] + n[2] * uh[2])
-            rows.append(PairRow(i, j, sep, n, cr, vh if vh > 0.0 else 0.0))
+            vh = max(-(n[0] * uh[0] + n[1] * uh[1] + n[2] * uh[2]), 0.0) + spread * _norm(uh)
+            rows.append(PairRow(i, j, sep, n, cr, vh, spread))
     return rows
 
 
@@ -222,14 +228,21 @@ def end_speed_bounds(
     return out
 
 
-def row_speed(row_dir: Vec3, radius_m: float, sums: TwistSum, p: Vec3) -> float:
-    """The speed a row bounds for the link motion `sums`: n . v(p) + r |w|, or in contact
-    (n = 0) |v(p)| + r |w|. The r |w| term bounds the points within r of p, whose
-    velocity differs from v(p) by w x (x - p): the arm's own geometry lies inside its
-    capsules, and its points closest to the person turn with the link about p."""
+def row_speed(
+    row_dir: Vec3, radius_m: float, sums: TwistSum, p: Vec3, spread: float = 1.0
+) -> float:
+    """The speed a row bounds for the link motion `sums`: max(n . v(p), 0) +
+    spread |v(p)| + r |w|, or in contact (n = 0) |v(p)| + r |w|.
+
+    The real arm and person lie inside their capsules, so the normal between them is
+    within an angle of n whose sine is `spread` (the radii over the axes' distance):
+    their closing speed n' . v is at most max(n . v, 0) + spread |v|. The r |w| term
+    bounds the points within r of p, turning with the link about it."""
     v = point_velocity(sums, p)
     w = math.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2])
+    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     n0, n1, n2 = row_dir
     if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
-        return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + radius_m * w
-    return n0 * v[0] + n1 * v[1] + n2 * v[2] + radius_m * w
+        return speed + radius_m * w
+    along = n0 * v[0] + n1 * v[1] + n2 * v[2]
+    return (along if along > 0.0 else 0.0) + spread * speed + radius_m * w

@@ -615,9 +615,9 @@ class HandoverController:
         qdot: list[float],
         person: list[Vec3] | None,
         sums: Sequence[Sequence[Sequence[float]]] | None = None,
-    ) -> tuple[list[tuple[int, int, Vec3, Vec3, float]], list[float]]:
-        """The LP's ISO rows: (capsule, part (-1: none), direction, point, radius) and each
-        one's v_max.
+    ) -> tuple[list[tuple[int, int, Vec3, Vec3, float, float]], list[float]]:
+        """The LP's ISO rows: (capsule, part (-1: none), direction, point, radius, spread)
+        and each one's v_max.
 
         Tracked: a row per (capsule, part) pair (`controller.coverage.pair_rows`), v_max =
         max(SSM, PFL of the part's region) (paper eq. 4); given the link motions `sums`
@@ -629,7 +629,7 @@ class HandoverController:
         zero: Vec3 = (0.0, 0.0, 0.0)
         if person is None:
             specs = [
-                (i, -1, zero, e, caps[i].radius_m) for i, pair in enumerate(ends) for e in pair
+                (i, -1, zero, e, caps[i].radius_m, 1.0) for i, pair in enumerate(ends) for e in pair
             ]
             return specs, [self.fallback_m_s] * len(specs)
         # The command of this tick can raise the joint speeds by q''_max T_r at most.
@@ -642,7 +642,8 @@ class HandoverController:
         bounds = None if sums is None else end_speed_bounds(caps, ends, sums)  # type: ignore[arg-type]
         rows = pair_rows(caps, ends, self.parts, person, self._person_vel, bounds, limit)
         specs = [
-            (r.capsule, r.part, r.direction, r.point_m, caps[r.capsule].radius_m) for r in rows
+            (r.capsule, r.part, r.direction, r.point_m, caps[r.capsule].radius_m, r.spread)
+            for r in rows
         ]
         v_max = [limit(r.separation_m, r.human_speed_m_s, self.parts[r.part].pfl_m_s) for r in rows]
         return specs, v_max
@@ -670,11 +671,11 @@ class HandoverController:
         toward_adm, toward_meas, iso_v = [], [], []
         worst, worst_i = -math.inf, -1
         keep = self._speed_keep
-        for i, ((c, _, d, p, r), vm) in enumerate(zip(specs, v_max, strict=True)):
+        for i, ((c, _, d, p, r, sp), vm) in enumerate(zip(specs, v_max, strict=True)):
             k = self.capsules[c].link
-            a = row_speed(d, r, sums_adm[k], p)  # type: ignore[arg-type]
+            a = row_speed(d, r, sums_adm[k], p, sp)  # type: ignore[arg-type]
             toward_adm.append(a)
-            m = row_speed(d, r, sums_meas[k], p)  # type: ignore[arg-type]
+            m = row_speed(d, r, sums_meas[k], p, sp)  # type: ignore[arg-type]
             toward_meas.append(m)
             if m - vm > worst or worst_i < 0:
                 worst, worst_i = m - vm, i

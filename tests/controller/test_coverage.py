@@ -65,9 +65,11 @@ def test_closest_points_match_dense_sampling(xs):
     assert np.linalg.norm(a - b) <= _sampled_distance(p0, p1, q0, q1, 300) + 1e-9
 
 
-def test_the_capsules_cover_the_simulated_arm():
-    """Every geom of the simulated arm (its links' cylinders and capsules, the gripper)
-    lies inside the controller's capsules: points sampled on the geoms' surfaces."""
+@pytest.mark.parametrize("fingers_open", [False, True])
+def test_the_capsules_cover_the_simulated_arm(fingers_open):
+    """Every geom of the simulated arm (its links' cylinders and capsules, the gripper
+    and its fingers, closed and open) lies inside the controller's capsules: points
+    sampled on the geoms' surfaces, a box's corners."""
     import mujoco
 
     cfg = SimConfig()
@@ -76,9 +78,12 @@ def test_the_capsules_cover_the_simulated_arm():
     d = mujoco.MjData(m)
     ctrl = HandoverController(ControllerConfig(), _Never())
     rng = np.random.default_rng(1)
+    half_stroke = 0.085 / 2  # Robotiq 2F-85: 85 mm stroke
     for _ in range(4):
         q = rng.uniform(-3, 3, 6)
         d.qpos[:6] = q
+        for side in ("finger_left", "finger_right"):
+            d.qpos[m.joint(side).qposadr[0]] = half_stroke if fingers_open else 0.0
         mujoco.mj_kinematics(m, d)
         frames = ctrl.kin.chain(q.tolist())
         caps = [
@@ -88,7 +93,7 @@ def test_the_capsules_cover_the_simulated_arm():
         ]
         for g in range(m.ngeom):
             body = m.body(int(m.geom_bodyid[g])).name
-            if not (body.startswith("link") or body == "tool"):
+            if not (body.startswith("link") or body in ("tool", "finger_left", "finger_right")):
                 continue
             # Surface points of the geom: its bounding box's corners, shrunk onto the
             # geom for cylinders and capsules (radius, half-length).
@@ -106,6 +111,13 @@ def test_the_capsules_cover_the_simulated_arm():
                     (size[0] * math.cos(a), size[0] * math.sin(a), z)
                     for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)
                     for z in (-size[1], 0.0, size[1])
+                ]
+            elif kind == mujoco.mjtGeom.mjGEOM_BOX:
+                local = [
+                    (sx * size[0], sy * size[1], sz * size[2])
+                    for sx in (-1, 1)
+                    for sy in (-1, 1)
+                    for sz in (-1, 1)
                 ]
             else:
                 continue
@@ -125,7 +137,7 @@ def _rows_and_alpha(ctrl, q, qdot_adm, person, vel):
     from controller.coverage import row_speed
     from controller.safety import velocity_scaling_values
 
-    a = [row_speed(dd, r, sums[ctrl.capsules[c].link], p) for c, _, dd, p, r in specs]
+    a = [row_speed(dd, r, sums[ctrl.capsules[c].link], p, sp) for c, _, dd, p, r, sp in specs]
     keep = ctrl._speed_keep
     alpha, _ = velocity_scaling_values(
         a, [v * keep for v in v_max], qdot_adm, qdot_adm, ctrl._qd_max_l, [1e9] * 6
@@ -156,7 +168,7 @@ def test_no_part_of_the_arm_closes_on_the_person_faster_than_its_limit(seed):
     frames_h = ctrl.kin.chain((np.asarray(q) + h * u).tolist())
     pts = np.asarray(person)
     limits = {}
-    for (c, j, _, _, _), vm in zip(specs, v_max, strict=True):
+    for (c, j, _, _, _, _), vm in zip(specs, v_max, strict=True):
         limits[(c, j)] = min(vm, limits.get((c, j), math.inf))
     assert len(limits) == len(ctrl.capsules) * len(ctrl.parts)  # every pair has a row
     for j, part in enumerate(ctrl.parts):
@@ -221,7 +233,7 @@ def test_leaving_out_pairs_that_cannot_bind_keeps_alpha(seed):
 
     def alpha(sums):
         specs, v_max = ctrl._iso_rows(frames, qdot, person, sums)
-        a = [row_speed(d, r, sums_adm[ctrl.capsules[c].link], p) for c, _, d, p, r in specs]
+        a = [row_speed(d, r, sums_adm[ctrl.capsules[c].link], p, sp) for c, _, d, p, r, sp in specs]
         return velocity_scaling_values(a, v_max, qdot_adm, qdot, ctrl._qd_max_l, [1e9] * 6)[0], len(
             specs
         )

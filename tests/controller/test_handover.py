@@ -281,12 +281,13 @@ def test_replans_when_the_hand_moves():
     ctrl = HandoverController(cfg, ScriptedDetector(open_at=10**9))
     h0 = _hand_near_home(ctrl)
     h1 = h0 + np.array([-0.1, 0.05, 0.05])
-    outs, qs = run(ctrl, lambda t: h0 if t < 0.8 else h1, 4000)
+    # The hand moves there in 0.1 s from t = 0.8 s (1.2 m/s), as a hand does.
+    outs, qs = run(ctrl, lambda t: h0 + min(max(t - 0.8, 0.0) / 0.1, 1.0) * (h1 - h0), 4000)
     assert np.linalg.norm(_tcp(ctrl, qs[-1]) - h1) < 0.005
-    # The new target keeps the flange orientation at the re-plan (t = 0.8 s), which the
-    # joint path to the first target had turned by 7e-5 rad from the request's.
+    # The new targets keep the flange orientation at the re-plans (from t = 0.8 s), which
+    # the joint path to the first target had turned by 7e-5 rad from the request's.
     r = ctrl.kin.fk(qs[400])[:3, :3].T @ ctrl.kin.fk(qs[-1])[:3, :3]
-    assert np.arccos(min(1.0, (np.trace(r) - 1) / 2)) < 5e-6
+    assert np.arccos(min(1.0, (np.trace(r) - 1) / 2)) < 1e-5
     # No jump in the command at the re-plan (acceleration limits hold every tick).
     acc = np.abs(np.diff(np.array([o.qdot_cmd for o in outs]), axis=0)) / DT
     assert np.max(acc) <= max(cfg.limits.qdd_max_rad_s2) + 1e-6

@@ -226,5 +226,10 @@ def test_capsule_rows_of_points_equal_the_array_ones(seed, touching):
     )
     np.testing.assert_allclose([r.direction for r in rows], ref.directions, atol=1e-12)
     np.testing.assert_allclose([r.separation_m for r in rows], ref.separation_m, atol=1e-12)
-    v_h = np.maximum(-(ref.directions @ vel), 0.0)
+    # The person's speed towards each point, widened by the spread of the normal:
+    # max(-n . u, 0) + (r_p + r_h) / |h - p| |u| (contact: 0).
+    dist = np.linalg.norm(hand[None, :] - pts, axis=1)
+    spread = (radii + 0.05) / np.maximum(dist, 1e-12)
+    v_h = np.maximum(-(ref.directions @ vel), 0.0) + spread * np.linalg.norm(vel)
+    v_h[~ref.directions.any(axis=1)] = 0.0
     np.testing.assert_allclose([r.human_speed_m_s for r in rows], v_h, atol=1e-12)
