@@ -91,6 +91,15 @@ def _percentiles(x: list[float]) -> dict[str, float]:
     }
 
 
+def _body(hand: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The person's other tracked points (`safety.tracked_points[1:]`: wrist, elbow,
+    shoulder, head, chest, pelvis) behind the hand, away from the arm's base."""
+    away = np.array([hand[0], hand[1], 0.0]) / max(float(np.hypot(hand[0], hand[1])), 1e-9)
+    up = np.array([0.0, 0.0, 1.0])
+    offsets = ((0.08, 0.0), (0.34, 0.0), (0.55, 0.15), (0.6, 0.4), (0.7, 0.1), (0.7, -0.4))
+    return tuple(hand + a * away + b * up for a, b in offsets)
+
+
 def bench_step(detector, mode: str, ticks: int) -> dict[str, object]:
     """One handover of `ticks` ticks; step times with and without the detector."""
     det = TimedDetector(detector)
@@ -113,7 +122,7 @@ def bench_step(detector, mode: str, ticks: int) -> dict[str, object]:
         f_world = np.array([0.0, 0.0, -3.0]) + (np.array([6.0, 0.0, 2.0]) if t > 4.0 else 0.0)
         f = rot.T @ f_world + rng.normal(0, 0.1, 3)
         w = np.concatenate((f, np.cross(ctrl.tcp_m, f)))
-        inp = ControllerInput(t, q.copy(), qd.copy(), w, t, hand, t)
+        inp = ControllerInput(t, q.copy(), qd.copy(), w, t, hand, t, True, _body(hand))
         det.last_us = 0.0
         c0 = time.thread_time()
         t0 = time.perf_counter()
