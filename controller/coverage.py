@@ -64,7 +64,8 @@ class PersonPart:
 
 @dataclass(frozen=True)
 class PairRow:
-    """One LP row: `coef` . (the joint-velocity sums) gives the speed it bounds."""
+    """One LP row of a (capsule, part) pair: where and along which direction
+    `row_speed` measures the speed it bounds, and what its limit depends on."""
 
     capsule: int
     part: int

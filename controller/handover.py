@@ -55,6 +55,7 @@ from controller.coverage import (
 )
 from controller.safety import (
     ISO_TS_15066_BODY_REGIONS,
+    BodyRegion,
     SafetyParams,
     joint_stop_time_s,
     pfl_speed_limit,
@@ -158,10 +159,6 @@ def _floats(x: np.ndarray | Sequence[float]) -> list[float]:
     return np.asarray(x, dtype=float).ravel().tolist()
 
 
-def _norm3(v: Vec3) -> float:
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
 class HandoverController:
     """The compliant (or stiff) handover controller of one arm, at `cfg.rate_hz`."""
 
@@ -224,13 +221,13 @@ class HandoverController:
         )
         self.reset(np.asarray(cfg.sequence.home_q_rad))
 
-    def _pfl(self, region: object, part_area_cm2: float | None) -> float:
+    def _pfl(self, region: BodyRegion, part_area_cm2: float | None) -> float:
         """The PFL speed of `region` for this arm: the force capped by the pressure on the
         smaller of the tool's contact face and the part's own patch."""
         area = self.safety.contact_area_cm2
         if part_area_cm2 is not None and area is not None:
             area = min(area, part_area_cm2)
-        return pfl_speed_limit(region, self.safety.robot_mass_kg, self.safety.contact, area)  # type: ignore[arg-type]
+        return pfl_speed_limit(region, self.safety.robot_mass_kg, self.safety.contact, area)
 
     def _coverage(self, robot: RobotParams) -> tuple[list[RobotCapsule], list[PersonPart]]:
         """The arm's and tool's capsules and the person's parts, from the config."""

@@ -65,7 +65,13 @@ from handover_ml.errors import HandoverMLError
 from handover_robot.robot import ROBOTIQ_2F85, UR10E
 from sim_generator.config import SimConfig
 from sim_generator.model import build_model
-from sim_generator.person_body import PersonFrame, part_poses, person_frame, person_points
+from sim_generator.person_body import (
+    PERSON_PART_REGIONS,
+    PersonFrame,
+    part_poses,
+    person_frame,
+    person_points,
+)
 from sim_generator.scenario import Pulse, Scenario
 from sim_generator.sensor import SensorModel
 
@@ -197,9 +203,7 @@ class HandoverWorld:
         self._finger_act = m.actuator("finger_left").id
         self._point_ids = np.array([m.body(n).id for n in LINK_POINTS])
         self._part_mocap = {
-            name: int(m.body_mocapid[m.body(name).id])
-            for name in ("person_hand", "person_forearm", "person_upper_arm", "person_head")
-            + ("person_torso",)
+            name: int(m.body_mocapid[m.body(name).id]) for name in PERSON_PART_REGIONS
         }
         self.person_offset_m = np.zeros(3)  # a lunge's displacement of the whole arm
         self._half_stroke = ROBOTIQ_2F85.stroke_m / 2
