@@ -3,7 +3,9 @@
 A ROS 2 topic `/a/b` is the DDS topic `rt/a/b` (the RMW's prefix for topics); the
 QoS profiles are those of rclcpp: `reliable` is the default profile (reliable,
 volatile, keep last), `sensor-data` is `rmw_qos_profile_sensor_data` (best effort,
-volatile, keep last 5). Data go out as XCDR1, which is what ROS 2 nodes read.
+volatile, keep last 5), `latched` is the profile of `/robot_description` (reliable,
+transient local, keep last 1: a late subscriber gets the last message). Data go out as
+XCDR1, which is what ROS 2 nodes read.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ from handover_ml.errors import ConfigError, TransportError
 
 log = logging.getLogger(__name__)
 
-QosName = Literal["reliable", "sensor-data"]
+QosName = Literal["reliable", "sensor-data", "latched"]
 
 # DDS maps a domain to UDP ports 7400 + 250 * domain; above 232 the port leaves the
 # 16-bit range (DDSI-RTPS 2.5, 9.6.1.1), and ROS 2 documents 0-232 as the usable ids.
@@ -76,8 +78,15 @@ def qos_profile(name: QosName, depth: int) -> Qos:
     elif name == "sensor-data":
         rel = Policy.Reliability.BestEffort
         depth = SENSOR_DATA_DEPTH
+    elif name == "latched":
+        return Qos(
+            Policy.Reliability.Reliable(duration(milliseconds=100)),
+            Policy.Durability.TransientLocal,
+            Policy.History.KeepLast(1),
+            Policy.DataRepresentation(use_cdrv0_representation=True),
+        )
     else:
-        raise ConfigError(f"QoS {name!r}: choose reliable or sensor-data")
+        raise ConfigError(f"QoS {name!r}: choose reliable, sensor-data or latched")
     return Qos(
         rel,
         Policy.Durability.Volatile,

@@ -2,25 +2,62 @@
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pytest
-from cyclonedds.idl import Endianness
+from cyclonedds.idl import Endianness, IdlStruct
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_typestore
 
 from handover_live.msgs import (
+    ERROR,
     MESSAGES,
+    NS_PER_S,
+    OK,
+    STALE,
+    WARN,
     Bool,
+    Clock,
+    DiagnosticStatus,
+    Duration,
     Empty,
     Float64,
+    Float64MultiArray,
     Header,
+    JointState,
+    JointTrajectory,
+    JointTrajectoryPoint,
+    KeyValue,
+    MultiArrayDimension,
+    MultiArrayLayout,
+    Point,
+    Pose,
+    PoseArray,
+    PoseStamped,
+    Quaternion,
+    String,
     Time,
     Vector3,
     Wrench,
     WrenchStamped,
+    clock,
     dds_type_name,
+    decode_float64_multi_array,
+    decode_joint_state,
+    decode_joint_trajectory,
+    decode_pose_array,
+    decode_pose_stamped,
     decode_wrench_stamped,
+    duration_ns,
+    duration_of,
+    float64_multi_array,
+    joint_state,
+    joint_trajectory,
+    pose_array,
+    pose_stamped,
     ros_name_of,
     ros_type_name,
     stamp_ns,
@@ -38,36 +75,28 @@ uint32 = st.integers(0, 2**32 - 1)
 frame_ids = st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=40)
 
 
-def ros_time(t: Time):
-    return T["builtin_interfaces/msg/Time"](sec=t.sec, nanosec=t.nanosec)
+def ros_message(msg: IdlStruct) -> object:
+    """The rosbags message equal to one of ours, field by field of the ROS 2 definition."""
+    name = ros_name_of(type(msg))
+    values = {}
+    for field_name, (kind, desc) in TYPESTORE.fielddefs[name][1]:
+        value = getattr(msg, field_name)
+        if kind == Nodetype.NAME:
+            value = ros_message(value)
+        elif kind == Nodetype.SEQUENCE:
+            (item_kind, item_desc), _ = desc
+            if item_kind == Nodetype.NAME:
+                value = [ros_message(v) for v in value]
+            elif item_desc[0] == "string":
+                value = list(value)
+            else:  # rosbags holds arrays of numbers as numpy arrays
+                assert item_desc[0] == "float64"
+                value = np.array(value, dtype=np.float64)
+        values[field_name] = value
+    return T[name](**values)
 
 
-def ros_vector(v: Vector3):
-    return T["geometry_msgs/msg/Vector3"](x=v.x, y=v.y, z=v.z)
-
-
-def ros_message(msg):
-    """The rosbags message equal to one of ours."""
-    if isinstance(msg, Time):
-        return ros_time(msg)
-    if isinstance(msg, Header):
-        return T["std_msgs/msg/Header"](stamp=ros_time(msg.stamp), frame_id=msg.frame_id)
-    if isinstance(msg, Vector3):
-        return ros_vector(msg)
-    if isinstance(msg, Wrench):
-        return T["geometry_msgs/msg/Wrench"](
-            force=ros_vector(msg.force), torque=ros_vector(msg.torque)
-        )
-    if isinstance(msg, WrenchStamped):
-        return T["geometry_msgs/msg/WrenchStamped"](
-            header=ros_message(msg.header), wrench=ros_message(msg.wrench)
-        )
-    if isinstance(msg, Empty):
-        return T["std_msgs/msg/Empty"]()
-    return T[ros_name_of(type(msg))](data=msg.data)
-
-
-def check_wire(msg) -> None:
+def check_wire(msg: IdlStruct) -> None:
     name = ros_name_of(type(msg))
     ours = msg.serialize()
     ref = bytes(TYPESTORE.serialize_cdr(ros_message(msg), name))
@@ -105,13 +134,30 @@ def test_every_message_is_covered_and_named_as_the_rmw_names_it() -> None:
         "geometry_msgs/msg/Vector3",
         "geometry_msgs/msg/Wrench",
         "geometry_msgs/msg/WrenchStamped",
+        "builtin_interfaces/msg/Duration",
+        "std_msgs/msg/String",
+        "std_msgs/msg/MultiArrayDimension",
+        "std_msgs/msg/MultiArrayLayout",
+        "std_msgs/msg/Float64MultiArray",
+        "sensor_msgs/msg/JointState",
+        "geometry_msgs/msg/Point",
+        "geometry_msgs/msg/Quaternion",
+        "geometry_msgs/msg/Pose",
+        "geometry_msgs/msg/PoseStamped",
+        "geometry_msgs/msg/PoseArray",
+        "trajectory_msgs/msg/JointTrajectoryPoint",
+        "trajectory_msgs/msg/JointTrajectory",
+        "rosgraph_msgs/msg/Clock",
+        "diagnostic_msgs/msg/KeyValue",
+        "diagnostic_msgs/msg/DiagnosticStatus",
     }
     for name, cls in MESSAGES.items():
         assert cls.__idl_typename__ == dds_type_name(name)
         assert ros_type_name(dds_type_name(name)) == name
-        # Field names and order of the ROS 2 definition.
-        ref = list(T[name].__dataclass_fields__)
-        ref = [f for f in ref if f != "__msgtype__"]
+        assert ros_type_name(cls.__idl_typename__) == name
+        assert ros_name_of(cls) == name
+        # Field names and order of the ROS 2 definition (constants are not fields).
+        ref = [f for f, _ in TYPESTORE.fielddefs[name][1]]
         assert list(cls.__dataclass_fields__) == ref
     assert dds_type_name("geometry_msgs/msg/WrenchStamped") == (
         "geometry_msgs::msg::dds_::WrenchStamped_"
@@ -153,3 +199,284 @@ def test_the_fast_decoder_reads_what_the_idl_deserializer_reads(msg) -> None:
     be = msg.serialize(endianness=Endianness.Big)
     assert be[:2] == b"\x00\x00"
     assert decode_wrench_stamped(be) == (wrench_values(msg), stamp_ns(msg.header.stamp))
+
+
+# Strings of any length (odd ones and empty ones shift what follows off its alignment) and
+# arrays of 0..8 items.
+texts = st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=13)
+name_lists = st.lists(texts, max_size=8)
+double_lists = st.lists(doubles, max_size=8)
+durations = st.builds(Duration, int32, uint32)
+points = st.builds(Point, doubles, doubles, doubles)
+quaternions = st.builds(Quaternion, doubles, doubles, doubles, doubles)
+poses = st.builds(Pose, points, quaternions)
+dimensions = st.builds(MultiArrayDimension, texts, uint32, uint32)
+layouts = st.builds(MultiArrayLayout, st.lists(dimensions, max_size=8), uint32)
+joint_states = st.builds(JointState, headers, name_lists, double_lists, double_lists, double_lists)
+pose_stampeds = st.builds(PoseStamped, headers, poses)
+pose_arrays = st.builds(PoseArray, headers, st.lists(poses, max_size=8))
+multi_arrays = st.builds(Float64MultiArray, layouts, double_lists)
+trajectory_points = st.builds(
+    JointTrajectoryPoint, double_lists, double_lists, double_lists, double_lists, durations
+)
+trajectories = st.builds(
+    JointTrajectory, headers, name_lists, st.lists(trajectory_points, max_size=8)
+)
+key_values = st.builds(KeyValue, texts, texts)
+# rosbags writes `byte` as a signed char (ROS 2's octet is unsigned): the same bytes for
+# 0..127, and 128..255 rosbags cannot write (test_the_diagnostic_levels_are_those_of_ros2).
+statuses = st.builds(
+    DiagnosticStatus, st.integers(0, 127), texts, texts, texts, st.lists(key_values, max_size=8)
+)
+
+NEW_MESSAGES = {
+    "builtin_interfaces/msg/Duration": durations,
+    "std_msgs/msg/String": st.builds(String, frame_ids),
+    "std_msgs/msg/MultiArrayDimension": dimensions,
+    "std_msgs/msg/MultiArrayLayout": layouts,
+    "std_msgs/msg/Float64MultiArray": multi_arrays,
+    "sensor_msgs/msg/JointState": joint_states,
+    "geometry_msgs/msg/Point": points,
+    "geometry_msgs/msg/Quaternion": quaternions,
+    "geometry_msgs/msg/Pose": poses,
+    "geometry_msgs/msg/PoseStamped": pose_stampeds,
+    "geometry_msgs/msg/PoseArray": pose_arrays,
+    "trajectory_msgs/msg/JointTrajectoryPoint": trajectory_points,
+    "trajectory_msgs/msg/JointTrajectory": trajectories,
+    "rosgraph_msgs/msg/Clock": st.builds(Clock, times),
+    "diagnostic_msgs/msg/KeyValue": key_values,
+    "diagnostic_msgs/msg/DiagnosticStatus": statuses,
+}
+
+
+def test_every_message_has_a_wire_test() -> None:
+    old = {
+        "builtin_interfaces/msg/Time",
+        "std_msgs/msg/Header",
+        "std_msgs/msg/Bool",
+        "std_msgs/msg/Empty",
+        "std_msgs/msg/Float64",
+        "geometry_msgs/msg/Vector3",
+        "geometry_msgs/msg/Wrench",
+        "geometry_msgs/msg/WrenchStamped",
+    }
+    assert set(NEW_MESSAGES) == set(MESSAGES) - old
+
+
+@pytest.mark.parametrize("name", list(NEW_MESSAGES))
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_new_messages_serialize_as_ros2(name: str, data: st.DataObject) -> None:
+    msg = data.draw(NEW_MESSAGES[name])
+    assert ros_name_of(type(msg)) == name
+    check_wire(msg)
+
+
+def test_defaults_are_those_of_ros2() -> None:
+    assert Quaternion() == Quaternion(0.0, 0.0, 0.0, 1.0)
+    check_wire(Quaternion())
+    for msg in (Duration(), String(), MultiArrayLayout(), KeyValue(), DiagnosticStatus()):
+        check_wire(msg)
+    assert JointState(Header(Time())).name == []
+    assert JointTrajectoryPoint().time_from_start == Duration()
+
+
+def test_the_diagnostic_levels_are_those_of_ros2() -> None:
+    ref = T["diagnostic_msgs/msg/DiagnosticStatus"]
+    assert (OK, WARN, ERROR, STALE) == (0, 1, 2, 3)
+    assert (OK, WARN, ERROR, STALE) == (ref.OK, ref.WARN, ref.ERROR, ref.STALE)
+    consts = {c: v for c, _, v in TYPESTORE.fielddefs["diagnostic_msgs/msg/DiagnosticStatus"][0]}
+    assert consts == {"OK": OK, "WARN": WARN, "ERROR": ERROR, "STALE": STALE}
+    raw = DiagnosticStatus(level=STALE, name="arm").serialize()
+    # Encapsulation, the level as one octet, three bytes to align the name's length.
+    assert raw[:8] == b"\x00\x01\x00\x00\x03\x00\x00\x00"
+    assert DiagnosticStatus.deserialize(raw).level == STALE
+    # An octet is unsigned: 255 is the byte 0xff, which rosbags reads back as -1.
+    high = DiagnosticStatus(level=255).serialize()
+    assert high[4] == 0xFF
+    assert DiagnosticStatus.deserialize(high).level == 255
+    name = "diagnostic_msgs/msg/DiagnosticStatus"
+    back = TYPESTORE.deserialize_cdr(high, name)
+    assert back.level == -1
+    assert bytes(TYPESTORE.serialize_cdr(back, name)) == high
+
+
+def test_a_known_joint_state_has_the_expected_bytes() -> None:
+    msg = joint_state(["j"], [], [2.5], 3_000_000_004, "b")
+    raw = msg.serialize()
+
+    def le(n: int) -> bytes:
+        return n.to_bytes(4, "little")
+
+    assert raw == (
+        b"\x00\x01\x00\x00"
+        + le(3) + le(4)  # stamp
+        + le(2) + b"b\x00" + b"\x00\x00"  # frame_id, then 2 bytes to align to 4
+        + le(1) + le(2) + b"j\x00" + b"\x00\x00"  # name
+        + le(0)  # position: no items, no padding
+        + le(1) + b"\x00" * 4  # velocity's count at 32, then 4 bytes to align to 8
+        + struct.pack("<d", 2.5)  # at 40 within the data
+        + le(0)  # effort
+    )  # fmt: skip
+    assert decode_joint_state(raw) == (3_000_000_004, ["j"], (), (2.5,))
+
+
+# The fast decoders against the IDL deserializer: what `Cls.deserialize` gives.
+
+
+def joint_state_of(msg: JointState) -> tuple:
+    return stamp_ns(msg.header.stamp), list(msg.name), tuple(msg.position), tuple(msg.velocity)
+
+
+def pose_stamped_of(msg: PoseStamped) -> tuple:
+    p, q = msg.pose.position, msg.pose.orientation
+    return stamp_ns(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
+
+
+def pose_array_of(msg: PoseArray) -> tuple:
+    positions = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
+    return stamp_ns(msg.header.stamp), msg.header.frame_id, positions
+
+
+def multi_array_of(msg: Float64MultiArray) -> tuple:
+    return tuple(msg.data)
+
+
+def trajectory_of(msg: JointTrajectory) -> tuple:
+    points = [
+        (tuple(p.positions), tuple(p.velocities), duration_ns(p.time_from_start))
+        for p in msg.points
+    ]
+    return stamp_ns(msg.header.stamp), list(msg.joint_names), points
+
+
+DECODERS = {
+    "joint_state": (JointState, joint_states, decode_joint_state, joint_state_of),
+    "pose_stamped": (PoseStamped, pose_stampeds, decode_pose_stamped, pose_stamped_of),
+    "pose_array": (PoseArray, pose_arrays, decode_pose_array, pose_array_of),
+    "float64_multi_array": (
+        Float64MultiArray,
+        multi_arrays,
+        decode_float64_multi_array,
+        multi_array_of,
+    ),
+    "joint_trajectory": (JointTrajectory, trajectories, decode_joint_trajectory, trajectory_of),
+}
+
+
+@pytest.mark.parametrize("kind", list(DECODERS))
+@settings(max_examples=80, deadline=None)
+@given(data=st.data())
+def test_each_fast_decoder_reads_what_the_idl_deserializer_reads(
+    kind: str, data: st.DataObject
+) -> None:
+    cls, messages, decode, expected = DECODERS[kind]
+    msg = data.draw(messages)
+    raw = msg.serialize()
+    assert raw[:2] == b"\x00\x01"
+    got = decode(raw)
+    assert got == expected(cls.deserialize(raw))
+    assert got == expected(msg)
+    # rosbags' bytes are the same bytes (test_new_messages_serialize_as_ros2).
+    assert decode(bytes(TYPESTORE.serialize_cdr(ros_message(msg), ros_name_of(cls)))) == got
+
+
+@pytest.mark.parametrize("kind", list(DECODERS))
+@settings(max_examples=30, deadline=None)
+@given(data=st.data())
+def test_each_fast_decoder_falls_back_on_big_endian(kind: str, data: st.DataObject) -> None:
+    cls, messages, decode, expected = DECODERS[kind]
+    msg = data.draw(messages)
+    be = msg.serialize(endianness=Endianness.Big)
+    assert be[:2] == b"\x00\x00"
+    assert decode(be) == expected(cls.deserialize(be)) == decode(msg.serialize())
+
+
+# The constructors, through the decoders.
+
+stamps_ns = st.integers(-(2**31) * NS_PER_S, 2**31 * NS_PER_S - 1)
+xyzs = st.tuples(doubles, doubles, doubles)
+quats = st.lists(doubles, min_size=4, max_size=4)
+trajectory_specs = st.lists(
+    st.tuples(double_lists, double_lists, st.integers(0, 2**31 * NS_PER_S - 1)), max_size=5
+)
+
+
+@settings(max_examples=50, deadline=None)
+@given(stamps_ns)
+def test_durations_and_clock_round_trip(ns: int) -> None:
+    d = duration_of(ns)
+    assert 0 <= d.nanosec < NS_PER_S
+    assert duration_ns(d) == ns
+    assert isinstance(d, Duration)
+    c = clock(ns)
+    assert c.clock == stamp_of(ns)
+    check_wire(c)
+    check_wire(d)
+
+
+@settings(max_examples=50, deadline=None)
+@given(stamps_ns, name_lists, double_lists, double_lists, texts)
+def test_joint_state_builds_what_decodes_back(
+    ns: int, names: list[str], positions: list[float], velocities: list[float], frame_id: str
+) -> None:
+    msg = joint_state(names, np.array(positions), velocities, ns, frame_id)
+    assert msg.header.frame_id == frame_id
+    assert msg.effort == []
+    check_wire(msg)
+    assert decode_joint_state(msg.serialize()) == (ns, names, tuple(positions), tuple(velocities))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    stamps_ns,
+    texts,
+    st.tuples(doubles, doubles, doubles),
+    st.lists(doubles, min_size=4, max_size=4),
+)
+def test_poses_build_what_decodes_back(ns, frame_id, xyz, quat) -> None:
+    assert decode_pose_stamped(pose_stamped(xyz, ns, frame_id).serialize()) == (
+        ns,
+        frame_id,
+        xyz,
+        (0.0, 0.0, 0.0, 1.0),
+    )
+    msg = pose_stamped(np.array(xyz), ns, frame_id, quat)
+    check_wire(msg)
+    assert decode_pose_stamped(msg.serialize()) == (ns, frame_id, xyz, tuple(quat))
+    arr = pose_array([xyz, list(xyz)], ns, frame_id)
+    check_wire(arr)
+    assert all(p.orientation == Quaternion() for p in arr.poses)
+    assert decode_pose_array(arr.serialize()) == (ns, frame_id, [xyz, xyz])
+    assert decode_pose_array(pose_array([], ns, frame_id).serialize()) == (ns, frame_id, [])
+
+
+@settings(max_examples=50, deadline=None)
+@given(double_lists)
+def test_float64_multi_array_builds_what_decodes_back(values: list[float]) -> None:
+    msg = float64_multi_array(np.array(values))
+    assert msg.layout == MultiArrayLayout()
+    check_wire(msg)
+    assert decode_float64_multi_array(msg.serialize()) == tuple(values)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    stamps_ns,
+    name_lists,
+    st.lists(
+        st.tuples(double_lists, double_lists, st.integers(0, 2**31 * NS_PER_S - 1)), max_size=5
+    ),
+    texts,
+)
+def test_joint_trajectory_builds_what_decodes_back(
+    ns: int, names: list[str], points: list[tuple[list[float], list[float], int]], frame_id: str
+) -> None:
+    msg = joint_trajectory(names, points, ns, frame_id)
+    assert msg.header.frame_id == frame_id
+    check_wire(msg)
+    assert decode_joint_trajectory(msg.serialize()) == (
+        ns,
+        names,
+        [(tuple(p), tuple(v), t_ns) for p, v, t_ns in points],
+    )
