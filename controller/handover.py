@@ -152,6 +152,27 @@ class StepOutput:
     tcp_to_hand_m: float = float("nan")
 
 
+NS_PER_S = 1_000_000_000
+
+
+def stamp_ns(t_s: float) -> int:
+    """A time as a ROS 2 stamp counts it: whole nanoseconds."""
+    return round(t_s * NS_PER_S)
+
+
+def tick_time_s(ns: int) -> float:
+    """The controller's time from a stamp (ns since the controller's reset).
+
+    The one clock rule of the closed loop and the live node: `replay` gives the
+    controller its simulated times through a stamp (`tick_time_s(stamp_ns(t))`), as
+    `control` gets them from the wire's header stamps, so that both run the same
+    arithmetic (a last-bit difference in a time grows, through the person's contacts,
+    into a different episode). Counted from the reset, the times stay small: a wall-clock
+    stamp of ~1.7e9 s as a float resolves only 0.24 us.
+    """
+    return ns / NS_PER_S
+
+
 def _floats(x: np.ndarray | Sequence[float]) -> list[float]:
     """A 1-D float vector as a list of Python floats (the 500 Hz path works on floats)."""
     if type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1:

@@ -36,7 +36,14 @@ from typing import Any
 import numpy as np
 
 from controller.config import ControllerConfig
-from controller.handover import ControllerInput, HandoverController, Phase, ReleaseDetector
+from controller.handover import (
+    ControllerInput,
+    HandoverController,
+    Phase,
+    ReleaseDetector,
+    stamp_ns,
+    tick_time_s,
+)
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.faults import (
     FAULT_STREAM,
@@ -236,14 +243,24 @@ class _Tally:
 
     def tick(self, obs: Any, out: Any, data: Any) -> Any:
         """Add one tick; returns the monitor's worst pair of it (`MonitorTick`)."""
-        # The ISO check from the world's true state (the object is the robot's while
-        # the gripper holds it: not once released, nor once it fell out of the closed
-        # gripper), and the controller's own figures beside it.
+        mt = self.check(obs, data)
+        self.note(obs, out)
+        return mt
+
+    def check(self, obs: Any, data: Any) -> Any:
+        """The ISO check of one tick from the world's true state, before its command is
+        known (the object is the robot's while the gripper holds it: not once released,
+        nor once it fell out of the closed gripper)."""
         mt = self.monitor.tick(data, not self.gripper_open and not obs.object_dropped)
         if mt.excess_m_s > self.worst[0]:
             self.worst = (mt.excess_m_s, mt.speed_m_s, mt.limit_m_s)
             self.worst_pair = mt.pair
         self.n_viol += mt.excess_m_s > self.tol_m_s
+        return mt
+
+    def note(self, obs: Any, out: Any) -> None:
+        """The rest of one tick once its command is known: the controller's own figures,
+        the peaks, the opening."""
         if out.iso_point >= 0:
             self.worst_ctrl = max(self.worst_ctrl, out.iso_excess_m_s)
             self.worst_cmd = max(self.worst_cmd, out.cmd_excess_m_s)
@@ -258,7 +275,6 @@ class _Tally:
             self.t_open = obs.t_s
             self.in_hand_at_open = bool(obs.object_in_hand)
         self.gripper_open = out.gripper_open
-        return mt
 
     def after_step(self, t_s: float, ctrl_phase: Phase, settle_s: float) -> None:
         """Note when the controller is back at rest (DONE), `settle_s` after the release."""
@@ -422,13 +438,14 @@ def _tick_loop(
         else:
             tracked, seen, wrench, wrench_t = obs.hand_tracked, obs.hand_pos_m, obs.wrench, obs.t_s
         if tracked:
-            hand_pos, body, hand_t = seen, obs.body_m, obs.t_s
+            hand_pos, body, hand_t = seen, obs.body_m, tick_time_s(stamp_ns(obs.t_s))
+        # The controller's times through a stamp, as on the wire (`tick_time_s`).
         inp = ControllerInput(
-            obs.t_s,
+            tick_time_s(stamp_ns(obs.t_s)),
             obs.q,
             obs.qdot,
             wrench,
-            wrench_t,
+            tick_time_s(stamp_ns(wrench_t)),
             hand_pos,
             hand_t,
             obs.phase != "idle",

@@ -1,0 +1,629 @@
+"""`handover-ml control`: the handover controller as a ROS 2 node on a UR arm's topics.
+
+Each joint state (`/joint_states`) is a control tick: the node takes the latest wrench
+(`/force_torque_sensor_broadcaster/wrench`, flange frame `tool0`), the latest hand pose
+(`geometry_msgs/PoseStamped` in the base frame) and the person's other tracked points
+(`geometry_msgs/PoseArray`, `safety.tracked_points[1:]` in order, stamped as the hand),
+runs `HandoverController.step`, and sends the six joint velocities, within the arm's
+limits, to the arm's velocity controller (`Float64MultiArray`) or streamed as a joint
+trajectory (`JointTrajectory`: `handover_live.ur.trajectory_points`). The release goes
+out once per handover on the release topic (`std_msgs/Bool` true, as `serve` sends it),
+the phase, α, score and watchdog on the state topic (`diagnostic_msgs/DiagnosticStatus`).
+
+A handover: a start message (`std_msgs/Empty` or `Bool` true) is the person's request;
+it lasts until the controller is back at rest (DONE: the controller is reset, idle and
+taring, for the next one) or latches its fault (FAULT: zero until a new tool
+description). A tool description (`handover_live.ur.ToolDescription` on a latched
+`std_msgs/String`) sets the tool point, the object's capsule and the detector's torque
+point for the next handovers, and resets the sequence.
+
+Zero whenever it stops deciding: the controller's watchdogs (stale or non-finite
+input); joint states that stop for `joint_state_timeout_ms` (a timer); Ctrl-C, SIGTERM,
+an exception, an input error or `max_handovers`: the `finally` of `control` sends zero
+(on the trajectory interface a trajectory holding the last position) and waits for its
+acknowledgement before the participant goes.
+
+`ControlNode` is the logic without the transport; `control` is the DDS loop around it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from cyclonedds.idl import IdlStruct
+from pydantic import Field, field_validator
+from threadpoolctl import threadpool_limits
+
+from controller.config import ControllerConfig
+from controller.handover import (
+    ControllerInput,
+    HandoverController,
+    Phase,
+    StepOutput,
+    tick_time_s,
+)
+from handover_closed_loop.episode import StoreFrameDetector, with_tool
+from handover_live.dds import (
+    MAX_DOMAIN_ID,
+    QosName,
+    Transport,
+    check_topic,
+    close,
+    stop_on_signals,
+    take_raw,
+    wait_ns,
+)
+from handover_live.msgs import (
+    Bool,
+    DiagnosticStatus,
+    Empty,
+    Float64MultiArray,
+    JointState,
+    JointTrajectory,
+    PoseArray,
+    PoseStamped,
+    String,
+    WrenchStamped,
+    decode_joint_state,
+    decode_pose_array,
+    decode_pose_stamped,
+    decode_wrench_stamped,
+    float64_multi_array,
+    joint_trajectory,
+)
+from handover_live.serve import _EventLog
+from handover_live.ur import (
+    BASE_FRAME,
+    COMMAND_TOPICS,
+    JOINT_STATES_TOPIC,
+    WRENCH_FRAME,
+    WRENCH_TOPIC,
+    JointOrder,
+    ToolDescription,
+    state_status,
+    trajectory_points,
+)
+from handover_ml.config import StrictModel
+from handover_ml.errors import InputError
+from handover_ml.progress import progress_bar
+from handover_ml.store import UR_JOINT_NAMES
+from handover_robot.robot import UR10E
+
+log = logging.getLogger(__name__)
+
+NS_PER_S = 1_000_000_000
+TAKE_BATCH = 64
+CommandInterface = Literal["trajectory", "velocity"]
+
+
+class ControlTopics(StrictModel):
+    joint_states: str = JOINT_STATES_TOPIC
+    wrench: str = WRENCH_TOPIC
+    hand: str = "/hand/pose"
+    body: str = "/person/points"
+    start: str = "/handover/start"
+    command: str | None = Field(None, description="None: the command interface's topic")
+    release: str = "/gripper/release"
+    state: str = "/handover/state"
+    grasp: str | None = Field(None, description="std_msgs/Bool grasp signal (None: not used)")
+    tool: str = "/handover/tool"
+
+    @field_validator("*")
+    @classmethod
+    def _ros_names(cls, v: str | None) -> str | None:
+        return None if v is None else check_topic(v)
+
+
+class ControlConfig(StrictModel):
+    """Everything `control` needs besides the detector and the controller's config."""
+
+    topics: ControlTopics = ControlTopics()
+    command_interface: CommandInterface = "trajectory"
+    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
+    qos: QosName = Field("reliable", description="QoS of the joint state and sensor topics")
+    base_frame: str = Field(BASE_FRAME, description="the frame of the hand pose and points")
+    wrench_frame: str = Field(WRENCH_FRAME, description="the frame of the wrench (the flange)")
+    detector_frame: Literal["recordings", "flange"] = Field(
+        "recordings", description="the frame the detector was trained in (`store_frame`)"
+    )
+    tool: ToolDescription = ToolDescription()
+    trajectory_horizon_s: float = Field(
+        0.008, gt=0, description="the streamed trajectory's end, where it brings the arm to rest"
+    )
+    joint_state_timeout_ms: float = Field(
+        10.0, gt=0, description="no joint state for this long: zero is commanded"
+    )
+    grasp_max_age_ms: float = Field(
+        50.0, gt=0, description="a grasp message older than this does not allow a release"
+    )
+    max_handovers: int | None = Field(None, ge=1, description="stop after this many handovers")
+    type_check_s: float = Field(1.0, gt=0, description="how often other nodes' types are checked")
+
+
+@dataclass
+class ControlSummary:
+    handovers: int  # over: back at rest, or latched in the fault
+    releases: int
+    ticks: int
+    skipped_ticks: int  # joint states not answered (a newer one waited already)
+    timeouts: int  # joint states stopped for longer than the timeout
+
+
+class GraspGate:
+    """The detector's decision, honoured only while the grasp signal says the hand holds
+    the object: the latest grasp message true and younger than `max_age_s`."""
+
+    def __init__(self, inner: Any, max_age_s: float) -> None:
+        self.inner = inner
+        self.max_age_s = max_age_s
+        self.grasp = False
+        self.grasp_at_s = -math.inf  # arrival, time.monotonic
+        self.vetoed = 0  # decisions to release that the signal held back
+
+    @property
+    def probability(self) -> float:
+        return float(getattr(self.inner, "probability", float("nan")))
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def push(self, wrench: np.ndarray) -> bool:
+        decision = bool(self.inner.push(wrench))
+        if not decision:
+            return False
+        if self.grasp and time.monotonic() - self.grasp_at_s <= self.max_age_s:
+            return True
+        self.vetoed += 1
+        return False
+
+
+@dataclass
+class Tick:
+    """What one joint state asks of the transport."""
+
+    qdot_cmd: list[float]
+    release: bool
+    out: StepOutput | None  # None: the controller was not run (no wrench yet)
+    t_s: float
+    q: list[float]
+    qdot: list[float]
+
+
+@dataclass
+class ControlNode:
+    """The sequence of handovers over the wire (module docstring), without transport."""
+
+    detector: Any
+    ctrl_cfg: ControllerConfig
+    cfg: ControlConfig
+    grasp: bool = False
+    handover: int = 0  # handovers started
+    ended: int = 0
+    releases: int = 0
+    ticks: int = 0
+    request: bool = False
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.order = JointOrder(UR_JOINT_NAMES, self.cfg.topics.joint_states)
+        self.qd_max = list(UR10E.qd_max_rad_s)
+        self.gate = GraspGate(None, self.cfg.grasp_max_age_ms / 1e3) if self.grasp else None
+        # The inputs with their header stamps (ns); the controller's times count from
+        # the stamp of the tick it was reset at (`tick_time_s`).
+        self.wrench: tuple[float, ...] | None = None
+        self.wrench_ns = 0
+        self.hand: np.ndarray | None = None
+        self.hand_ns: int | None = None
+        self.body: list[np.ndarray] | None = None
+        self.body_ns: int | None = None
+        self.t0_ns = 0
+        self._n_body = len(self.ctrl_cfg.safety.tracked_points) - 1
+        self._released = False
+        self._reset_pending = True
+        self.set_tool(self.cfg.tool, announce=False)
+
+    # ---- inputs --------------------------------------------------------------------
+    def set_tool(self, tool: ToolDescription, announce: bool = True) -> None:
+        """A new tool in the gripper: a controller for it, reset at the next tick."""
+        if announce and self.request:
+            log.warning("handover %d: a new tool before it ended", self.handover)
+            self._end("new tool")
+        self.tool = tool
+        cfg = with_tool(
+            self.ctrl_cfg,
+            np.asarray(tool.tcp_m),
+            None if tool.object_capsule is None else tool.object_capsule.model_dump(),
+        )
+        det: Any = StoreFrameDetector(
+            self.detector, self.cfg.detector_frame, tool.detector_torque_point_m
+        )
+        if self.gate is not None:
+            self.gate.inner = det
+            det = self.gate
+        self.ctrl = HandoverController(cfg, det)
+        self._reset_pending = True
+        if announce:
+            log.info("tool %s", tool.name)
+
+    def start(self) -> None:
+        if self.ctrl.phase is Phase.FAULT:
+            log.warning("start ignored: the controller latched its fault (a new tool resets it)")
+            return
+        if self.request:
+            return
+        self.handover += 1
+        self.request = True
+        self._released = False
+        self.events.append({"event": "start", "handover": self.handover})
+        log.info("handover %d: start", self.handover)
+
+    def set_wrench(self, values: tuple[float, ...], stamp_ns: int) -> None:
+        self.wrench = values
+        self.wrench_ns = stamp_ns
+
+    def _check_frame(self, frame: str, topic: str) -> None:
+        if frame != self.cfg.base_frame:
+            raise InputError(
+                f"pose on {topic}",
+                f"in frame {frame!r}, not the base frame {self.cfg.base_frame!r}",
+            )
+
+    def set_hand(self, stamp_ns: int, frame: str, xyz: tuple[float, float, float]) -> None:
+        self._check_frame(frame, self.cfg.topics.hand)
+        self.hand = np.array(xyz, dtype=float)
+        self.hand_ns = stamp_ns
+
+    def set_body(self, stamp_ns: int, frame: str, points: list[tuple[float, ...]]) -> None:
+        self._check_frame(frame, self.cfg.topics.body)
+        if len(points) != self._n_body:
+            raise InputError(
+                f"pose array on {self.cfg.topics.body}",
+                f"{len(points)} points, the config tracks {self._n_body} besides the hand",
+            )
+        self.body = [np.array(p, dtype=float) for p in points]
+        self.body_ns = stamp_ns
+
+    def set_grasp(self, value: bool) -> None:
+        if self.gate is not None:
+            self.gate.grasp = bool(value)
+            self.gate.grasp_at_s = time.monotonic()
+
+    # ---- one tick ------------------------------------------------------------------
+    def _end(self, why: str) -> None:
+        self.ended += 1
+        self.request = False
+        self.events.append({"event": "end", "handover": self.handover, "detail": why})
+        log.info("handover %d over: %s", self.handover, why)
+
+    def joint_state(
+        self, names: list[str], pos: tuple[float, ...], vel: tuple[float, ...], stamp_ns: int
+    ) -> Tick:
+        q = self.order.pick(names, pos, "positions")
+        qd = self.order.pick(names, vel, "velocities")
+        self.ticks += 1
+        if self._reset_pending:
+            self.ctrl.reset(np.array(q))
+            self._reset_pending = False
+            self.t0_ns = stamp_ns
+        t_s = tick_time_s(stamp_ns - self.t0_ns)
+        if self.wrench is None:  # nothing to decide on yet
+            return Tick([0.0] * 6, False, None, t_s, q, qd)
+        # The body points count only with the hand's stamp (one tracker frame).
+        body = self.body if self._n_body and self.body_ns == self.hand_ns else None
+        hand_t = -math.inf if self.hand_ns is None else tick_time_s(self.hand_ns - self.t0_ns)
+        inp = ControllerInput(
+            t_s,
+            np.array(q),
+            np.array(qd),
+            np.array(self.wrench),
+            tick_time_s(self.wrench_ns - self.t0_ns),
+            self.hand,
+            hand_t,
+            self.request,
+            body,
+        )
+        out = self.ctrl.step(inp)
+        cmd = out.qdot_cmd.tolist()
+        if not all(math.isfinite(v) for v in cmd):
+            cmd = [0.0] * 6
+        cmd = [max(-m, min(m, v)) for v, m in zip(cmd, self.qd_max, strict=True)]
+        release = out.gripper_open and not self._released
+        if release:
+            self._released = True
+            self.releases += 1
+            self.events.append({"event": "release", "handover": self.handover, "t_s": t_s})
+        if self.request and out.phase is Phase.DONE:
+            self._end("done")
+            self._reset_pending = True  # idle and taring for the next one
+        elif self.request and out.phase is Phase.FAULT:
+            self._end(f"fault ({out.watchdog})")
+        return Tick(cmd, release, out, t_s, q, qd)
+
+
+# ---- the DDS loop ----------------------------------------------------------------------
+def _frame_prefix(frame: str) -> bytes:
+    """The CDR bytes of a header's frame_id (length with the NUL, then the bytes)."""
+    raw = frame.encode() + b"\x00"
+    return struct.pack("<I", len(raw)) + raw
+
+
+@dataclass
+class _Endpoints:
+    joints: Any
+    wrench: Any
+    hand: Any
+    body: Any
+    starts: list[Any]
+    grasp: Any
+    tool: Any
+    command: Any
+    release: Any
+    state: Any
+    waitset: Any
+    expected: dict[str, list[type[IdlStruct]]]
+
+
+def _open(transport: Transport, cfg: ControlConfig) -> _Endpoints:
+    t = cfg.topics
+    command_topic = t.command or COMMAND_TOPICS[cfg.command_interface]
+    cmd_type: type[IdlStruct] = (
+        JointTrajectory if cfg.command_interface == "trajectory" else Float64MultiArray
+    )
+    joints = transport.reader(t.joint_states, JointState, cfg.qos, 10)
+    wrench = transport.reader(t.wrench, WrenchStamped, cfg.qos, 10)
+    hand = transport.reader(t.hand, PoseStamped, cfg.qos, 10)
+    body = transport.reader(t.body, PoseArray, cfg.qos, 10)
+    starts = [transport.reader(t.start, Empty), transport.reader(t.start, Bool)]
+    grasp = None if t.grasp is None else transport.reader(t.grasp, Bool, cfg.qos, 10)
+    tool = transport.reader(t.tool, String, "latched")
+    expected: dict[str, list[type[IdlStruct]]] = {
+        t.joint_states: [JointState],
+        t.wrench: [WrenchStamped],
+        t.hand: [PoseStamped],
+        t.body: [PoseArray],
+        t.start: [Empty, Bool],
+        command_topic: [cmd_type],
+        t.release: [Bool],
+        t.state: [DiagnosticStatus],
+        t.tool: [String],
+    }
+    if t.grasp is not None:
+        expected[t.grasp] = [Bool]
+    return _Endpoints(
+        joints=joints,
+        wrench=wrench,
+        hand=hand,
+        body=body,
+        starts=starts,
+        grasp=grasp,
+        tool=tool,
+        command=transport.writer(command_topic, cmd_type),
+        release=transport.writer(t.release, Bool),
+        state=transport.writer(t.state, DiagnosticStatus),
+        waitset=transport.waitset([joints]),
+        expected=expected,
+    )
+
+
+class _Commander:
+    """Sends the commands of one interface; remembers the last one (for the zero)."""
+
+    def __init__(self, ep: _Endpoints, cfg: ControlConfig, dt_s: float) -> None:
+        self.ep = ep
+        self.trajectory = cfg.command_interface == "trajectory"
+        self.horizon_s = cfg.trajectory_horizon_s
+        self.dt_s = dt_s
+        self.last_q: list[float] | None = None
+        self.last_nonzero = False
+        self.sent = 0
+
+    def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
+        self.last_q = q
+        if self.trajectory:
+            pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s)
+            msg: Any = joint_trajectory(list(UR_JOINT_NAMES), pts, stamp_ns)
+        else:
+            msg = float64_multi_array(qdot)
+        # The source timestamp is the joint state's stamp: the cell pairs the command
+        # with its tick by it (a ROS 2 node ignores it).
+        self.ep.command.write(msg, timestamp=stamp_ns)
+        self.last_nonzero = any(qdot)
+        self.sent += 1
+
+    def zero(self, stamp_ns: int | None = None) -> None:
+        """Zero velocity; on the trajectory interface a trajectory holding the last
+        position (nothing known yet: an empty trajectory, which holds where the arm is)."""
+        if self.trajectory:
+            pts = [] if self.last_q is None else [(self.last_q, [0.0] * 6, round(self.dt_s * 1e9))]
+            msg: Any = joint_trajectory(list(UR_JOINT_NAMES), pts, stamp_ns or 0)
+        else:
+            msg = float64_multi_array([0.0] * 6)
+        if stamp_ns is None:
+            self.ep.command.write(msg)
+        else:
+            self.ep.command.write(msg, timestamp=stamp_ns)
+        self.last_nonzero = False
+        self.sent += 1
+
+
+def control(
+    detector: Any,
+    ctrl_cfg: ControllerConfig,
+    cfg: ControlConfig,
+    events_out: Path | None = None,
+    mcap_out: Path | None = None,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[], None] | None = None,
+    progress: bool = False,
+) -> ControlSummary:
+    """Run the node until `stop`, Ctrl-C, SIGTERM, an error or `cfg.max_handovers`."""
+    stop = stop or threading.Event()
+    with stop_on_signals(stop):
+        return _control(detector, ctrl_cfg, cfg, events_out, mcap_out, stop, on_ready, progress)
+
+
+def _drain(node: ControlNode, ep: _Endpoints, cfg: ControlConfig, wrench_frame: bytes) -> None:
+    """Everything but the joint states, in the order a tick needs it: the tool (it resets
+    the sequence), the start, the grasp, the person, the newest wrench."""
+    for s in ep.tool.take(N=4):
+        if isinstance(s, String):
+            node.set_tool(
+                ToolDescription.from_text(s.data, f"tool description on {cfg.topics.tool}")
+            )
+    for r in ep.starts:
+        for s in r.take(N=16):
+            if isinstance(s, (Empty, Bool)) and getattr(s, "data", True):
+                node.start()
+    if ep.grasp is not None:
+        for s in ep.grasp.take(N=16):
+            if isinstance(s, Bool):
+                node.set_grasp(s.data)
+    hands = take_raw(ep.hand, TAKE_BATCH)
+    if hands:
+        stamp, frame, xyz, _ = decode_pose_stamped(hands[-1][0])
+        node.set_hand(stamp, frame, xyz)
+    bodies = take_raw(ep.body, TAKE_BATCH)
+    if bodies:
+        stamp, frame, pts = decode_pose_array(bodies[-1][0])
+        node.set_body(stamp, frame, pts)
+    wrenches = take_raw(ep.wrench, TAKE_BATCH)
+    if wrenches:
+        raw = wrenches[-1][0]
+        if raw[12 : 12 + len(wrench_frame)] != wrench_frame:
+            frame = WrenchStamped.deserialize(raw).header.frame_id
+            raise InputError(
+                f"wrench on {cfg.topics.wrench}",
+                f"in frame {frame!r}, the controller reads {cfg.wrench_frame!r} (the flange)",
+            )
+        values, stamp = decode_wrench_stamped(raw)
+        node.set_wrench(values, stamp)
+
+
+def _control(
+    detector: Any,
+    ctrl_cfg: ControllerConfig,
+    cfg: ControlConfig,
+    events_out: Path | None,
+    mcap_out: Path | None,
+    stop: threading.Event,
+    on_ready: Callable[[], None] | None,
+    progress: bool,
+) -> ControlSummary:
+    node = ControlNode(detector, ctrl_cfg, cfg, grasp=cfg.topics.grasp is not None)
+    transport = Transport(cfg.domain_id)
+    out = _EventLog(events_out)
+    writer = None
+    skipped = timeouts = 0
+    cmd: _Commander | None = None
+    try:
+        ep = _open(transport, cfg)
+        cmd = _Commander(ep, cfg, ctrl_cfg.dt_s)
+        if mcap_out is not None:
+            from handover_ml.mcap_log import EpisodeMcap
+
+            writer = EpisodeMcap(mcap_out, t0_ns=0).__enter__()
+        wrench_frame = _frame_prefix(cfg.wrench_frame)
+        timeout_ns = wait_ns(cfg.joint_state_timeout_ms)
+        wait = wait_ns(min(cfg.joint_state_timeout_ms / 2, 100.0))
+        log.info(
+            "controlling on %s (domain %d): %s interface on %s",
+            cfg.topics.joint_states,
+            cfg.domain_id,
+            cfg.command_interface,
+            cfg.topics.command or COMMAND_TOPICS[cfg.command_interface],
+        )
+        if on_ready is not None:
+            on_ready()
+        last_js = time.monotonic_ns()
+        silent = True  # no joint state yet, or they stopped: zero was sent
+        next_check = 0.0
+        n_events = 0
+        with progress_bar(progress) as bar, threadpool_limits(limits=1):
+            task = bar.add_task("control", total=cfg.max_handovers, status="waiting")
+            while not stop.is_set():
+                if cfg.max_handovers is not None and node.ended >= cfg.max_handovers:
+                    break
+                ep.waitset.wait(wait)
+                _drain(node, ep, cfg, wrench_frame)
+                states = take_raw(ep.joints, TAKE_BATCH)
+                now = time.monotonic_ns()
+                if states:
+                    skipped += len(states) - 1
+                    stamp, names, pos, vel = decode_joint_state(states[-1][0])
+                    tick = node.joint_state(names, pos, vel, stamp)
+                    _publish(ep, cmd, node, tick, stamp)
+                    last_js, silent = now, False
+                    if writer is not None and tick.out is not None:
+                        writer.tick(
+                            tick.t_s,
+                            np.array(node.wrench),
+                            np.array(tick.q),
+                            np.array(tick.qdot),
+                            tick.out.gripper_open,
+                            node.hand,
+                        )
+                elif not silent and now - last_js > timeout_ns:
+                    cmd.zero()
+                    silent = True
+                    timeouts += 1
+                    node.events.append({"event": "joint_states_timeout"})
+                    log.warning("no joint state for %.1f ms: zero commanded", (now - last_js) / 1e6)
+                while n_events < len(node.events):
+                    out.write({**node.events[n_events], "time_ns": time.time_ns()})
+                    n_events += 1
+                if time.monotonic() >= next_check:
+                    transport.check_types(ep.expected)
+                    next_check = time.monotonic() + cfg.type_check_s
+                    bar.update(
+                        task,
+                        completed=node.ended,
+                        status=f"handover {node.handover}, {node.releases} released, "
+                        f"{node.ticks} ticks",
+                    )
+    finally:
+        if cmd is not None:
+            try:
+                cmd.zero()
+                cmd.ep.command.wait_for_acks(timeout=wait_ns(200))
+            except Exception:  # noqa: BLE001 - the zero is best effort on a broken transport
+                log.exception("could not send the final zero command")
+        if writer is not None:
+            writer.__exit__(None, None, None)
+        out.close()
+        close(transport)
+    summary = ControlSummary(node.ended, node.releases, node.ticks, skipped, timeouts)
+    log.info(
+        "controlled %d handovers: %d releases, %d ticks (%d skipped, %d joint-state timeouts)",
+        *(summary.handovers, summary.releases, summary.ticks, skipped, timeouts),
+    )
+    return summary
+
+
+def _publish(ep: _Endpoints, cmd: _Commander, node: ControlNode, tick: Tick, stamp: int) -> None:
+    """The release first (the gripper waits for it), the state, then the command: the
+    cell reads the release and the state of a tick once its command is in."""
+    if tick.release:
+        ep.release.write(Bool(True))
+        log.info("handover %d: release at t=%.3f s", node.handover, tick.t_s)
+    o = tick.out
+    if o is not None:
+        ep.state.write(
+            state_status(
+                o.phase.value,
+                o.alpha,
+                o.probability,
+                o.watchdog,
+                node.handover,
+                o.gripper_open,
+            )
+        )
+    cmd.send(tick.qdot_cmd, tick.q, stamp)

@@ -1,0 +1,647 @@
+"""`handover-ml sim-cell`: the simulated cell of `replay` as a robot on the UR driver's topics.
+
+Each episode is `replay`'s closed-loop episode (seed S, index i: the scenario, its fault,
+the world, the ISO monitor, the outcome rule), with the controller replaced by whatever
+node answers on the wire. At every tick the cell publishes, in this order: the start
+(once, when the person's reach begins: `replay`'s request), the grasp signal (with
+`grasp_signal`: the simulated hand holds the object), the wrench (flange frame `tool0`,
+only a new reading: a stalled sensor publishes nothing), the hand pose and the person's
+other points (base frame, only while tracked), `/clock` (lockstep), and the joint state
+last. Before an episode's first tick it publishes the tool description (latched) and
+waits for its acknowledgement.
+
+Commands are applied as the UR driver's controllers apply them
+(`handover_live.ur`): on the velocity interface the last command is held with no
+timeout (`forward_velocity_controller`), unless `command_timeout_ms` models a cell that
+adds one; on the trajectory interface the arm follows the streamed points, holds
+position when they end and aborts on `cmd_timeout` (`TrajectoryFollower`). A release
+message opens the gripper for the rest of the episode.
+
+A command answers tick k when its DDS source timestamp is not older than tick k's stamp
+(`control` writes the joint state's stamp; a ROS 2 node writes its own clock, which is
+later). `lockstep`: the world steps when tick k's answer arrives, or after
+`lockstep_timeout_ms` (a missed tick: the held command); stamps are simulated time
+(continuous over the episodes) and `/clock` goes out, so a run is deterministic.
+Without it the cell runs at wall-clock 500 Hz: tick k is published at T0 + k·dt, and
+an answer later than the world needs it for the step is a missed tick.
+
+The controller's phase, when a state topic is heard (`diagnostic_msgs/DiagnosticStatus`,
+as `control` publishes it), gives the outcome `abort` (its fault) and the end of the
+handover (DONE) as in `replay`; without one, an episode ends by the other outcomes or
+`max_duration_s`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from controller.config import ControllerConfig
+from controller.handover import Phase, stamp_ns
+from handover_closed_loop.config import ReplayConfig
+from handover_closed_loop.episode import (
+    EpisodeResult,
+    _episode_result,
+    _LoopEnd,
+    _start_episode,
+    episode_outcome,
+    replay_sim_config,
+)
+from handover_closed_loop.faults import STOPPING_FAULTS, FaultConfig
+from handover_closed_loop.results import ReplayRun, summarize_episodes, write_closed_loop
+from handover_live.control import CommandInterface
+from handover_live.dds import (
+    MAX_DOMAIN_ID,
+    QosName,
+    Transport,
+    check_topic,
+    close,
+    stop_on_signals,
+    take_raw,
+    wait_ns,
+)
+from handover_live.msgs import (
+    Bool,
+    Clock,
+    DiagnosticStatus,
+    Empty,
+    Float64MultiArray,
+    JointState,
+    JointTrajectory,
+    PoseArray,
+    PoseStamped,
+    String,
+    WrenchStamped,
+    clock,
+    decode_float64_multi_array,
+    decode_joint_trajectory,
+    joint_state,
+    pose_array,
+    pose_stamped,
+    wrench_stamped,
+)
+from handover_live.ur import (
+    BASE_FRAME,
+    COMMAND_TOPICS,
+    JOINT_STATES_TOPIC,
+    WRENCH_FRAME,
+    WRENCH_TOPIC,
+    JointOrder,
+    ToolDescription,
+    TrajectoryFollower,
+    read_state,
+)
+from handover_ml.config import StrictModel
+from handover_ml.errors import ConfigError, TransportError
+from handover_ml.progress import progress_bar
+from handover_ml.store import UR_JOINT_NAMES
+
+log = logging.getLogger(__name__)
+
+NS_PER_S = 1_000_000_000
+# Simulated time between two episodes' stamps (the clock never goes back).
+EPISODE_GAP_S = 1.0
+PHASES = {p.value for p in Phase}
+# Faults the cell cannot apply: they live in the controller's process.
+CONTROLLER_FAULTS = ("detector_error",)
+
+
+class CellTopics(StrictModel):
+    joint_states: str = JOINT_STATES_TOPIC
+    wrench: str = WRENCH_TOPIC
+    hand: str = "/hand/pose"
+    body: str = "/person/points"
+    start: str = "/handover/start"
+    command: str | None = Field(None, description="None: the command interface's topic")
+    release: str = "/gripper/release"
+    state: str = "/handover/state"
+    grasp: str = "/hand/grasp"
+    tool: str = "/handover/tool"
+    clock: str = "/clock"
+
+    @field_validator("*")
+    @classmethod
+    def _ros_names(cls, v: str | None) -> str | None:
+        return None if v is None else check_topic(v)
+
+
+class SimCellConfig(StrictModel):
+    """How the simulated cell speaks on the wire (besides `replay`'s episode config)."""
+
+    topics: CellTopics = CellTopics()
+    command_interface: CommandInterface = "trajectory"
+    command_timeout_ms: float | None = Field(
+        None, gt=0, description="velocity interface: zero after this long without a command"
+    )
+    trajectory_cmd_timeout_s: float = Field(
+        0.1, gt=0, description="the trajectory controller's cmd_timeout (from the trajectory's end)"
+    )
+    trajectory_kp_per_s: float = Field(
+        20.0, ge=0, description="the trajectory controller's position gain"
+    )
+    lockstep: bool = False
+    lockstep_timeout_ms: float = Field(
+        2000.0, gt=0, description="lockstep: no answer within this: a missed tick"
+    )
+    grasp_signal: bool = False
+    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
+    qos: QosName = "reliable"
+    wait_controller_s: float = Field(
+        30.0, ge=0, description="how long to wait for a node on the command topic"
+    )
+    step_reserve_ms: float = Field(
+        0.6, ge=0, description="real time: the part of a period kept for the world's step"
+    )
+
+
+@dataclass
+class CellEpisodeResult(EpisodeResult):
+    """A row of the cell's `episodes.csv`: `replay`'s, with the wire's figures."""
+
+    ticks_published: int = 0
+    commands: int = 0
+    commands_per_tick: float = float("nan")
+    missed_ticks: int = 0
+    latency_p50_us: float = float("nan")
+    latency_p99_us: float = float("nan")
+    latency_max_us: float = float("nan")
+
+
+class _NoDetector:
+    """`_start_episode` builds a controller the cell does not run; it needs a detector."""
+
+    probability = float("nan")
+
+    def reset(self) -> None:
+        pass
+
+    def push(self, wrench: np.ndarray) -> bool:
+        return False
+
+
+@dataclass
+class _WireOut:
+    """What the cell knows of the controller's tick (`_Tally.note`, `episode_outcome`)."""
+
+    phase: Phase = Phase.IDLE
+    gripper_open: bool = False
+    watchdog: str = ""
+    qdot_cmd: Any = None
+    iso_point: int = -1  # the controller's own ISO figures are not on the wire
+    iso_excess_m_s: float = -math.inf
+    cmd_excess_m_s: float = -math.inf
+    lp_feasible: bool = True
+
+
+class _Wire:
+    """The cell's endpoints, and the commands as they arrive."""
+
+    def __init__(self, transport: Transport, cfg: SimCellConfig) -> None:
+        t = cfg.topics
+        self.cfg = cfg
+        self.command_topic = t.command or COMMAND_TOPICS[cfg.command_interface]
+        self.trajectory = cfg.command_interface == "trajectory"
+        cmd_type = JointTrajectory if self.trajectory else Float64MultiArray
+        self.joints = transport.writer(t.joint_states, JointState, cfg.qos)
+        self.wrench = transport.writer(t.wrench, WrenchStamped, cfg.qos)
+        self.hand = transport.writer(t.hand, PoseStamped, cfg.qos)
+        self.body = transport.writer(t.body, PoseArray, cfg.qos)
+        self.start = transport.writer(t.start, Empty)
+        self.grasp = transport.writer(t.grasp, Bool, cfg.qos) if cfg.grasp_signal else None
+        self.tool = transport.writer(t.tool, String, "latched")
+        self.clock = transport.writer(t.clock, Clock, "sensor-data") if cfg.lockstep else None
+        self.command = transport.reader(self.command_topic, cmd_type, "reliable", 50)
+        self.release = transport.reader(t.release, Bool)
+        self.state = transport.reader(t.state, DiagnosticStatus, "reliable", 50)
+        self.waitset = transport.waitset([self.command])
+        self.expected = {
+            t.joint_states: [JointState],
+            t.wrench: [WrenchStamped],
+            t.hand: [PoseStamped],
+            t.body: [PoseArray],
+            t.start: [Empty, Bool],
+            self.command_topic: [cmd_type],
+            t.release: [Bool],
+            t.state: [DiagnosticStatus],
+            t.tool: [String],
+        }
+        self.order = JointOrder(UR_JOINT_NAMES, self.command_topic)
+
+
+@dataclass
+class _Applied:
+    """The command the arm applies, as the chosen controller holds it."""
+
+    velocity: list[float]
+    velocity_t_s: float  # when the last velocity command arrived (simulated time)
+    follower: TrajectoryFollower
+    gripper_open: bool = False
+
+
+def _take_commands(
+    wire: _Wire, applied: _Applied, tick_ns: int, t_s: float, t0_s: float
+) -> tuple[int, bool]:
+    """Apply every command waiting; returns (how many, whether one answers the tick
+    stamped `tick_ns`). `t0_s`: the stamp time of the episode's t = 0."""
+    n, answered = 0, False
+    for raw, src in take_raw(wire.command, 50):
+        n += 1
+        answered = answered or src >= tick_ns
+        if wire.trajectory:
+            stamp, names, points = decode_joint_trajectory(raw)
+            idx = wire.order.index(names) if names else list(range(6))
+            pts = [
+                ([p[i] for i in idx], [v[i] for i in idx] if v else [0.0] * 6, ns)
+                for p, v, ns in points
+            ]
+            start_s = t_s if stamp == 0 else stamp / NS_PER_S - t0_s
+            applied.follower.set(start_s, pts)
+        else:
+            values = decode_float64_multi_array(raw)
+            if len(values) != 6:
+                raise TransportError(
+                    f"command on {wire.command_topic}: {len(values)} values, the arm has 6"
+                )
+            applied.velocity = [float(v) for v in values]
+            applied.velocity_t_s = t_s
+    return n, answered
+
+
+def _take_release_state(wire: _Wire, applied: _Applied, out: _WireOut) -> None:
+    for s in wire.release.take(N=16):
+        if isinstance(s, Bool) and s.data:
+            applied.gripper_open = True
+    states = wire.state.take(N=50)
+    if states:
+        st = read_state(states[-1])
+        phase = st["phase"]
+        if phase in PHASES:
+            out.phase = Phase(phase)
+        out.watchdog = st.get("watchdog", "")
+    out.gripper_open = applied.gripper_open
+
+
+def _qdot(cfg: SimCellConfig, applied: _Applied, t_s: float, q: np.ndarray) -> np.ndarray:
+    if cfg.command_interface == "trajectory":
+        return np.array(applied.follower.velocity(t_s, q.tolist()))
+    if (
+        cfg.command_timeout_ms is not None
+        and t_s - applied.velocity_t_s > cfg.command_timeout_ms / 1e3
+    ):
+        return np.zeros(6)
+    return np.array(applied.velocity)
+
+
+def _sleep_until(due: float) -> None:
+    """Sleep, then spin the last 0.2 ms (a sleep overshoots by up to ~0.1 ms)."""
+    while (left := due - time.perf_counter()) > 0:
+        if left > 3e-4:
+            time.sleep(left - 2e-4)
+
+
+@dataclass
+class _Clock:
+    """Stamps (ns) of the cell: simulated time in lockstep, else wall time; continuous
+    over the episodes."""
+
+    lockstep: bool
+    offset_ns: int = NS_PER_S  # not 0: a trajectory stamped 0 starts "now"
+
+    def stamp(self, t_s: float) -> int:
+        return self.offset_ns + stamp_ns(t_s)
+
+
+def _publish_tick(
+    wire: _Wire,
+    ns: int,
+    obs: Any,
+    wrench: np.ndarray,
+    wrench_ns: int | None,
+    hand: tuple[np.ndarray, np.ndarray] | None,
+) -> None:
+    if wire.grasp is not None:
+        wire.grasp.write(Bool(bool(obs.object_in_hand)))
+    if wrench_ns is not None:
+        wire.wrench.write(wrench_stamped(wrench, wrench_ns, WRENCH_FRAME))
+    if hand is not None:
+        wire.hand.write(pose_stamped(hand[0].tolist(), ns, BASE_FRAME))
+        wire.body.write(pose_array(hand[1].tolist(), ns, BASE_FRAME))
+    if wire.clock is not None:
+        wire.clock.write(clock(ns))
+    wire.joints.write(joint_state(UR_JOINT_NAMES, obs.q.tolist(), obs.qdot.tolist(), ns))
+
+
+def run_cell_episode(
+    wire: _Wire,
+    cclock: _Clock,
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    sim_cfg: Any,
+    seed: int,
+    index: int,
+    fault_name: str | None,
+    fault_cfg: FaultConfig,
+    mcap_path: Path | None,
+    stop: threading.Event,
+) -> CellEpisodeResult | None:
+    """One episode on the wire (None: stopped before its end)."""
+    cfg = wire.cfg
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    ep = _start_episode(ctrl_cfg, sim_cfg, _NoDetector(), seed, index, fault_name, fault_cfg, False)
+    world, tally, inject, fault, obs = ep.world, ep.tally, ep.inject, ep.fault, ep.obs
+    ecfg = ep.ctrl.cfg
+    capsule = next((c for c in ecfg.safety.tool_capsules if c.name == "object"), None)
+    tool = ToolDescription(
+        name=ep.scenario.obj.name,
+        tcp_m=ecfg.kinematics.tcp_m,
+        object_capsule=capsule,
+        detector_torque_point_m=tuple(ep.scenario.torque_point_m),
+    )
+    wire.tool.write(tool.to_message())
+    if not wire.tool.wait_for_acks(wait_ns(2000)):
+        log.warning("episode %d: the tool description was not acknowledged", index)
+    dt = world.dt_s
+    if not cclock.lockstep:
+        cclock.offset_ns = time.time_ns()
+    t0_s = cclock.offset_ns / NS_PER_S
+    applied = _Applied(
+        [0.0] * 6, 0.0, TrajectoryFollower(6, cfg.trajectory_kp_per_s, cfg.trajectory_cmd_timeout_s)
+    )
+    applied.follower.reset(obs.q.tolist())
+    wout = _WireOut()
+    writer = None
+    if mcap_path is not None:
+        from handover_ml.mcap_log import EpisodeMcap
+
+        writer = EpisodeMcap(mcap_path).__enter__()
+    stopping = fault is not None and fault.name in STOPPING_FAULTS
+    stop_ms = math.nan
+    started = False
+    last_wrench_t = -math.inf
+    n_ticks = round(replay_cfg.max_duration_s / dt)
+    latencies: list[float] = []
+    missed = commands = published = 0
+    outcome = None
+    wait_lock = wait_ns(cfg.lockstep_timeout_ms)
+    t_wall0 = time.perf_counter()
+    reserve = cfg.step_reserve_ms / 1e3
+    try:
+        for tick in range(n_ticks):
+            if stop.is_set():
+                return None
+            if fault is not None:
+                late = inject.late_ticks(obs.t_s, tick, dt, fault_cfg.tick_late_every)
+                for _ in range(late):  # a late tick: the world runs on, nothing published
+                    if obs.object_dropped:
+                        break
+                    obs = world.step(_qdot(cfg, applied, obs.t_s, obs.q), applied.gripper_open)
+                lunge = inject.lunge_offset(
+                    obs.t_s,
+                    obs.hand_pos_m - world.person_offset_m,
+                    lambda: world.link_points_m()[-1],
+                )
+                world.person_offset_m = np.zeros(3) if lunge is None else lunge
+                tracked, seen = inject.hand(obs.t_s, obs.hand_tracked, obs.hand_pos_m)
+                wrench, wrench_t = inject.wrench(obs.t_s, obs.wrench)
+            else:
+                tracked, seen, wrench, wrench_t = (
+                    obs.hand_tracked,
+                    obs.hand_pos_m,
+                    obs.wrench,
+                    obs.t_s,
+                )
+            ns = cclock.stamp(obs.t_s)
+            if not cclock.lockstep:  # tick k goes out at T0 + k dt
+                _sleep_until(t_wall0 + obs.t_s)
+            if not started and obs.phase != "idle":
+                wire.start.write(Empty())
+                wire.start.wait_for_acks(wait_ns(500))
+                started = True
+            new_wrench = wrench_t > last_wrench_t
+            if new_wrench:
+                last_wrench_t = wrench_t
+            _publish_tick(
+                wire,
+                ns,
+                obs,
+                wrench,
+                cclock.stamp(wrench_t) if new_wrench else None,
+                (seen, obs.body_m) if tracked else None,
+            )
+            t_pub = time.perf_counter()
+            published += 1
+            tally.check(obs, world.data)  # while the controller computes
+            # The answer: lockstep waits for it; real time until the world needs it.
+            deadline = math.inf if cclock.lockstep else t_wall0 + obs.t_s + dt - reserve
+            answered = False
+            t_lock_end = t_pub + cfg.lockstep_timeout_ms / 1e3
+            while True:
+                n, ans = _take_commands(wire, applied, ns, obs.t_s, t0_s)
+                commands += n
+                if ans and not answered:
+                    answered = True
+                    latencies.append((time.perf_counter() - t_pub) * 1e6)
+                if answered:
+                    break
+                now = time.perf_counter()
+                end = t_lock_end if cclock.lockstep else deadline
+                if now >= end:
+                    missed += 1
+                    break
+                wire.waitset.wait(min(wait_lock, wait_ns((end - now) * 1e3)))
+            _take_release_state(wire, applied, wout)
+            qdot = _qdot(cfg, applied, obs.t_s, obs.q)
+            wout.qdot_cmd = qdot
+            if (
+                stopping
+                and math.isnan(stop_ms)
+                and obs.t_s >= fault.t_s
+                and wout.watchdog
+                and not np.any(qdot)
+            ):
+                stop_ms = (obs.t_s - fault.t_s) * 1e3
+            tally.note(obs, wout)
+            if writer is not None:
+                writer.tick(
+                    obs.t_s,
+                    obs.wrench,
+                    obs.q,
+                    obs.qdot,
+                    applied.gripper_open,
+                    obs.hand_pos_m if obs.hand_tracked else None,
+                )
+            obs = world.step(qdot, applied.gripper_open)
+            tally.after_step(obs.t_s, wout.phase, replay_cfg.settle_s)
+            outcome = episode_outcome(obs, wout, tally, replay_cfg, tick == n_ticks - 1)
+            if outcome is not None:
+                break
+    finally:
+        if writer is not None:
+            writer.__exit__(None, None, None)
+    if cclock.lockstep:
+        cclock.offset_ns = cclock.stamp(obs.t_s + EPISODE_GAP_S)
+    base = _episode_result(
+        ep, _LoopEnd(outcome or "timeout", obs, [], stop_ms), seed, index, wall0, cpu0
+    )
+    lat = np.asarray(latencies) if latencies else np.full(1, np.nan)
+    return CellEpisodeResult(
+        **{k: getattr(base, k) for k in EpisodeResult.__dataclass_fields__},
+        ticks_published=published,
+        commands=commands,
+        commands_per_tick=commands / max(published, 1),
+        missed_ticks=missed,
+        latency_p50_us=float(np.percentile(lat, 50)),
+        latency_p99_us=float(np.percentile(lat, 99)),
+        latency_max_us=float(np.max(lat)),
+    )
+
+
+def _wait_for_controller(wire: _Wire, cfg: SimCellConfig, stop: threading.Event) -> None:
+    t_end = time.monotonic() + cfg.wait_controller_s
+    while not wire.command.get_matched_publications():
+        if stop.is_set():
+            return
+        if time.monotonic() > t_end:
+            raise TransportError(
+                f"no node publishes {wire.command_topic} after {cfg.wait_controller_s:.0f} s"
+            )
+        time.sleep(0.05)
+    # Its readers of the cell's topics match after its writer: wait for the joint states'.
+    while not wire.joints.get_matched_subscriptions() and time.monotonic() < t_end:
+        time.sleep(0.05)
+
+
+def sim_cell(
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    sim_cfg: Any,
+    cfg: SimCellConfig,
+    episodes: int,
+    seed: int,
+    impacts: bool,
+    out_dir: Path | None,
+    faults: Sequence[str | None] | None = None,
+    fault_cfg: FaultConfig | None = None,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[], None] | None = None,
+    progress: bool = False,
+) -> ReplayRun:
+    """`episodes` handovers on the wire; `episodes.csv`, `summary.json` and the MCAP of
+    each episode into `out_dir` when given."""
+    stop = stop or threading.Event()
+    bad = sorted({f for f in faults or () if f in CONTROLLER_FAULTS})
+    if bad:
+        raise ConfigError(f"fault {bad[0]} happens in the controller's process: run it with replay")
+    fault_cfg = fault_cfg or FaultConfig()
+    scfg = replay_sim_config(sim_cfg, impacts)
+    plan = list(faults) if faults is not None else [None] * episodes
+    mcap_dir = None
+    if out_dir is not None and replay_cfg.mcap:
+        mcap_dir = out_dir / "mcap"
+        mcap_dir.mkdir(parents=True, exist_ok=True)
+    results: list[CellEpisodeResult] = []
+    t_run = time.perf_counter()
+    with stop_on_signals(stop):
+        transport = Transport(cfg.domain_id)
+        try:
+            wire = _Wire(transport, cfg)
+            if on_ready is not None:
+                on_ready()
+            _wait_for_controller(wire, cfg, stop)
+            cclock = _Clock(cfg.lockstep)
+            with progress_bar(progress) as bar:
+                task = bar.add_task("sim-cell", total=episodes, status="")
+                for i in range(episodes):
+                    transport.check_types(wire.expected)
+                    mcap = mcap_dir / f"episode_{i:03d}.mcap" if mcap_dir is not None else None
+                    res = run_cell_episode(
+                        wire,
+                        cclock,
+                        ctrl_cfg,
+                        replay_cfg,
+                        scfg,
+                        seed,
+                        i,
+                        plan[i],
+                        fault_cfg,
+                        mcap,
+                        stop,
+                    )
+                    if res is None:
+                        break
+                    results.append(res)
+                    log.info(
+                        "episode %d: %s (release %.3f s, %d missed ticks, latency p99 %.0f us)",
+                        i,
+                        res.outcome,
+                        res.release_s,
+                        res.missed_ticks,
+                        res.latency_p99_us,
+                    )
+                    bar.update(task, completed=i + 1, status=res.outcome)
+        finally:
+            close(transport)
+    return _run_record(
+        results, cfg, ctrl_cfg, replay_cfg, scfg, seed, impacts, faults, t_run, out_dir
+    )
+
+
+def _run_record(
+    results: list[CellEpisodeResult],
+    cfg: SimCellConfig,
+    ctrl_cfg: ControllerConfig,
+    replay_cfg: ReplayConfig,
+    scfg: Any,
+    seed: int,
+    impacts: bool,
+    faults: Sequence[str | None] | None,
+    t_run: float,
+    out_dir: Path | None,
+) -> ReplayRun:
+    from handover_closed_loop.results import summarize_faults
+
+    summary = summarize_episodes(results, {"step_p50_us": math.nan, "step_p99_us": math.nan})
+    if faults is not None:
+        summary["faults"] = summarize_faults(results)
+    ticks = sum(r.ticks_published for r in results)
+    missed = sum(r.missed_ticks for r in results)
+    lat = [r.latency_p99_us for r in results if math.isfinite(r.latency_p99_us)]
+    summary["wire"] = {
+        "command_interface": cfg.command_interface,
+        "lockstep": cfg.lockstep,
+        "command_timeout_ms": cfg.command_timeout_ms,
+        "ticks": ticks,
+        "commands": sum(r.commands for r in results),
+        "missed_ticks": missed,
+        "missed_fraction": missed / ticks if ticks else math.nan,
+        "latency_p50_us_median": float(np.median([r.latency_p50_us for r in results]))
+        if results
+        else math.nan,
+        "latency_p99_us_max": max(lat, default=math.nan),
+    }
+    summary["run_wall_s"] = time.perf_counter() - t_run
+    summary.update(
+        detector="(on the wire)",
+        controller="wire",
+        seed=seed,
+        impacts=impacts,
+        config={
+            "controller": ctrl_cfg.model_dump(mode="json"),
+            "replay": replay_cfg.model_dump(mode="json"),
+            "sim": scfg.model_dump(mode="json"),
+            "cell": cfg.model_dump(mode="json"),
+        },
+    )
+    run = ReplayRun("sim-cell", "(on the wire)", "wire", results, {}, summary)
+    if out_dir is not None:
+        write_closed_loop(run, out_dir)
+    return run

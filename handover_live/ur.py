@@ -1,0 +1,260 @@
+"""The UR ROS 2 driver's conventions, as the control node and the simulated cell use them.
+
+- Joint states: `sensor_msgs/JointState` with the six UR joints (`shoulder_pan_joint` ...
+  `wrist_3_joint`) in any order, possibly among other joints (`JointOrder`).
+- Velocity command: `std_msgs/Float64MultiArray`, six values in the controller's joint
+  order, for the driver's `forward_velocity_controller`
+  (`velocity_controllers/JointGroupVelocityController`), which holds the last command
+  with no timeout (ros2_controllers issue #95).
+- Trajectory command: `trajectory_msgs/JointTrajectory` for the
+  `scaled_joint_trajectory_controller`, streamed a few periods ahead as MoveIt Servo
+  streams it (`trajectory_points`); the joint trajectory controller holds position when
+  its trajectory ends and aborts on `cmd_timeout` (`TrajectoryFollower` is the simulated
+  cell's model of it).
+- The held tool: a YAML `ToolDescription` in a `std_msgs/String` on a transient-local
+  topic, as `/robot_description` carries the URDF: where the person grasps the object
+  (the controller's tool point), the object's capsule, and the point the detector's
+  torques are taken about.
+- The node's state: `diagnostic_msgs/DiagnosticStatus` (`state_status`,
+  `read_state`): the phase as its message, α, the score, the watchdog and the
+  handover count as key-values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import yaml
+from pydantic import Field
+
+from controller.config import CapsuleConfig, Vec3
+from handover_live.msgs import ERROR as DIAGNOSTIC_ERROR
+from handover_live.msgs import OK as DIAGNOSTIC_OK
+from handover_live.msgs import WARN as DIAGNOSTIC_WARN
+from handover_live.msgs import (
+    DiagnosticStatus,
+    KeyValue,
+    String,
+)
+from handover_ml.config import StrictModel, parse_config
+from handover_ml.errors import ConfigError, InputError
+from handover_ml.store import UR_JOINT_NAMES
+
+NS_PER_S = 1_000_000_000
+
+# The driver's topics and controllers (Universal_Robots_ROS2_Driver, ur_robot_driver's
+# ur_control.launch.py and config/ur_controllers.yaml).
+JOINT_STATES_TOPIC = "/joint_states"
+WRENCH_TOPIC = "/force_torque_sensor_broadcaster/wrench"
+VELOCITY_TOPIC = "/forward_velocity_controller/commands"
+TRAJECTORY_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
+COMMAND_TOPICS = {"velocity": VELOCITY_TOPIC, "trajectory": TRAJECTORY_TOPIC}
+# The frames: the wrench broadcaster's (`tool0`, the flange) and the arm's base as the
+# controller's DH model has it (UR's `base`, the teach pendant's base frame).
+WRENCH_FRAME = "tool0"
+BASE_FRAME = "base"
+
+
+class JointOrder:
+    """Indices of the six UR joints in a joint state's names (cached per name list)."""
+
+    def __init__(self, joints: Sequence[str] = UR_JOINT_NAMES, source: str = "/joint_states"):
+        self.joints = tuple(joints)
+        self.source = source
+        self._names: tuple[str, ...] | None = None
+        self._index: list[int] = []
+
+    def index(self, names: Sequence[str]) -> list[int]:
+        names = tuple(names)
+        if names != self._names:
+            missing = [j for j in self.joints if j not in names]
+            if missing:
+                raise InputError(
+                    f"joint state on {self.source}",
+                    f"no {', '.join(missing)} among its joints {list(names)}",
+                )
+            self._index = [names.index(j) for j in self.joints]
+            self._names = names
+        return self._index
+
+    def pick(self, names: Sequence[str], values: Sequence[float], what: str) -> list[float]:
+        idx = self.index(names)
+        if len(values) != len(names):
+            raise InputError(
+                f"joint state on {self.source}",
+                f"{len(values)} {what} for {len(names)} joints",
+            )
+        return [float(values[i]) for i in idx]
+
+
+def trajectory_points(
+    q: Sequence[float], qdot: Sequence[float], dt_s: float, horizon_s: float
+) -> list[tuple[list[float], list[float], int]]:
+    """The streamed trajectory of one tick: (positions, velocities, time from start [ns]).
+
+    The first point is where the commanded velocities take the arm in one period; the
+    second, at `horizon_s`, brings them to rest with a linear ramp (its positions the
+    ramp's integral), so that a trajectory controller left without new points stops the
+    arm at the horizon and holds there.
+    """
+    p1 = [a + v * dt_s for a, v in zip(q, qdot, strict=True)]
+    points = [(p1, list(qdot), round(dt_s * NS_PER_S))]
+    if horizon_s > dt_s:
+        ramp = 0.5 * (horizon_s - dt_s)
+        p2 = [a + v * ramp for a, v in zip(p1, qdot, strict=True)]
+        points.append((p2, [0.0] * len(p1), round(horizon_s * NS_PER_S)))
+    return points
+
+
+@dataclass
+class _Segment:
+    t0_s: float
+    t1_s: float
+    q0: list[float]
+    v0: list[float]
+    v1: list[float]
+
+
+class TrajectoryFollower:
+    """The joint trajectory controller as the simulated cell runs it.
+
+    A new trajectory replaces the old one from its header stamp (0: from its arrival).
+    Before its first point the reference extrapolates that point back at its velocity;
+    between points the velocity ramps linearly (positions its integral, which is what
+    `trajectory_points` sends); after the last point the reference holds its position,
+    and `cmd_timeout_s` after it the controller aborts and holds where the arm is
+    (ros2_controllers' JointTrajectoryController: `cmd_timeout` counts from the end of
+    the trajectory). The joint velocity applied is the reference's plus `kp` times the
+    position error.
+    """
+
+    def __init__(self, n: int, kp_per_s: float, cmd_timeout_s: float | None) -> None:
+        self.n = n
+        self.kp = kp_per_s
+        self.cmd_timeout_s = cmd_timeout_s
+        self._segments: list[_Segment] = []
+        self._end_s = -math.inf
+        self._hold: list[float] | None = None
+        self.aborted = False
+
+    def reset(self, q: Sequence[float]) -> None:
+        self._segments = []
+        self._end_s = -math.inf
+        self._hold = [float(x) for x in q]
+        self.aborted = False
+
+    def set(
+        self, start_s: float, points: Sequence[tuple[Sequence[float], Sequence[float], int]]
+    ) -> None:
+        if not points:  # an empty trajectory: stop and hold where the arm is
+            self._segments, self._end_s, self._hold = [], -math.inf, None
+            return
+        segs: list[_Segment] = []
+        pos0, vel0, ns0 = points[0]
+        t_first = start_s + ns0 / NS_PER_S
+        v0 = [float(v) for v in vel0]
+        # Before the first point: that point extrapolated back at its velocity.
+        q_start = [float(p) - v * (t_first - start_s) for p, v in zip(pos0, v0, strict=True)]
+        segs.append(_Segment(start_s, t_first, q_start, v0, v0))
+        for (pa, va, na), (_, vb, nb) in zip(points, points[1:], strict=False):
+            segs.append(
+                _Segment(
+                    start_s + na / NS_PER_S,
+                    start_s + nb / NS_PER_S,
+                    [float(p) for p in pa],
+                    [float(v) for v in va],
+                    [float(v) for v in vb],
+                )
+            )
+        self._segments = segs
+        last = points[-1]
+        self._end_s = start_s + last[2] / NS_PER_S
+        self._hold = [float(p) for p in last[0]]
+        self.aborted = False
+
+    def ended(self, t_s: float) -> bool:
+        return not self._segments or t_s >= self._end_s
+
+    def velocity(self, t_s: float, q: Sequence[float]) -> list[float]:
+        """The joint velocities to apply at `t_s`, the arm at `q`."""
+        for s in self._segments:
+            if t_s < s.t1_s:
+                tau = max(t_s - s.t0_s, 0.0)
+                d = s.t1_s - s.t0_s
+                k = tau / d if d > 0 else 1.0
+                v = [a + (b - a) * k for a, b in zip(s.v0, s.v1, strict=True)]
+                # q_ref = q0 + v0 tau + (v1 - v0) tau^2 / (2 d): the ramp's integral.
+                q_ref = [
+                    q0 + a * tau + (b - a) * tau * k / 2
+                    for q0, a, b in zip(s.q0, s.v0, s.v1, strict=True)
+                ]
+                return [vv + self.kp * (r - x) for vv, r, x in zip(v, q_ref, q, strict=True)]
+        if (
+            not self.aborted
+            and self.cmd_timeout_s is not None
+            and self._segments
+            and t_s >= self._end_s + self.cmd_timeout_s
+        ):
+            self.aborted = True  # the controller gave up on the stream: hold here
+            self._hold = [float(x) for x in q]
+        if self._hold is None:
+            self._hold = [float(x) for x in q]
+        return [self.kp * (h - x) for h, x in zip(self._hold, q, strict=True)]
+
+
+class ToolDescription(StrictModel):
+    """The tool the gripper holds, for one handover (`std_msgs/String`, YAML)."""
+
+    name: str = "tool"
+    tcp_m: Vec3 = Field(
+        (0.0, 0.0, 0.17), description="where the person grasps the tool, in the flange frame"
+    )
+    object_capsule: CapsuleConfig | None = Field(
+        None, description="the held object's capsule in the flange frame (None: the config's)"
+    )
+    detector_torque_point_m: Vec3 = Field(
+        (0.0, 0.0, 0.0),
+        description="the point (flange frame) the detector's torques are taken about",
+    )
+
+    def to_message(self) -> String:
+        return String(data=yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False))
+
+    @classmethod
+    def from_text(cls, text: str, source: str) -> ToolDescription:
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{source}: not YAML ({err})") from None
+        return parse_config(cls, data, source)
+
+
+def state_status(
+    phase: str,
+    alpha: float,
+    p_open: float,
+    watchdog: str,
+    handover: int,
+    gripper_open: bool,
+    name: str = "handover",
+) -> DiagnosticStatus:
+    """The node's state at one tick: level OK, WARN while a watchdog holds the arm,
+    ERROR in the latched fault."""
+    level = DIAGNOSTIC_ERROR if phase == "fault" else DIAGNOSTIC_WARN if watchdog else DIAGNOSTIC_OK
+    values = [
+        KeyValue("alpha", f"{alpha:.6g}"),
+        KeyValue("p_open", f"{p_open:.6g}"),
+        KeyValue("watchdog", watchdog),
+        KeyValue("handover", str(handover)),
+        KeyValue("gripper_open", "true" if gripper_open else "false"),
+    ]
+    return DiagnosticStatus(level=level, name=name, message=phase, hardware_id="", values=values)
+
+
+def read_state(msg: DiagnosticStatus) -> dict[str, str]:
+    """The state message as a mapping: `phase` and each key-value."""
+    out = {kv.key: kv.value for kv in msg.values}
+    out["phase"] = msg.message
+    return out
