@@ -423,11 +423,13 @@ class _Commander:
         self.horizon_s = cfg.trajectory_horizon_s
         self.dt_s = dt_s
         self.last_q: list[float] | None = None
+        self.last_ns = 0  # the stamp of the last joint state answered
         self.last_nonzero = False
         self.sent = 0
 
     def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
         self.last_q = q
+        self.last_ns = stamp_ns
         if self.trajectory:
             pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s)
             msg: Any = joint_trajectory(list(UR_JOINT_NAMES), pts, stamp_ns)
@@ -439,18 +441,20 @@ class _Commander:
         self.last_nonzero = any(qdot)
         self.sent += 1
 
-    def zero(self, stamp_ns: int | None = None) -> None:
+    def zero(self) -> None:
         """Zero velocity; on the trajectory interface a trajectory holding the last
-        position (nothing known yet: an empty trajectory, which holds where the arm is)."""
+        position, stamped as the last joint state (a cell that has moved on since can
+        tell it is stale); nothing known yet: an empty trajectory, which holds where
+        the arm is."""
         if self.trajectory:
             pts = [] if self.last_q is None else [(self.last_q, [0.0] * 6, round(self.dt_s * 1e9))]
-            msg: Any = joint_trajectory(list(UR_JOINT_NAMES), pts, stamp_ns or 0)
+            msg: Any = joint_trajectory(list(UR_JOINT_NAMES), pts, self.last_ns)
         else:
             msg = float64_multi_array([0.0] * 6)
-        if stamp_ns is None:
-            self.ep.command.write(msg)
+        if self.last_ns:
+            self.ep.command.write(msg, timestamp=self.last_ns)
         else:
-            self.ep.command.write(msg, timestamp=stamp_ns)
+            self.ep.command.write(msg)
         self.last_nonzero = False
         self.sent += 1
 

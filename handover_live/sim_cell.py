@@ -46,7 +46,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from controller.config import ControllerConfig
-from controller.handover import Phase, stamp_ns
+from controller.handover import Phase, stamp_ns, tick_time_s
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import (
     EpisodeResult,
@@ -248,22 +248,24 @@ class _Applied:
 
 
 def _take_commands(
-    wire: _Wire, applied: _Applied, tick_ns: int, t_s: float, t0_s: float
+    wire: _Wire, applied: _Applied, tick_ns: int, t_s: float, t0_ns: int
 ) -> tuple[int, bool]:
     """Apply every command waiting; returns (how many, whether one answers the tick
-    stamped `tick_ns`). `t0_s`: the stamp time of the episode's t = 0."""
+    stamped `tick_ns`). `t0_ns`: the stamp of the episode's t = 0."""
     n, answered = 0, False
     for raw, src in take_raw(wire.command, 50):
         n += 1
         answered = answered or src >= tick_ns
         if wire.trajectory:
             stamp, names, points = decode_joint_trajectory(raw)
+            if 0 < stamp < t0_ns:  # stamped before this episode: the last one's
+                continue
             idx = wire.order.index(names) if names else list(range(6))
             pts = [
                 ([p[i] for i in idx], [v[i] for i in idx] if v else [0.0] * 6, ns)
                 for p, v, ns in points
             ]
-            start_s = t_s if stamp == 0 else stamp / NS_PER_S - t0_s
+            start_s = t_s if stamp == 0 else tick_time_s(stamp - t0_ns)
             applied.follower.set(start_s, pts)
         else:
             values = decode_float64_multi_array(raw)
@@ -372,7 +374,9 @@ def run_cell_episode(
     dt = world.dt_s
     if not cclock.lockstep:
         cclock.offset_ns = time.time_ns()
-    t0_s = cclock.offset_ns / NS_PER_S
+    t0_ns = cclock.offset_ns
+    # What the last episode's controller sent after its end is not this episode's.
+    _take_commands(wire, _Applied([0.0] * 6, 0.0, TrajectoryFollower(6, 0.0, None)), 0, 0.0, 0)
     applied = _Applied(
         [0.0] * 6, 0.0, TrajectoryFollower(6, cfg.trajectory_kp_per_s, cfg.trajectory_cmd_timeout_s)
     )
@@ -445,7 +449,7 @@ def run_cell_episode(
             answered = False
             t_lock_end = t_pub + cfg.lockstep_timeout_ms / 1e3
             while True:
-                n, ans = _take_commands(wire, applied, ns, obs.t_s, t0_s)
+                n, ans = _take_commands(wire, applied, ns, obs.t_s, t0_ns)
                 commands += n
                 if ans and not answered:
                     answered = True
