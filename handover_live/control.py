@@ -61,6 +61,7 @@ from handover_live.dds import (
     stop_on_signals,
     take_raw,
     wait_ns,
+    write_raw,
 )
 from handover_live.msgs import (
     Bool,
@@ -77,8 +78,9 @@ from handover_live.msgs import (
     decode_pose_array,
     decode_pose_stamped,
     decode_wrench_stamped,
-    float64_multi_array,
-    joint_trajectory,
+    encode_diagnostic_status,
+    encode_float64_multi_array,
+    encode_joint_trajectory,
 )
 from handover_live.serve import _EventLog
 from handover_live.ur import (
@@ -89,7 +91,7 @@ from handover_live.ur import (
     WRENCH_TOPIC,
     JointOrder,
     ToolDescription,
-    state_status,
+    state_fields,
     trajectory_points,
 )
 from handover_ml.config import StrictModel
@@ -432,12 +434,12 @@ class _Commander:
         self.last_ns = stamp_ns
         if self.trajectory:
             pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s)
-            msg: Any = joint_trajectory(list(UR_JOINT_NAMES), pts, stamp_ns)
+            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, stamp_ns)
         else:
-            msg = float64_multi_array(qdot)
+            raw = encode_float64_multi_array(qdot)
         # The source timestamp is the joint state's stamp: the cell pairs the command
         # with its tick by it (a ROS 2 node ignores it).
-        self.ep.command.write(msg, timestamp=stamp_ns)
+        write_raw(self.ep.command, raw, stamp_ns)
         self.last_nonzero = any(qdot)
         self.sent += 1
 
@@ -448,13 +450,10 @@ class _Commander:
         the arm is."""
         if self.trajectory:
             pts = [] if self.last_q is None else [(self.last_q, [0.0] * 6, round(self.dt_s * 1e9))]
-            msg: Any = joint_trajectory(list(UR_JOINT_NAMES), pts, self.last_ns)
+            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, self.last_ns)
         else:
-            msg = float64_multi_array([0.0] * 6)
-        if self.last_ns:
-            self.ep.command.write(msg, timestamp=self.last_ns)
-        else:
-            self.ep.command.write(msg)
+            raw = encode_float64_multi_array([0.0] * 6)
+        write_raw(self.ep.command, raw, self.last_ns or None)
         self.last_nonzero = False
         self.sent += 1
 
@@ -620,14 +619,8 @@ def _publish(ep: _Endpoints, cmd: _Commander, node: ControlNode, tick: Tick, sta
         log.info("handover %d: release at t=%.3f s", node.handover, tick.t_s)
     o = tick.out
     if o is not None:
-        ep.state.write(
-            state_status(
-                o.phase.value,
-                o.alpha,
-                o.probability,
-                o.watchdog,
-                node.handover,
-                o.gripper_open,
-            )
+        fields = state_fields(
+            o.phase.value, o.alpha, o.probability, o.watchdog, node.handover, o.gripper_open
         )
+        write_raw(ep.state, encode_diagnostic_status(*fields))
     cmd.send(tick.qdot_cmd, tick.q, stamp)

@@ -19,7 +19,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Literal
 
-from cyclonedds._clayer import ddspy_take
+from cyclonedds._clayer import ddspy_take, ddspy_write, ddspy_write_ts
 from cyclonedds.builtin import (
     BuiltinDataReader,
     BuiltinTopicDcpsPublication,
@@ -172,6 +172,19 @@ def take_raw(reader: DataReader, n: int) -> list[tuple[bytes, int]]:
     if isinstance(ret, int):
         raise TransportError(f"taking from {reader.topic.name}: DDS error {ret}")
     return [(data, info.source_timestamp) for data, info in ret if info.valid_data]
+
+
+def write_raw(writer: DataWriter, data: bytes, timestamp: int | None = None) -> None:
+    """Write serialized bytes (`handover_live.msgs.encode_*`), optionally with a source
+    timestamp (ns): what `DataWriter.write` does after serializing, padded as it pads."""
+    data = data.ljust((len(data) + 3) & ~3, b"\0")
+    ret = (
+        ddspy_write(writer._ref, data)
+        if timestamp is None
+        else ddspy_write_ts(writer._ref, data, timestamp)
+    )
+    if ret < 0:
+        raise TransportError(f"writing on {writer.topic.name}: DDS error {ret}")
 
 
 def wait_ns(ms: float) -> int:

@@ -21,10 +21,14 @@ bytes with `struct`, for subscribers at 500 Hz; they give what `Cls.deserialize`
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
+
+if TYPE_CHECKING:
+    from handover_ml.mcap_log import CdrBuffer
 
 NS_PER_S = 1_000_000_000
 
@@ -511,3 +515,117 @@ def decode_joint_trajectory(
         o += 8
         points.append((positions, velocities, sec * NS_PER_S + nanosec))
     return ns, names, points
+
+
+# ---- encoders for the 500 Hz paths ---------------------------------------------------
+# `IdlStruct.serialize` costs ~50-150 us a message in pure Python; a node that publishes
+# a command, a state and the cell's five streams every 2 ms packs the bytes itself
+# (`handover_ml.mcap_log.CdrBuffer`, XCDR1 little endian), written by
+# `handover_live.dds.write_raw`. Each equals its type's `serialize()` (tests/handover_live/
+# test_msgs.py).
+
+
+def _buffer() -> "CdrBuffer":
+    from handover_ml.mcap_log import CdrBuffer
+
+    return CdrBuffer()
+
+
+def _stamp_header(b: "CdrBuffer", ns: int, frame_id: str) -> None:
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    b.header(sec, nanosec, frame_id)
+
+
+def _string_seq(b: "CdrBuffer", names: Iterable[str]) -> None:
+    names = list(names)
+    b.u32(len(names))
+    for n in names:
+        b.string(n)
+
+
+def encode_joint_state(
+    names: Iterable[str],
+    positions: Iterable[float],
+    velocities: Iterable[float],
+    ns: int,
+    frame_id: str = "",
+) -> bytes:
+    b = _buffer()
+    _stamp_header(b, ns, frame_id)
+    _string_seq(b, names)
+    b.double_seq([float(x) for x in positions])
+    b.double_seq([float(x) for x in velocities])
+    b.double_seq([])
+    return b.bytes()
+
+
+def encode_joint_trajectory(
+    names: Iterable[str],
+    points: Iterable[tuple[Iterable[float], Iterable[float], int]],
+    ns: int,
+    frame_id: str = "",
+) -> bytes:
+    b = _buffer()
+    _stamp_header(b, ns, frame_id)
+    _string_seq(b, names)
+    points = list(points)
+    b.u32(len(points))
+    for pos, vel, t_ns in points:
+        b.double_seq([float(x) for x in pos])
+        b.double_seq([float(x) for x in vel])
+        b.double_seq([])
+        b.double_seq([])
+        sec, nanosec = divmod(int(t_ns), NS_PER_S)
+        b.i32(sec)
+        b.u32(nanosec)
+    return b.bytes()
+
+
+def encode_float64_multi_array(values: Iterable[float]) -> bytes:
+    b = _buffer()
+    b.u32(0)  # layout.dim: empty
+    b.u32(0)  # layout.data_offset
+    b.double_seq([float(x) for x in values])
+    return b.bytes()
+
+
+def encode_wrench_stamped(values: Iterable[float], ns: int, frame_id: str = "") -> bytes:
+    b = _buffer()
+    _stamp_header(b, ns, frame_id)
+    b.doubles([float(x) for x in values])
+    return b.bytes()
+
+
+def encode_pose_stamped(
+    xyz: Iterable[float], ns: int, frame_id: str, quat: Iterable[float] = (0.0, 0.0, 0.0, 1.0)
+) -> bytes:
+    b = _buffer()
+    _stamp_header(b, ns, frame_id)
+    b.doubles([float(x) for x in xyz] + [float(x) for x in quat])
+    return b.bytes()
+
+
+def encode_pose_array(points: Iterable[Iterable[float]], ns: int, frame_id: str) -> bytes:
+    b = _buffer()
+    _stamp_header(b, ns, frame_id)
+    points = [list(p) for p in points]
+    b.u32(len(points))
+    for p in points:
+        b.doubles([float(x) for x in p] + [0.0, 0.0, 0.0, 1.0])
+    return b.bytes()
+
+
+def encode_diagnostic_status(
+    level: int, name: str, message: str, hardware_id: str, values: Iterable[tuple[str, str]]
+) -> bytes:
+    b = _buffer()
+    b.u8(level)
+    b.string(name)
+    b.string(message)
+    b.string(hardware_id)
+    values = list(values)
+    b.u32(len(values))
+    for k, v in values:
+        b.string(k)
+        b.string(v)
+    return b.bytes()

@@ -68,6 +68,7 @@ from handover_live.dds import (
     stop_on_signals,
     take_raw,
     wait_ns,
+    write_raw,
 )
 from handover_live.msgs import (
     Bool,
@@ -84,10 +85,10 @@ from handover_live.msgs import (
     clock,
     decode_float64_multi_array,
     decode_joint_trajectory,
-    joint_state,
-    pose_array,
-    pose_stamped,
-    wrench_stamped,
+    encode_joint_state,
+    encode_pose_array,
+    encode_pose_stamped,
+    encode_wrench_stamped,
 )
 from handover_live.ur import (
     BASE_FRAME,
@@ -333,13 +334,16 @@ def _publish_tick(
     if wire.grasp is not None:
         wire.grasp.write(Bool(bool(obs.object_in_hand)))
     if wrench_ns is not None:
-        wire.wrench.write(wrench_stamped(wrench, wrench_ns, WRENCH_FRAME))
+        write_raw(wire.wrench, encode_wrench_stamped(wrench.tolist(), wrench_ns, WRENCH_FRAME))
     if hand is not None:
-        wire.hand.write(pose_stamped(hand[0].tolist(), ns, BASE_FRAME))
-        wire.body.write(pose_array(hand[1].tolist(), ns, BASE_FRAME))
+        write_raw(wire.hand, encode_pose_stamped(hand[0].tolist(), ns, BASE_FRAME))
+        write_raw(wire.body, encode_pose_array(hand[1].tolist(), ns, BASE_FRAME))
     if wire.clock is not None:
         wire.clock.write(clock(ns))
-    wire.joints.write(joint_state(UR_JOINT_NAMES, obs.q.tolist(), obs.qdot.tolist(), ns))
+    write_raw(
+        wire.joints,
+        encode_joint_state(UR_JOINT_NAMES, obs.q.tolist(), obs.qdot.tolist(), ns),
+    )
 
 
 def run_cell_episode(

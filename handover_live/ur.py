@@ -231,6 +231,29 @@ class ToolDescription(StrictModel):
         return parse_config(cls, data, source)
 
 
+def state_fields(
+    phase: str,
+    alpha: float,
+    p_open: float,
+    watchdog: str,
+    handover: int,
+    gripper_open: bool,
+    name: str = "handover",
+) -> tuple[int, str, str, str, list[tuple[str, str]]]:
+    """The node's state at one tick as DiagnosticStatus fields (level, name, message,
+    hardware_id, key-values): level OK, WARN while a watchdog holds the arm, ERROR in
+    the latched fault."""
+    level = DIAGNOSTIC_ERROR if phase == "fault" else DIAGNOSTIC_WARN if watchdog else DIAGNOSTIC_OK
+    values = [
+        ("alpha", f"{alpha:.6g}"),
+        ("p_open", f"{p_open:.6g}"),
+        ("watchdog", watchdog),
+        ("handover", str(handover)),
+        ("gripper_open", "true" if gripper_open else "false"),
+    ]
+    return level, name, phase, "", values
+
+
 def state_status(
     phase: str,
     alpha: float,
@@ -240,17 +263,17 @@ def state_status(
     gripper_open: bool,
     name: str = "handover",
 ) -> DiagnosticStatus:
-    """The node's state at one tick: level OK, WARN while a watchdog holds the arm,
-    ERROR in the latched fault."""
-    level = DIAGNOSTIC_ERROR if phase == "fault" else DIAGNOSTIC_WARN if watchdog else DIAGNOSTIC_OK
-    values = [
-        KeyValue("alpha", f"{alpha:.6g}"),
-        KeyValue("p_open", f"{p_open:.6g}"),
-        KeyValue("watchdog", watchdog),
-        KeyValue("handover", str(handover)),
-        KeyValue("gripper_open", "true" if gripper_open else "false"),
-    ]
-    return DiagnosticStatus(level=level, name=name, message=phase, hardware_id="", values=values)
+    """`state_fields` as a message."""
+    level, name, message, hw, values = state_fields(
+        phase, alpha, p_open, watchdog, handover, gripper_open, name
+    )
+    return DiagnosticStatus(
+        level=level,
+        name=name,
+        message=message,
+        hardware_id=hw,
+        values=[KeyValue(k, v) for k, v in values],
+    )
 
 
 def read_state(msg: DiagnosticStatus) -> dict[str, str]:

@@ -80,6 +80,9 @@ class CdrBuffer:
     def boolean(self, v: bool) -> None:
         self._put(b"\x01" if v else b"\x00")
 
+    def u8(self, v: int) -> None:
+        self._put(struct.pack("<B", v))
+
     def header(self, sec: int, nanosec: int, frame: str) -> int:
         """Write a std_msgs/Header; returns the stamp's offset (always 4)."""
         self.i32(sec)

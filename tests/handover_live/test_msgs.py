@@ -53,6 +53,13 @@ from handover_live.msgs import (
     decode_wrench_stamped,
     duration_ns,
     duration_of,
+    encode_diagnostic_status,
+    encode_float64_multi_array,
+    encode_joint_state,
+    encode_joint_trajectory,
+    encode_pose_array,
+    encode_pose_stamped,
+    encode_wrench_stamped,
     float64_multi_array,
     joint_state,
     joint_trajectory,
@@ -480,3 +487,59 @@ def test_joint_trajectory_builds_what_decodes_back(
         names,
         [(tuple(p), tuple(v), t_ns) for p, v, t_ns in points],
     )
+
+
+# ---- the fast encoders -------------------------------------------------------------------
+# Each packs the bytes `serialize()` writes for the message built by the constructor (and
+# the wire test above checks those against rosbags). Stamps are non-negative here: the
+# encoders take a stamp in ns and split it as `stamp_of` does.
+wire_stamps = st.integers(0, 2**31 * NS_PER_S - 1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(names=name_lists, data=st.data(), ns=wire_stamps, frame=texts)
+def test_the_joint_state_encoder_writes_what_serialize_writes(names, data, ns, frame) -> None:
+    n = len(names)
+    q = data.draw(st.lists(doubles, min_size=n, max_size=n))
+    qd = data.draw(st.lists(doubles, min_size=n, max_size=n))
+    assert encode_joint_state(names, q, qd, ns, frame) == (
+        joint_state(names, q, qd, ns, frame).serialize()
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(names=name_lists, specs=trajectory_specs, ns=wire_stamps)
+def test_the_trajectory_encoder_writes_what_serialize_writes(names, specs, ns) -> None:
+    assert encode_joint_trajectory(names, specs, ns) == (
+        joint_trajectory(names, specs, ns).serialize()
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    values=double_lists,
+    xyz=xyzs,
+    quat=quats,
+    ns=wire_stamps,
+    frame=texts,
+    pts=st.lists(xyzs, max_size=8),
+)
+def test_the_other_encoders_write_what_serialize_writes(values, xyz, quat, ns, frame, pts) -> None:
+    assert encode_float64_multi_array(values) == float64_multi_array(values).serialize()
+    six = (values + [0.0] * 6)[:6]
+    assert encode_wrench_stamped(six, ns, frame) == (
+        wrench_stamped(np.array(six), ns, frame).serialize()
+    )
+    assert encode_pose_stamped(xyz, ns, frame, quat) == (
+        pose_stamped(xyz, ns, frame, quat).serialize()
+    )
+    assert encode_pose_array(pts, ns, frame) == pose_array(pts, ns, frame).serialize()
+
+
+@settings(max_examples=60, deadline=None)
+@given(msg=statuses)
+def test_the_diagnostic_encoder_writes_what_serialize_writes(msg: DiagnosticStatus) -> None:
+    raw = encode_diagnostic_status(
+        msg.level, msg.name, msg.message, msg.hardware_id, [(kv.key, kv.value) for kv in msg.values]
+    )
+    assert raw == msg.serialize()
