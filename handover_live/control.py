@@ -312,7 +312,8 @@ class ControlNode:
         q = self.order.pick(names, pos, "positions")
         qd = self.order.pick(names, vel, "velocities")
         self.ticks += 1
-        if self._reset_pending:
+        # A non-finite joint state is not a place to reset to: the step latches FAULT.
+        if self._reset_pending and all(math.isfinite(x) for x in q):
             self.ctrl.reset(np.array(q))
             self._reset_pending = False
             self.t0_ns = stamp_ns

@@ -38,7 +38,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -175,6 +175,17 @@ class CellEpisodeResult(EpisodeResult):
     latency_p50_us: float = float("nan")
     latency_p99_us: float = float("nan")
     latency_max_us: float = float("nan")
+
+
+@dataclass
+class WireTrace:
+    """Per tick of one episode on the wire: what arrived and what the arm did."""
+
+    t_s: list[float] = field(default_factory=list)
+    answered: list[bool] = field(default_factory=list)  # tick k's command arrived in time
+    applied_max_rad_s: list[float] = field(default_factory=list)  # max |q_dot| applied
+    true_max_rad_s: list[float] = field(default_factory=list)  # max |q_dot| of the arm
+    gripper_open: list[bool] = field(default_factory=list)
 
 
 class _NoDetector:
@@ -358,8 +369,9 @@ def run_cell_episode(
     fault_cfg: FaultConfig,
     mcap_path: Path | None,
     stop: threading.Event,
+    trace: WireTrace | None = None,
 ) -> CellEpisodeResult | None:
-    """One episode on the wire (None: stopped before its end)."""
+    """One episode on the wire (None: stopped before its end); `trace` gets its ticks."""
     cfg = wire.cfg
     wall0, cpu0 = time.perf_counter(), time.process_time()
     ep = _start_episode(ctrl_cfg, sim_cfg, _NoDetector(), seed, index, fault_name, fault_cfg, False)
@@ -478,6 +490,12 @@ def run_cell_episode(
             ):
                 stop_ms = (obs.t_s - fault.t_s) * 1e3
             tally.note(obs, wout)
+            if trace is not None:
+                trace.t_s.append(obs.t_s)
+                trace.answered.append(answered)
+                trace.applied_max_rad_s.append(float(np.max(np.abs(qdot))))
+                trace.true_max_rad_s.append(float(np.max(np.abs(obs.qdot))))
+                trace.gripper_open.append(applied.gripper_open)
             if writer is not None:
                 writer.tick(
                     obs.t_s,
@@ -542,9 +560,10 @@ def sim_cell(
     stop: threading.Event | None = None,
     on_ready: Callable[[], None] | None = None,
     progress: bool = False,
+    traces: dict[int, WireTrace] | None = None,
 ) -> ReplayRun:
     """`episodes` handovers on the wire; `episodes.csv`, `summary.json` and the MCAP of
-    each episode into `out_dir` when given."""
+    each episode into `out_dir` when given; each episode's `WireTrace` into `traces`."""
     stop = stop or threading.Event()
     bad = sorted({f for f in faults or () if f in CONTROLLER_FAULTS})
     if bad:
@@ -583,6 +602,7 @@ def sim_cell(
                         fault_cfg,
                         mcap,
                         stop,
+                        None if traces is None else traces.setdefault(i, WireTrace()),
                     )
                     if res is None:
                         break

@@ -1,0 +1,453 @@
+"""`ControlNode`, the live controller's logic without a transport: joint order, input
+checks, the controller's clock, the handover sequence, the release, the command's limits
+and the grasp gate."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from controller.config import ControllerConfig
+from controller.handover import ControllerInput, Phase, StepOutput
+from handover_live import control
+from handover_live.control import ControlConfig, ControlNode, ControlTopics, Tick
+from handover_live.ur import ToolDescription
+from handover_ml.errors import InputError
+from handover_ml.store import UR_JOINT_NAMES
+
+S = 1_700_000_000_123_456_789  # a wall-clock stamp (ns)
+PERIOD_NS = 2_000_000  # 500 Hz
+ZERO6 = (0.0,) * 6
+HOME = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)  # the default config's home, in UR order
+UR = list(UR_JOINT_NAMES)
+# A gripper's joint among the arm's, the arm's in another order (UR index in brackets):
+SHUFFLED = [
+    "finger_joint",
+    "wrist_2_joint",  # [4]
+    "shoulder_pan_joint",  # [0]
+    "elbow_joint",  # [2]
+    "wrist_3_joint",  # [5]
+    "shoulder_lift_joint",  # [1]
+    "wrist_1_joint",  # [3]
+]
+
+
+class FakeDetector:
+    """A release detector whose decision the test sets."""
+
+    def __init__(self) -> None:
+        self.decision = False
+        self.probability = 0.25
+        self.pushed = 0
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def push(self, wrench: np.ndarray) -> bool:
+        self.pushed += 1
+        return self.decision
+
+
+@pytest.fixture(scope="module")
+def ctrl_cfg() -> ControllerConfig:
+    return ControllerConfig()
+
+
+def make_node(
+    ctrl_cfg: ControllerConfig, cfg: ControlConfig | None = None, grasp: bool = False
+) -> tuple[ControlNode, FakeDetector]:
+    det = FakeDetector()
+    return ControlNode(det, ctrl_cfg, cfg or ControlConfig(), grasp=grasp), det
+
+
+def tick(node: ControlNode, stamp: int, q: tuple[float, ...] = HOME) -> Tick:
+    return node.joint_state(UR, q, ZERO6, stamp)
+
+
+def forced(
+    node: ControlNode, monkeypatch: pytest.MonkeyPatch, outs: list[StepOutput]
+) -> list[ControllerInput]:
+    """Make `node.ctrl.step` return `outs` in turn; the inputs it got are returned."""
+    seen: list[ControllerInput] = []
+    it = iter(outs)
+
+    def step(inp: ControllerInput) -> StepOutput:
+        seen.append(inp)
+        return next(it)
+
+    monkeypatch.setattr(node.ctrl, "step", step)
+    return seen
+
+
+def out(
+    phase: Phase = Phase.APPROACH,
+    cmd: list[float] | None = None,
+    gripper_open: bool = False,
+    watchdog: str = "",
+) -> StepOutput:
+    qdot = np.array(cmd if cmd is not None else [0.0] * 6)
+    return StepOutput(qdot, gripper_open, phase, watchdog=watchdog)
+
+
+# ---- joint states --------------------------------------------------------------------
+def test_missing_ur_joint(ctrl_cfg: ControllerConfig) -> None:
+    node, _ = make_node(ctrl_cfg)
+    names = [n for n in SHUFFLED if n != "wrist_3_joint"]
+    with pytest.raises(InputError) as err:
+        node.joint_state(names, (0.0,) * 6, (0.0,) * 6, S)
+    assert "wrist_3_joint" in str(err.value)
+    assert "/joint_states" in str(err.value)
+    assert node.ticks == 0
+
+
+def test_missing_joint_names_the_configured_topic(ctrl_cfg: ControllerConfig) -> None:
+    cfg = ControlConfig(topics=ControlTopics(joint_states="/ur/joint_states"))
+    node, _ = make_node(ctrl_cfg, cfg)
+    with pytest.raises(InputError, match="/ur/joint_states") as err:
+        node.joint_state(UR[:5], (0.0,) * 5, (0.0,) * 5, S)
+    assert "wrist_3_joint" in str(err.value)
+
+
+def test_joints_in_another_order_are_mapped(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    # Positions 0.04 (finger), then the UR joints' home values at their slots.
+    pos = (0.04, HOME[4], HOME[0], HOME[2], HOME[5], HOME[1], HOME[3])
+    vel = (9.0, 0.5, 0.1, 0.3, 0.6, 0.2, 0.4)  # UR joint i moves at 0.1 (i + 1)
+    t = node.joint_state(SHUFFLED, pos, vel, S)
+    assert t.q == list(HOME)
+    assert t.qdot == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    # ... and the controller gets them in UR order.
+    node.set_wrench(ZERO6, S)
+    seen = forced(node, monkeypatch, [out()])
+    node.joint_state(SHUFFLED, pos, vel, S + PERIOD_NS)
+    assert seen[0].q.tolist() == list(HOME)
+    assert seen[0].qdot.tolist() == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+
+
+def test_before_any_wrench_nothing_is_decided(ctrl_cfg: ControllerConfig) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.start()
+    for k in range(3):
+        t = tick(node, S + k * PERIOD_NS)
+        assert t.qdot_cmd == [0.0] * 6
+        assert t.out is None
+        assert not t.release
+    assert node.ticks == 3
+    assert node.request  # still waiting, not ended
+    assert node.ended == 0
+
+
+# ---- person inputs -------------------------------------------------------------------
+def test_hand_in_another_frame(ctrl_cfg: ControllerConfig) -> None:
+    cfg = ControlConfig(topics=ControlTopics(hand="/mocap/hand"))
+    node, _ = make_node(ctrl_cfg, cfg)
+    with pytest.raises(InputError) as err:
+        node.set_hand(S, "camera_link", (0.5, 0.0, 0.3))
+    assert "camera_link" in str(err.value)
+    assert "/mocap/hand" in str(err.value)
+    assert node.hand is None
+    node.set_hand(S, "base", (0.5, 0.0, 0.3))
+    assert node.hand is not None and node.hand.tolist() == [0.5, 0.0, 0.3]
+    assert node.hand_ns == S
+
+
+def test_body_in_another_frame_or_count(ctrl_cfg: ControllerConfig) -> None:
+    cfg = ControlConfig(topics=ControlTopics(body="/mocap/points"), base_frame="world")
+    node, _ = make_node(ctrl_cfg, cfg)
+    n = len(ctrl_cfg.safety.tracked_points) - 1  # all but the hand
+    pts = [(0.1 * i, 0.0, 1.0) for i in range(n)]
+    with pytest.raises(InputError) as err:
+        node.set_body(S, "base", pts)  # the default base frame, not this config's
+    assert "'base'" in str(err.value)
+    assert "/mocap/points" in str(err.value)
+    with pytest.raises(InputError, match="/mocap/points") as err:
+        node.set_body(S, "world", pts[:-1])
+    assert f"{n - 1} points" in str(err.value)
+    with pytest.raises(InputError, match="/mocap/points"):
+        node.set_body(S, "world", [*pts, (0.0, 0.0, 0.0)])
+    assert node.body is None
+    node.set_body(S, "world", pts)
+    assert node.body is not None and len(node.body) == n
+    with pytest.raises(InputError, match="/hand/pose"):
+        node.set_hand(S, "base", (0.5, 0.0, 0.3))
+
+
+# ---- the controller's clock ----------------------------------------------------------
+def test_time_counts_from_the_reset_tick(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    seen: list[ControllerInput] = []
+    real = node.ctrl.step
+
+    def step(inp: ControllerInput) -> StepOutput:
+        seen.append(inp)
+        return real(inp)
+
+    monkeypatch.setattr(node.ctrl, "step", step)
+    node.set_wrench(ZERO6, S - 1_000_000)  # read 1 ms before the first tick
+    t1 = tick(node, S)
+    t2 = tick(node, S + 2_000_000)
+    assert [i.t_s for i in seen] == [0.0, 0.002]  # (S - S) / 1e9, 2e6 / 1e9
+    assert (t1.t_s, t2.t_s) == (0.0, 0.002)
+    assert [i.wrench_t_s for i in seen] == [-0.001, -0.001]  # -1e6 / 1e9
+    assert seen[0].hand_t_s == -math.inf  # no hand yet
+    assert seen[0].hand_pos_m is None and seen[0].body_m is None
+    assert not seen[0].request
+    # A hand at S + 3 ms and the body with it; a start: the next tick sees them.
+    n = len(ctrl_cfg.safety.tracked_points) - 1
+    node.set_hand(S + 3_000_000, "base", (0.8, 0.1, 0.4))
+    node.set_body(S + 3_000_000, "base", [(1.0, 0.0, 1.0)] * n)
+    node.start()
+    tick(node, S + 4_000_000)
+    assert seen[-1].t_s == 0.004
+    assert seen[-1].hand_t_s == 0.003
+    assert seen[-1].request
+    assert seen[-1].body_m is not None and len(seen[-1].body_m) == n
+    # The body from another tracker frame than the hand's does not count.
+    node.set_body(S + 3_500_000, "base", [(1.0, 0.0, 1.0)] * n)
+    tick(node, S + 6_000_000)
+    assert seen[-1].body_m is None
+
+
+def test_time_restarts_after_done(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, det = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    seen = forced(node, monkeypatch, [out(), out(Phase.DONE), out(Phase.IDLE)])
+    tick(node, S)
+    resets = det.resets
+    tick(node, S + PERIOD_NS)  # DONE: the controller is reset at the next tick
+    t = tick(node, S + 10 * PERIOD_NS)
+    assert det.resets == resets + 1
+    assert [i.t_s for i in seen] == [0.0, 0.002, 0.0]
+    assert t.t_s == 0.0
+    assert seen[2].wrench_t_s == -0.02  # the wrench at S, the new zero at S + 20 ms
+
+
+# ---- the handover sequence -----------------------------------------------------------
+def test_start_counts_once(ctrl_cfg: ControllerConfig) -> None:
+    node, _ = make_node(ctrl_cfg)
+    assert not node.request and node.handover == 0
+    node.start()
+    assert node.request and node.handover == 1
+    node.start()  # while running: not counted
+    assert node.request and node.handover == 1
+    assert [e["event"] for e in node.events] == ["start"]
+
+
+def test_done_ends_the_handover(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    forced(node, monkeypatch, [out(Phase.RETREAT), out(Phase.DONE), out(Phase.IDLE)])
+    tick(node, S)
+    assert node.request and node.ended == 0
+    tick(node, S + PERIOD_NS)
+    assert not node.request
+    assert node.ended == 1
+    assert node.events[-1] == {"event": "end", "handover": 1, "detail": "done"}
+    node.start()  # the next one
+    assert node.request and node.handover == 2
+    tick(node, S + 2 * PERIOD_NS)
+    assert node.ended == 1
+
+
+def test_done_or_fault_without_request_ends_nothing(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    forced(node, monkeypatch, [out(Phase.DONE), out(Phase.FAULT)])
+    tick(node, S)
+    tick(node, S + PERIOD_NS)
+    assert node.ended == 0 and node.handover == 0
+
+
+def test_fault_ends_and_latches_until_a_new_tool(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    forced(node, monkeypatch, [out(Phase.APPROACH), out(Phase.FAULT, watchdog="nan")])
+    tick(node, S)
+    t = tick(node, S + PERIOD_NS)
+    assert t.qdot_cmd == [0.0] * 6
+    assert not node.request
+    assert node.ended == 1
+    assert node.events[-1] == {"event": "end", "handover": 1, "detail": "fault (nan)"}
+    old = node.ctrl
+    node.ctrl.phase = Phase.FAULT  # latched
+    node.start()
+    assert not node.request and node.handover == 1  # ignored
+    node.set_tool(ToolDescription(name="cup"))
+    assert node.ctrl is not old
+    assert node.ctrl.phase is Phase.IDLE
+    assert node.tool.name == "cup"
+    assert node.ended == 1  # no handover was running
+    node.start()
+    assert node.request and node.handover == 2
+
+
+def test_new_tool_ends_a_running_handover(ctrl_cfg: ControllerConfig) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.start()
+    node.set_tool(ToolDescription(name="cup", tcp_m=(0.0, 0.0, 0.2)))
+    assert not node.request
+    assert node.ended == 1
+    assert node.events[-1]["detail"] == "new tool"
+    assert tuple(node.ctrl.cfg.kinematics.tcp_m) == (0.0, 0.0, 0.2)
+
+
+def test_real_controller_fault_latches(ctrl_cfg: ControllerConfig) -> None:
+    """A non-finite joint position: the real controller latches FAULT; the handover ends
+    and later starts are ignored."""
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    tick(node, S)  # the reset tick, finite
+    t = tick(node, S + PERIOD_NS, (math.nan, *HOME[1:]))
+    assert t.out is not None and t.out.phase is Phase.FAULT
+    assert t.qdot_cmd == [0.0] * 6
+    assert node.ended == 1 and not node.request
+    node.start()
+    assert node.handover == 1 and not node.request
+
+
+def test_non_finite_joint_state_on_the_reset_tick_is_a_fault(
+    ctrl_cfg: ControllerConfig,
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    t = tick(node, S, (math.nan, *HOME[1:]))  # the first tick: the controller's reset
+    assert t.out is not None and t.out.phase is Phase.FAULT
+    assert t.qdot_cmd == [0.0] * 6
+
+
+# ---- the release ---------------------------------------------------------------------
+def test_release_reported_once_per_handover(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    opened = [out(Phase.OPENING, gripper_open=True) for _ in range(3)]
+    forced(
+        node,
+        monkeypatch,
+        [out(Phase.CONTACT), *opened, out(Phase.DONE, gripper_open=True)]
+        + [out(Phase.CONTACT), out(Phase.OPENING, gripper_open=True)],
+    )
+    releases = [tick(node, S + k * PERIOD_NS).release for k in range(5)]
+    assert releases == [False, True, False, False, False]
+    assert node.releases == 1
+    assert node.ended == 1
+    assert [e["event"] for e in node.events] == ["start", "release", "end"]
+    assert node.events[1]["t_s"] == 0.002
+    # The next handover releases again.
+    node.start()
+    releases = [tick(node, S + k * PERIOD_NS).release for k in range(5, 7)]
+    assert releases == [False, True]
+    assert node.releases == 2
+
+
+# ---- the command's limits ------------------------------------------------------------
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_command_is_zero(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch, bad: float
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    forced(node, monkeypatch, [out(cmd=[0.1, 0.2, bad, 0.3, 0.4, 0.5])])
+    assert tick(node, S).qdot_cmd == [0.0] * 6
+
+
+def test_command_clipped_to_the_arm_limits(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    node, _ = make_node(ctrl_cfg)
+    node.set_wrench(ZERO6, S)
+    node.start()
+    forced(node, monkeypatch, [out(cmd=[10.0, -10.0, 1.0, -4.0, 3.2, 0.5])])
+    t = tick(node, S)
+    # UR10e: 120 deg/s = 2 pi / 3 rad/s on the base and shoulder, 180 deg/s = pi on the rest.
+    want = [2 * math.pi / 3, -2 * math.pi / 3, 1.0, -math.pi, math.pi, 0.5]
+    assert t.qdot_cmd == pytest.approx(want, rel=1e-12)
+    assert all(type(v) is float for v in t.qdot_cmd)
+
+
+# ---- the grasp gate ------------------------------------------------------------------
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> SimpleNamespace:
+    """`time.monotonic` as `handover_live.control` sees it, set by the test."""
+    c = SimpleNamespace(now=1000.0)
+    c.monotonic = lambda: c.now
+    monkeypatch.setattr(control, "time", c)
+    return c
+
+
+def test_grasp_gate_vetoes_without_a_fresh_grasp(
+    ctrl_cfg: ControllerConfig, clock: SimpleNamespace
+) -> None:
+    cfg = ControlConfig()
+    node, det = make_node(ctrl_cfg, cfg, grasp=True)
+    gate = node.gate
+    assert gate is not None
+    assert node.ctrl.detector is gate
+    assert gate.max_age_s == cfg.grasp_max_age_ms / 1e3 == 0.05
+    assert gate.probability == 0.25  # the detector's, through the gate
+    w = np.zeros(6)
+
+    def push() -> bool:
+        return gate.push(w)
+
+    det.decision = False
+    assert not push() and gate.vetoed == 0  # nothing to veto
+    det.decision = True
+    assert not push() and gate.vetoed == 1  # no grasp message yet
+    node.set_grasp(True)  # at 1000.0
+    clock.now = 1000.0 + 0.049  # 49 ms old: within 50 ms
+    assert push() and gate.vetoed == 1
+    clock.now = 1000.0 + 0.051  # 51 ms old: stale
+    assert not push() and gate.vetoed == 2
+    node.set_grasp(True)  # refreshed at 1000.051
+    clock.now = 1000.06
+    assert push() and gate.vetoed == 2
+    node.set_grasp(False)  # the hand let go
+    clock.now = 1000.061
+    assert not push() and gate.vetoed == 3
+    assert det.pushed == 6
+    det.decision = False
+    assert not push() and gate.vetoed == 3
+
+
+def test_grasp_gate_survives_a_new_tool(ctrl_cfg: ControllerConfig, clock: SimpleNamespace) -> None:
+    node, det = make_node(ctrl_cfg, grasp=True)
+    gate = node.gate
+    node.set_tool(ToolDescription(name="cup"))
+    assert node.gate is gate and node.ctrl.detector is gate
+    det.decision = True
+    node.set_grasp(True)
+    clock.now += 0.01
+    assert gate.push(np.zeros(6))
+
+
+def test_without_grasp_there_is_no_gate(ctrl_cfg: ControllerConfig) -> None:
+    node, det = make_node(ctrl_cfg)
+    assert node.gate is None
+    node.set_grasp(True)  # ignored
+    det.decision = True
+    assert node.ctrl.detector.push(np.zeros(6))

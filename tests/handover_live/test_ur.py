@@ -1,0 +1,331 @@
+"""The UR driver's conventions (`handover_live.ur`): joint order, the streamed trajectory
+and its follower, the tool description and the state message, against hand-worked values."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.config import CapsuleConfig
+from handover_live.msgs import DiagnosticStatus
+from handover_live.ur import (
+    JointOrder,
+    ToolDescription,
+    TrajectoryFollower,
+    read_state,
+    state_status,
+    trajectory_points,
+)
+from handover_ml.errors import ConfigError, InputError
+from handover_ml.store import UR_JOINT_NAMES
+
+# A gripper's joint among the arm's, the arm's in another order.
+SHUFFLED = [
+    "finger_joint",
+    "wrist_2_joint",
+    "shoulder_pan_joint",
+    "elbow_joint",
+    "wrist_3_joint",
+    "shoulder_lift_joint",
+    "wrist_1_joint",
+]
+
+Q = [0.1, -0.2, 0.3, 0.0, 1.0, -1.0]
+V = [1.0, -0.5, 2.0, 0.0, 0.25, -1.0]
+DT = 0.002
+HORIZON = 0.008
+# p1 = q + v * 0.002
+P1 = [0.102, -0.201, 0.304, 0.0, 1.0005, -1.002]
+# p2 = p1 + v * (0.008 - 0.002) / 2 = p1 + v * 0.003
+P2 = [0.105, -0.2025, 0.310, 0.0, 1.00125, -1.005]
+
+
+# ---- JointOrder ----------------------------------------------------------------------
+def test_joint_order_indices_and_pick() -> None:
+    order = JointOrder(UR_JOINT_NAMES, "/js")
+    # shoulder_pan at 2, shoulder_lift at 5, elbow at 3, wrist_1 at 6, wrist_2 at 1,
+    # wrist_3 at 4 in SHUFFLED.
+    assert order.index(SHUFFLED) == [2, 5, 3, 6, 1, 4]
+    values = [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0]  # value = 10 * position in SHUFFLED
+    assert order.pick(SHUFFLED, values, "positions") == [20.0, 50.0, 30.0, 60.0, 10.0, 40.0]
+    # The UR order itself, after the cached shuffled one: the identity.
+    assert order.pick(UR_JOINT_NAMES, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "positions") == [
+        1.0,
+        2.0,
+        3.0,
+        4.0,
+        5.0,
+        6.0,
+    ]
+    # And back to the shuffled names (the cache follows the names).
+    assert order.pick(SHUFFLED, values, "velocities") == [20.0, 50.0, 30.0, 60.0, 10.0, 40.0]
+
+
+def test_joint_order_missing_joint() -> None:
+    order = JointOrder(UR_JOINT_NAMES, "/robot/joint_states")
+    names = [n for n in SHUFFLED if n != "elbow_joint"]
+    with pytest.raises(InputError) as err:
+        order.index(names)
+    msg = str(err.value)
+    assert "elbow_joint" in msg
+    assert "/robot/joint_states" in msg
+    with pytest.raises(InputError, match="elbow_joint"):
+        order.pick(names, [0.0] * len(names), "positions")
+
+
+def test_joint_order_wrong_length() -> None:
+    order = JointOrder(UR_JOINT_NAMES, "/js")
+    with pytest.raises(InputError, match="/js") as err:
+        order.pick(SHUFFLED, [0.0] * 6, "velocities")  # 6 values for 7 names
+    assert "6 velocities for 7 joints" in str(err.value)
+    # The cached names do not skip the check.
+    order.index(SHUFFLED)
+    with pytest.raises(InputError):
+        order.pick(SHUFFLED, [0.0] * 8, "positions")
+
+
+# ---- trajectory_points ---------------------------------------------------------------
+def test_trajectory_points_hand_worked() -> None:
+    pts = trajectory_points(Q, V, DT, HORIZON)
+    assert len(pts) == 2
+    (p1, v1, n1), (p2, v2, n2) = pts
+    assert p1 == pytest.approx(P1, abs=1e-15)
+    assert v1 == V
+    assert n1 == 2_000_000 and isinstance(n1, int)  # 0.002 s
+    assert p2 == pytest.approx(P2, abs=1e-15)
+    assert v2 == [0.0] * 6
+    assert n2 == 8_000_000 and isinstance(n2, int)  # 0.008 s
+
+
+@pytest.mark.parametrize("horizon", [0.002, 0.001])
+def test_trajectory_points_horizon_within_one_period(horizon: float) -> None:
+    pts = trajectory_points(Q, V, DT, horizon)
+    assert len(pts) == 1
+    p1, v1, n1 = pts[0]
+    assert p1 == pytest.approx(P1, abs=1e-15)
+    assert v1 == V
+    assert n1 == 2_000_000
+
+
+# ---- TrajectoryFollower --------------------------------------------------------------
+T0 = 10.0  # the trajectory's start (s)
+
+
+def test_follower_before_first_point() -> None:
+    f = TrajectoryFollower(6, 0.0, None)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    arm = [5.0] * 6  # kp = 0: where the arm is does not matter
+    assert f.velocity(T0 + 0.001, arm) == pytest.approx(V)
+    assert f.velocity(T0, arm) == pytest.approx(V)
+    assert f.velocity(T0 - 0.5, arm) == pytest.approx(V)  # before the start: clamped
+    assert not f.ended(T0 + 0.001)
+
+
+def test_follower_before_first_point_reference() -> None:
+    # The first point extrapolated back at its velocity: q_ref(t0) = p1 - v * 0.002 = q,
+    # so at t0 + 0.001 q_ref = q + v * 0.001; an arm there gets just v.
+    f = TrajectoryFollower(6, 20.0, None)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    at = [a + v * 0.001 for a, v in zip(Q, V, strict=True)]
+    assert f.velocity(T0 + 0.001, at) == pytest.approx(V, abs=1e-9)
+    # An arm 0.01 rad behind on every joint: v + 20 * 0.01 = v + 0.2.
+    behind = [a - 0.01 for a in at]
+    assert f.velocity(T0 + 0.001, behind) == pytest.approx([v + 0.2 for v in V], abs=1e-9)
+
+
+def test_follower_ramp_midpoint() -> None:
+    f = TrajectoryFollower(6, 0.0, None)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    # The ramp runs from t0 + 0.002 (velocity v) to t0 + 0.008 (0): at t0 + 0.005, v/2.
+    assert f.velocity(T0 + 0.005, [0.0] * 6) == pytest.approx([v / 2 for v in V], abs=1e-9)
+    # A quarter of the way: 3/4 v.
+    assert f.velocity(T0 + 0.0035, [0.0] * 6) == pytest.approx([0.75 * v for v in V], abs=1e-9)
+
+
+def test_follower_ramp_midpoint_reference() -> None:
+    # q_ref = p1 + v tau - v tau k / 2 with tau = 0.003, k = 1/2: p1 + v (0.003 - 0.00075)
+    # = p1 + 0.00225 v. An arm at p1 with kp = 10: v/2 + 10 * 0.00225 v = 0.5225 v.
+    f = TrajectoryFollower(6, 10.0, None)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    assert f.velocity(T0 + 0.005, P1) == pytest.approx([0.5225 * v for v in V], abs=1e-9)
+
+
+def test_follower_holds_the_last_point() -> None:
+    kp = 5.0
+    f = TrajectoryFollower(6, kp, 0.05)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    arm = [0.2, -0.1, 0.3, 0.05, 1.0, -1.1]
+    # After t0 + 0.008: kp (p2 - q) = 5 * (p2 - arm).
+    want = [5.0 * (0.105 - 0.2), 5.0 * (-0.2025 + 0.1), 5.0 * (0.310 - 0.3)]
+    want += [5.0 * (0.0 - 0.05), 5.0 * (1.00125 - 1.0), 5.0 * (-1.005 + 1.1)]
+    assert f.velocity(T0 + 0.009, arm) == pytest.approx(want, abs=1e-9)
+    assert f.velocity(T0 + 0.05, arm) == pytest.approx(want, abs=1e-9)  # within the timeout
+    assert f.ended(T0 + 0.009)
+    assert not f.aborted
+
+
+def test_follower_aborts_after_cmd_timeout() -> None:
+    kp = 5.0
+    f = TrajectoryFollower(6, kp, 0.05)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    # End t0 + 0.008, timeout 0.05: from t0 + 0.058 it holds where the arm is then.
+    there = [0.5, 0.4, 0.3, 0.2, 0.1, 0.0]
+    assert f.velocity(T0 + 0.06, there) == [0.0] * 6
+    assert f.aborted
+    # Later, the arm moved by +0.01 on every joint: back to `there`, kp * (-0.01).
+    moved = [x + 0.01 for x in there]
+    assert f.velocity(T0 + 1.0, moved) == pytest.approx([-0.05] * 6, abs=1e-12)
+    assert f.aborted
+    # A new trajectory clears the abort.
+    f.set(T0 + 2.0, trajectory_points(Q, V, DT, HORIZON))
+    assert not f.aborted
+
+
+def test_follower_no_cmd_timeout_never_aborts() -> None:
+    f = TrajectoryFollower(6, 5.0, None)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    arm = [0.0] * 6
+    # Still 5 * (p2 - 0) an hour later.
+    assert f.velocity(T0 + 3600.0, arm) == pytest.approx([5.0 * p for p in P2], abs=1e-9)
+    assert not f.aborted
+
+
+def test_follower_empty_trajectory_holds_the_arm() -> None:
+    f = TrajectoryFollower(6, 4.0, 0.05)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    f.set(T0 + 0.004, [])  # mid-ramp: stop
+    arm = [0.3, 0.2, 0.1, 0.0, -0.1, -0.2]
+    assert f.ended(T0 + 0.004)
+    assert f.velocity(T0 + 0.004, arm) == [0.0] * 6
+    # Held where it was: moved by -0.02, back at 4 * 0.02 = 0.08.
+    assert f.velocity(T0 + 1.0, [x - 0.02 for x in arm]) == pytest.approx([0.08] * 6, abs=1e-12)
+    assert not f.aborted  # nothing to abort: it was told to stop
+
+
+def test_follower_reset_holds_q() -> None:
+    f = TrajectoryFollower(6, 4.0, 0.05)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    f.reset(Q)
+    assert f.velocity(T0 + 0.001, Q) == [0.0] * 6  # no ramp any more
+    # 0.1 rad past q on every joint: 4 * (-0.1) = -0.4.
+    assert f.velocity(T0 + 0.001, [a + 0.1 for a in Q]) == pytest.approx([-0.4] * 6, abs=1e-12)
+    assert f.velocity(T0 + 100.0, [a + 0.1 for a in Q]) == pytest.approx([-0.4] * 6, abs=1e-12)
+    assert not f.aborted and f.ended(T0)
+
+
+EULER_H = 1e-5  # s
+V_MAX = 3.0  # rad/s
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    q=st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6),
+    v=st.lists(st.floats(-V_MAX, V_MAX), min_size=6, max_size=6),
+    horizon=st.floats(0.003, 0.012),
+    start=st.floats(0.0, 50.0),
+)
+def test_follower_integral_reaches_the_second_point(
+    q: list[float], v: list[float], horizon: float, start: float
+) -> None:
+    """Left Euler on the follower's velocity (kp = 0) from the trajectory's start to past
+    its end lands on the second point.
+
+    The velocity is continuous and piecewise linear (v until dt, a ramp to 0 at the
+    horizon, 0 after), its slope at most L = |v| / (horizon - dt). A step of h from t_k
+    errs by int (v(t) - v(t_k)) dt <= L h^2 / 2, and only the steps that overlap the ramp,
+    at most (horizon - dt) / h + 2 of them, err at all: |error| <= |v| h / 2 +
+    |v| h^2 / (horizon - dt); plus rounding (1e-9 covers ~1e3 float additions)."""
+    pts = trajectory_points(q, v, DT, horizon)
+    f = TrajectoryFollower(6, 0.0, 0.05)
+    f.set(start, pts)
+    end = start + pts[-1][2] / 1e9
+    x = list(q)
+    k = 0
+    t = start
+    while t < end + 5 * EULER_H:
+        qd = f.velocity(t, x)
+        x = [a + EULER_H * b for a, b in zip(x, qd, strict=True)]
+        k += 1
+        t = start + k * EULER_H
+    p2 = pts[1][0]
+    ramp = horizon - DT
+    for xi, pi, vi in zip(x, p2, v, strict=True):
+        tol = abs(vi) * EULER_H / 2 + abs(vi) * EULER_H**2 / ramp + 1e-9
+        assert abs(xi - pi) <= tol
+    assert f.velocity(end + 0.01, x) == [0.0] * 6  # at rest
+
+
+# ---- ToolDescription -----------------------------------------------------------------
+def test_tool_description_round_trip() -> None:
+    tool = ToolDescription(
+        name="mug",
+        tcp_m=(0.01, -0.02, 0.15),
+        object_capsule=CapsuleConfig(
+            name="object", a_m=(0.0, 0.0, 0.1), b_m=(0.0, 0.0, 0.2), radius_m=0.04
+        ),
+        detector_torque_point_m=(0.0, 0.0, 0.05),
+    )
+    msg = tool.to_message()
+    back = ToolDescription.from_text(msg.data, "src")
+    assert back == tool
+    assert back.object_capsule == tool.object_capsule
+    # Without a capsule too.
+    plain = ToolDescription(name="pen")
+    assert ToolDescription.from_text(plain.to_message().data, "src") == plain
+
+
+def test_tool_description_empty_is_the_default() -> None:
+    assert ToolDescription.from_text("", "src") == ToolDescription()
+
+
+def test_tool_description_unknown_key() -> None:
+    with pytest.raises(ConfigError, match="tool description on /t") as err:
+        ToolDescription.from_text("name: mug\ncolour: red\n", "tool description on /t")
+    assert "colour" in str(err.value)
+
+
+@pytest.mark.parametrize("text", ["name: [mug", "a: b: c", "{name: mug"])
+def test_tool_description_not_yaml(text: str) -> None:
+    with pytest.raises(ConfigError, match="the src"):
+        ToolDescription.from_text(text, "the src")
+
+
+def test_tool_description_not_a_mapping() -> None:
+    with pytest.raises(ConfigError, match="the src"):
+        ToolDescription.from_text("- a\n- b\n", "the src")
+
+
+# ---- the state message ---------------------------------------------------------------
+def test_state_levels() -> None:
+    assert state_status("approach", 0.5, 0.1, "", 1, False).level == 0  # OK
+    assert state_status("approach", 0.0, 0.1, "ft_stale", 1, False).level == 1  # WARN
+    assert state_status("fault", 0.0, 0.1, "", 1, False).level == 2  # ERROR
+    assert state_status("fault", 0.0, 0.1, "nan", 1, False).level == 2  # fault over watchdog
+
+
+def test_read_state_and_cdr_round_trip() -> None:
+    msg = state_status("contact", 0.123456789, 0.75, "tracking_lost", 3, True, name="hv")
+    assert msg.name == "hv"
+    want = {
+        "phase": "contact",
+        "alpha": "0.123457",  # six significant digits
+        "p_open": "0.75",
+        "watchdog": "tracking_lost",
+        "handover": "3",
+        "gripper_open": "true",
+    }
+    assert read_state(msg) == want
+    back = DiagnosticStatus.deserialize(msg.serialize())
+    assert back.level == 1
+    assert back.name == "hv"
+    assert read_state(back) == want
+    closed = state_status("idle", 0.0, float("nan"), "", 0, False)
+    assert read_state(DiagnosticStatus.deserialize(closed.serialize())) == {
+        "phase": "idle",
+        "alpha": "0",
+        "p_open": "nan",
+        "watchdog": "",
+        "handover": "0",
+        "gripper_open": "false",
+    }
