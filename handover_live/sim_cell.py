@@ -294,7 +294,8 @@ def _take_release_state(wire: _Wire, applied: _Applied, out: _WireOut) -> None:
     for s in wire.release.take(N=16):
         if isinstance(s, Bool) and s.data:
             applied.gripper_open = True
-    states = wire.state.take(N=50)
+    # (A node that leaves disposes of its writer: an invalid sample, no state.)
+    states = [s for s in wire.state.take(N=50) if isinstance(s, DiagnosticStatus)]
     if states:
         st = read_state(states[-1])
         phase = st["phase"]

@@ -1,0 +1,398 @@
+"""`control` in its own process against `sim-cell` (in the test's process) over loopback DDS.
+
+Lockstep makes a run deterministic, so the wire is held to `replay`'s episodes exactly;
+the faults of the wire (a killed or interrupted node, joint states that stop, bad input)
+are each run and checked against the interface semantics of the UR driver's controllers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.config import ControllerConfig
+from handover_closed_loop.config import ReplayConfig
+from handover_closed_loop.faults import fault_plan
+from handover_closed_loop.runner import run_closed_loop
+from handover_live.dds import Transport, close, take_raw
+from handover_live.msgs import (
+    Empty,
+    Float64MultiArray,
+    decode_float64_multi_array,
+    joint_state,
+    pose_array,
+    pose_stamped,
+    wrench_stamped,
+)
+from handover_live.sim_cell import SimCellConfig, WireTrace, sim_cell
+from handover_ml.detector import Detector
+from handover_ml.store import UR_JOINT_NAMES
+from sim_generator.config import load_sim_config
+
+CLI = [sys.executable, "-m", "handover_ml.cli"]
+# Domains of their own (serve's tests use 100-202), one per test, so that nothing meets.
+DOMAIN = 10 + (os.getpid() % 8) * 10
+REPLAY = ReplayConfig(mcap=False, plot_episodes=0)
+SEEDS = (3, 11)
+EPISODES = 6
+VELOCITY = "/forward_velocity_controller/commands"
+
+
+@contextmanager
+def control_node(
+    detector: Path | str, domain: int, tmp: Path, *extra: str
+) -> Iterator[subprocess.Popen]:
+    """`handover-ml control` in its own process, ready (its endpoints open)."""
+    err = tmp / "control.err"
+    cmd = [*CLI, "control", "--detector", str(detector), "--domain-id", str(domain), *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err.open("w"), text=True)
+    deadline = time.monotonic() + 120
+    while "controlling" not in err.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, err.read_text()
+        time.sleep(0.05)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=30)
+            finally:
+                proc.kill()
+
+
+def cell(domain: int, interface: str, **kw: object) -> SimCellConfig:
+    return SimCellConfig(
+        domain_id=domain, lockstep=True, command_interface=interface, wait_controller_s=60, **kw
+    )
+
+
+@pytest.fixture(scope="module")
+def sim() -> object:
+    return load_sim_config(None)
+
+
+@pytest.fixture(scope="module")
+def replayed(lstm_artifact: Path, sim: object) -> dict[int, list]:
+    """`replay --controller compliant --detector D --episodes 6 --impacts --seed S`."""
+    det = Detector.load(lstm_artifact)
+    return {
+        s: run_closed_loop(
+            ControllerConfig(), REPLAY, sim, det, str(lstm_artifact), EPISODES, s, True, None
+        ).results
+        for s in SEEDS
+    }
+
+
+@pytest.mark.parametrize("interface", ["velocity", "trajectory"])
+@pytest.mark.parametrize("k", range(len(SEEDS)))
+def test_lockstep_on_the_wire_hands_over_as_replay(
+    interface: str, k: int, lstm_artifact: Path, sim: object, replayed: dict, tmp_path: Path
+) -> None:
+    seed = SEEDS[k]
+    domain = DOMAIN + (k * 2 + (interface == "trajectory"))
+    with control_node(lstm_artifact, domain, tmp_path, "--command-interface", interface) as proc:
+        run = sim_cell(
+            ControllerConfig(), REPLAY, sim, cell(domain, interface), EPISODES, seed, True, None
+        )
+    assert proc.returncode == 0, (tmp_path / "control.err").read_text()
+    want = replayed[seed]
+    assert [r.outcome for r in run.results] == [r.outcome for r in want]
+    # Lockstep: no tick missed, one command per tick.
+    assert all(r.missed_ticks == 0 for r in run.results)
+    for got, ref in zip(run.results, want, strict=True):
+        if interface == "velocity":
+            # The same ticks bit for bit: the release tick, the true peak force, the end.
+            np.testing.assert_array_equal(
+                [got.release_s, got.duration_s, got.peak_ft_change_n],
+                [ref.release_s, ref.duration_s, ref.peak_ft_change_n],
+            )
+        else:
+            # The trajectory controller adds its position term (kp (q_ref - q), ~1e-17 rad
+            # here) and the last bits grow through the contacts: within 3 ticks.
+            assert math.isnan(got.release_s) == math.isnan(ref.release_s)
+            if not math.isnan(ref.release_s):
+                assert abs(got.release_s - ref.release_s) <= 3 * 0.002 + 1e-9
+        assert got.iso_violation_ticks == 0
+
+
+def test_the_controllers_watchdogs_stop_the_arm_on_the_wire_as_in_replay(
+    lstm_artifact: Path, sim: object, tmp_path: Path
+) -> None:
+    """The wrench stops, the hand is lost: the same outcomes and time to a zero command."""
+    plan = fault_plan(("ft_stall", "tracking_loss"), 1.0, SEEDS[0], 2)
+    det = Detector.load(lstm_artifact)
+    ref = run_closed_loop(
+        ControllerConfig(), REPLAY, sim, det, "d", 2, SEEDS[0], True, None, faults=plan
+    ).results
+    domain = DOMAIN + 4
+    with control_node(lstm_artifact, domain, tmp_path, "--command-interface", "velocity"):
+        run = sim_cell(
+            ControllerConfig(),
+            REPLAY,
+            sim,
+            cell(domain, "velocity"),
+            2,
+            SEEDS[0],
+            True,
+            None,
+            faults=plan,
+        )
+    for got, want in zip(run.results, ref, strict=True):
+        assert got.fault == want.fault
+        assert got.outcome == want.outcome
+        np.testing.assert_array_equal(got.release_s, want.release_s)
+        assert got.stop_ms == want.stop_ms and not math.isnan(got.stop_ms)
+
+
+def _run_until(
+    proc: subprocess.Popen, act: str, sim: object, cfg: SimCellConfig, after_s: float = 1.5
+) -> WireTrace:
+    """One episode; once the arm moves at more than 0.2 rad/s on its approach, `act`
+    (kill: SIGKILL, int: SIGINT) the control node, and stop `after_s` later (wall)."""
+    traces: dict[int, WireTrace] = {}
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.is_set():
+            tr = traces.get(0)
+            if tr is not None and tr.applied_max_rad_s and tr.applied_max_rad_s[-1] > 0.2:
+                break
+            time.sleep(0.002)
+        if act == "kill":
+            proc.kill()
+        else:
+            proc.send_signal(signal.SIGINT)
+        time.sleep(after_s)
+        stop.set()
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
+    t.join()
+    return traces[0]
+
+
+def _after_last_answer(tr: WireTrace) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    k = max(i for i, a in enumerate(tr.answered) if a)
+    t = np.asarray(tr.t_s)
+    return (
+        t[k],
+        t[k + 1 :] - t[k],
+        np.asarray(tr.applied_max_rad_s[k + 1 :]),
+        np.asarray(tr.true_max_rad_s),
+    )
+
+
+# The arm's own response to a command (90 % of a velocity step, 6-14 ms in the simulated
+# joints: `safety.arm_reaction_s`) comes on top of the interface's stop.
+ARM_REACTION_S = ControllerConfig().safety.arm_reaction_s
+DT_S = 0.002
+AT_REST_RAD_S = 0.025
+
+
+@pytest.mark.parametrize(
+    ("interface", "timeout_ms"), [("trajectory", None), ("velocity", 50.0), ("velocity", None)]
+)
+def test_a_killed_control_node(
+    interface: str, timeout_ms: float | None, lstm_artifact: Path, sim: object, tmp_path: Path
+) -> None:
+    """SIGKILL mid-approach: nothing can send a zero. The trajectory controller stops at
+    the streamed horizon; the velocity controller only with a timeout the cell adds;
+    without one the arm keeps moving. The gripper stays closed."""
+    domain = DOMAIN + 5 + (timeout_ms is not None) + 2 * (interface == "trajectory")
+    cfg = cell(domain, interface, command_timeout_ms=timeout_ms, lockstep_timeout_ms=5.0)
+    with control_node(lstm_artifact, domain, tmp_path, "--command-interface", interface) as proc:
+        tr = _run_until(proc, "kill", sim, cfg)
+    t_last, since, applied, true = _after_last_answer(tr)
+    k = len(true) - len(since)  # the first tick after the last answer
+    assert since[-1] > 0.3, "the cell ran on after the kill"
+    assert true[k - 1] > 0.1, "the arm was moving at the kill"
+    assert not any(tr.gripper_open)
+    # Stopped: the arm's speed within 15 % of its speed at the kill, once the interface
+    # stopped it and the arm's own reaction has passed; what is left is the joint
+    # servos settling on the held position (measured: under 0.025 rad/s, gone in 0.1 s).
+    v_kill = true[k - 1]
+    if interface == "trajectory":
+        stop_s = ControllerConfig().dt_s + 0.008  # the first point, control's horizon
+        stopped = since >= stop_s + DT_S + ARM_REACTION_S
+        assert np.all(true[k:][stopped] <= 0.15 * v_kill)
+    elif timeout_ms is not None:
+        assert np.all(applied[since > timeout_ms / 1e3 + DT_S] == 0.0)
+        stopped = since >= timeout_ms / 1e3 + DT_S + ARM_REACTION_S
+        assert np.all(true[k:][stopped] <= 0.15 * v_kill)
+    else:
+        # The last command is held for good: the arm moves on at its speed.
+        assert np.all(applied == applied[0]) and applied[0] > 0.1
+        assert true[-1] > 0.5 * true[k - 1]
+
+
+def test_an_interrupted_control_node_leaves_a_zero_command(
+    lstm_artifact: Path, sim: object, tmp_path: Path
+) -> None:
+    domain = DOMAIN + 9
+    cfg = cell(domain, "velocity", lockstep_timeout_ms=5.0)
+    with control_node(lstm_artifact, domain, tmp_path, "--command-interface", "velocity") as proc:
+        tr = _run_until(proc, "int", sim, cfg)
+        assert proc.wait(timeout=30) == 0
+    _, since, applied, true = _after_last_answer(tr)
+    # The held command after the node's last word is zero, and the arm comes to rest.
+    assert applied.size and np.all(applied == 0.0)
+    assert true[-1] < AT_REST_RAD_S
+
+
+@contextmanager
+def fake_robot(domain: int) -> Iterator[tuple[Transport, dict]]:
+    tr = Transport(domain)
+    try:
+        yield (
+            tr,
+            {
+                "joints": tr.writer("/joint_states", type(joint_state([], [], [], 0))),
+                "wrench": tr.writer("/force_torque_sensor_broadcaster/wrench", _wrench_type()),
+                "hand": tr.writer("/hand/pose", type(pose_stamped([0, 0, 0], 0, "base"))),
+            "body": tr.writer("/person/points", type(pose_array([], 0, "base"))),
+                "start": tr.writer("/handover/start", Empty),
+                "command": tr.reader(VELOCITY, Float64MultiArray, "reliable", 1000),
+            },
+        )
+    finally:
+        close(tr)
+
+
+def _wrench_type() -> type:
+    return type(wrench_stamped(np.zeros(6), 0, "tool0"))
+
+
+Q0 = ControllerConfig().sequence.home_q_rad
+# A person 1 m out along x facing the robot, the right hand held out: wrist, elbow,
+# shoulder, head, chest, pelvis (`safety.tracked_points[1:]`) behind the hand.
+HAND = [0.9, 0.3, 0.4]
+BODY = [
+    [0.95, 0.3, 0.4],
+    [1.15, 0.3, 0.35],
+    [1.35, 0.25, 0.6],
+    [1.4, 0.05, 0.85],
+    [1.4, 0.05, 0.55],
+    [1.4, 0.05, 0.2],
+]
+
+
+def _publish(ep: dict, ns: int, names=UR_JOINT_NAMES, hand_frame: str = "base") -> None:
+    ep["wrench"].write(wrench_stamped(np.array([0.0, 0, -3, 0, 0, 0]), ns, "tool0"))
+    ep["hand"].write(pose_stamped(HAND, ns, hand_frame))
+    ep["body"].write(pose_array(BODY, ns, "base"))
+    n = len(names)
+    ep["joints"].write(joint_state(names, list(Q0)[:n], [0.0] * n, ns))
+
+
+def _wait_matched(ep: dict) -> None:
+    deadline = time.monotonic() + 30
+    while (
+        not ep["command"].get_matched_publications() or not ep["joints"].get_matched_subscriptions()
+    ):
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    time.sleep(0.2)
+
+
+def test_joint_states_that_stop_get_a_zero_within_the_timeout(
+    lstm_artifact: Path, tmp_path: Path
+) -> None:
+    domain = DOMAIN + 3
+    got: list[tuple[float, tuple[float, ...]]] = []
+    with (
+        control_node(lstm_artifact, domain, tmp_path, "--command-interface", "velocity"),
+        fake_robot(domain) as (_, ep),
+    ):
+        _wait_matched(ep)
+        t0 = time.time_ns()
+        for i in range(300):  # 0.6 s at 500 Hz; the start after 0.4 s of taring
+            if i == 200:
+                ep["start"].write(Empty())
+            _publish(ep, t0 + i * 2_000_000)
+            t_last = time.monotonic()
+            for raw, _ in take_raw(ep["command"], 100):
+                got.append((time.monotonic(), decode_float64_multi_array(raw)))
+            time.sleep(0.002)
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            for raw, _ in take_raw(ep["command"], 100):
+                got.append((time.monotonic(), decode_float64_multi_array(raw)))
+            time.sleep(0.001)
+    moving = [c for _, c in got if any(c)]
+    assert moving, "the controller approached the hand"
+    after = [(t, c) for t, c in got if t > t_last]
+    zero_t, zero = after[-1]
+    assert not any(zero)
+    # The node's 10 ms timer, with 40 ms for a loaded machine's scheduling.
+    assert zero_t - t_last < 0.010 + 0.040
+    assert any(any(c) for _, c in got[-20:-1]) or any(any(c) for c in moving)
+
+
+@pytest.mark.parametrize("bad", ["joint", "frame"])
+def test_bad_input_is_a_clear_error_after_a_zero(
+    bad: str, lstm_artifact: Path, tmp_path: Path
+) -> None:
+    domain = DOMAIN + 6 + (bad == "frame")
+    with (
+        control_node(lstm_artifact, domain, tmp_path, "--command-interface", "velocity") as proc,
+        fake_robot(domain) as (_, ep),
+    ):
+        _wait_matched(ep)
+        t0 = time.time_ns()
+        for i in range(50):
+            if bad == "joint":
+                _publish(ep, t0 + i * 2_000_000, names=UR_JOINT_NAMES[:5])
+            else:
+                _publish(ep, t0 + i * 2_000_000, hand_frame="world")
+            time.sleep(0.002)
+            if proc.poll() is not None:
+                break
+        assert proc.wait(timeout=30) == 2
+        time.sleep(0.2)
+        cmds = [decode_float64_multi_array(raw) for raw, _ in take_raw(ep["command"], 1000)]
+    err = (tmp_path / "control.err").read_text().strip().splitlines()[-1]
+    if bad == "joint":
+        assert err.startswith("error: joint state on /joint_states: no wrist_3_joint")
+    else:
+        assert err == ("error: pose on /hand/pose: in frame 'world', not the base frame 'base'")
+    assert cmds and not any(cmds[-1])
+
+
+def test_the_events_name_each_handover(lstm_artifact: Path, sim: object, tmp_path: Path) -> None:
+    """`--events-out` and `--max-handovers`: one start, release and end per handover, and
+    the node ends by itself after them (exit status 0)."""
+    domain = DOMAIN + 8
+    events = tmp_path / "events.jsonl"
+    with control_node(
+        "force-threshold",
+        domain,
+        tmp_path,
+        "--command-interface",
+        "velocity",
+        "--max-handovers",
+        "1",
+        "--events-out",
+        str(events),
+    ) as proc:
+        run = sim_cell(ControllerConfig(), REPLAY, sim, cell(domain, "velocity"), 1, 0, False, None)
+        assert run.results[0].outcome == "success"  # the controller went back to rest
+        assert proc.wait(timeout=60) == 0
+    recs = [json.loads(x) for x in events.read_text().splitlines()]
+    kinds = [r["event"] for r in recs if r["event"] != "joint_states_timeout"]
+    assert kinds[0] == "start" and kinds[-1] == "end"
+    assert kinds == ["start", "release", "end"]
+    assert recs[-1]["detail"] == "done"
