@@ -28,6 +28,7 @@ acknowledgement before the participant goes.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import struct
@@ -149,6 +150,9 @@ class ControlConfig(StrictModel):
     )
     max_handovers: int | None = Field(None, ge=1, description="stop after this many handovers")
     type_check_s: float = Field(1.0, gt=0, description="how often other nodes' types are checked")
+    state_rate_hz: float = Field(
+        50.0, gt=0, description="the state topic's rate (besides every change of phase)"
+    )
 
 
 @dataclass
@@ -158,6 +162,10 @@ class ControlSummary:
     ticks: int
     skipped_ticks: int  # joint states not answered (a newer one waited already)
     timeouts: int  # joint states stopped for longer than the timeout
+    # p50, p99 [us] of a tick's parts: taking the inputs, the controller, the publishing.
+    inputs_us: tuple[float, float] = (math.nan, math.nan)
+    step_us: tuple[float, float] = (math.nan, math.nan)
+    publish_us: tuple[float, float] = (math.nan, math.nan)
 
 
 class GraspGate:
@@ -214,6 +222,7 @@ class ControlNode:
     ticks: int = 0
     request: bool = False
     events: list[dict[str, Any]] = field(default_factory=list)
+    last_state: tuple[Any, ...] = ()  # what the last state message said
 
     def __post_init__(self) -> None:
         self.order = JointOrder(UR_JOINT_NAMES, self.cfg.topics.joint_states)
@@ -478,19 +487,18 @@ def control(
 def _drain(node: ControlNode, ep: _Endpoints, cfg: ControlConfig, wrench_frame: bytes) -> None:
     """Everything but the joint states, in the order a tick needs it: the tool (it resets
     the sequence), the start, the grasp, the person, the newest wrench."""
-    for s in ep.tool.take(N=4):
-        if isinstance(s, String):
-            node.set_tool(
-                ToolDescription.from_text(s.data, f"tool description on {cfg.topics.tool}")
-            )
-    for r in ep.starts:
-        for s in r.take(N=16):
-            if isinstance(s, (Empty, Bool)) and getattr(s, "data", True):
-                node.start()
+    # Raw takes throughout: a Python `take` costs ~10 us even on an empty reader.
+    for raw, _ in take_raw(ep.tool, 4):
+        text = String.deserialize(raw).data
+        node.set_tool(ToolDescription.from_text(text, f"tool description on {cfg.topics.tool}"))
+    empty_r, bool_r = ep.starts
+    # std_msgs/Empty, or Bool true (its byte after the 4-byte encapsulation header).
+    if take_raw(empty_r, 16) or any(raw[4] for raw, _ in take_raw(bool_r, 16)):
+        node.start()
     if ep.grasp is not None:
-        for s in ep.grasp.take(N=16):
-            if isinstance(s, Bool):
-                node.set_grasp(s.data)
+        grasps = take_raw(ep.grasp, 16)
+        if grasps:
+            node.set_grasp(bool(grasps[-1][0][4]))
     hands = take_raw(ep.hand, TAKE_BATCH)
     if hands:
         stamp, frame, xyz, _ = decode_pose_stamped(hands[-1][0])
@@ -528,6 +536,7 @@ def _control(
     writer = None
     skipped = timeouts = 0
     cmd: _Commander | None = None
+    timing: list[tuple[int, int, int]] = []  # per tick: inputs, step, publish (ns)
     try:
         ep = _open(transport, cfg)
         cmd = _Commander(ep, cfg, ctrl_cfg.dt_s)
@@ -536,6 +545,10 @@ def _control(
 
             writer = EpisodeMcap(mcap_out, t0_ns=0).__enter__()
         wrench_frame = _frame_prefix(cfg.wrench_frame)
+        state_every = max(1, round(ctrl_cfg.rate_hz / cfg.state_rate_hz))
+        # Everything loaded so far (torch, the detector, the controller) stays: the
+        # collector walks only what the loop makes (a full collection costs ms).
+        gc.freeze()
         timeout_ns = wait_ns(cfg.joint_state_timeout_ms)
         wait = wait_ns(min(cfg.joint_state_timeout_ms / 2, 100.0))
         log.info(
@@ -557,14 +570,19 @@ def _control(
                 if cfg.max_handovers is not None and node.ended >= cfg.max_handovers:
                     break
                 ep.waitset.wait(wait)
+                t_wake = time.perf_counter_ns()
                 _drain(node, ep, cfg, wrench_frame)
                 states = take_raw(ep.joints, TAKE_BATCH)
                 now = time.monotonic_ns()
                 if states:
                     skipped += len(states) - 1
                     stamp, names, pos, vel = decode_joint_state(states[-1][0])
+                    t_in = time.perf_counter_ns()
                     tick = node.joint_state(names, pos, vel, stamp)
-                    _publish(ep, cmd, node, tick, stamp)
+                    t_step = time.perf_counter_ns()
+                    _publish(ep, cmd, node, tick, stamp, state_every)
+                    t_out = time.perf_counter_ns()
+                    timing.append((t_in - t_wake, t_step - t_in, t_out - t_step))
                     last_js, silent = now, False
                     if writer is not None and tick.out is not None:
                         writer.tick(
@@ -605,6 +623,18 @@ def _control(
         out.close()
         close(transport)
     summary = ControlSummary(node.ended, node.releases, node.ticks, skipped, timeouts)
+    if timing:
+        tm = np.asarray(timing) / 1e3
+        summary.inputs_us, summary.step_us, summary.publish_us = (
+            (float(np.percentile(tm[:, i], 50)), float(np.percentile(tm[:, i], 99)))
+            for i in range(3)
+        )
+        log.info(
+            "per tick (p50/p99 us): inputs %.0f/%.0f, controller %.0f/%.0f, publish %.0f/%.0f",
+            *summary.inputs_us,
+            *summary.step_us,
+            *summary.publish_us,
+        )
     log.info(
         "controlled %d handovers: %d releases, %d ticks (%d skipped, %d joint-state timeouts)",
         *(summary.handovers, summary.releases, summary.ticks, skipped, timeouts),
@@ -612,16 +642,23 @@ def _control(
     return summary
 
 
-def _publish(ep: _Endpoints, cmd: _Commander, node: ControlNode, tick: Tick, stamp: int) -> None:
+def _publish(
+    ep: _Endpoints, cmd: _Commander, node: ControlNode, tick: Tick, stamp: int, every: int
+) -> None:
     """The release first (the gripper waits for it), the state, then the command: the
-    cell reads the release and the state of a tick once its command is in."""
+    cell reads the release and the state of a tick once its command is in. The state
+    goes out when the phase, the watchdog or the gripper change, and every `every`
+    ticks besides (α and the score)."""
     if tick.release:
         ep.release.write(Bool(True))
         log.info("handover %d: release at t=%.3f s", node.handover, tick.t_s)
     o = tick.out
     if o is not None:
-        fields = state_fields(
-            o.phase.value, o.alpha, o.probability, o.watchdog, node.handover, o.gripper_open
-        )
-        write_raw(ep.state, encode_diagnostic_status(*fields))
+        key = (o.phase, o.watchdog, o.gripper_open, node.handover)
+        if key != node.last_state or node.ticks % every == 0:
+            node.last_state = key
+            fields = state_fields(
+                o.phase.value, o.alpha, o.probability, o.watchdog, node.handover, o.gripper_open
+            )
+            write_raw(ep.state, encode_diagnostic_status(*fields))
     cmd.send(tick.qdot_cmd, tick.q, stamp)

@@ -22,8 +22,12 @@ A command answers tick k when its DDS source timestamp is not older than tick k'
 later). `lockstep`: the world steps when tick k's answer arrives, or after
 `lockstep_timeout_ms` (a missed tick: the held command); stamps are simulated time
 (continuous over the episodes) and `/clock` goes out, so a run is deterministic.
-Without it the cell runs at wall-clock 500 Hz: tick k is published at T0 + k·dt, and
-an answer later than the world needs it for the step is a missed tick.
+Without it the cell runs at wall-clock 500 Hz as ros2_control runs a UR: at T0 + k·dt
+tick k is published, and the command in by then (the answer to tick k - 1) drives the
+arm over the period; an answer that comes after the next tick went out is a missed tick
+(the held command runs on). So on the wire, in real time, a command acts one period
+after the state it answers, as on the robot; in lockstep, as in `replay`, in the same
+period.
 
 The controller's phase, when a state topic is heard (`diagnostic_msgs/DiagnosticStatus`,
 as `control` publishes it), gives the outcome `abort` (its fault) and the end of the
@@ -33,6 +37,7 @@ handover (DONE) as in `replay`; without one, an episode ends by the other outcom
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import threading
@@ -159,9 +164,6 @@ class SimCellConfig(StrictModel):
     wait_controller_s: float = Field(
         30.0, ge=0, description="how long to wait for a node on the command topic"
     )
-    step_reserve_ms: float = Field(
-        0.6, ge=0, description="real time: the part of a period kept for the world's step"
-    )
 
 
 @dataclass
@@ -175,6 +177,8 @@ class CellEpisodeResult(EpisodeResult):
     latency_p50_us: float = float("nan")
     latency_p99_us: float = float("nan")
     latency_max_us: float = float("nan")
+    cell_tick_p50_us: float = float("nan")  # the cell's own work per tick (not waiting)
+    cell_tick_p99_us: float = float("nan")
 
 
 @dataclass
@@ -182,7 +186,9 @@ class WireTrace:
     """Per tick of one episode on the wire: what arrived and what the arm did."""
 
     t_s: list[float] = field(default_factory=list)
-    answered: list[bool] = field(default_factory=list)  # tick k's command arrived in time
+    # Lockstep: tick k's answer came before the timeout; real time: the command that ran
+    # over tick k answered tick k - 1 (it came within its period).
+    answered: list[bool] = field(default_factory=list)
     applied_max_rad_s: list[float] = field(default_factory=list)  # max |q_dot| applied
     true_max_rad_s: list[float] = field(default_factory=list)  # max |q_dot| of the arm
     gripper_open: list[bool] = field(default_factory=list)
@@ -290,6 +296,29 @@ def _take_commands(
     return n, answered
 
 
+def _await_answer(
+    wire: _Wire,
+    applied: _Applied,
+    ns: int,
+    t_s: float,
+    t0_ns: int,
+    t_pub: float,
+    end: float,
+) -> tuple[int, bool, float]:
+    """Take the commands until one answers the tick stamped `ns` or `end` (perf_counter
+    s) passes; returns (commands taken, answered, its latency from `t_pub` in us)."""
+    n_all = 0
+    while True:
+        n, ans = _take_commands(wire, applied, ns, t_s, t0_ns)
+        n_all += n
+        if ans:
+            return n_all, True, (time.perf_counter() - t_pub) * 1e6
+        left = end - time.perf_counter()
+        if left <= 0:
+            return n_all, False, math.nan
+        wire.waitset.wait(wait_ns(min(left, 0.1) * 1e3))
+
+
 def _take_release_state(wire: _Wire, applied: _Applied, out: _WireOut) -> None:
     for s in wire.release.take(N=16):
         if isinstance(s, Bool) and s.data:
@@ -317,10 +346,11 @@ def _qdot(cfg: SimCellConfig, applied: _Applied, t_s: float, q: np.ndarray) -> n
 
 
 def _sleep_until(due: float) -> None:
-    """Sleep, then spin the last 0.2 ms (a sleep overshoots by up to ~0.1 ms)."""
-    while (left := due - time.perf_counter()) > 0:
-        if left > 3e-4:
-            time.sleep(left - 2e-4)
+    """Sleep (not spin: the DDS threads and the controller's process need the cores;
+    a sleep overshoots by ~0.1 ms, a 20th of a period)."""
+    left = due - time.perf_counter()
+    if left > 0:
+        time.sleep(left)
 
 
 @dataclass
@@ -399,22 +429,20 @@ def run_cell_episode(
     )
     applied.follower.reset(obs.q.tolist())
     wout = _WireOut()
-    writer = None
-    if mcap_path is not None:
-        from handover_ml.mcap_log import EpisodeMcap
-
-        writer = EpisodeMcap(mcap_path).__enter__()
+    # The MCAP's ticks, written once the episode is over: not in the 2 ms loop.
+    logged: list[tuple[Any, ...]] | None = [] if mcap_path is not None else None
     stopping = fault is not None and fault.name in STOPPING_FAULTS
     stop_ms = math.nan
     started = False
     last_wrench_t = -math.inf
     n_ticks = round(replay_cfg.max_duration_s / dt)
     latencies: list[float] = []
+    busy_us: list[float] = []  # the cell's own work per tick (publish, monitor, step)
     missed = commands = published = 0
     outcome = None
-    wait_lock = wait_ns(cfg.lockstep_timeout_ms)
+    lock_s = cfg.lockstep_timeout_ms / 1e3
     t_wall0 = time.perf_counter()
-    reserve = cfg.step_reserve_ms / 1e3
+    fresh = False  # real time: the answer to the last tick came in its period
     try:
         for tick in range(n_ticks):
             if stop.is_set():
@@ -441,8 +469,8 @@ def run_cell_episode(
                     obs.t_s,
                 )
             ns = cclock.stamp(obs.t_s)
-            if not cclock.lockstep:  # tick k goes out at T0 + k dt
-                _sleep_until(t_wall0 + obs.t_s)
+            t_tick = time.perf_counter()
+            wait_us = 0.0
             if not started and obs.phase != "idle":
                 wire.start.write(Empty())
                 wire.start.wait_for_acks(wait_ns(500))
@@ -461,24 +489,19 @@ def run_cell_episode(
             t_pub = time.perf_counter()
             published += 1
             tally.check(obs, world.data)  # while the controller computes
-            # The answer: lockstep waits for it; real time until the world needs it.
-            deadline = math.inf if cclock.lockstep else t_wall0 + obs.t_s + dt - reserve
-            answered = False
-            t_lock_end = t_pub + cfg.lockstep_timeout_ms / 1e3
-            while True:
-                n, ans = _take_commands(wire, applied, ns, obs.t_s, t0_ns)
+            if cclock.lockstep:  # the world waits for tick k's answer
+                t_w = time.perf_counter()
+                n, answered, lat = _await_answer(
+                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_pub + lock_s
+                )
+                wait_us = (time.perf_counter() - t_w) * 1e6
                 commands += n
-                if ans and not answered:
-                    answered = True
-                    latencies.append((time.perf_counter() - t_pub) * 1e6)
                 if answered:
-                    break
-                now = time.perf_counter()
-                end = t_lock_end if cclock.lockstep else deadline
-                if now >= end:
+                    latencies.append(lat)
+                else:
                     missed += 1
-                    break
-                wire.waitset.wait(min(wait_lock, wait_ns((end - now) * 1e3)))
+            else:  # ros2_control's cycle: the command in by now runs this period
+                answered = fresh
             _take_release_state(wire, applied, wout)
             qdot = _qdot(cfg, applied, obs.t_s, obs.q)
             wout.qdot_cmd = qdot
@@ -497,23 +520,41 @@ def run_cell_episode(
                 trace.applied_max_rad_s.append(float(np.max(np.abs(qdot))))
                 trace.true_max_rad_s.append(float(np.max(np.abs(obs.qdot))))
                 trace.gripper_open.append(applied.gripper_open)
-            if writer is not None:
-                writer.tick(
-                    obs.t_s,
-                    obs.wrench,
-                    obs.q,
-                    obs.qdot,
-                    applied.gripper_open,
-                    obs.hand_pos_m if obs.hand_tracked else None,
+            if logged is not None:
+                logged.append(
+                    (
+                        obs.t_s,
+                        obs.wrench,
+                        obs.q,
+                        obs.qdot,
+                        applied.gripper_open,
+                        obs.hand_pos_m if obs.hand_tracked else None,
+                    )
                 )
             obs = world.step(qdot, applied.gripper_open)
+            busy_us.append((time.perf_counter() - t_tick) * 1e6 - wait_us)
+            if not cclock.lockstep:
+                # Tick k's answer may come until tick k + 1 goes out (T0 + (k + 1) dt).
+                n, fresh, lat = _await_answer(
+                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_wall0 + obs.t_s
+                )
+                commands += n
+                if fresh:
+                    latencies.append(lat)
+                else:
+                    missed += 1
+                _sleep_until(t_wall0 + obs.t_s)
             tally.after_step(obs.t_s, wout.phase, replay_cfg.settle_s)
             outcome = episode_outcome(obs, wout, tally, replay_cfg, tick == n_ticks - 1)
             if outcome is not None:
                 break
     finally:
-        if writer is not None:
-            writer.__exit__(None, None, None)
+        if logged is not None and mcap_path is not None:
+            from handover_ml.mcap_log import EpisodeMcap
+
+            with EpisodeMcap(mcap_path) as writer:
+                for row in logged:
+                    writer.tick(*row)
     if cclock.lockstep:
         cclock.offset_ns = cclock.stamp(obs.t_s + EPISODE_GAP_S)
     base = _episode_result(
@@ -529,6 +570,8 @@ def run_cell_episode(
         latency_p50_us=float(np.percentile(lat, 50)),
         latency_p99_us=float(np.percentile(lat, 99)),
         latency_max_us=float(np.max(lat)),
+        cell_tick_p50_us=float(np.percentile(busy_us, 50)) if busy_us else math.nan,
+        cell_tick_p99_us=float(np.percentile(busy_us, 99)) if busy_us else math.nan,
     )
 
 
@@ -586,6 +629,7 @@ def sim_cell(
                 on_ready()
             _wait_for_controller(wire, cfg, stop)
             cclock = _Clock(cfg.lockstep)
+            gc.freeze()  # MuJoCo, the models: the collector walks only what the loop makes
             with progress_bar(progress) as bar:
                 task = bar.add_task("sim-cell", total=episodes, status="")
                 for i in range(episodes):
