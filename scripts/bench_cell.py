@@ -1,0 +1,137 @@
+"""The whole cell on the wire: `sim-cell` and `control` in two processes over loopback DDS.
+
+    python scripts/bench_cell.py --episodes 60 --impacts --seed 5 --detector models/lstm
+    python scripts/bench_cell.py --episodes 60 --seed 4 --faults person_early_pull --grasp
+
+Starts `handover-ml control` (the detector given) and `handover-ml sim-cell` (real time
+unless `--lockstep`) on a domain of their own, waits for both, and prints one markdown
+row: outcomes, ISO violations (the cell's monitor), missed ticks, the command latency
+(joint state published -> command received, in the cell) and the node's own time per tick
+(inputs, controller, publishing). The cell's `episodes.csv` and `summary.json` stay in
+`--out`; `--json` appends the row to a JSON lines file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+log = logging.getLogger("bench_cell")
+CLI = [sys.executable, "-m", "handover_ml.cli"]
+
+
+def run(args: argparse.Namespace) -> dict:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dom = ["--domain-id", str(args.domain_id)]
+    iface = ["--command-interface", args.interface]
+    ctl = [*CLI, "control", "--detector", args.detector, *dom, *iface]
+    cell = [*CLI, "sim-cell", "--episodes", str(args.episodes), "--seed", str(args.seed)]
+    cell += [*dom, *iface, "--out", str(out / "cell")]
+    if args.impacts:
+        cell.append("--impacts")
+    if args.lockstep:
+        cell.append("--lockstep")
+    if args.faults:
+        cell += ["--faults", args.faults]
+    if args.grasp:
+        cell.append("--grasp-signal")
+        ctl += ["--grasp-topic", "/hand/grasp"]
+    ctl_err = (out / "control.log").open("w")
+    node = subprocess.Popen(ctl, stdout=subprocess.PIPE, stderr=ctl_err, text=True)
+    t0 = time.perf_counter()
+    try:
+        res = subprocess.run(cell, capture_output=True, text=True, check=False)
+    finally:
+        node.send_signal(signal.SIGINT)
+        node_out, _ = node.communicate(timeout=60)
+    wall_s = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise SystemExit(f"sim-cell failed:\n{res.stderr[-2000:]}")
+    summary = json.loads((out / "cell" / "summary.json").read_text())
+    eps = pd.read_csv(out / "cell" / "episodes.csv")
+    w = summary["wire"]
+    timing = re.search(
+        r"per tick \(p50/p99 us\): inputs (\d+)/(\d+), controller (\d+)/(\d+), "
+        r"publish (\d+)/(\d+)",
+        (out / "control.log").read_text(),
+    )
+    counts = eps["outcome"].value_counts().to_dict()
+    row = {
+        "seed": args.seed,
+        "episodes": len(eps),
+        "mode": "lockstep" if args.lockstep else "real time",
+        "interface": args.interface,
+        "faults": args.faults or "",
+        "grasp": args.grasp,
+        "failures": int((eps["outcome"] != "success").sum()),
+        "outcomes": counts,
+        "iso_violations": int((eps["iso_violation_ticks"] > 0).sum()),
+        "missed_fraction": w["missed_fraction"],
+        # All ticks' latencies are not kept: the episodes' p99s, their median and worst.
+        "latency_p50_us": float(eps["latency_p50_us"].median()),
+        "latency_p99_us_median": float(eps["latency_p99_us"].median()),
+        "latency_p99_us_max": float(eps["latency_p99_us"].max()),
+        "cell_tick_p99_us_median": float(eps["cell_tick_p99_us"].median()),
+        "node_us": timing.groups() if timing else None,
+        "node_stdout": node_out.strip(),
+        "wall_s": wall_s,
+    }
+    if args.faults:
+        fc = eps[eps["fault"] == args.faults] if "fault" in eps else eps
+        row["drops"] = int((fc["outcome"] == "drop").sum())
+        row["releases_without_hand"] = int((fc["released_with_object_in_hand"] == False).sum())  # noqa: E712
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--episodes", type=int, default=60)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--impacts", action="store_true")
+    ap.add_argument("--lockstep", action="store_true")
+    ap.add_argument("--interface", default="trajectory", choices=["trajectory", "velocity"])
+    ap.add_argument("--detector", default="models/lstm")
+    ap.add_argument("--faults", default=None)
+    ap.add_argument("--grasp", action="store_true", help="the grasp signal, both ends")
+    ap.add_argument("--domain-id", type=int, default=42)
+    ap.add_argument("--out", default="runs/bench_cell")
+    ap.add_argument("--json", default=None, help="append the row to this JSON lines file")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    row = run(args)
+    if args.json:
+        with Path(args.json).open("a") as f:
+            f.write(json.dumps(row) + "\n")
+    node = row["node_us"] or ("-",) * 6
+    print(
+        "| seed | mode | interface | episodes | failures | ISO violations | missed ticks "
+        "| latency p50 / p99 (median, worst episode) | node per tick p50/p99: inputs, "
+        "controller, publish (us) |\n|---|---|---|---|---|---|---|---|---|"
+    )
+    print(
+        f"| {row['seed']} | {row['mode']} | {row['interface']} | {row['episodes']} "
+        f"| {row['failures']} {row['outcomes']} | {row['iso_violations']} "
+        f"| {100 * row['missed_fraction']:.2f}% "
+        f"| {row['latency_p50_us'] / 1e3:.2f} / {row['latency_p99_us_median'] / 1e3:.2f}, "
+        f"{row['latency_p99_us_max'] / 1e3:.2f} ms "
+        f"| {node[0]}/{node[1]}, {node[2]}/{node[3]}, {node[4]}/{node[5]} |"
+    )
+    if "drops" in row:
+        print(
+            f"fault {row['faults']}: {row['drops']} drops, {row['releases_without_hand']} "
+            "releases without the hand holding the object"
+        )
+
+
+if __name__ == "__main__":
+    main()
