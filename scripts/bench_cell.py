@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> dict:
     return row
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
@@ -106,7 +106,11 @@ def main() -> None:
     ap.add_argument("--domain-id", type=int, default=42)
     ap.add_argument("--out", default="runs/bench_cell")
     ap.add_argument("--json", default=None, help="append the row to this JSON lines file")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     row = run(args)
     if args.json:

@@ -47,7 +47,9 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
         "controller": {"handover_ml", "handover_robot"},
         "sim_generator": {"handover_ml", "handover_robot"},
         "handover_closed_loop": {"controller", "handover_ml", "sim_generator"},
-        "handover_live": {"handover_ml"},
+        # The live nodes: the detector (`serve`), the controller (`control`) and
+        # replay's cell (`sim-cell`) on the wire.
+        "handover_live": {"controller", "handover_closed_loop", "handover_ml", "handover_robot"},
     }
 
 

@@ -263,7 +263,7 @@ def fake_robot(domain: int) -> Iterator[tuple[Transport, dict]]:
                 "joints": tr.writer("/joint_states", type(joint_state([], [], [], 0))),
                 "wrench": tr.writer("/force_torque_sensor_broadcaster/wrench", _wrench_type()),
                 "hand": tr.writer("/hand/pose", type(pose_stamped([0, 0, 0], 0, "base"))),
-            "body": tr.writer("/person/points", type(pose_array([], 0, "base"))),
+                "body": tr.writer("/person/points", type(pose_array([], 0, "base"))),
                 "start": tr.writer("/handover/start", Empty),
                 "command": tr.reader(VELOCITY, Float64MultiArray, "reliable", 1000),
             },
@@ -396,3 +396,32 @@ def test_the_events_name_each_handover(lstm_artifact: Path, sim: object, tmp_pat
     assert kinds[0] == "start" and kinds[-1] == "end"
     assert kinds == ["start", "release", "end"]
     assert recs[-1]["detail"] == "done"
+
+
+def test_the_grasp_signal_keeps_an_early_pull_from_dropping(sim: object, tmp_path: Path) -> None:
+    """`person_early_pull` (the person pulls before the hand has closed) drops the object
+    under the force threshold alone; with `--grasp-signal` on the cell and `--grasp-topic`
+    on the node no release comes before the grasp."""
+    seed, n = SEEDS[0], 3
+    plan = fault_plan(("person_early_pull",), 1.0, seed, n)
+    det = Detector.load("force-threshold")
+    alone = run_closed_loop(
+        ControllerConfig(), REPLAY, sim, det, "d", n, seed, True, None, faults=plan
+    ).results
+    assert any(r.released_with_object_in_hand is False for r in alone), "a drop to prevent"
+    domain = DOMAIN + 2
+    args = ("--command-interface", "velocity", "--grasp-topic", "/hand/grasp")
+    with control_node("force-threshold", domain, tmp_path, *args):
+        run = sim_cell(
+            ControllerConfig(),
+            REPLAY,
+            sim,
+            cell(domain, "velocity", grasp_signal=True),
+            n,
+            seed,
+            True,
+            None,
+            faults=plan,
+        )
+    assert all(r.released_with_object_in_hand is not False for r in run.results)
+    assert not any(r.outcome == "drop" for r in run.results)
