@@ -586,7 +586,7 @@ def _control(
                     last_js, silent = now, False
                     if writer is not None and tick.out is not None:
                         writer.tick(
-                            tick.t_s,
+                            stamp / NS_PER_S,  # the wire's stamps: one time line for all
                             np.array(node.wrench),
                             np.array(tick.q),
                             np.array(tick.qdot),

@@ -87,9 +87,16 @@ def run(args: argparse.Namespace) -> dict:
         "wall_s": wall_s,
     }
     if args.faults:
-        fc = eps[eps["fault"] == args.faults] if "fault" in eps else eps
-        row["drops"] = int((fc["outcome"] == "drop").sum())
-        row["releases_without_hand"] = int((fc["released_with_object_in_hand"] == False).sum())  # noqa: E712
+        # Per fault: the drops, and the releases while the hand did not hold the object.
+        no_hand = eps["released_with_object_in_hand"].astype(str) == "False"
+        row["by_fault"] = {
+            str(f): {
+                "episodes": int(len(g)),
+                "drops": int((g["outcome"] == "drop").sum()),
+                "releases_without_hand": int(no_hand[g.index].sum()),
+            }
+            for f, g in eps.groupby("fault")
+        }
     return row
 
 
@@ -130,10 +137,10 @@ def main() -> None:
         f"{row['latency_p99_us_max'] / 1e3:.2f} ms "
         f"| {node[0]}/{node[1]}, {node[2]}/{node[3]}, {node[4]}/{node[5]} |"
     )
-    if "drops" in row:
+    for f, c in row.get("by_fault", {}).items():
         print(
-            f"fault {row['faults']}: {row['drops']} drops, {row['releases_without_hand']} "
-            "releases without the hand holding the object"
+            f"{f}: {c['episodes']} episodes, {c['drops']} drops, "
+            f"{c['releases_without_hand']} releases without the hand holding the object"
         )
 
 

@@ -387,6 +387,8 @@ def test_the_events_name_each_handover(lstm_artifact: Path, sim: object, tmp_pat
         "1",
         "--events-out",
         str(events),
+        "--mcap",
+        str(tmp_path / "control.mcap"),
     ) as proc:
         run = sim_cell(ControllerConfig(), REPLAY, sim, cell(domain, "velocity"), 1, 0, False, None)
         assert run.results[0].outcome == "success"  # the controller went back to rest
@@ -396,6 +398,16 @@ def test_the_events_name_each_handover(lstm_artifact: Path, sim: object, tmp_pat
     assert kinds[0] == "start" and kinds[-1] == "end"
     assert kinds == ["start", "release", "end"]
     assert recs[-1]["detail"] == "done"
+    # The MCAP has replay's channels, on one time line, a joint state per tick.
+    from mcap.reader import make_reader
+
+    from handover_ml.mcap_log import TOPICS
+
+    with (tmp_path / "control.mcap").open("rb") as f:
+        msgs = [(ch.topic, m.log_time) for _, ch, m in make_reader(f).iter_messages()]
+    assert {t for t, _ in msgs} == {topic for topic, _ in TOPICS.values()}
+    joints = [t for topic, t in msgs if topic == "/joint_states"]
+    assert len(joints) > 1000 and joints == sorted(joints)
 
 
 def test_the_grasp_signal_keeps_an_early_pull_from_dropping(sim: object, tmp_path: Path) -> None:
@@ -425,3 +437,25 @@ def test_the_grasp_signal_keeps_an_early_pull_from_dropping(sim: object, tmp_pat
         )
     assert all(r.released_with_object_in_hand is not False for r in run.results)
     assert not any(r.outcome == "drop" for r in run.results)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["control", "--detector", "fz-threshold", "--domain-id", "233"], "domain_id"),
+        (
+            ["control", "--detector", "fz-threshold", "--command-interface", "torque"],
+            "command_interface",
+        ),
+        (["sim-cell", "--faults", "detector_error"], "detector_error happens in the controller"),
+        (["sim-cell", "--joint-states-topic", "bad topic"], "not a ROS 2 topic name"),
+    ],
+)
+def test_bad_options_are_one_line_errors(args: list[str], message: str) -> None:
+    from typer.testing import CliRunner
+
+    from handover_ml.cli import app
+
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert message in res.output and res.output.count("\n") == 1
