@@ -12,7 +12,7 @@ store it was trained on (`StoreFrameDetector`).
 The episode's outcome (success, drop, failed_release, timeout, abort) is decided by
 `episode_outcome`, after every step of the world.
 
-ISO check at every tick (`_Tally.tick`), outside the controller: the monitor
+ISO check at every tick (`Tally.tick`), outside the controller: the monitor
 `handover_closed_loop.iso_monitor.IsoMonitor` reads the simulator's true state (every
 robot geom against every geom of the person's body, MuJoCo's distances, true
 velocities) and counts an excess of the true speed towards the person over its limit
@@ -221,7 +221,7 @@ def _nan(x: float | None) -> float:
 
 
 @dataclass
-class _Tally:
+class Tally:
     """What one episode's ticks add up to (the ISO check, peaks, the release time)."""
 
     f0: tuple[float, float, float]  # the true force at the start
@@ -288,7 +288,7 @@ class _Tally:
 
 
 def episode_outcome(
-    obs: Any, out: Any, tally: _Tally, cfg: ReplayConfig, out_of_time: bool
+    obs: Any, out: Any, tally: Tally, cfg: ReplayConfig, out_of_time: bool
 ) -> str | None:
     """The outcome of an episode once the world has stepped (None: it goes on).
 
@@ -343,8 +343,8 @@ def _open_mcap(mcap_path: Path | None, mcap_pool: Any) -> Any:
 
 
 @dataclass
-class _Episode:
-    """One episode's cell, controller and bookkeeping, as `_start_episode` sets them up."""
+class EpisodeSetup:
+    """One episode's cell, controller and bookkeeping, as `start_episode` sets them up."""
 
     scenario: Any
     fault: Fault | None
@@ -352,12 +352,12 @@ class _Episode:
     ctrl: HandoverController
     inject: FaultInjector
     clock_s: list[float]  # the time the faults see (`FailingDetector` reads it)
-    tally: _Tally
+    tally: Tally
     trace: Trace | None
     obs: Any  # the world's first observation
 
 
-def _start_episode(
+def start_episode(
     ctrl_cfg: ControllerConfig,
     sim_cfg: Any,
     detector: ReleaseDetector,
@@ -366,7 +366,7 @@ def _start_episode(
     fault_name: str | None,
     fault_cfg: FaultConfig,
     trace: bool,
-) -> _Episode:
+) -> EpisodeSetup:
     """The scenario (with its fault), the world at rest, the controller on the object's
     handle with the detector reading the store's frame."""
     from sim_generator.scenario import episode_rng, sample_scenario
@@ -391,13 +391,13 @@ def _start_episode(
     monitor = IsoMonitor(
         world.model, ctrl.safety, cfg.limits.qdd_max_rad_s2, cfg.safety.stopping, world.dt_s
     )
-    tally = _Tally(tuple(f0.tolist()), cfg.safety.iso_tolerance_m_s, monitor)
+    tally = Tally(tuple(f0.tolist()), cfg.safety.iso_tolerance_m_s, monitor)
     tr = Trace() if trace else None
-    return _Episode(sc, fault, world, ctrl, inject, clock_s, tally, tr, obs)
+    return EpisodeSetup(sc, fault, world, ctrl, inject, clock_s, tally, tr, obs)
 
 
 @dataclass
-class _LoopEnd:
+class LoopEnd:
     """How the tick loop ended."""
 
     outcome: str
@@ -407,8 +407,8 @@ class _LoopEnd:
 
 
 def _tick_loop(
-    ep: _Episode, replay_cfg: ReplayConfig, fault_cfg: FaultConfig, writer: Any
-) -> _LoopEnd:
+    ep: EpisodeSetup, replay_cfg: ReplayConfig, fault_cfg: FaultConfig, writer: Any
+) -> LoopEnd:
     """The 500 Hz loop until `episode_outcome` decides: what the controller sees (through
     the fault), its step, the MCAP tick, the tally, the world's step."""
     world, ctrl, tally, tr = ep.world, ep.ctrl, ep.tally, ep.trace
@@ -478,12 +478,12 @@ def _tick_loop(
         tally.after_step(obs.t_s, ctrl.phase, replay_cfg.settle_s)
         outcome = episode_outcome(obs, out, tally, replay_cfg, tick == n_ticks - 1)
         if outcome is not None:
-            return _LoopEnd(outcome, obs, step_us, stop_ms)
-    return _LoopEnd("timeout", obs, step_us, stop_ms)  # max_duration_s under one tick
+            return LoopEnd(outcome, obs, step_us, stop_ms)
+    return LoopEnd("timeout", obs, step_us, stop_ms)  # max_duration_s under one tick
 
 
-def _episode_result(
-    ep: _Episode, end: _LoopEnd, seed: int, index: int, wall0: float, cpu0: float
+def episode_result(
+    ep: EpisodeSetup, end: LoopEnd, seed: int, index: int, wall0: float, cpu0: float
 ) -> EpisodeResult:
     """The row of `episodes.csv`: the tally, the release against the ideal one, timings."""
     tally, sc, fault, obs = ep.tally, ep.scenario, ep.fault, end.obs
@@ -545,11 +545,11 @@ def run_episode(
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     fault_cfg = fault_cfg or FaultConfig()
-    ep = _start_episode(ctrl_cfg, sim_cfg, detector, seed, index, fault_name, fault_cfg, trace)
+    ep = start_episode(ctrl_cfg, sim_cfg, detector, seed, index, fault_name, fault_cfg, trace)
     writer = _open_mcap(mcap_path, mcap_pool)
     try:
         end = _tick_loop(ep, replay_cfg, fault_cfg, writer)
     finally:
         if writer is not None:
             writer.__exit__(None, None, None)
-    return _episode_result(ep, end, seed, index, wall0, cpu0), ep.trace
+    return episode_result(ep, end, seed, index, wall0, cpu0), ep.trace

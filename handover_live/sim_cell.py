@@ -55,11 +55,11 @@ from controller.handover import Phase, stamp_ns, tick_time_s
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import (
     EpisodeResult,
-    _episode_result,
-    _LoopEnd,
-    _start_episode,
+    LoopEnd,
     episode_outcome,
+    episode_result,
     replay_sim_config,
+    start_episode,
 )
 from handover_closed_loop.faults import STOPPING_FAULTS, FaultConfig
 from handover_closed_loop.results import ReplayRun, summarize_episodes, write_closed_loop
@@ -195,7 +195,7 @@ class WireTrace:
 
 
 class _NoDetector:
-    """`_start_episode` builds a controller the cell does not run; it needs a detector."""
+    """`start_episode` builds a controller the cell does not run; it needs a detector."""
 
     probability = float("nan")
 
@@ -208,7 +208,7 @@ class _NoDetector:
 
 @dataclass
 class _WireOut:
-    """What the cell knows of the controller's tick (`_Tally.note`, `episode_outcome`)."""
+    """What the cell knows of the controller's tick (`Tally.note`, `episode_outcome`)."""
 
     phase: Phase = Phase.IDLE
     gripper_open: bool = False
@@ -405,7 +405,7 @@ def run_cell_episode(
     """One episode on the wire (None: stopped before its end); `trace` gets its ticks."""
     cfg = wire.cfg
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    ep = _start_episode(ctrl_cfg, sim_cfg, _NoDetector(), seed, index, fault_name, fault_cfg, False)
+    ep = start_episode(ctrl_cfg, sim_cfg, _NoDetector(), seed, index, fault_name, fault_cfg, False)
     world, tally, inject, fault, obs = ep.world, ep.tally, ep.inject, ep.fault, ep.obs
     ecfg = ep.ctrl.cfg
     capsule = next((c for c in ecfg.safety.tool_capsules if c.name == "object"), None)
@@ -557,8 +557,8 @@ def run_cell_episode(
                     writer.tick(*row)
     if cclock.lockstep:
         cclock.offset_ns = cclock.stamp(obs.t_s + EPISODE_GAP_S)
-    base = _episode_result(
-        ep, _LoopEnd(outcome or "timeout", obs, [], stop_ms), seed, index, wall0, cpu0
+    base = episode_result(
+        ep, LoopEnd(outcome or "timeout", obs, [], stop_ms), seed, index, wall0, cpu0
     )
     lat = np.asarray(latencies) if latencies else np.full(1, np.nan)
     return CellEpisodeResult(
