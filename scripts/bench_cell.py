@@ -46,6 +46,11 @@ def run(args: argparse.Namespace) -> dict:
     if args.grasp:
         cell.append("--grasp-signal")
         ctl += ["--grasp-topic", "/hand/grasp"]
+    if args.pin:  # a CPU each: the cell on the first, the node on the second
+        cell = ["taskset", "-c", "0", *cell]
+        ctl = ["taskset", "-c", "1", *ctl]
+    if args.node_priority:  # SCHED_FIFO for the node, as a robot PC runs its controller
+        ctl = ["chrt", "-f", str(args.node_priority), *ctl]
     ctl_err = (out / "control.log").open("w")
     node = subprocess.Popen(ctl, stdout=subprocess.PIPE, stderr=ctl_err, text=True)
     t0 = time.perf_counter()
@@ -73,6 +78,8 @@ def run(args: argparse.Namespace) -> dict:
         "interface": args.interface,
         "faults": args.faults or "",
         "grasp": args.grasp,
+        "pin": args.pin,
+        "node_priority": args.node_priority,
         "failures": int((eps["outcome"] != "success").sum()),
         "outcomes": counts,
         "iso_violations": int((eps["iso_violation_ticks"] > 0).sum()),
@@ -113,6 +120,10 @@ def arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--domain-id", type=int, default=42)
     ap.add_argument("--out", default="runs/bench_cell")
     ap.add_argument("--json", default=None, help="append the row to this JSON lines file")
+    ap.add_argument("--pin", action="store_true", help="the cell on CPU 0, the node on CPU 1")
+    ap.add_argument(
+        "--node-priority", type=int, default=0, help="SCHED_FIFO priority of the node (chrt -f)"
+    )
     return ap
 
 
@@ -130,7 +141,9 @@ def main() -> None:
         "controller, publish (us) |\n|---|---|---|---|---|---|---|---|---|"
     )
     print(
-        f"| {row['seed']} | {row['mode']} | {row['interface']} | {row['episodes']} "
+        f"| {row['seed']} | {row['mode']}{', pinned' if row['pin'] else ''}"
+        f"{', node FIFO ' + str(row['node_priority']) if row['node_priority'] else ''} "
+        f"| {row['interface']} | {row['episodes']} "
         f"| {row['failures']} {row['outcomes']} | {row['iso_violations']} "
         f"| {100 * row['missed_fraction']:.2f}% "
         f"| {row['latency_p50_us'] / 1e3:.2f} / {row['latency_p99_us_median'] / 1e3:.2f}, "
