@@ -1,0 +1,103 @@
+"""`control` in its own process against `sim-cell` in lockstep: `replay`'s episodes.
+
+Lockstep makes a run deterministic, so the wire is held to `replay`'s episodes: the same
+outcomes, and on the velocity interface the same ticks to the last bit.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.config import ControllerConfig
+from handover_closed_loop.faults import fault_plan
+from handover_closed_loop.runner import run_closed_loop
+from handover_live.sim_cell import sim_cell
+from handover_ml.detector import Detector
+from sim_generator.config import load_sim_config
+from tests.handover_live.wire import EPISODES, REPLAY, SEEDS, cell, control_node
+
+# Domains of their own (the other wire tests use 10-89, serve's 100-202).
+DOMAIN = 220 + (os.getpid() % 2) * 6
+
+
+@pytest.fixture(scope="module")
+def sim() -> object:
+    return load_sim_config(None)
+
+
+@pytest.fixture(scope="module")
+def replayed(lstm_artifact: Path, sim: object) -> dict[int, list]:
+    """`replay --controller compliant --detector D --episodes 6 --impacts --seed S`."""
+    det = Detector.load(lstm_artifact)
+    return {
+        s: run_closed_loop(
+            ControllerConfig(), REPLAY, sim, det, str(lstm_artifact), EPISODES, s, True, None
+        ).results
+        for s in SEEDS
+    }
+
+
+@pytest.mark.parametrize("interface", ["velocity", "trajectory"])
+@pytest.mark.parametrize("k", range(len(SEEDS)))
+def test_lockstep_on_the_wire_hands_over_as_replay(
+    interface: str, k: int, lstm_artifact: Path, sim: object, replayed: dict, tmp_path: Path
+) -> None:
+    seed = SEEDS[k]
+    domain = DOMAIN + (k * 2 + (interface == "trajectory"))
+    with control_node(lstm_artifact, domain, tmp_path, "--command-interface", interface) as proc:
+        run = sim_cell(
+            ControllerConfig(), REPLAY, sim, cell(domain, interface), EPISODES, seed, True, None
+        )
+    assert proc.returncode == 0, (tmp_path / "control.err").read_text()
+    want = replayed[seed]
+    assert [r.outcome for r in run.results] == [r.outcome for r in want]
+    # Lockstep: no tick missed, one command per tick.
+    assert all(r.missed_ticks == 0 for r in run.results)
+    for got, ref in zip(run.results, want, strict=True):
+        if interface == "velocity":
+            # The same ticks bit for bit: the release tick, the true peak force, the end.
+            np.testing.assert_array_equal(
+                [got.release_s, got.duration_s, got.peak_ft_change_n],
+                [ref.release_s, ref.duration_s, ref.peak_ft_change_n],
+            )
+        else:
+            # The trajectory controller adds its position term (kp (q_ref - q), ~1e-17 rad
+            # here) and the last bits grow through the contacts: within 3 ticks.
+            assert math.isnan(got.release_s) == math.isnan(ref.release_s)
+            if not math.isnan(ref.release_s):
+                assert abs(got.release_s - ref.release_s) <= 3 * 0.002 + 1e-9
+        assert got.iso_violation_ticks == 0
+
+
+def test_the_controllers_watchdogs_stop_the_arm_on_the_wire_as_in_replay(
+    lstm_artifact: Path, sim: object, tmp_path: Path
+) -> None:
+    """The wrench stops, the hand is lost: the same outcomes and time to a zero command."""
+    plan = fault_plan(("ft_stall", "tracking_loss"), 1.0, SEEDS[0], 2)
+    det = Detector.load(lstm_artifact)
+    ref = run_closed_loop(
+        ControllerConfig(), REPLAY, sim, det, "d", 2, SEEDS[0], True, None, faults=plan
+    ).results
+    domain = DOMAIN + 4
+    with control_node(lstm_artifact, domain, tmp_path, "--command-interface", "velocity"):
+        run = sim_cell(
+            ControllerConfig(),
+            REPLAY,
+            sim,
+            cell(domain, "velocity"),
+            2,
+            SEEDS[0],
+            True,
+            None,
+            faults=plan,
+        )
+    for got, want in zip(run.results, ref, strict=True):
+        assert got.fault == want.fault
+        assert got.outcome == want.outcome
+        np.testing.assert_array_equal(got.release_s, want.release_s)
+        assert got.stop_ms == want.stop_ms and not math.isnan(got.stop_ms)

@@ -1,0 +1,49 @@
+"""What the wire tests share: `control` in its own process, the cell's lockstep config."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from handover_closed_loop.config import ReplayConfig
+from handover_live.sim_cell import SimCellConfig
+
+CLI = [sys.executable, "-m", "handover_ml.cli"]
+REPLAY = ReplayConfig(mcap=False, plot_episodes=0)
+SEEDS = (3, 11)
+EPISODES = 6
+VELOCITY = "/forward_velocity_controller/commands"
+
+
+@contextmanager
+def control_node(
+    detector: Path | str, domain: int, tmp: Path, *extra: str
+) -> Iterator[subprocess.Popen]:
+    """`handover-ml control` in its own process, ready (its endpoints open)."""
+    err = tmp / "control.err"
+    cmd = [*CLI, "control", "--detector", str(detector), "--domain-id", str(domain), *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err.open("w"), text=True)
+    deadline = time.monotonic() + 120
+    while "controlling" not in err.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, err.read_text()
+        time.sleep(0.05)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=30)
+            finally:
+                proc.kill()
+
+
+def cell(domain: int, interface: str, **kw: object) -> SimCellConfig:
+    return SimCellConfig(
+        domain_id=domain, lockstep=True, command_interface=interface, wait_controller_s=60, **kw
+    )
