@@ -41,7 +41,7 @@ from typing import Any, Literal
 
 import numpy as np
 from cyclonedds.idl import IdlStruct
-from pydantic import Field, field_validator
+from pydantic import Field
 from threadpoolctl import threadpool_limits
 
 from controller.config import ControllerConfig
@@ -57,7 +57,6 @@ from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
     Transport,
-    check_topic,
     close,
     stop_on_signals,
     take_raw,
@@ -87,11 +86,10 @@ from handover_live.serve import _EventLog
 from handover_live.ur import (
     BASE_FRAME,
     COMMAND_TOPICS,
-    JOINT_STATES_TOPIC,
     WRENCH_FRAME,
-    WRENCH_TOPIC,
     JointOrder,
     ToolDescription,
+    WireTopics,
     state_fields,
     trajectory_points,
 )
@@ -108,22 +106,8 @@ TAKE_BATCH = 64
 CommandInterface = Literal["trajectory", "velocity"]
 
 
-class ControlTopics(StrictModel):
-    joint_states: str = JOINT_STATES_TOPIC
-    wrench: str = WRENCH_TOPIC
-    hand: str = "/hand/pose"
-    body: str = "/person/points"
-    start: str = "/handover/start"
-    command: str | None = Field(None, description="None: the command interface's topic")
-    release: str = "/gripper/release"
-    state: str = "/handover/state"
+class ControlTopics(WireTopics):
     grasp: str | None = Field(None, description="std_msgs/Bool grasp signal (None: not used)")
-    tool: str = "/handover/tool"
-
-    @field_validator("*")
-    @classmethod
-    def _ros_names(cls, v: str | None) -> str | None:
-        return None if v is None else check_topic(v)
 
 
 class ControlConfig(StrictModel):
@@ -436,8 +420,6 @@ class _Commander:
         self.dt_s = dt_s
         self.last_q: list[float] | None = None
         self.last_ns = 0  # the stamp of the last joint state answered
-        self.last_nonzero = False
-        self.sent = 0
 
     def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
         self.last_q = q
@@ -450,8 +432,6 @@ class _Commander:
         # The source timestamp is the joint state's stamp: the cell pairs the command
         # with its tick by it (a ROS 2 node ignores it).
         write_raw(self.ep.command, raw, stamp_ns)
-        self.last_nonzero = any(qdot)
-        self.sent += 1
 
     def zero(self) -> None:
         """Zero velocity; on the trajectory interface a trajectory holding the last
@@ -464,8 +444,6 @@ class _Commander:
         else:
             raw = encode_float64_multi_array([0.0] * 6)
         write_raw(self.ep.command, raw, self.last_ns or None)
-        self.last_nonzero = False
-        self.sent += 1
 
 
 def control(

@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field
 
 from controller.config import ControllerConfig
 from controller.handover import Phase, stamp_ns, tick_time_s
@@ -68,7 +68,6 @@ from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
     Transport,
-    check_topic,
     close,
     stop_on_signals,
     take_raw,
@@ -98,12 +97,12 @@ from handover_live.msgs import (
 from handover_live.ur import (
     BASE_FRAME,
     COMMAND_TOPICS,
-    JOINT_STATES_TOPIC,
+    GRASP_TOPIC,
     WRENCH_FRAME,
-    WRENCH_TOPIC,
     JointOrder,
     ToolDescription,
     TrajectoryFollower,
+    WireTopics,
     read_state,
 )
 from handover_ml.config import StrictModel
@@ -121,23 +120,9 @@ PHASES = {p.value for p in Phase}
 CONTROLLER_FAULTS = ("detector_error",)
 
 
-class CellTopics(StrictModel):
-    joint_states: str = JOINT_STATES_TOPIC
-    wrench: str = WRENCH_TOPIC
-    hand: str = "/hand/pose"
-    body: str = "/person/points"
-    start: str = "/handover/start"
-    command: str | None = Field(None, description="None: the command interface's topic")
-    release: str = "/gripper/release"
-    state: str = "/handover/state"
-    grasp: str = "/hand/grasp"
-    tool: str = "/handover/tool"
+class CellTopics(WireTopics):
+    grasp: str = GRASP_TOPIC
     clock: str = "/clock"
-
-    @field_validator("*")
-    @classmethod
-    def _ros_names(cls, v: str | None) -> str | None:
-        return None if v is None else check_topic(v)
 
 
 class SimCellConfig(StrictModel):
@@ -213,7 +198,6 @@ class _WireOut:
     phase: Phase = Phase.IDLE
     gripper_open: bool = False
     watchdog: str = ""
-    qdot_cmd: Any = None
     iso_point: int = -1  # the controller's own ISO figures are not on the wire
     iso_excess_m_s: float = -math.inf
     cmd_excess_m_s: float = -math.inf
@@ -423,7 +407,7 @@ def run_cell_episode(
         cclock.offset_ns = time.time_ns()
     t0_ns = cclock.offset_ns
     # What the last episode's controller sent after its end is not this episode's.
-    _take_commands(wire, _Applied([0.0] * 6, 0.0, TrajectoryFollower(6, 0.0, None)), 0, 0.0, 0)
+    take_raw(wire.command, 1000)
     applied = _Applied(
         [0.0] * 6, 0.0, TrajectoryFollower(6, cfg.trajectory_kp_per_s, cfg.trajectory_cmd_timeout_s)
     )
@@ -504,7 +488,6 @@ def run_cell_episode(
                 answered = fresh
             _take_release_state(wire, applied, wout)
             qdot = _qdot(cfg, applied, obs.t_s, obs.q)
-            wout.qdot_cmd = qdot
             if (
                 stopping
                 and math.isnan(stop_ms)

@@ -27,9 +27,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import yaml
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from controller.config import CapsuleConfig, Vec3
+from handover_live.dds import check_topic
 from handover_live.msgs import ERROR as DIAGNOSTIC_ERROR
 from handover_live.msgs import OK as DIAGNOSTIC_OK
 from handover_live.msgs import WARN as DIAGNOSTIC_WARN
@@ -54,7 +55,28 @@ COMMAND_TOPICS = {"velocity": VELOCITY_TOPIC, "trajectory": TRAJECTORY_TOPIC}
 # The frames: the wrench broadcaster's (`tool0`, the flange) and the arm's base as the
 # controller's DH model has it (UR's `base`, the teach pendant's base frame).
 WRENCH_FRAME = "tool0"
+# The simulated hand's grasp signal (std_msgs/Bool), `sim-cell --grasp-signal`.
+GRASP_TOPIC = "/hand/grasp"
 BASE_FRAME = "base"
+
+
+class WireTopics(StrictModel):
+    """The cell's topics as both ends name them (`control` and `sim-cell` add their own)."""
+
+    joint_states: str = JOINT_STATES_TOPIC
+    wrench: str = WRENCH_TOPIC
+    hand: str = "/hand/pose"
+    body: str = "/person/points"
+    start: str = "/handover/start"
+    command: str | None = Field(None, description="None: the command interface's topic")
+    release: str = "/gripper/release"
+    state: str = "/handover/state"
+    tool: str = "/handover/tool"
+
+    @field_validator("*")
+    @classmethod
+    def _ros_names(cls, v: str | None) -> str | None:
+        return None if v is None else check_topic(v)
 
 
 class JointOrder:
