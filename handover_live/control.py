@@ -127,7 +127,9 @@ class ControlConfig(StrictModel):
         0.008, gt=0, description="the streamed trajectory's end, where it brings the arm to rest"
     )
     joint_state_timeout_ms: float = Field(
-        10.0, gt=0, description="no joint state for this long: zero is commanded"
+        10.0,
+        gt=0,
+        description="no joint state for this long after the last command: zero is commanded",
     )
     grasp_max_age_ms: float = Field(
         50.0, gt=0, description="a grasp message older than this does not allow a release"
@@ -549,8 +551,11 @@ def _control(
                     break
                 ep.waitset.wait(wait)
                 t_wake = time.perf_counter_ns()
-                _drain(node, ep, cfg, wrench_frame)
+                # The joint states first, then the rest: the cell publishes a tick's joint
+                # state last, so everything of that tick is in by then. Taken the other
+                # way, an input arriving between the two takes is one tick old.
                 states = take_raw(ep.joints, TAKE_BATCH)
+                _drain(node, ep, cfg, wrench_frame)
                 now = time.monotonic_ns()
                 if states:
                     skipped += len(states) - 1
@@ -561,7 +566,9 @@ def _control(
                     _publish(ep, cmd, node, tick, stamp, state_every)
                     t_out = time.perf_counter_ns()
                     timing.append((t_in - t_wake, t_step - t_in, t_out - t_step))
-                    last_js, silent = now, False
+                    # The timeout counts from the command just sent: a tick that took
+                    # long to compute is not joint states that stopped.
+                    last_js, silent = time.monotonic_ns(), False
                     if writer is not None and tick.out is not None:
                         writer.tick(
                             stamp / NS_PER_S,  # the wire's stamps: one time line for all

@@ -20,8 +20,10 @@ message opens the gripper for the rest of the episode.
 A command answers tick k when its DDS source timestamp is not older than tick k's stamp
 (`control` writes the joint state's stamp; a ROS 2 node writes its own clock, which is
 later). `lockstep`: the world steps when tick k's answer arrives, or after
-`lockstep_timeout_ms` (a missed tick: the held command); stamps are simulated time
-(continuous over the episodes) and `/clock` goes out, so a run is deterministic.
+`lockstep_timeout_ms` (a missed tick: the held command), and what comes after the
+answer waits for tick k + 1 (a node's timer zero on a loaded host is not the answer);
+stamps are simulated time (continuous over the episodes) and `/clock` goes out, so a run
+is deterministic.
 Without it the cell runs at wall-clock 500 Hz as ros2_control runs a UR: at T0 + k·dt
 tick k is published, and the command in by then (the answer to tick k - 1) drives the
 arm over the period; an answer that comes after the next tick went out is a missed tick
@@ -250,12 +252,13 @@ class _Applied:
 
 
 def _take_commands(
-    wire: _Wire, applied: _Applied, tick_ns: int, t_s: float, t0_ns: int
+    wire: _Wire, applied: _Applied, tick_ns: int, t_s: float, t0_ns: int, upto_answer: bool
 ) -> tuple[int, bool]:
-    """Apply every command waiting; returns (how many, whether one answers the tick
-    stamped `tick_ns`). `t0_ns`: the stamp of the episode's t = 0."""
+    """Apply every command waiting (`upto_answer`: up to the first that answers the
+    tick, the rest wait for the next one); returns (how many, whether one answers the
+    tick stamped `tick_ns`). `t0_ns`: the stamp of the episode's t = 0."""
     n, answered = 0, False
-    for raw, src in take_raw(wire.command, 50):
+    for raw, src in take_raw(wire.command, 1 if upto_answer else 50):
         n += 1
         answered = answered or src >= tick_ns
         if wire.trajectory:
@@ -288,15 +291,20 @@ def _await_answer(
     t0_ns: int,
     t_pub: float,
     end: float,
+    upto_answer: bool,
 ) -> tuple[int, bool, float]:
     """Take the commands until one answers the tick stamped `ns` or `end` (perf_counter
-    s) passes; returns (commands taken, answered, its latency from `t_pub` in us)."""
+    s) passes; returns (commands taken, answered, its latency from `t_pub` in us).
+    `upto_answer` (lockstep): what comes after the answer is the next tick's (a node's
+    timer zero sent after it must not replace it)."""
     n_all = 0
     while True:
-        n, ans = _take_commands(wire, applied, ns, t_s, t0_ns)
+        n, ans = _take_commands(wire, applied, ns, t_s, t0_ns, upto_answer)
         n_all += n
         if ans:
             return n_all, True, (time.perf_counter() - t_pub) * 1e6
+        if n and upto_answer:
+            continue
         left = end - time.perf_counter()
         if left <= 0:
             return n_all, False, math.nan
@@ -476,7 +484,7 @@ def run_cell_episode(
             if cclock.lockstep:  # the world waits for tick k's answer
                 t_w = time.perf_counter()
                 n, answered, lat = _await_answer(
-                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_pub + lock_s
+                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_pub + lock_s, True
                 )
                 wait_us = (time.perf_counter() - t_w) * 1e6
                 commands += n
@@ -519,7 +527,7 @@ def run_cell_episode(
             if not cclock.lockstep:
                 # Tick k's answer may come until tick k + 1 goes out (T0 + (k + 1) dt).
                 n, fresh, lat = _await_answer(
-                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_wall0 + obs.t_s
+                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_wall0 + obs.t_s, False
                 )
                 commands += n
                 if fresh:

@@ -3,7 +3,9 @@ quickly trained detectors."""
 
 from __future__ import annotations
 
+import logging
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -28,6 +30,16 @@ SMOKE_GBT = {
     "decision_period": 10,
     "gbt": {"max_iter": 10, "augmented_windows": 300},
 }
+
+
+@pytest.fixture(autouse=True)
+def _root_logging_restored() -> Iterator[None]:
+    """The CLI configures the root logger on the runner's stream, which the runner
+    closes: a later test's log line would go to a closed file."""
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    yield
+    root.handlers[:], root.level = handlers, level
 
 
 @pytest.fixture(scope="session")

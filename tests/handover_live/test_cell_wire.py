@@ -398,3 +398,46 @@ def test_in_real_time_a_command_drives_the_period_after_its_state(sim: object) -
     for i in fresh:
         # The stamps count from the episode's start, one period a tick.
         assert tr.applied_max_rad_s[i] == pytest.approx(speed(ticks[i] - 1))
+
+
+def test_in_lockstep_a_command_after_the_answer_waits_for_the_next_tick(sim: object) -> None:
+    """Lockstep's rule: tick k's answer drives tick k, and a command that follows it (a
+    node's joint-state timer sending zero on a loaded host) belongs to tick k + 1. A
+    stand-in node answers each joint state with a speed that names its tick and sends a
+    zero stamped alike right after it; every tick runs at its own answer's speed."""
+    domain = DOMAIN + 2
+    dt_ns = 2_000_000
+    stop = threading.Event()
+
+    def speed(k: int) -> float:
+        return 1e-3 * (1 + k % 5)
+
+    def node() -> None:
+        tr = Transport(domain)
+        try:
+            joints = tr.reader("/joint_states", type(joint_state([], [], [], 0)), "reliable", 50)
+            cmd = tr.writer(VELOCITY, Float64MultiArray)
+            ws = tr.waitset([joints])
+            first = None
+            while not stop.is_set():
+                ws.wait(10_000_000)
+                for raw, _ in take_raw(joints, 50):
+                    stamp = decode_joint_state(raw)[0]
+                    first = stamp if first is None else first
+                    k = (stamp - first) // dt_ns
+                    cmd.write(float64_multi_array([speed(k)] * 6), timestamp=stamp)
+                    cmd.write(float64_multi_array([0.0] * 6), timestamp=stamp)
+        finally:
+            close(tr)
+
+    t = threading.Thread(target=node, daemon=True)
+    t.start()
+    traces: dict[int, WireTrace] = {}
+    threading.Timer(3.0, stop.set).start()
+    cfg = cell(domain, "velocity", lockstep_timeout_ms=500.0)
+    sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
+    t.join()
+    tr = traces[0]
+    ticks = [round((x - tr.t_s[0]) * 1e9 / dt_ns) for x in tr.t_s]
+    assert len(ticks) > 100 and all(tr.answered)
+    assert tr.applied_max_rad_s == pytest.approx([speed(k) for k in ticks])
