@@ -166,6 +166,12 @@ class CellEpisodeResult(EpisodeResult):
     latency_max_us: float = float("nan")
     cell_tick_p50_us: float = float("nan")  # the cell's own work per tick (not waiting)
     cell_tick_p99_us: float = float("nan")
+    # Real time: the ticks whose own work ran past the next one's due time (the cell's
+    # clock then restarts from the late tick, as a simulator that loses real time does),
+    # and how late the cell published a tick against its schedule (its sleep's overshoot).
+    cell_overruns: int = 0
+    publish_late_p50_us: float = float("nan")
+    publish_late_p99_us: float = float("nan")
 
 
 @dataclass
@@ -179,6 +185,10 @@ class WireTrace:
     applied_max_rad_s: list[float] = field(default_factory=list)  # max |q_dot| applied
     true_max_rad_s: list[float] = field(default_factory=list)  # max |q_dot| of the arm
     gripper_open: list[bool] = field(default_factory=list)
+    # Real time: how late the tick went out against the cell's schedule (us), and
+    # whether the cell's own work for it ran past the next tick's due time.
+    late_us: list[float] = field(default_factory=list)
+    overran: list[bool] = field(default_factory=list)
 
 
 class _NoDetector:
@@ -430,6 +440,8 @@ def run_cell_episode(
     n_ticks = round(replay_cfg.max_duration_s / dt)
     latencies: list[float] = []
     busy_us: list[float] = []  # the cell's own work per tick (publish, monitor, step)
+    late_us: list[float] = []  # real time: each tick's publication after its schedule
+    overruns = 0
     missed = commands = published = 0
     outcome = None
     lock_s = cfg.lockstep_timeout_ms / 1e3
@@ -462,6 +474,8 @@ def run_cell_episode(
                 )
             ns = cclock.stamp(obs.t_s)
             t_tick = time.perf_counter()
+            if not cclock.lockstep:
+                late_us.append((t_tick - t_wall0 - obs.t_s) * 1e6)
             wait_us = 0.0
             if not started and obs.phase != "idle":
                 wire.start.write(Empty())
@@ -525,6 +539,7 @@ def run_cell_episode(
             obs = world.step(qdot, applied.gripper_open)
             busy_us.append((time.perf_counter() - t_tick) * 1e6 - wait_us)
             if not cclock.lockstep:
+                overran = time.perf_counter() > t_wall0 + obs.t_s
                 # Tick k's answer may come until tick k + 1 goes out (T0 + (k + 1) dt).
                 n, fresh, lat = _await_answer(
                     wire, applied, ns, obs.t_s, t0_ns, t_pub, t_wall0 + obs.t_s, False
@@ -534,6 +549,15 @@ def run_cell_episode(
                     latencies.append(lat)
                 else:
                     missed += 1
+                if trace is not None:
+                    trace.late_us.append(late_us[-1])
+                    trace.overran.append(overran)
+                if overran:
+                    # Tick k + 1 goes out now and the schedule counts from it: a cell that
+                    # ran on behind its schedule would publish with no period left for
+                    # the node, and count the node's misses for its own lateness.
+                    overruns += 1
+                    t_wall0 = time.perf_counter() - obs.t_s
                 _sleep_until(t_wall0 + obs.t_s)
             tally.after_step(obs.t_s, wout.phase, replay_cfg.settle_s)
             outcome = episode_outcome(obs, wout, tally, replay_cfg, tick == n_ticks - 1)
@@ -552,6 +576,7 @@ def run_cell_episode(
         ep, LoopEnd(outcome or "timeout", obs, [], stop_ms), seed, index, wall0, cpu0
     )
     lat = np.asarray(latencies) if latencies else np.full(1, np.nan)
+    late = np.asarray(late_us) if late_us else np.full(1, np.nan)
     return CellEpisodeResult(
         **{k: getattr(base, k) for k in EpisodeResult.__dataclass_fields__},
         ticks_published=published,
@@ -563,6 +588,9 @@ def run_cell_episode(
         latency_max_us=float(np.max(lat)),
         cell_tick_p50_us=float(np.percentile(busy_us, 50)) if busy_us else math.nan,
         cell_tick_p99_us=float(np.percentile(busy_us, 99)) if busy_us else math.nan,
+        cell_overruns=overruns,
+        publish_late_p50_us=float(np.percentile(late, 50)),
+        publish_late_p99_us=float(np.percentile(late, 99)),
     )
 
 
@@ -687,6 +715,10 @@ def _run_record(
         "commands": sum(r.commands for r in results),
         "missed_ticks": missed,
         "missed_fraction": missed / ticks if ticks else math.nan,
+        "cell_overruns": sum(r.cell_overruns for r in results),
+        "cell_overrun_fraction": sum(r.cell_overruns for r in results) / ticks
+        if ticks
+        else math.nan,
         "latency_p50_us_median": float(np.median([r.latency_p50_us for r in results]))
         if results
         else math.nan,

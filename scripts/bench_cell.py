@@ -6,9 +6,11 @@
 Starts `handover-ml control` (the detector given) and `handover-ml sim-cell` (real time
 unless `--lockstep`) on a domain of their own, waits for both, and prints one markdown
 row: outcomes, ISO violations (the cell's monitor), missed ticks, the command latency
-(joint state published -> command received, in the cell) and the node's own time per tick
-(inputs, controller, publishing). The cell's `episodes.csv` and `summary.json` stay in
-`--out`; `--json` appends the row to a JSON lines file.
+(joint state published -> command received, in the cell), the cell's own lateness (the
+ticks whose work ran past the next one's due time; the p99 of how late a tick went out)
+and the node's own time per tick (inputs, controller, publishing). The cell's
+`episodes.csv` and `summary.json` stay in `--out`; `--json` appends the row to a JSON
+lines file.
 """
 
 from __future__ import annotations
@@ -89,6 +91,9 @@ def run(args: argparse.Namespace) -> dict:
         "latency_p99_us_median": float(eps["latency_p99_us"].median()),
         "latency_p99_us_max": float(eps["latency_p99_us"].max()),
         "cell_tick_p99_us_median": float(eps["cell_tick_p99_us"].median()),
+        # The cell's own lateness: a tick out late leaves the node less than its period.
+        "cell_overrun_fraction": w["cell_overrun_fraction"],
+        "publish_late_p99_us_median": float(eps["publish_late_p99_us"].median()),
         "node_us": timing.groups() if timing else None,
         "node_stdout": node_out.strip(),
         "wall_s": wall_s,
@@ -137,8 +142,9 @@ def main() -> None:
     node = row["node_us"] or ("-",) * 6
     print(
         "| seed | mode | interface | episodes | failures | ISO violations | missed ticks "
-        "| latency p50 / p99 (median, worst episode) | node per tick p50/p99: inputs, "
-        "controller, publish (us) |\n|---|---|---|---|---|---|---|---|---|"
+        "| latency p50 / p99 (median, worst episode) | cell overruns, tick out late p99 "
+        "| node per tick p50/p99: inputs, controller, publish (us) |"
+        "\n|---|---|---|---|---|---|---|---|---|---|"
     )
     print(
         f"| {row['seed']} | {row['mode']}{', pinned' if row['pin'] else ''}"
@@ -148,6 +154,8 @@ def main() -> None:
         f"| {100 * row['missed_fraction']:.2f}% "
         f"| {row['latency_p50_us'] / 1e3:.2f} / {row['latency_p99_us_median'] / 1e3:.2f}, "
         f"{row['latency_p99_us_max'] / 1e3:.2f} ms "
+        f"| {100 * row['cell_overrun_fraction']:.2f}%, "
+        f"{row['publish_late_p99_us_median'] / 1e3:.2f} ms "
         f"| {node[0]}/{node[1]}, {node[2]}/{node[3]}, {node[4]}/{node[5]} |"
     )
     for f, c in row.get("by_fault", {}).items():

@@ -441,3 +441,58 @@ def test_in_lockstep_a_command_after_the_answer_waits_for_the_next_tick(sim: obj
     ticks = [round((x - tr.t_s[0]) * 1e9 / dt_ns) for x in tr.t_s]
     assert len(ticks) > 100 and all(tr.answered)
     assert tr.applied_max_rad_s == pytest.approx([speed(k) for k in ticks])
+
+
+def test_in_real_time_a_cell_that_overruns_restarts_its_schedule(
+    sim: object, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A simulator that loses real time: every 20th world step takes 6 ms, three
+    periods. Each is an overrun, and the next tick goes out at once with the schedule
+    counting from it, so the ticks after it are not published late (a cell that ran
+    on behind its schedule would publish the next few late, with no period left for
+    the node)."""
+    from sim_generator.world import HandoverWorld
+
+    step = HandoverWorld.step
+    calls = {"n": 0}
+
+    def slow_step(self: HandoverWorld, qdot: np.ndarray, gripper_open: bool) -> object:
+        calls["n"] += 1
+        if calls["n"] % 20 == 0:
+            time.sleep(0.006)
+        return step(self, qdot, gripper_open)
+
+    monkeypatch.setattr(HandoverWorld, "step", slow_step)
+    domain = DOMAIN + 3
+    stop = threading.Event()
+
+    def node() -> None:  # answers every joint state with zero
+        tr = Transport(domain)
+        try:
+            joints = tr.reader("/joint_states", type(joint_state([], [], [], 0)), "reliable", 50)
+            cmd = tr.writer(VELOCITY, Float64MultiArray)
+            ws = tr.waitset([joints])
+            while not stop.is_set():
+                ws.wait(10_000_000)
+                for raw, _ in take_raw(joints, 50):
+                    cmd.write(float64_multi_array([0.0] * 6), timestamp=decode_joint_state(raw)[0])
+        finally:
+            close(tr)
+
+    t = threading.Thread(target=node, daemon=True)
+    t.start()
+    traces: dict[int, WireTrace] = {}
+    threading.Timer(3.0, stop.set).start()
+    cfg = SimCellConfig(domain_id=domain, command_interface="velocity", wait_controller_s=30)
+    sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
+    t.join()
+    tr = traces[0]
+    overran = np.flatnonzero(tr.overran)
+    slow = len(tr.t_s) // 20
+    assert len(tr.t_s) > 400 and len(overran) >= slow - 1
+    # The tick after each overrun, and the one after that, out on their schedule: a
+    # sleep's overshoot, not the 4 ms the slow step lost.
+    late = np.asarray(tr.late_us)
+    idx = np.concatenate([overran + 1, overran + 2])
+    after = late[idx[idx < len(late)]]
+    assert np.median(after) < 500 and np.percentile(after, 90) < 1500
