@@ -706,6 +706,7 @@ def _run_record(
         summary["faults"] = summarize_faults(results)
     ticks = sum(r.ticks_published for r in results)
     missed = sum(r.missed_ticks for r in results)
+    overruns = sum(r.cell_overruns for r in results)
     lat = [r.latency_p99_us for r in results if math.isfinite(r.latency_p99_us)]
     summary["wire"] = {
         "command_interface": cfg.command_interface,
@@ -715,10 +716,8 @@ def _run_record(
         "commands": sum(r.commands for r in results),
         "missed_ticks": missed,
         "missed_fraction": missed / ticks if ticks else math.nan,
-        "cell_overruns": sum(r.cell_overruns for r in results),
-        "cell_overrun_fraction": sum(r.cell_overruns for r in results) / ticks
-        if ticks
-        else math.nan,
+        "cell_overruns": overruns,
+        "cell_overrun_fraction": overruns / ticks if ticks else math.nan,
         "latency_p50_us_median": float(np.median([r.latency_p50_us for r in results]))
         if results
         else math.nan,

@@ -13,7 +13,7 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -355,20 +355,25 @@ def test_bad_options_are_one_line_errors(args: list[str], message: str) -> None:
     assert message in res.output and res.output.count("\n") == 1
 
 
-def test_in_real_time_a_command_drives_the_period_after_its_state(sim: object) -> None:
-    """The difference real time makes, as ros2_control makes it on a UR: the command
-    answering tick k - 1 drives the arm over tick k. A stand-in node answers each joint
-    state with a speed that names its tick; the cell's applied speed at tick k is the
-    answer to k - 1 whenever that came in time."""
-    domain = DOMAIN + 1
-    dt_ns = 2_000_000
+DT_NS = round(DT_S * 1e9)
+
+
+def _speed(k: int) -> float:
+    """A joint speed that names its tick."""
+    return 1e-3 * (1 + k % 5)
+
+
+def _against_stand_in(
+    sim: object, cfg: SimCellConfig, answers: Callable[[int], list[float]]
+) -> WireTrace:
+    """One episode of the cell (`cfg`, the velocity interface) for 3 s against a
+    stand-in node that answers the joint state of tick k (counted from the episode's
+    first) with a velocity command per speed in `answers(k)`, each stamped as the
+    joint state; the episode's trace."""
     stop = threading.Event()
 
-    def speed(k: int) -> float:
-        return 1e-3 * (1 + k % 5)
-
     def node() -> None:
-        tr = Transport(domain)
+        tr = Transport(cfg.domain_id)
         try:
             joints = tr.reader("/joint_states", type(joint_state([], [], [], 0)), "reliable", 50)
             cmd = tr.writer(VELOCITY, Float64MultiArray)
@@ -379,8 +384,8 @@ def test_in_real_time_a_command_drives_the_period_after_its_state(sim: object) -
                 for raw, _ in take_raw(joints, 50):
                     stamp = decode_joint_state(raw)[0]
                     first = stamp if first is None else first
-                    k = (stamp - first) // dt_ns  # the tick, from the episode's first
-                    cmd.write(float64_multi_array([speed(k)] * 6), timestamp=stamp)
+                    for speed in answers((stamp - first) // DT_NS):
+                        cmd.write(float64_multi_array([speed] * 6), timestamp=stamp)
         finally:
             close(tr)
 
@@ -388,16 +393,27 @@ def test_in_real_time_a_command_drives_the_period_after_its_state(sim: object) -
     t.start()
     traces: dict[int, WireTrace] = {}
     threading.Timer(3.0, stop.set).start()
-    cfg = SimCellConfig(domain_id=domain, command_interface="velocity", wait_controller_s=30)
     sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
     t.join()
-    tr = traces[0]
-    ticks = [round(x * 1e9) // dt_ns for x in tr.t_s]
+    return traces[0]
+
+
+def _real_time(domain: int) -> SimCellConfig:
+    return SimCellConfig(domain_id=domain, command_interface="velocity", wait_controller_s=30)
+
+
+def test_in_real_time_a_command_drives_the_period_after_its_state(sim: object) -> None:
+    """The difference real time makes, as ros2_control makes it on a UR: the command
+    answering tick k - 1 drives the arm over tick k. A stand-in node answers each joint
+    state with a speed that names its tick; the cell's applied speed at tick k is the
+    answer to k - 1 whenever that came in time."""
+    tr = _against_stand_in(sim, _real_time(DOMAIN + 1), lambda k: [_speed(k)])
+    ticks = [round(x * 1e9) // DT_NS for x in tr.t_s]
     fresh = [i for i in range(1, len(ticks)) if tr.answered[i]]
     assert len(fresh) > 0.5 * len(ticks)
     for i in fresh:
         # The stamps count from the episode's start, one period a tick.
-        assert tr.applied_max_rad_s[i] == pytest.approx(speed(ticks[i] - 1))
+        assert tr.applied_max_rad_s[i] == pytest.approx(_speed(ticks[i] - 1))
 
 
 def test_in_lockstep_a_command_after_the_answer_waits_for_the_next_tick(sim: object) -> None:
@@ -405,42 +421,11 @@ def test_in_lockstep_a_command_after_the_answer_waits_for_the_next_tick(sim: obj
     node's joint-state timer sending zero on a loaded host) belongs to tick k + 1. A
     stand-in node answers each joint state with a speed that names its tick and sends a
     zero stamped alike right after it; every tick runs at its own answer's speed."""
-    domain = DOMAIN + 2
-    dt_ns = 2_000_000
-    stop = threading.Event()
-
-    def speed(k: int) -> float:
-        return 1e-3 * (1 + k % 5)
-
-    def node() -> None:
-        tr = Transport(domain)
-        try:
-            joints = tr.reader("/joint_states", type(joint_state([], [], [], 0)), "reliable", 50)
-            cmd = tr.writer(VELOCITY, Float64MultiArray)
-            ws = tr.waitset([joints])
-            first = None
-            while not stop.is_set():
-                ws.wait(10_000_000)
-                for raw, _ in take_raw(joints, 50):
-                    stamp = decode_joint_state(raw)[0]
-                    first = stamp if first is None else first
-                    k = (stamp - first) // dt_ns
-                    cmd.write(float64_multi_array([speed(k)] * 6), timestamp=stamp)
-                    cmd.write(float64_multi_array([0.0] * 6), timestamp=stamp)
-        finally:
-            close(tr)
-
-    t = threading.Thread(target=node, daemon=True)
-    t.start()
-    traces: dict[int, WireTrace] = {}
-    threading.Timer(3.0, stop.set).start()
-    cfg = cell(domain, "velocity", lockstep_timeout_ms=500.0)
-    sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
-    t.join()
-    tr = traces[0]
-    ticks = [round((x - tr.t_s[0]) * 1e9 / dt_ns) for x in tr.t_s]
+    cfg = cell(DOMAIN + 2, "velocity", lockstep_timeout_ms=500.0)
+    tr = _against_stand_in(sim, cfg, lambda k: [_speed(k), 0.0])
+    ticks = [round((x - tr.t_s[0]) * 1e9 / DT_NS) for x in tr.t_s]
     assert len(ticks) > 100 and all(tr.answered)
-    assert tr.applied_max_rad_s == pytest.approx([speed(k) for k in ticks])
+    assert tr.applied_max_rad_s == pytest.approx([_speed(k) for k in ticks])
 
 
 def test_in_real_time_a_cell_that_overruns_restarts_its_schedule(
@@ -463,30 +448,7 @@ def test_in_real_time_a_cell_that_overruns_restarts_its_schedule(
         return step(self, qdot, gripper_open)
 
     monkeypatch.setattr(HandoverWorld, "step", slow_step)
-    domain = DOMAIN + 3
-    stop = threading.Event()
-
-    def node() -> None:  # answers every joint state with zero
-        tr = Transport(domain)
-        try:
-            joints = tr.reader("/joint_states", type(joint_state([], [], [], 0)), "reliable", 50)
-            cmd = tr.writer(VELOCITY, Float64MultiArray)
-            ws = tr.waitset([joints])
-            while not stop.is_set():
-                ws.wait(10_000_000)
-                for raw, _ in take_raw(joints, 50):
-                    cmd.write(float64_multi_array([0.0] * 6), timestamp=decode_joint_state(raw)[0])
-        finally:
-            close(tr)
-
-    t = threading.Thread(target=node, daemon=True)
-    t.start()
-    traces: dict[int, WireTrace] = {}
-    threading.Timer(3.0, stop.set).start()
-    cfg = SimCellConfig(domain_id=domain, command_interface="velocity", wait_controller_s=30)
-    sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
-    t.join()
-    tr = traces[0]
+    tr = _against_stand_in(sim, _real_time(DOMAIN + 3), lambda k: [0.0])
     overran = np.flatnonzero(tr.overran)
     slow = len(tr.t_s) // 20
     assert len(tr.t_s) > 400 and len(overran) >= slow - 1
