@@ -15,9 +15,9 @@
   topic, as `/robot_description` carries the URDF: where the person grasps the object
   (the controller's tool point), the object's capsule, and the point the detector's
   torques are taken about.
-- The node's state: `diagnostic_msgs/DiagnosticStatus` (`state_status`,
-  `read_state`): the phase as its message, α, the score, the watchdog and the
-  handover count as key-values.
+- The node's state: `diagnostic_msgs/DiagnosticStatus` (`state_fields`, `state_status`,
+  `read_state`): the phase as its message, α, the score, the watchdog and the handover
+  count as key-values.
 """
 
 from __future__ import annotations
@@ -276,19 +276,9 @@ def state_fields(
     return level, name, phase, "", values
 
 
-def state_status(
-    phase: str,
-    alpha: float,
-    p_open: float,
-    watchdog: str,
-    handover: int,
-    gripper_open: bool,
-    name: str = "handover",
-) -> DiagnosticStatus:
+def state_status(fields: tuple[int, str, str, str, list[tuple[str, str]]]) -> DiagnosticStatus:
     """`state_fields` as a message."""
-    level, name, message, hw, values = state_fields(
-        phase, alpha, p_open, watchdog, handover, gripper_open, name
-    )
+    level, name, message, hw, values = fields
     return DiagnosticStatus(
         level=level,
         name=name,

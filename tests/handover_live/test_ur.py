@@ -14,6 +14,7 @@ from handover_live.ur import (
     ToolDescription,
     TrajectoryFollower,
     read_state,
+    state_fields,
     state_status,
     trajectory_points,
 )
@@ -298,14 +299,18 @@ def test_tool_description_not_a_mapping() -> None:
 
 # ---- the state message ---------------------------------------------------------------
 def test_state_levels() -> None:
-    assert state_status("approach", 0.5, 0.1, "", 1, False).level == 0  # OK
-    assert state_status("approach", 0.0, 0.1, "ft_stale", 1, False).level == 1  # WARN
-    assert state_status("fault", 0.0, 0.1, "", 1, False).level == 2  # ERROR
-    assert state_status("fault", 0.0, 0.1, "nan", 1, False).level == 2  # fault over watchdog
+    assert state_status(state_fields("approach", 0.5, 0.1, "", 1, False)).level == 0  # OK
+    assert state_status(state_fields("approach", 0.0, 0.1, "ft_stale", 1, False)).level == 1  # WARN
+    assert state_status(state_fields("fault", 0.0, 0.1, "", 1, False)).level == 2  # ERROR
+    assert (
+        state_status(state_fields("fault", 0.0, 0.1, "nan", 1, False)).level == 2
+    )  # fault over watchdog
 
 
 def test_read_state_and_cdr_round_trip() -> None:
-    msg = state_status("contact", 0.123456789, 0.75, "tracking_lost", 3, True, name="hv")
+    msg = state_status(
+        state_fields("contact", 0.123456789, 0.75, "tracking_lost", 3, True, name="hv")
+    )
     assert msg.name == "hv"
     want = {
         "phase": "contact",
@@ -320,7 +325,7 @@ def test_read_state_and_cdr_round_trip() -> None:
     assert back.level == 1
     assert back.name == "hv"
     assert read_state(back) == want
-    closed = state_status("idle", 0.0, float("nan"), "", 0, False)
+    closed = state_status(state_fields("idle", 0.0, float("nan"), "", 0, False))
     assert read_state(DiagnosticStatus.deserialize(closed.serialize())) == {
         "phase": "idle",
         "alpha": "0",
