@@ -251,7 +251,15 @@ class Tally:
         """The ISO check of one tick from the world's true state, before its command is
         known (the object is the robot's while the gripper holds it: not once released,
         nor once it fell out of the closed gripper)."""
-        mt = self.monitor.tick(data, not self.gripper_open and not obs.object_dropped)
+        return self.add(self.monitor.tick(data, self.robot_holds(obs)))
+
+    def robot_holds(self, obs: Any) -> bool:
+        """Whether the object is the robot's for the ISO check of this tick (before the
+        tick's command is noted)."""
+        return not self.gripper_open and not obs.object_dropped
+
+    def add(self, mt: Any) -> Any:
+        """Add the monitor's worst pair of one tick (`MonitorTick`); returns it."""
         if mt.excess_m_s > self.worst[0]:
             self.worst = (mt.excess_m_s, mt.speed_m_s, mt.limit_m_s)
             self.worst_pair = mt.pair

@@ -51,6 +51,23 @@ class MonitorTick:
     pair: str = ""
 
 
+@dataclass(frozen=True)
+class WorldState:
+    """What the monitor reads of a world at one tick, copied: a cell that must keep its
+    period records the states and has them judged after the episode, in order."""
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
+
+    @classmethod
+    def of(cls, data: mujoco.MjData) -> WorldState:
+        return cls(
+            data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(), data.mocap_quat.copy()
+        )
+
+
 class IsoMonitor:
     """The monitor of one world (`HandoverWorld.model`/`data`); `tick` once per period."""
 
@@ -122,8 +139,11 @@ class IsoMonitor:
         ssm = ssm_limit(self.params, self.stopping, sep, v_h, t_stop)
         return ssm if ssm > pfl else pfl
 
-    def tick(self, world_data: mujoco.MjData, object_held_by_robot: bool) -> MonitorTick:
-        """The worst pair at the world's present state (positions and velocities).
+    def tick(
+        self, world_data: mujoco.MjData | WorldState, object_held_by_robot: bool
+    ) -> MonitorTick:
+        """The worst pair at the world's present state (positions and velocities), or at
+        a recorded one (`WorldState`: the same figures, the ticks taken in order).
 
         The world's data are only read: the monitor works on its own `MjData`, given the
         world's joint positions, velocities and the person's (mocap) poses, so that it

@@ -17,7 +17,7 @@ import mujoco
 import pytest
 
 from controller.safety import SafetyParams
-from handover_closed_loop.iso_monitor import IsoMonitor
+from handover_closed_loop.iso_monitor import IsoMonitor, WorldState
 
 DT = 0.002
 PARAMS = SafetyParams(
@@ -115,3 +115,21 @@ def test_pruning_skips_only_pairs_that_cannot_violate():
             assert pruned.excess_m_s == full.excess_m_s
         else:
             assert not pruned.excess_m_s > 0.0
+
+
+def test_recorded_states_judged_afterwards_give_the_live_figures():
+    """The cell records `WorldState`s and has them judged after the episode: tick by
+    tick the figures of a monitor that read the live data, the person moving (its
+    velocity is a difference between ticks) and the link turning faster."""
+    m, d = _scene(0.3)
+    live, later = _monitor(m), _monitor(m)
+    got, recorded = [], []
+    for k in range(40):
+        d.qvel[0] = 0.05 * k
+        d.mocap_pos[0] = (0.5, 0.3 - 0.004 * k, 0.001 * k)
+        mujoco.mj_step(m, d)
+        got.append(live.tick(d, True))
+        recorded.append(WorldState.of(d))
+    d.qvel[0] = d.mocap_pos[0, 1] = 0.0  # the world steps on: the records are copies
+    assert [later.tick(state, True) for state in recorded] == got
+    assert any(mt.excess_m_s > 0.0 for mt in got) and any(mt.excess_m_s < 0.0 for mt in got)

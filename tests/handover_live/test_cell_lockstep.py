@@ -60,11 +60,14 @@ def test_lockstep_on_the_wire_hands_over_as_replay(
     assert all(r.missed_ticks == 0 for r in run.results)
     for got, ref in zip(run.results, want, strict=True):
         if interface == "velocity":
-            # The same ticks bit for bit: the release tick, the true peak force, the end.
+            # The same ticks bit for bit: the release tick, the true peak force, the end,
+            # and the ISO monitor's worst pair (judged after the episode from the cell's
+            # recorded states, in replay tick by tick).
             np.testing.assert_array_equal(
-                [got.release_s, got.duration_s, got.peak_ft_change_n],
-                [ref.release_s, ref.duration_s, ref.peak_ft_change_n],
+                [got.release_s, got.duration_s, got.peak_ft_change_n, got.max_iso_excess_m_s],
+                [ref.release_s, ref.duration_s, ref.peak_ft_change_n, ref.max_iso_excess_m_s],
             )
+            assert got.iso_worst_pair == ref.iso_worst_pair
         else:
             # The trajectory controller adds its position term (kp (q_ref - q), ~1e-17 rad
             # here) and the last bits grow through the contacts: within 3 ticks.
