@@ -149,6 +149,18 @@ def machine_description() -> str:
     return f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs{model}"
 
 
+def cpu_steal_total() -> tuple[int, int] | None:
+    """(steal, all) CPU time in ticks since boot, from /proc/stat's `cpu` line (Linux):
+    the time a virtual machine's CPUs were runnable but the hypervisor ran something else
+    (proc(5)). None where there is no /proc/stat."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    except OSError:
+        return None
+    ticks = [int(x) for x in fields]
+    return ticks[7] if len(ticks) > 7 else 0, sum(ticks[:8])
+
+
 def results_markdown(tables: list[Table], machine: str, date: str) -> str:
     """The headline tables as Markdown, with the machine and date they ran on."""
     out = []

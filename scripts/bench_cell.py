@@ -8,7 +8,8 @@ unless `--lockstep`) on a domain of their own, waits for both, and prints one ma
 row: outcomes, ISO violations (the cell's monitor), missed ticks, the command latency
 (joint state published -> command received, in the cell), the cell's own lateness (the
 ticks whose work ran past the next one's due time; the p99 of how late a tick went out)
-and the node's own time per tick (inputs, controller, publishing). The cell's
+the node's own time per tick (inputs, controller, publishing) and the CPU time the host's
+hypervisor took from this machine during the run (steal). The cell's
 `episodes.csv` and `summary.json` stay in `--out`; `--json` appends the row to a JSON
 lines file.
 """
@@ -26,6 +27,8 @@ import time
 from pathlib import Path
 
 import pandas as pd
+
+from handover_ml.report import cpu_steal_total
 
 log = logging.getLogger("bench_cell")
 CLI = [sys.executable, "-m", "handover_ml.cli"]
@@ -55,13 +58,16 @@ def run(args: argparse.Namespace) -> dict:
         ctl = ["chrt", "-f", str(args.node_priority), *ctl]
     ctl_err = (out / "control.log").open("w")
     node = subprocess.Popen(ctl, stdout=subprocess.PIPE, stderr=ctl_err, text=True)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), cpu_steal_total()
     try:
         res = subprocess.run(cell, capture_output=True, text=True, check=False)
     finally:
         node.send_signal(signal.SIGINT)
         node_out, _ = node.communicate(timeout=60)
-    wall_s = time.perf_counter() - t0
+    wall_s, cpu1 = time.perf_counter() - t0, cpu_steal_total()
+    steal = None
+    if cpu0 is not None and cpu1 is not None and cpu1[1] > cpu0[1]:
+        steal = (cpu1[0] - cpu0[0]) / (cpu1[1] - cpu0[1])
     if res.returncode != 0:
         raise SystemExit(f"sim-cell failed:\n{res.stderr[-2000:]}")
     summary = json.loads((out / "cell" / "summary.json").read_text())
@@ -97,6 +103,8 @@ def run(args: argparse.Namespace) -> dict:
         "node_us": timing.groups() if timing else None,
         "node_stdout": node_out.strip(),
         "wall_s": wall_s,
+        # The host's share: CPU time the hypervisor took from this machine during the run.
+        "host_steal_fraction": steal,
     }
     if args.faults:
         # Per fault: the drops, and the releases while the hand did not hold the object.
@@ -140,11 +148,12 @@ def main() -> None:
         with Path(args.json).open("a") as f:
             f.write(json.dumps(row) + "\n")
     node = row["node_us"] or ("-",) * 6
+    steal = row["host_steal_fraction"]
     print(
         "| seed | mode | interface | episodes | failures | ISO violations | missed ticks "
         "| latency p50 / p99 (median, worst episode) | cell overruns, tick out late p99 "
-        "| node per tick p50/p99: inputs, controller, publish (us) |"
-        "\n|---|---|---|---|---|---|---|---|---|---|"
+        "| node per tick p50/p99: inputs, controller, publish (us) | host steal |"
+        "\n|---|---|---|---|---|---|---|---|---|---|---|"
     )
     print(
         f"| {row['seed']} | {row['mode']}{', pinned' if row['pin'] else ''}"
@@ -156,7 +165,8 @@ def main() -> None:
         f"{row['latency_p99_us_max'] / 1e3:.2f} ms "
         f"| {100 * row['cell_overrun_fraction']:.2f}%, "
         f"{row['publish_late_p99_us_median'] / 1e3:.2f} ms "
-        f"| {node[0]}/{node[1]}, {node[2]}/{node[3]}, {node[4]}/{node[5]} |"
+        f"| {node[0]}/{node[1]}, {node[2]}/{node[3]}, {node[4]}/{node[5]} "
+        f"| {'-' if steal is None else f'{100 * steal:.1f}%'} |"
     )
     for f, c in row.get("by_fault", {}).items():
         print(
