@@ -123,6 +123,10 @@ class ControllerInput(NamedTuple):
     hand_t_s: float
     request: bool = True
     body_m: Sequence[np.ndarray] | None = None
+    # FT readings between the last tick's and `wrench`, oldest first, as (t_s, wrench):
+    # a node that fell behind the sensor still gives the detector every reading (its
+    # window is the last 500 readings, not the last 500 ticks it computed).
+    earlier_wrenches: Sequence[tuple[float, Sequence[float]]] = ()
 
 
 @dataclass(slots=True)
@@ -437,24 +441,36 @@ class HandoverController:
         Returns (the detector's release decision, whether a reading was accepted now),
         or None when the detector failed (FAULT)."""
         decision = False
-        accepted = False
-        if self._last_ft_t is None or inp.wrench_t_s > self._last_ft_t:
-            self._last_ft_t = inp.wrench_t_s
-            if self._plausible(wrench):
-                accepted = True
-                self._valid_ft_t = inp.wrench_t_s
-                try:
-                    decision = bool(self.detector.push(np.asarray(inp.wrench, dtype=float)))
-                except Exception as err:  # noqa: BLE001 - any detector failure stops the arm
-                    log.error(
-                        "t=%.3f s: the detector failed (%s: %s): stopping (FAULT)",
-                        inp.t_s,
-                        type(err).__name__,
-                        err,
-                    )
-                    self._set_phase(Phase.FAULT, inp.t_s)
-                    return None
-        return decision, accepted
+        for t_s, earlier in inp.earlier_wrenches:
+            got = self._one_reading(inp.t_s, t_s, _floats(earlier))
+            if got is None:
+                return None
+            decision = decision or got[0]  # a decision reading among them counts
+        got = self._one_reading(inp.t_s, inp.wrench_t_s, wrench)
+        return None if got is None else (decision or got[0], got[1])
+
+    def _one_reading(
+        self, tick_s: float, t_s: float, wrench: list[float]
+    ) -> tuple[bool, bool] | None:
+        """One reading taken at `t_s` (`_take_reading`): (decision, accepted), None on a
+        detector failure. A reading not newer than the last one is not given again."""
+        if self._last_ft_t is not None and t_s <= self._last_ft_t:
+            return False, False
+        self._last_ft_t = t_s
+        if not self._plausible(wrench):
+            return False, False
+        self._valid_ft_t = t_s
+        try:
+            return bool(self.detector.push(np.array(wrench, dtype=float))), True
+        except Exception as err:  # noqa: BLE001 - any detector failure stops the arm
+            log.error(
+                "t=%.3f s: the detector failed (%s: %s): stopping (FAULT)",
+                tick_s,
+                type(err).__name__,
+                err,
+            )
+            self._set_phase(Phase.FAULT, tick_s)
+            return None
 
     def _stiff_command(
         self, q: list[float], qdot: list[float], q_des: list[float], qd_des: list[float]

@@ -1,12 +1,14 @@
 """`handover-ml control`: the handover controller as a ROS 2 node on a UR arm's topics.
 
-Each joint state (`/joint_states`) is a control tick: the node takes the latest wrench
-(`/force_torque_sensor_broadcaster/wrench`, flange frame `tool0`), the latest hand pose
-(`geometry_msgs/PoseStamped` in the base frame) and the person's other tracked points
-(`geometry_msgs/PoseArray`, `safety.tracked_points[1:]` in order, stamped as the hand),
-runs `HandoverController.step`, and sends the six joint velocities, within the arm's
-limits, to the arm's velocity controller (`Float64MultiArray`) or streamed as a joint
-trajectory (`JointTrajectory`: `handover_live.ur.trajectory_points`). The release goes
+Each joint state (`/joint_states`) is a control tick: the node takes the wrenches
+(`/force_torque_sensor_broadcaster/wrench`, flange frame `tool0`: the latest for the
+admittance, every reading since the last tick for the detector), the latest hand pose
+(`geometry_msgs/PoseStamped` in the base frame) with the person's other tracked points
+of the same tracker frame (`geometry_msgs/PoseArray`, `safety.tracked_points[1:]` in
+order, stamped as the hand), runs `HandoverController.step`, and sends the six joint
+velocities, within the arm's limits, to the arm's velocity controller
+(`Float64MultiArray`) or streamed as a joint trajectory (`JointTrajectory`:
+`handover_live.ur.trajectory_points`). The release goes
 out once per handover on the release topic (`std_msgs/Bool` true, as `serve` sends it),
 the phase, α, score and watchdog on the state topic (`diagnostic_msgs/DiagnosticStatus`).
 
@@ -34,6 +36,7 @@ import math
 import struct
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,6 +106,9 @@ log = logging.getLogger(__name__)
 
 NS_PER_S = 1_000_000_000
 TAKE_BATCH = 64
+# Tracker frames kept per topic to pair a hand with its body points by stamp: the two
+# topics are at most a frame apart as a tick reads them; a few more cover reordering.
+PAIRING_FRAMES = 4
 CommandInterface = Literal["trajectory", "velocity"]
 
 
@@ -192,6 +198,7 @@ class Tick:
     t_s: float
     q: list[float]
     qdot: list[float]
+    hand: np.ndarray | None = None  # the hand pose the controller was given
 
 
 @dataclass
@@ -218,10 +225,17 @@ class ControlNode:
         # the stamp of the tick it was reset at (`tick_time_s`).
         self.wrench: tuple[float, ...] | None = None
         self.wrench_ns = 0
-        self.hand: np.ndarray | None = None
+        self._given_ns = 0  # the stamp of the reading the last tick had
+        # Readings since the last tick older than `wrench` (a late node's backlog).
+        self._earlier: deque[tuple[int, tuple[float, ...]]] = deque(maxlen=TAKE_BATCH)
+        self.hand: np.ndarray | None = None  # the newest hand pose and its stamp
         self.hand_ns: int | None = None
-        self.body: list[np.ndarray] | None = None
+        self.body: list[np.ndarray] | None = None  # the newest body points and stamp
         self.body_ns: int | None = None
+        # The last few tracker frames of each topic, by stamp: a tick pairs the newest
+        # hand that has its frame's body points (`_person`).
+        self._hands: deque[tuple[int, np.ndarray]] = deque(maxlen=PAIRING_FRAMES)
+        self._bodies: dict[int, list[np.ndarray]] = {}
         self.t0_ns = 0
         self._n_body = len(self.ctrl_cfg.safety.tracked_points) - 1
         self._released = False
@@ -264,6 +278,10 @@ class ControlNode:
         log.info("handover %d: start", self.handover)
 
     def set_wrench(self, values: tuple[float, ...], stamp_ns: int) -> None:
+        """A new reading; the one it replaces goes to the next tick's earlier readings
+        unless a tick has had it (the detector is given every reading, in order)."""
+        if self.wrench is not None and self.wrench_ns > self._given_ns:
+            self._earlier.append((self.wrench_ns, self.wrench))
         self.wrench = values
         self.wrench_ns = stamp_ns
 
@@ -278,6 +296,7 @@ class ControlNode:
         self._check_frame(frame, self.cfg.topics.hand)
         self.hand = np.array(xyz, dtype=float)
         self.hand_ns = stamp_ns
+        self._hands.append((stamp_ns, self.hand))
 
     def set_body(self, stamp_ns: int, frame: str, points: list[tuple[float, ...]]) -> None:
         self._check_frame(frame, self.cfg.topics.body)
@@ -288,6 +307,26 @@ class ControlNode:
             )
         self.body = [np.array(p, dtype=float) for p in points]
         self.body_ns = stamp_ns
+        self._bodies[stamp_ns] = self.body
+        while len(self._bodies) > PAIRING_FRAMES:
+            del self._bodies[next(iter(self._bodies))]
+
+    def _person(self) -> tuple[np.ndarray | None, int | None, list[np.ndarray] | None]:
+        """(hand, its stamp, the body points of the same tracker frame or None).
+
+        The hand and the body come on two topics: a tick that falls between a frame's
+        hand and its body points (the tracker, or a cell, publishing the next frame as
+        the node reads) uses the newest frame that has both, not the new hand without
+        points (tracking lost: the arm would stop) nor with an older frame's points."""
+        if not self._hands:
+            return None, None, None
+        if self._n_body:
+            for ns, hand in reversed(self._hands):
+                body = self._bodies.get(ns)
+                if body is not None:
+                    return hand, ns, body
+        ns, hand = self._hands[-1]
+        return hand, ns, None
 
     def set_grasp(self, value: bool) -> None:
         if self.gate is not None:
@@ -316,19 +355,22 @@ class ControlNode:
         if self.wrench is None:  # nothing to decide on yet
             return Tick([0.0] * 6, False, None, t_s, q, qd)
         # The body points count only with the hand's stamp (one tracker frame).
-        body = self.body if self._n_body and self.body_ns == self.hand_ns else None
-        hand_t = -math.inf if self.hand_ns is None else tick_time_s(self.hand_ns - self.t0_ns)
+        hand, hand_ns, body = self._person()
+        hand_t = -math.inf if hand_ns is None else tick_time_s(hand_ns - self.t0_ns)
         inp = ControllerInput(
             t_s,
             np.array(q),
             np.array(qd),
             np.array(self.wrench),
             tick_time_s(self.wrench_ns - self.t0_ns),
-            self.hand,
+            hand,
             hand_t,
             self.request,
             body,
+            [(tick_time_s(ns - self.t0_ns), w) for ns, w in self._earlier],
         )
+        self._earlier.clear()
+        self._given_ns = self.wrench_ns
         out = self.ctrl.step(inp)
         cmd = out.qdot_cmd.tolist()
         if not all(math.isfinite(v) for v in cmd):
@@ -344,7 +386,7 @@ class ControlNode:
             self._reset_pending = True  # idle and taring for the next one
         elif self.request and out.phase is Phase.FAULT:
             self._end(f"fault ({out.watchdog})")
-        return Tick(cmd, release, out, t_s, q, qd)
+        return Tick(cmd, release, out, t_s, q, qd, hand)
 
 
 # ---- the DDS loop ----------------------------------------------------------------------
@@ -466,7 +508,7 @@ def control(
 
 def _drain(node: ControlNode, ep: _Endpoints, cfg: ControlConfig, wrench_frame: bytes) -> None:
     """Everything but the joint states, in the order a tick needs it: the tool (it resets
-    the sequence), the start, the grasp, the person, the newest wrench."""
+    the sequence), the start, the grasp, the person, the wrenches."""
     # Raw takes throughout: a Python `take` costs ~10 us even on an empty reader.
     for raw, _ in take_raw(ep.tool, 4):
         text = String.deserialize(raw).data
@@ -479,17 +521,16 @@ def _drain(node: ControlNode, ep: _Endpoints, cfg: ControlConfig, wrench_frame: 
         grasps = take_raw(ep.grasp, 16)
         if grasps:
             node.set_grasp(bool(grasps[-1][0][4]))
-    hands = take_raw(ep.hand, TAKE_BATCH)
-    if hands:
-        stamp, frame, xyz, _ = decode_pose_stamped(hands[-1][0])
+    # The last frames of each (not only the newest): a hand and its body points pair
+    # by stamp, and one of the two may be a frame ahead of the other.
+    for raw, _ in take_raw(ep.hand, TAKE_BATCH)[-PAIRING_FRAMES:]:
+        stamp, frame, xyz, _ = decode_pose_stamped(raw)
         node.set_hand(stamp, frame, xyz)
-    bodies = take_raw(ep.body, TAKE_BATCH)
-    if bodies:
-        stamp, frame, pts = decode_pose_array(bodies[-1][0])
+    for raw, _ in take_raw(ep.body, TAKE_BATCH)[-PAIRING_FRAMES:]:
+        stamp, frame, pts = decode_pose_array(raw)
         node.set_body(stamp, frame, pts)
-    wrenches = take_raw(ep.wrench, TAKE_BATCH)
-    if wrenches:
-        raw = wrenches[-1][0]
+    # Every reading, in order: a node that fell behind still gives the detector each.
+    for raw, _ in take_raw(ep.wrench, TAKE_BATCH):
         if raw[12 : 12 + len(wrench_frame)] != wrench_frame:
             frame = WrenchStamped.deserialize(raw).header.frame_id
             raise InputError(
@@ -576,7 +617,7 @@ def _control(
                             np.array(tick.q),
                             np.array(tick.qdot),
                             tick.out.gripper_open,
-                            node.hand,
+                            tick.hand,
                         )
                 elif not silent and now - last_js > timeout_ns:
                     cmd.zero()

@@ -483,3 +483,36 @@ def test_a_nonfinite_reading_never_opens_the_gripper(detector):
     outs, _ = run(ctrl, lambda t: hand, 2500, wrench_of_t=wrench)
     assert not any(o.gripper_open for o in outs)
     assert outs[-1].watchdog == "ft_stale" and not np.any(outs[-1].qdot_cmd)
+
+
+def test_a_late_ticks_earlier_readings_reach_the_detector_in_order_once():
+    """A node that fell behind the sensor gives the readings since its last tick as
+    `earlier_wrenches`: the detector gets every reading once and in order, as a tick per
+    reading gives them; a spike among them is dropped; a decision on one is the tick's."""
+    level_n = 5.5
+    readings = [np.r_[float(k % 7), 0.0, 0.0, 0.0, 0.0, 0.0] for k in range(298)]
+    readings[40] = np.r_[120.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # a bad packet, given as earlier
+    ctrl = HandoverController(ControllerConfig(), ForceDetector(level_n))
+    hand = _hand_near_home(ctrl)
+    q = np.asarray(ctrl.cfg.sequence.home_q_rad, dtype=float)
+    outs, gave = [], []
+    for k in range(0, 298, 3):  # a tick every third reading, the last at 297
+        earlier = [(j * DT, readings[j]) for j in range(max(k - 2, 0), k)]
+        inp = _inp(k * DT, q.copy(), np.zeros(6), readings[k], k * DT, hand, k * DT)
+        out = ctrl.step(inp._replace(earlier_wrenches=earlier))
+        q = q + out.qdot_cmd * 3 * DT
+        outs.append(out)
+        gave.append([readings[j][0] for j in range(max(k - 2, 0), k + 1) if j != 40])
+    pushed = [w[0] for w in ctrl.detector.pushed]
+    assert pushed == [r[0] for j, r in enumerate(readings) if j != 40]
+    assert ctrl.ft_rejected == 1
+    moving = [i for i, o in enumerate(outs) if o.phase is Phase.APPROACH]
+    assert len(moving) > 50
+    assert [outs[i].release_decision for i in moving] == [
+        any(f > level_n for f in gave[i]) for i in moving
+    ]
+    # Readings a tick already had are not given again.
+    n = len(ctrl.detector.pushed)
+    again = _inp(300 * DT, q, np.zeros(6), readings[-1], 297 * DT, hand, 300 * DT)
+    ctrl.step(again._replace(earlier_wrenches=[(296 * DT, readings[-2])]))
+    assert len(ctrl.detector.pushed) == n

@@ -210,10 +210,71 @@ def test_time_counts_from_the_reset_tick(
     assert seen[-1].hand_t_s == 0.003
     assert seen[-1].request
     assert seen[-1].body_m is not None and len(seen[-1].body_m) == n
-    # The body from another tracker frame than the hand's does not count.
-    node.set_body(S + 3_500_000, "base", [(1.0, 0.0, 1.0)] * n)
+    # The body from another tracker frame than the hand's does not count: the hand's
+    # own frame's points do.
+    node.set_body(S + 3_500_000, "base", [(2.0, 0.0, 1.0)] * n)
     tick(node, S + 6_000_000)
-    assert seen[-1].body_m is None
+    assert seen[-1].hand_t_s == 0.003
+    assert [p.tolist() for p in seen[-1].body_m] == [[1.0, 0.0, 1.0]] * n
+    # A hand whose frame has no points at all: tracking lost (no body).
+    node2, _ = make_node(ctrl_cfg)
+    seen2 = forced(node2, monkeypatch, [out()])
+    node2.set_wrench(ZERO6, S)
+    node2.set_hand(S, "base", (0.8, 0.1, 0.4))
+    node2.set_body(S - 1_000_000, "base", [(1.0, 0.0, 1.0)] * n)
+    tick(node2, S)
+    assert seen2[-1].hand_t_s == 0.0 and seen2[-1].body_m is None
+
+
+def test_the_readings_since_the_last_tick_go_to_the_controller_once(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A node that fell behind takes three readings before a tick: the newest is the
+    tick's wrench, the two before it its earlier readings (their times as the tick's),
+    and the next tick has none of them again."""
+    node, _ = make_node(ctrl_cfg)
+    seen = forced(node, monkeypatch, [out()] * 3)
+    for k in range(3):
+        node.set_wrench((float(k),) + ZERO6[1:], S + k * PERIOD_NS)
+    tick(node, S + 2 * PERIOD_NS)
+    assert seen[-1].wrench.tolist() == [2.0, *ZERO6[1:]]
+    assert seen[-1].wrench_t_s == 0.0  # the reset tick is S + 2 periods
+    assert [(t, w[0]) for t, w in seen[-1].earlier_wrenches] == [(-0.004, 0.0), (-0.002, 1.0)]
+    tick(node, S + 3 * PERIOD_NS)  # no new reading
+    assert seen[-1].earlier_wrenches == [] and seen[-1].wrench_t_s == 0.0
+    node.set_wrench((3.0,) + ZERO6[1:], S + 3 * PERIOD_NS)
+    tick(node, S + 4 * PERIOD_NS)
+    assert seen[-1].earlier_wrenches == [] and seen[-1].wrench.tolist() == [3.0, *ZERO6[1:]]
+
+
+def test_a_tick_between_a_frames_hand_and_its_points_uses_the_last_whole_frame(
+    ctrl_cfg: ControllerConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Real time: the node reads while the tracker (the cell) publishes the next frame,
+    its hand in and its points not yet. The tick takes the last frame with both, not
+    the new hand alone (which reads as tracking lost and stops the arm)."""
+    node, _ = make_node(ctrl_cfg)
+    seen = forced(node, monkeypatch, [out()] * 3)
+    n = len(ctrl_cfg.safety.tracked_points) - 1
+    node.set_wrench(ZERO6, S)
+    node.set_hand(S, "base", (0.8, 0.1, 0.4))
+    node.set_body(S, "base", [(1.0, 0.0, 1.0)] * n)
+    node.set_hand(S + PERIOD_NS, "base", (0.7, 0.1, 0.4))  # the next frame's hand
+    tick(node, S)
+    assert seen[-1].hand_pos_m.tolist() == [0.8, 0.1, 0.4]
+    assert seen[-1].hand_t_s == 0.0
+    assert [p.tolist() for p in seen[-1].body_m] == [[1.0, 0.0, 1.0]] * n
+    # Its points arrive: the next tick has the whole new frame.
+    node.set_body(S + PERIOD_NS, "base", [(1.5, 0.0, 1.0)] * n)
+    tick(node, S + PERIOD_NS)
+    assert seen[-1].hand_pos_m.tolist() == [0.7, 0.1, 0.4]
+    assert seen[-1].hand_t_s == 0.002
+    assert [p.tolist() for p in seen[-1].body_m] == [[1.5, 0.0, 1.0]] * n
+    # The points ahead of their hand: the frame with both is the older one.
+    node.set_body(S + 2 * PERIOD_NS, "base", [(2.0, 0.0, 1.0)] * n)
+    tick(node, S + 2 * PERIOD_NS)
+    assert seen[-1].hand_t_s == 0.002
+    assert [p.tolist() for p in seen[-1].body_m] == [[1.5, 0.0, 1.0]] * n
 
 
 def test_time_restarts_after_done(
