@@ -297,6 +297,8 @@ class HandoverController:
         self._phase_t0 = 0.0
         self._gripper_open = False
         self._held = False  # a watchdog held the arm: re-plan from rest when it clears
+        self._tick_t: float | None = None  # the last tick's time
+        self._step_dt_s = self.dt_s  # the periods since it (`_periods_since`)
         self._q_target: np.ndarray | None = None
         self._q_request = np.array(q0, dtype=float)  # where the arm was at the request
         self._replan_t = -math.inf
@@ -350,6 +352,7 @@ class HandoverController:
         hand_in = None if inp.hand_pos_m is None else _floats(inp.hand_pos_m)
         if not self._inputs_finite(inp, q, qdot, hand_in):
             return StepOutput(np.zeros(n), self._gripper_open, Phase.FAULT, watchdog="nan")
+        self._step_dt_s = self._periods_since(inp.t_s) * self.dt_s
         reading = self._take_reading(inp, wrench)
         if reading is None:
             return StepOutput(
@@ -389,7 +392,10 @@ class HandoverController:
         self._advance_sequence(inp.t_s, q, flange, hand, dist, decision, wrench)
 
         # Path-velocity decomposition: s advanced by the last alpha (Algorithm 1, line 1).
-        self.follower.advance(self.alpha, self.dt_s)
+        # Ticks a late node skipped were periods the arm ran its last command through:
+        # the path's time advances by them (else it lags the arm, and the admittance's
+        # pull back to it slows every handover that the node falls behind in).
+        self.follower.advance(self.alpha, self._step_dt_s)
         q_des, qd_des, qdd_des, finished = self.follower.desired_values()
         if self.phase is Phase.APPROACH and finished and dist <= seq.arrive_tolerance_m:
             self._set_phase(Phase.CONTACT, inp.t_s)
@@ -413,6 +419,16 @@ class HandoverController:
         out.f_ext_n = math.hypot(f_ext[0], f_ext[1], f_ext[2])
         out.tcp_to_hand_m = dist
         return out
+
+    def _periods_since(self, t_s: float) -> int:
+        """Control periods since the last tick: 1 at the first, and where ticks come one
+        period apart; more where a node fell behind and skipped joint states, up to the
+        FT watchdog's age (`sequence.ft_max_age_s`): a longer gap is not bridged."""
+        last, self._tick_t = self._tick_t, t_s
+        if last is None:
+            return 1
+        most = max(1, math.floor(self.cfg.sequence.ft_max_age_s / self.dt_s + 1e-9))
+        return min(max(round((t_s - last) / self.dt_s), 1), most)
 
     def _inputs_finite(
         self,
@@ -831,7 +847,7 @@ class HandoverController:
         # the arm runs at alpha x_dot_adm, and feeding that back would make any lasting
         # alpha < 1 compound tick after tick (x_dot_adm = alpha x_dot_adm + T_r x_ddot
         # settles only with a tracking error of (1 - alpha) x_dot_adm M / (K T_r)).
-        dt = self.dt_s
+        dt = self._step_dt_s
         xdot_adm = [v + a * dt for v, a in zip(xdot, xddot, strict=True)]
         self._xdot_adm = xdot_adm
         jac = np.array(point_jacobian_rows(frames, n, tcp))

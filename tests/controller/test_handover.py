@@ -516,3 +516,44 @@ def test_a_late_ticks_earlier_readings_reach_the_detector_in_order_once():
     again = _inp(300 * DT, q, np.zeros(6), readings[-1], 297 * DT, hand, 300 * DT)
     ctrl.step(again._replace(earlier_wrenches=[(296 * DT, readings[-2])]))
     assert len(ctrl.detector.pushed) == n
+
+
+def _every(ctrl, period_ticks, hand, ticks):
+    """An ideal arm that runs each command until the next tick, `period_ticks` apart (a
+    node that computes every n-th joint state); returns the tick at CONTACT."""
+    q = np.asarray(ctrl.cfg.sequence.home_q_rad, dtype=float)
+    qd = np.zeros(6)
+    for k in range(0, ticks, period_ticks):
+        t = k * DT
+        out = ctrl.step(_inp(t, q.copy(), qd.copy(), np.zeros(6), t, hand, t))
+        qd = out.qdot_cmd
+        q = q + qd * period_ticks * DT
+        if out.phase is Phase.CONTACT:
+            return k
+    return None
+
+
+def test_a_tick_after_skipped_ones_advances_the_path_by_the_periods_since():
+    """Algorithm 1 advances s by alpha dt a period; a node that skipped joint states
+    advances it by the periods since its last tick (the arm ran its last command
+    through them), up to the FT watchdog's age (5 periods at 10 ms)."""
+    ctrl = HandoverController(ControllerConfig(), ScriptedDetector(open_at=10**9))
+    hand = _hand_near_home(ctrl, (0.3, 0.35, 0.1))
+    q = np.asarray(ctrl.cfg.sequence.home_q_rad, dtype=float)
+    k = -1
+    while ctrl.phase is not Phase.APPROACH or ctrl.alpha < 0.5:
+        k += 1
+        ctrl.step(_inp(k * DT, q.copy(), np.zeros(6), np.zeros(6), k * DT, hand, k * DT))
+    for gap, periods in ((1, 1), (3, 3), (5, 5), (20, 5)):
+        s0, a0 = ctrl.follower.s, ctrl.alpha
+        k += gap
+        ctrl.step(_inp(k * DT, q.copy(), np.zeros(6), np.zeros(6), k * DT, hand, k * DT))
+        assert ctrl.follower.s == s0 + a0 * (periods * DT)
+    # A whole approach at a tick every third period takes the every-tick time (no lag).
+    hand = _hand_near_home(ctrl)
+    ticks = [
+        _every(HandoverController(ControllerConfig(), ScriptedDetector(10**9)), n, hand, 4000)
+        for n in (1, 3)
+    ]
+    assert ticks[0] is not None and ticks[1] is not None
+    assert abs(ticks[1] - ticks[0]) <= 0.05 * ticks[0]
