@@ -44,7 +44,7 @@ from typing import Any, Literal
 
 import numpy as np
 from cyclonedds.idl import IdlStruct
-from pydantic import Field
+from pydantic import Field, model_validator
 from threadpoolctl import threadpool_limits
 
 from controller.config import ControllerConfig
@@ -132,6 +132,12 @@ class ControlConfig(StrictModel):
     trajectory_horizon_s: float = Field(
         0.008, gt=0, description="the streamed trajectory's end, where it brings the arm to rest"
     )
+    trajectory_hold_s: float = Field(
+        0.004,
+        gt=0,
+        description="the streamed trajectory keeps the commanded velocities this long (a late "
+        "answer finds the arm at speed), then ramps them to rest at the horizon",
+    )
     joint_state_timeout_ms: float = Field(
         10.0,
         gt=0,
@@ -145,6 +151,16 @@ class ControlConfig(StrictModel):
     state_rate_hz: float = Field(
         50.0, gt=0, description="the state topic's rate (besides every change of phase)"
     )
+
+    @model_validator(mode="after")
+    def _hold_within_horizon(self) -> ControlConfig:
+        if self.trajectory_hold_s >= self.trajectory_horizon_s:
+            raise ValueError(
+                f"trajectory_hold_s ({self.trajectory_hold_s}) must be shorter than "
+                f"trajectory_horizon_s ({self.trajectory_horizon_s}): the streamed "
+                "trajectory would not bring the arm to rest"
+            )
+        return self
 
 
 @dataclass
@@ -461,6 +477,7 @@ class _Commander:
         self.ep = ep
         self.trajectory = cfg.command_interface == "trajectory"
         self.horizon_s = cfg.trajectory_horizon_s
+        self.hold_s = cfg.trajectory_hold_s
         self.dt_s = dt_s
         self.last_q: list[float] | None = None
         self.last_ns = 0  # the stamp of the last joint state answered
@@ -469,7 +486,7 @@ class _Commander:
         self.last_q = q
         self.last_ns = stamp_ns
         if self.trajectory:
-            pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s)
+            pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s, self.hold_s)
             raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, stamp_ns)
         else:
             raw = encode_float64_multi_array(qdot)

@@ -327,13 +327,16 @@ def _take_release_state(wire: _Wire, applied: _Applied, out: _WireOut) -> None:
         if isinstance(s, Bool) and s.data:
             applied.gripper_open = True
     # (A node that leaves disposes of its writer: an invalid sample, no state.)
-    states = [s for s in wire.state.take(N=50) if isinstance(s, DiagnosticStatus)]
+    states = [read_state(s) for s in wire.state.take(N=50) if isinstance(s, DiagnosticStatus)]
+    for st in states:
+        # DONE holds for the rest of the episode: the node resets to IDLE for its next
+        # handover at once, and a cell that took both states at one tick (real time, a
+        # late cell) would never see the controller back at rest.
+        if st["phase"] in PHASES and out.phase is not Phase.DONE:
+            out.phase = Phase(st["phase"])
     if states:
-        st = read_state(states[-1])
-        phase = st["phase"]
-        if phase in PHASES:
-            out.phase = Phase(phase)
-        out.watchdog = st.get("watchdog", "")
+        # A watchdog in any state of the take stopped the arm at this tick.
+        out.watchdog = next((w for st in states if (w := st.get("watchdog", ""))), "")
     out.gripper_open = applied.gripper_open
 
 

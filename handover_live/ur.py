@@ -112,20 +112,30 @@ class JointOrder:
 
 
 def trajectory_points(
-    q: Sequence[float], qdot: Sequence[float], dt_s: float, horizon_s: float
+    q: Sequence[float],
+    qdot: Sequence[float],
+    dt_s: float,
+    horizon_s: float,
+    hold_s: float | None = None,
 ) -> list[tuple[list[float], list[float], int]]:
     """The streamed trajectory of one tick: (positions, velocities, time from start [ns]).
 
-    The first point is where the commanded velocities take the arm in one period; the
-    second, at `horizon_s`, brings them to rest with a linear ramp (its positions the
-    ramp's integral), so that a trajectory controller left without new points stops the
-    arm at the horizon and holds there.
+    The first point is where the commanded velocities take the arm in one period; with
+    `hold_s` longer than a period, a second keeps them until `hold_s`, so that an answer
+    that comes a period late finds the arm still at the commanded speed; the last, at
+    `horizon_s`, brings them to rest with a linear ramp (its positions the ramp's
+    integral), so that a trajectory controller left without new points stops the arm at
+    the horizon and holds there.
     """
+    hold = min(max(dt_s if hold_s is None else hold_s, dt_s), horizon_s)
     p1 = [a + v * dt_s for a, v in zip(q, qdot, strict=True)]
     points = [(p1, list(qdot), round(dt_s * NS_PER_S))]
-    if horizon_s > dt_s:
-        ramp = 0.5 * (horizon_s - dt_s)
-        p2 = [a + v * ramp for a, v in zip(p1, qdot, strict=True)]
+    if hold > dt_s:
+        ph = [a + v * (hold - dt_s) for a, v in zip(p1, qdot, strict=True)]
+        points.append((ph, list(qdot), round(hold * NS_PER_S)))
+    if horizon_s > hold:
+        ramp = 0.5 * (horizon_s - hold)
+        p2 = [a + v * ramp for a, v in zip(points[-1][0], qdot, strict=True)]
         points.append((p2, [0.0] * len(p1), round(horizon_s * NS_PER_S)))
     return points
 

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from controller.config import ControllerConfig
+from controller.handover import Phase
 from handover_closed_loop.faults import fault_plan
 from handover_closed_loop.runner import run_closed_loop
 from handover_live.dds import Transport, close, take_raw
@@ -458,3 +459,40 @@ def test_in_real_time_a_cell_that_overruns_restarts_its_schedule(
     idx = np.concatenate([overran + 1, overran + 2])
     after = late[idx[idx < len(late)]]
     assert np.median(after) < 500 and np.percentile(after, 90) < 1500
+
+
+def test_the_cell_keeps_done_once_the_controller_reported_it() -> None:
+    """A late cell takes several state messages at one tick. The node reports DONE and
+    resets to IDLE for its next handover at the next tick: the cell must see DONE in
+    that take and keep it for the rest of the episode (else it waits out the episode
+    and scores a timeout). A watchdog in any state of the take counts for the tick."""
+    from types import SimpleNamespace
+
+    from handover_live.sim_cell import _Applied, _take_release_state, _WireOut
+    from handover_live.ur import TrajectoryFollower, state_fields, state_status
+
+    def states(*spec: tuple[str, str]) -> list[object]:
+        return [state_status(state_fields(p, 0.0, 0.0, w, 1, True)) for p, w in spec]
+
+    takes = iter(
+        [
+            states(("retreat", ""), ("done", ""), ("idle", "")),
+            states(("idle", "")),
+            [],
+        ]
+    )
+    wire = SimpleNamespace(
+        release=SimpleNamespace(take=lambda N: []),
+        state=SimpleNamespace(take=lambda N: next(takes)),
+    )
+    applied = _Applied([0.0] * 6, 0.0, TrajectoryFollower(6, 1.0, None))
+    out = _WireOut()
+    for _ in range(3):
+        _take_release_state(wire, applied, out)  # type: ignore[arg-type]
+        assert out.phase is Phase.DONE
+    wire.state = SimpleNamespace(
+        take=lambda N: states(("approach", ""), ("approach", "ft_stale"), ("approach", ""))
+    )
+    fresh = _WireOut()
+    _take_release_state(wire, applied, fresh)  # type: ignore[arg-type]
+    assert fresh.phase is Phase.APPROACH and fresh.watchdog == "ft_stale"

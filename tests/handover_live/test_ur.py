@@ -6,8 +6,10 @@ from __future__ import annotations
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pydantic import ValidationError
 
 from controller.config import CapsuleConfig
+from handover_live.control import ControlConfig
 from handover_live.msgs import DiagnosticStatus
 from handover_live.ur import (
     JointOrder,
@@ -97,6 +99,43 @@ def test_trajectory_points_hand_worked() -> None:
     assert p2 == pytest.approx(P2, abs=1e-15)
     assert v2 == [0.0] * 6
     assert n2 == 8_000_000 and isinstance(n2, int)  # 0.008 s
+
+
+def test_trajectory_points_holding_the_velocity_hand_worked() -> None:
+    # Held until 4 ms: q + 0.004 v; the ramp 4 -> 8 ms adds v * (0.008 - 0.004) / 2.
+    pts = trajectory_points(Q, V, DT, HORIZON, 0.004)
+    assert [n for _, _, n in pts] == [2_000_000, 4_000_000, 8_000_000]
+    assert [v for _, v, _ in pts] == [V, V, [0.0] * 6]
+    assert pts[0][0] == pytest.approx(P1, abs=1e-15)
+    assert pts[1][0] == pytest.approx([0.104, -0.202, 0.308, 0.0, 1.001, -1.004], abs=1e-15)
+    assert pts[2][0] == pytest.approx([0.106, -0.203, 0.312, 0.0, 1.0015, -1.006], abs=1e-15)
+    # A hold of a period or less is the two-point trajectory; one at the horizon or
+    # past it has no ramp (the trajectory controller holds the last point).
+    assert trajectory_points(Q, V, DT, HORIZON, DT) == trajectory_points(Q, V, DT, HORIZON)
+    assert trajectory_points(Q, V, DT, HORIZON, 0.001) == trajectory_points(Q, V, DT, HORIZON)
+    assert [n for _, _, n in trajectory_points(Q, V, DT, HORIZON, 0.01)] == [2e6, 8e6]
+
+
+def test_follower_keeps_the_speed_through_a_late_period() -> None:
+    """Held until 4 ms: an answer a period late (the next tick at t0 + 4 ms, nothing
+    new) still finds v; the ramp then halves it at 6 ms and ends at rest at 8 ms."""
+    f = TrajectoryFollower(6, 0.0, None)
+    f.set(T0, trajectory_points(Q, V, DT, HORIZON, 0.004))
+    arm = [0.0] * 6
+    assert f.velocity(T0 + 0.002, arm) == pytest.approx(V, abs=1e-12)
+    assert f.velocity(T0 + 0.004 - 1e-9, arm) == pytest.approx(V, abs=1e-6)
+    assert f.velocity(T0 + 0.006, arm) == pytest.approx([v / 2 for v in V], abs=1e-9)
+    assert f.velocity(T0 + 0.0081, arm) == [0.0] * 6
+    # Without the hold the same late period is at 2/3 v (the ramp from 2 ms).
+    g = TrajectoryFollower(6, 0.0, None)
+    g.set(T0, trajectory_points(Q, V, DT, HORIZON))
+    assert g.velocity(T0 + 0.004, arm) == pytest.approx([2 * v / 3 for v in V], abs=1e-9)
+
+
+def test_the_hold_must_end_before_the_horizon() -> None:
+    with pytest.raises(ValidationError, match="trajectory_hold_s"):
+        ControlConfig(trajectory_hold_s=0.008)
+    assert ControlConfig().trajectory_hold_s < ControlConfig().trajectory_horizon_s
 
 
 @pytest.mark.parametrize("horizon", [0.002, 0.001])
@@ -224,20 +263,22 @@ V_MAX = 3.0  # rad/s
     q=st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6),
     v=st.lists(st.floats(-V_MAX, V_MAX), min_size=6, max_size=6),
     horizon=st.floats(0.003, 0.012),
+    hold_part=st.floats(0.0, 0.9),
     start=st.floats(0.0, 50.0),
 )
-def test_follower_integral_reaches_the_second_point(
-    q: list[float], v: list[float], horizon: float, start: float
+def test_follower_integral_reaches_the_last_point(
+    q: list[float], v: list[float], horizon: float, hold_part: float, start: float
 ) -> None:
     """Left Euler on the follower's velocity (kp = 0) from the trajectory's start to past
     its end lands on the second point.
 
-    The velocity is continuous and piecewise linear (v until dt, a ramp to 0 at the
-    horizon, 0 after), its slope at most L = |v| / (horizon - dt). A step of h from t_k
-    errs by int (v(t) - v(t_k)) dt <= L h^2 / 2, and only the steps that overlap the ramp,
-    at most (horizon - dt) / h + 2 of them, err at all: |error| <= |v| h / 2 +
-    |v| h^2 / (horizon - dt); plus rounding (1e-9 covers ~1e3 float additions)."""
-    pts = trajectory_points(q, v, DT, horizon)
+    The velocity is continuous and piecewise linear (v until the hold, at least dt, a
+    ramp to 0 at the horizon, 0 after), its slope at most L = |v| / R, R the ramp's
+    length. A step of h from t_k errs by int (v(t) - v(t_k)) dt <= L h^2 / 2, and only
+    the steps that overlap the ramp, at most R / h + 2 of them, err at all: |error| <=
+    |v| h / 2 + |v| h^2 / R; plus rounding (1e-9 covers ~1e3 float additions)."""
+    hold = DT + hold_part * (horizon - DT)
+    pts = trajectory_points(q, v, DT, horizon, hold)
     f = TrajectoryFollower(6, 0.0, 0.05)
     f.set(start, pts)
     end = start + pts[-1][2] / 1e9
@@ -249,8 +290,8 @@ def test_follower_integral_reaches_the_second_point(
         x = [a + EULER_H * b for a, b in zip(x, qd, strict=True)]
         k += 1
         t = start + k * EULER_H
-    p2 = pts[1][0]
-    ramp = horizon - DT
+    p2 = pts[-1][0]
+    ramp = horizon - max(hold, DT)
     for xi, pi, vi in zip(x, p2, v, strict=True):
         tol = abs(vi) * EULER_H / 2 + abs(vi) * EULER_H**2 / ramp + 1e-9
         assert abs(xi - pi) <= tol
