@@ -75,8 +75,14 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def _norm(v: np.ndarray) -> float:
+    # What np.linalg.norm computes for a vector (sqrt of the dot product), without its
+    # argument handling (~4 us a call, a dozen calls a tick): the same float.
+    return math.sqrt(v.dot(v))
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
+    n = _norm(v)
     return v / n if n > 1e-12 else np.array([0.0, 0.0, -1.0])
 
 
@@ -86,12 +92,12 @@ def person_points(frame: PersonFrame, hand_m: np.ndarray) -> dict[str, np.ndarra
     to_hand = _unit(hand_m - s)
     wrist = hand_m - WRIST_TO_PALM_M * to_hand
     sw = wrist - s
-    d = float(np.linalg.norm(sw))
+    d = _norm(sw)
     e_sw = _unit(sw)
     # Elbow down: in the plane of the shoulder-wrist line and the vertical.
     down = np.array([0.0, 0.0, -1.0])
     perp = down - float(down @ e_sw) * e_sw
-    perp = _unit(perp) if np.linalg.norm(perp) > 1e-6 else _unit(_cross(e_sw, frame.medial))
+    perp = _unit(perp) if _norm(perp) > 1e-6 else _unit(_cross(e_sw, frame.medial))
     reach = min(d, UPPER_ARM_M + FOREARM_M - 1e-9)
     cos_b = (UPPER_ARM_M**2 + reach**2 - FOREARM_M**2) / (2.0 * UPPER_ARM_M * max(reach, 1e-9))
     b = math.acos(min(1.0, max(-1.0, cos_b)))
@@ -111,15 +117,20 @@ def person_points(frame: PersonFrame, hand_m: np.ndarray) -> dict[str, np.ndarra
 
 def segment_pose(p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(centre, quaternion w x y z) of a body whose z axis runs from p0 to p1."""
-    z = _unit(p1 - p0)
-    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = _unit(_cross(ref, z))
-    y = _cross(z, x)
-    rot = np.column_stack((x, y, z))
+    z0, z1, z2 = _unit(p1 - p0).tolist()
+    # x = unit(ref x z), y = z x x, on floats (the same products and differences as on
+    # arrays; each array operation costs ~1 us, and the person is placed every tick).
+    if abs(z0) < 0.9:  # ref = (1, 0, 0)
+        c = (0.0 * z2 - 0.0 * z1, 0.0 * z0 - 1.0 * z2, 1.0 * z1 - 0.0 * z0)
+    else:  # ref = (0, 1, 0)
+        c = (1.0 * z2 - 0.0 * z1, 0.0 * z0 - 0.0 * z2, 0.0 * z1 - 1.0 * z0)
+    x0, x1, x2 = _unit(np.array(c)).tolist()
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
     quat = np.zeros(4)
     import mujoco
 
-    mujoco.mju_mat2Quat(quat, rot.ravel())
+    # The rotation's rows (its columns are x, y, z).
+    mujoco.mju_mat2Quat(quat, np.array((x0, y0, z0, x1, y1, z1, x2, y2, z2)))
     return 0.5 * (p0 + p1), quat
 
 
