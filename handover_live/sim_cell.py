@@ -107,6 +107,7 @@ from handover_live.ur import (
     TrajectoryFollower,
     WireTopics,
     read_state,
+    trajectory_rejection,
 )
 from handover_ml.config import StrictModel
 from handover_ml.errors import ConfigError, TransportError
@@ -162,6 +163,7 @@ class CellEpisodeResult(EpisodeResult):
     commands: int = 0
     commands_per_tick: float = float("nan")
     missed_ticks: int = 0
+    commands_rejected: int = 0  # as the arm's controller rejects them (logged)
     latency_p50_us: float = float("nan")
     latency_p99_us: float = float("nan")
     latency_max_us: float = float("nan")
@@ -260,6 +262,20 @@ class _Applied:
     velocity_t_s: float  # when the last velocity command arrived (simulated time)
     follower: TrajectoryFollower
     gripper_open: bool = False
+    rejected: int = 0  # trajectories the trajectory controller would reject
+
+
+def _reject(wire: _Wire, applied: _Applied, why: str) -> None:
+    """A command the arm's controller rejects (logged, the first of an episode): the
+    arm keeps what it was doing, as ros2_controllers' controllers do."""
+    applied.rejected += 1
+    if applied.rejected == 1:
+        log.warning(
+            "command on %s rejected, as the arm's controller rejects it: %s (the arm keeps "
+            "its last command; further ones counted)",
+            wire.command_topic,
+            why,
+        )
 
 
 def _take_commands(
@@ -276,6 +292,10 @@ def _take_commands(
             stamp, names, points = decode_joint_trajectory(raw)
             if 0 < stamp < t0_ns:  # stamped before this episode: the last one's
                 continue
+            why = trajectory_rejection(wire.order, names, points)
+            if why is not None:  # the controller rejects it and keeps its trajectory
+                _reject(wire, applied, why)
+                continue
             idx = wire.order.index(names) if names else list(range(6))
             pts = [
                 ([p[i] for i in idx], [v[i] for i in idx] if v else [0.0] * 6, ns)
@@ -285,10 +305,9 @@ def _take_commands(
             applied.follower.set(start_s, pts)
         else:
             values = decode_float64_multi_array(raw)
-            if len(values) != 6:
-                raise TransportError(
-                    f"command on {wire.command_topic}: {len(values)} values, the arm has 6"
-                )
+            if len(values) != 6:  # the forward command controller ignores it
+                _reject(wire, applied, f"{len(values)} values, the arm has 6")
+                continue
             applied.velocity = [float(v) for v in values]
             applied.velocity_t_s = t_s
     return n, answered
@@ -592,6 +611,7 @@ def run_cell_episode(
         commands=commands,
         commands_per_tick=commands / max(published, 1),
         missed_ticks=missed,
+        commands_rejected=applied.rejected,
         latency_p50_us=float(np.percentile(lat, 50)),
         latency_p99_us=float(np.percentile(lat, 99)),
         latency_max_us=float(np.max(lat)),

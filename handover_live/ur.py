@@ -140,6 +140,35 @@ def trajectory_points(
     return points
 
 
+def trajectory_rejection(
+    order: JointOrder,
+    names: Sequence[str],
+    points: Sequence[tuple[Sequence[float], Sequence[float], int]],
+) -> str | None:
+    """Why a joint trajectory controller on position interfaces (the UR driver's
+    `scaled_joint_trajectory_controller`) would reject this trajectory, or None: a joint
+    of the arm missing from its names, a point without a position per joint, velocities
+    neither absent nor one per joint, or times from start that do not increase
+    (ros2_controllers' `validate_trajectory_msg`). No names: the arm's order. No points:
+    a stop, valid."""
+    n = len(names) if names else len(order.joints)
+    if names:
+        try:
+            order.index(names)
+        except InputError as err:
+            return err.reason
+    last_ns = -1
+    for k, (pos, vel, ns) in enumerate(points):
+        if len(pos) != n:
+            return f"point {k} has {len(pos)} positions for {n} joints"
+        if vel and len(vel) != n:
+            return f"point {k} has {len(vel)} velocities for {n} joints"
+        if ns <= last_ns:
+            return f"point {k}'s time from start does not increase"
+        last_ns = ns
+    return None
+
+
 @dataclass
 class _Segment:
     t0_s: float

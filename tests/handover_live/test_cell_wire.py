@@ -496,3 +496,39 @@ def test_the_cell_keeps_done_once_the_controller_reported_it() -> None:
     fresh = _WireOut()
     _take_release_state(wire, applied, fresh)  # type: ignore[arg-type]
     assert fresh.phase is Phase.APPROACH and fresh.watchdog == "ft_stale"
+
+
+def test_the_cell_rejects_the_commands_the_arms_controllers_reject(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A trajectory point without positions, or a velocity command of 3 values: the
+    UR driver's controllers log and ignore them, and so does the cell (counted); the
+    arm keeps its trajectory, or its last velocity."""
+    from types import SimpleNamespace
+
+    from handover_live import sim_cell as sc
+    from handover_live.msgs import encode_float64_multi_array, encode_joint_trajectory
+    from handover_live.ur import JointOrder, TrajectoryFollower
+
+    t0_ns = 10**9
+    good = encode_joint_trajectory(UR_JOINT_NAMES, [([0.1] * 6, [0.5] * 6, 2_000_000)], t0_ns)
+    bad = encode_joint_trajectory(UR_JOINT_NAMES, [([], [0.5] * 6, 2_000_000)], t0_ns)
+    inbox: list[bytes] = []
+    monkeypatch.setattr(sc, "take_raw", lambda reader, n: [(r, t0_ns) for r in inbox[:n]])
+    wire = SimpleNamespace(
+        command=None, trajectory=True, order=JointOrder(UR_JOINT_NAMES, "/t"), command_topic="/t"
+    )
+    applied = sc._Applied([0.0] * 6, 0.0, TrajectoryFollower(6, 0.0, None))
+    applied.follower.reset([0.0] * 6)
+    inbox[:] = [good]
+    assert sc._take_commands(wire, applied, t0_ns, 0.0, t0_ns, True) == (1, True)
+    assert applied.follower.velocity(0.001, [0.0] * 6) == pytest.approx([0.5] * 6)
+    inbox[:] = [bad]
+    assert sc._take_commands(wire, applied, t0_ns, 0.0, t0_ns, True) == (1, True)
+    assert applied.rejected == 1
+    assert applied.follower.velocity(0.001, [0.0] * 6) == pytest.approx([0.5] * 6)
+    wire.trajectory = False
+    applied.velocity = [0.2] * 6
+    inbox[:] = [encode_float64_multi_array([1.0, 2.0, 3.0])]
+    sc._take_commands(wire, applied, t0_ns, 0.0, t0_ns, True)
+    assert applied.rejected == 2 and applied.velocity == [0.2] * 6

@@ -19,6 +19,7 @@ from handover_live.ur import (
     state_fields,
     state_status,
     trajectory_points,
+    trajectory_rejection,
 )
 from handover_ml.errors import ConfigError, InputError
 from handover_ml.store import UR_JOINT_NAMES
@@ -146,6 +147,28 @@ def test_trajectory_points_horizon_within_one_period(horizon: float) -> None:
     assert p1 == pytest.approx(P1, abs=1e-15)
     assert v1 == V
     assert n1 == 2_000_000
+
+
+def test_the_trajectories_a_trajectory_controller_rejects() -> None:
+    """ros2_controllers' `validate_trajectory_msg` on position interfaces: every point a
+    position per joint, velocities absent or one per joint, times increasing, all the
+    arm's joints named."""
+    order = JointOrder(UR_JOINT_NAMES, "/traj")
+    ur = list(UR_JOINT_NAMES)
+    assert trajectory_rejection(order, ur, trajectory_points(Q, V, DT, HORIZON, 0.004)) is None
+    assert trajectory_rejection(order, ur, []) is None  # a stop
+    assert trajectory_rejection(order, [], [(Q, [], 2_000_000)]) is None  # the arm's order
+    assert trajectory_rejection(order, [*ur[::-1], "finger"], [(Q + [0.0], [], 1)]) is None
+    assert trajectory_rejection(order, ur, [((), tuple(V), 2_000_000)]) == (
+        "point 0 has 0 positions for 6 joints"
+    )
+    assert trajectory_rejection(order, ur, [(Q, V[:3], 2_000_000)]) == (
+        "point 0 has 3 velocities for 6 joints"
+    )
+    two = [(Q, V, 4_000_000), (Q, V, 4_000_000)]
+    assert trajectory_rejection(order, ur, two) == "point 1's time from start does not increase"
+    why = trajectory_rejection(order, ur[1:], [(Q[1:], [], 2_000_000)])
+    assert why is not None and "shoulder_pan_joint" in why
 
 
 # ---- TrajectoryFollower --------------------------------------------------------------
