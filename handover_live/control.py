@@ -497,8 +497,9 @@ class _Commander:
     def zero(self) -> None:
         """Zero velocity; on the trajectory interface a trajectory holding the last
         position, stamped as the last joint state (a cell that has moved on since can
-        tell it is stale); nothing known yet: an empty trajectory, which holds where
-        the arm is."""
+        tell it is stale); nothing known yet: an empty trajectory (a stop for ROS 1's
+        trajectory controller; ROS 2's rejects it and keeps what it was doing, which
+        this node never commanded)."""
         if self.trajectory:
             pts = [] if self.last_q is None else [(self.last_q, [0.0] * 6, round(self.dt_s * 1e9))]
             raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, self.last_ns)

@@ -296,7 +296,7 @@ def _take_commands(
             if why is not None:  # the controller rejects it and keeps its trajectory
                 _reject(wire, applied, why)
                 continue
-            idx = wire.order.index(names) if names else list(range(6))
+            idx = wire.order.index(names)
             pts = [
                 ([p[i] for i in idx], [v[i] for i in idx] if v else [0.0] * 6, ns)
                 for p, v, ns in points

@@ -146,17 +146,20 @@ def trajectory_rejection(
     points: Sequence[tuple[Sequence[float], Sequence[float], int]],
 ) -> str | None:
     """Why a joint trajectory controller on position interfaces (the UR driver's
-    `scaled_joint_trajectory_controller`) would reject this trajectory, or None: a joint
-    of the arm missing from its names, a point without a position per joint, velocities
-    neither absent nor one per joint, or times from start that do not increase
-    (ros2_controllers' `validate_trajectory_msg`). No names: the arm's order. No points:
-    a stop, valid."""
-    n = len(names) if names else len(order.joints)
-    if names:
-        try:
-            order.index(names)
-        except InputError as err:
-            return err.reason
+    `scaled_joint_trajectory_controller`) would reject this trajectory, or None: no
+    joint names, no points (ROS 2's controller does not take an empty trajectory as a
+    stop, as ROS 1's did), a joint of the arm missing from its names, a point without a
+    position per joint, velocities neither absent nor one per joint, or times from start
+    that do not increase (ros2_controllers' `validate_trajectory_msg`)."""
+    if not names:
+        return "no joint names"
+    if not points:
+        return "no points (an empty trajectory)"
+    n = len(names)
+    try:
+        order.index(names)
+    except InputError as err:
+        return err.reason
     last_ns = -1
     for k, (pos, vel, ns) in enumerate(points):
         if len(pos) != n:

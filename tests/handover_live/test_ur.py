@@ -150,14 +150,14 @@ def test_trajectory_points_horizon_within_one_period(horizon: float) -> None:
 
 
 def test_the_trajectories_a_trajectory_controller_rejects() -> None:
-    """ros2_controllers' `validate_trajectory_msg` on position interfaces: every point a
-    position per joint, velocities absent or one per joint, times increasing, all the
-    arm's joints named."""
+    """ros2_controllers' `validate_trajectory_msg` on position interfaces: joint names
+    and points given, every point a position per joint, velocities absent or one per
+    joint, times increasing, all the arm's joints named."""
     order = JointOrder(UR_JOINT_NAMES, "/traj")
     ur = list(UR_JOINT_NAMES)
     assert trajectory_rejection(order, ur, trajectory_points(Q, V, DT, HORIZON, 0.004)) is None
-    assert trajectory_rejection(order, ur, []) is None  # a stop
-    assert trajectory_rejection(order, [], [(Q, [], 2_000_000)]) is None  # the arm's order
+    assert trajectory_rejection(order, ur, []) == "no points (an empty trajectory)"
+    assert trajectory_rejection(order, [], [(Q, [], 2_000_000)]) == "no joint names"
     assert trajectory_rejection(order, [*ur[::-1], "finger"], [(Q + [0.0], [], 1)]) is None
     assert trajectory_rejection(order, ur, [((), tuple(V), 2_000_000)]) == (
         "point 0 has 0 positions for 6 joints"
