@@ -239,6 +239,8 @@ class HandoverController:
         # q_ddot_max dt: the acceleration constraint per period (the LP's, paper eq. 7).
         self._acc_l: list[float] = (self.qdd_max * self.dt_s).tolist()
         self._speed_keep = 1.0 - cfg.safety.speed_margin
+        # The most periods a late tick bridges (`_periods_since`): the FT watchdog's age.
+        self._max_periods = max(1, math.floor(cfg.sequence.ft_max_age_s / self.dt_s + 1e-9))
         self._gains_l = (
             self.gains.mass.tolist(),
             self.gains.damping.tolist(),
@@ -427,8 +429,7 @@ class HandoverController:
         last, self._tick_t = self._tick_t, t_s
         if last is None:
             return 1
-        most = max(1, math.floor(self.cfg.sequence.ft_max_age_s / self.dt_s + 1e-9))
-        return min(max(round((t_s - last) / self.dt_s), 1), most)
+        return min(max(round((t_s - last) / self.dt_s), 1), self._max_periods)
 
     def _inputs_finite(
         self,

@@ -244,10 +244,6 @@ class ControlNode:
         self._given_ns = 0  # the stamp of the reading the last tick had
         # Readings since the last tick older than `wrench` (a late node's backlog).
         self._earlier: deque[tuple[int, tuple[float, ...]]] = deque(maxlen=TAKE_BATCH)
-        self.hand: np.ndarray | None = None  # the newest hand pose and its stamp
-        self.hand_ns: int | None = None
-        self.body: list[np.ndarray] | None = None  # the newest body points and stamp
-        self.body_ns: int | None = None
         # The last few tracker frames of each topic, by stamp: a tick pairs the newest
         # hand that has its frame's body points (`_person`).
         self._hands: deque[tuple[int, np.ndarray]] = deque(maxlen=PAIRING_FRAMES)
@@ -310,9 +306,7 @@ class ControlNode:
 
     def set_hand(self, stamp_ns: int, frame: str, xyz: tuple[float, float, float]) -> None:
         self._check_frame(frame, self.cfg.topics.hand)
-        self.hand = np.array(xyz, dtype=float)
-        self.hand_ns = stamp_ns
-        self._hands.append((stamp_ns, self.hand))
+        self._hands.append((stamp_ns, np.array(xyz, dtype=float)))
 
     def set_body(self, stamp_ns: int, frame: str, points: list[tuple[float, ...]]) -> None:
         self._check_frame(frame, self.cfg.topics.body)
@@ -321,11 +315,23 @@ class ControlNode:
                 f"pose array on {self.cfg.topics.body}",
                 f"{len(points)} points, the config tracks {self._n_body} besides the hand",
             )
-        self.body = [np.array(p, dtype=float) for p in points]
-        self.body_ns = stamp_ns
-        self._bodies[stamp_ns] = self.body
+        self._bodies[stamp_ns] = [np.array(p, dtype=float) for p in points]
         while len(self._bodies) > PAIRING_FRAMES:
             del self._bodies[next(iter(self._bodies))]
+
+    @property
+    def hand(self) -> np.ndarray | None:
+        """The newest hand pose taken (None before the first)."""
+        return self._hands[-1][1] if self._hands else None
+
+    @property
+    def hand_ns(self) -> int | None:
+        return self._hands[-1][0] if self._hands else None
+
+    @property
+    def body(self) -> list[np.ndarray] | None:
+        """The newest body points taken (None before the first)."""
+        return next(reversed(self._bodies.values()), None)
 
     def _person(self) -> tuple[np.ndarray | None, int | None, list[np.ndarray] | None]:
         """(hand, its stamp, the body points of the same tracker frame or None).

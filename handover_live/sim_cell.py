@@ -262,7 +262,7 @@ class _Applied:
     velocity_t_s: float  # when the last velocity command arrived (simulated time)
     follower: TrajectoryFollower
     gripper_open: bool = False
-    rejected: int = 0  # trajectories the trajectory controller would reject
+    rejected: int = 0  # commands the arm's controller would reject (`_reject`)
 
 
 def _reject(wire: _Wire, applied: _Applied, why: str) -> None:
