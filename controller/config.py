@@ -13,7 +13,7 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from handover_ml.config import StrictModel, load_section, read_yaml
+from handover_core.config import StrictModel, load_section, read_yaml
 
 Vec3 = tuple[float, float, float]
 Vec6 = tuple[float, float, float, float, float, float]

@@ -66,6 +66,7 @@ from controller.safety import (
     velocity_scaling_values,
 )
 from controller.trajectory import PathFollower, SplinePath, quintic_duration
+from handover_core.units import NS_PER_S
 from handover_robot.kinematics import (
     Frame,
     Kinematics,
@@ -156,9 +157,6 @@ class StepOutput:
     cmd_excess_m_s: float = -math.inf
     f_ext_n: float = 0.0
     tcp_to_hand_m: float = float("nan")
-
-
-NS_PER_S = 1_000_000_000
 
 
 def stamp_ns(t_s: float) -> int:

@@ -12,7 +12,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from handover_ml.config import StrictModel, load_section, read_yaml
+from handover_core.config import StrictModel, load_section, read_yaml
 
 
 class IsoMonitorConfig(StrictModel):

@@ -60,7 +60,7 @@ from handover_closed_loop.faults import (
 )
 from handover_closed_loop.iso_monitor import IsoMonitor, monitor_model, smallest_face_cm2
 from handover_closed_loop.stops import protective_stop_meter
-from handover_ml.config import parse_config
+from handover_core.config import parse_config
 
 OUTCOMES = ("success", "drop", "failed_release", "timeout", "abort")
 
@@ -378,7 +378,7 @@ def _trace_tick(tr: Trace, obs: Any, out: Any, mt: Any) -> None:
 def _open_mcap(mcap_path: Path | None, mcap_pool: Any) -> Any:
     if mcap_path is None:
         return None
-    from handover_ml.mcap_log import DeferredEpisodeMcap, EpisodeMcap
+    from handover_core.mcap_log import DeferredEpisodeMcap, EpisodeMcap
 
     if mcap_pool is not None:
         return DeferredEpisodeMcap(mcap_path, mcap_pool).__enter__()

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from pydantic import Field, model_validator
 
-from handover_ml.config import StrictModel
-from handover_ml.errors import ConfigError
+from handover_core.config import StrictModel
+from handover_core.errors import ConfigError
 
 FAULT_NAMES = (
     "ft_stall",

@@ -38,8 +38,8 @@ from handover_closed_loop.results import (
     write_closed_loop,
     write_comparison,
 )
-from handover_ml.config import parse_config
-from handover_ml.open_loop import safe_name
+from handover_core.config import parse_config
+from handover_core.files import safe_name
 
 log = logging.getLogger(__name__)
 
@@ -160,7 +160,7 @@ def _run_one_loop(
     found: Found = []
     pool = None
     if any(job.mcap_path is not None for job in jobs):
-        from handover_ml.mcap_log import McapWriterPool
+        from handover_core.mcap_log import McapWriterPool
 
         pool = McapWriterPool()
     try:
@@ -265,9 +265,9 @@ def replay_closed_loop(
     `out_dir` (or `out_dir` itself for a single run) and `comparison.csv` for several.
     With `faults`, each episode gets one of them (`fault_plan`), the same in every run.
     The detectors' torch windows run on `device` (one process only)."""
+    from handover_core.errors import ConfigError
+    from handover_core.progress import progress_bar
     from handover_ml.detector import Detector
-    from handover_ml.errors import ConfigError
-    from handover_ml.progress import progress_bar
 
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")

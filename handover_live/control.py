@@ -61,6 +61,11 @@ from controller.handover import (
     tick_time_s,
 )
 from handover_closed_loop.episode import StoreFrameDetector, with_tool
+from handover_core.config import StrictModel
+from handover_core.errors import InputError
+from handover_core.progress import progress_bar
+from handover_core.units import NS_PER_S
+from handover_core.ur import UR_JOINT_NAMES
 from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
@@ -101,15 +106,10 @@ from handover_live.ur import (
     state_fields,
     trajectory_points,
 )
-from handover_ml.config import StrictModel
-from handover_ml.errors import InputError
-from handover_ml.progress import progress_bar
-from handover_ml.store import UR_JOINT_NAMES
 from handover_robot.robot import UR10E
 
 log = logging.getLogger(__name__)
 
-NS_PER_S = 1_000_000_000
 TAKE_BATCH = 64
 # Tracker frames kept per topic to pair a hand with its body points by stamp: the two
 # topics are at most a frame apart as a tick reads them; a few more cover reordering.
@@ -619,7 +619,7 @@ def _control(
         ep = _open(transport, cfg)
         cmd = _Commander(ep, cfg, ctrl_cfg.dt_s)
         if mcap_out is not None:
-            from handover_ml.mcap_log import EpisodeMcap
+            from handover_core.mcap_log import EpisodeMcap
 
             writer = EpisodeMcap(mcap_out, t0_ns=0).__enter__()
         wrench_frame = _frame_prefix(cfg.wrench_frame)

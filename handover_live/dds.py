@@ -42,8 +42,8 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
+from handover_core.errors import ConfigError, TransportError
 from handover_live.msgs import ros_name_of, ros_type_name
-from handover_ml.errors import ConfigError, TransportError
 
 log = logging.getLogger(__name__)
 

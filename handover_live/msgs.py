@@ -27,10 +27,10 @@ import numpy as np
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
 
-if TYPE_CHECKING:
-    from handover_ml.mcap_log import CdrBuffer
+from handover_core.units import NS_PER_S
 
-NS_PER_S = 1_000_000_000
+if TYPE_CHECKING:
+    from handover_core.mcap_log import CdrBuffer
 
 
 @dataclass
@@ -520,13 +520,13 @@ def decode_joint_trajectory(
 # ---- encoders for the 500 Hz paths ---------------------------------------------------
 # `IdlStruct.serialize` costs ~50-150 us a message in pure Python; a node that publishes
 # a command, a state and the cell's five streams every 2 ms packs the bytes itself
-# (`handover_ml.mcap_log.CdrBuffer`, XCDR1 little endian), written by
+# (`handover_core.mcap_log.CdrBuffer`, XCDR1 little endian), written by
 # `handover_live.dds.write_raw`. Each equals its type's `serialize()` (tests/handover_live/
 # test_msgs.py).
 
 
 def _buffer() -> "CdrBuffer":
-    from handover_ml.mcap_log import CdrBuffer
+    from handover_core.mcap_log import CdrBuffer
 
     return CdrBuffer()
 

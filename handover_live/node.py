@@ -23,7 +23,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from handover_ml.config import StrictModel
+from handover_core.config import StrictModel
 from handover_ml.detector import Detector
 
 log = logging.getLogger(__name__)

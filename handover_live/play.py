@@ -22,6 +22,9 @@ import numpy as np
 from cyclonedds.util import duration
 from pydantic import Field, field_validator
 
+from handover_core.config import StrictModel
+from handover_core.errors import InputError
+from handover_core.progress import progress_bar
 from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
@@ -32,10 +35,8 @@ from handover_live.dds import (
     stop_on_signals,
 )
 from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
-from handover_ml.config import IngestConfig, StrictModel, WindowConfig
-from handover_ml.errors import InputError
+from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.ingest import ingest
-from handover_ml.progress import progress_bar
 from handover_ml.store import META_FILE, Episode, read_store
 
 log = logging.getLogger(__name__)

@@ -25,6 +25,8 @@ from cyclonedds.sub import DataReader
 from pydantic import Field, field_validator
 from threadpoolctl import threadpool_limits
 
+from handover_core.config import StrictModel
+from handover_core.progress import progress_bar
 from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
@@ -37,9 +39,7 @@ from handover_live.dds import (
 )
 from handover_live.msgs import Bool, Empty, Float64, WrenchStamped, decode_wrench_stamped
 from handover_live.node import Event, NodeConfig, ReleaseNode
-from handover_ml.config import StrictModel
 from handover_ml.detector import Detector
-from handover_ml.progress import progress_bar
 
 log = logging.getLogger(__name__)
 

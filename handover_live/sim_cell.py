@@ -67,6 +67,11 @@ from handover_closed_loop.episode import (
 from handover_closed_loop.faults import STOPPING_FAULTS, FaultConfig
 from handover_closed_loop.iso_monitor import WorldState
 from handover_closed_loop.results import ReplayRun, summarize_episodes, write_closed_loop
+from handover_core.config import StrictModel
+from handover_core.errors import ConfigError, TransportError
+from handover_core.progress import progress_bar
+from handover_core.units import NS_PER_S
+from handover_core.ur import UR_JOINT_NAMES
 from handover_live.control import CommandInterface
 from handover_live.dds import (
     MAX_DOMAIN_ID,
@@ -110,14 +115,9 @@ from handover_live.ur import (
     read_state,
     trajectory_rejection,
 )
-from handover_ml.config import StrictModel
-from handover_ml.errors import ConfigError, TransportError
-from handover_ml.progress import progress_bar
-from handover_ml.store import UR_JOINT_NAMES
 
 log = logging.getLogger(__name__)
 
-NS_PER_S = 1_000_000_000
 # Simulated time between two episodes' stamps (the clock never goes back).
 EPISODE_GAP_S = 1.0
 PHASES = {p.value for p in Phase}
@@ -617,7 +617,7 @@ def run_cell_episode(
                 break
     finally:
         if logged is not None and mcap_path is not None:
-            from handover_ml.mcap_log import EpisodeMcap
+            from handover_core.mcap_log import EpisodeMcap
 
             with EpisodeMcap(mcap_path) as writer:
                 for row in logged:

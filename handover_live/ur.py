@@ -30,6 +30,10 @@ import yaml
 from pydantic import Field, field_validator
 
 from controller.config import CapsuleConfig, Vec3
+from handover_core.config import StrictModel, parse_config
+from handover_core.errors import ConfigError, InputError
+from handover_core.units import NS_PER_S
+from handover_core.ur import UR_JOINT_NAMES
 from handover_live.dds import check_topic
 from handover_live.msgs import ERROR as DIAGNOSTIC_ERROR
 from handover_live.msgs import OK as DIAGNOSTIC_OK
@@ -39,11 +43,6 @@ from handover_live.msgs import (
     KeyValue,
     String,
 )
-from handover_ml.config import StrictModel, parse_config
-from handover_ml.errors import ConfigError, InputError
-from handover_ml.store import UR_JOINT_NAMES
-
-NS_PER_S = 1_000_000_000
 
 # The driver's topics and controllers (Universal_Robots_ROS2_Driver, ur_robot_driver's
 # ur_control.launch.py and config/ur_controllers.yaml).

@@ -26,9 +26,10 @@ from pydantic import Field, ValidationError, model_validator
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
+from handover_core.config import StrictModel
+from handover_core.errors import ArtifactError
 from handover_ml import __version__
-from handover_ml.config import LabelRule, StrictModel, WindowConfig
-from handover_ml.errors import ArtifactError
+from handover_ml.config import LabelRule, WindowConfig
 from handover_ml.features import FeatureConfig
 from handover_ml.lstm import LSTMConfig
 from handover_ml.thresholds import ForceThresholdConfig, FzThresholdConfig

@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import Field, model_validator
 from scipy.ndimage import median_filter
 
-from handover_ml.config import StrictModel
+from handover_core.config import StrictModel
 from handover_ml.events import on_time_start
 from handover_ml.store import EpisodeStore
 

@@ -16,8 +16,8 @@ from typing import Any, TypeVar
 
 import typer
 
-from handover_ml.config import load_section, with_overrides
-from handover_ml.errors import HandoverMLError
+from handover_core.config import load_section, with_overrides
+from handover_core.errors import HandoverError
 
 log = logging.getLogger("handover_ml")
 
@@ -45,7 +45,7 @@ def handle_errors(fn: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
-        except HandoverMLError as err:
+        except HandoverError as err:
             typer.echo(f"error: {err}", err=True)
             raise typer.Exit(code=2) from None
 
@@ -151,7 +151,8 @@ def ingest(
     ),
 ) -> None:
     """Read handover logs into the episode store (samples/episodes parquet + meta.json)."""
-    from handover_ml.config import IngestConfig, LabelRule, load_section, load_window
+    from handover_core.config import load_section
+    from handover_ml.config import IngestConfig, LabelRule, load_window
     from handover_ml.ingest import ingest as run_ingest
     from handover_ml.store import write_store
 
@@ -247,7 +248,7 @@ def split(
 
 def _named_paths(values: list[str] | None, option: str) -> dict[str, Path]:
     """`NAME=PATH` (or bare `PATH`, named after its folder) → {name: path}."""
-    from handover_ml.errors import ConfigError
+    from handover_core.errors import ConfigError
 
     out: dict[str, Path] = {}
     for v in values or []:
@@ -488,7 +489,7 @@ def simulate(
 def _parse_pairs(detectors: Sequence[str], controllers: Sequence[str]) -> list[tuple[str, str]]:
     """`replay`'s (controller, detector) runs: equal-length lists pair up, a single value
     broadcasts."""
-    from handover_ml.errors import ConfigError
+    from handover_core.errors import ConfigError
 
     for c in controllers:
         if c not in ("compliant", "stiff"):

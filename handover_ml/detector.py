@@ -39,9 +39,9 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from handover_core.errors import ArtifactError, InputError
 from handover_ml.artifact import ArtifactSpec, load_artifact
 from handover_ml.device import resolve_device
-from handover_ml.errors import ArtifactError, InputError
 from handover_ml.events import first_true
 from handover_ml.features import window_features
 from handover_ml.lstm import probability_open

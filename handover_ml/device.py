@@ -11,7 +11,7 @@ from typing import Literal
 
 import torch
 
-from handover_ml.errors import ConfigError
+from handover_core.errors import ConfigError
 
 DeviceName = Literal["auto", "cpu", "cuda"]
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")

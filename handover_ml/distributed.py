@@ -21,7 +21,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from handover_ml.errors import HandoverMLError
+from handover_core.errors import HandoverError
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +46,7 @@ def init_from_env() -> DistContext:
     if world <= 1:
         return SINGLE
     if not dist.is_available():
-        raise HandoverMLError("WORLD_SIZE > 1 but torch.distributed is not available")
+        raise HandoverError("WORLD_SIZE > 1 but torch.distributed is not available")
     backend = "nccl" if torch.cuda.is_available() else "gloo"
     if not dist.is_initialized():
         dist.init_process_group(backend=backend)
@@ -103,7 +103,7 @@ def check_same_weights(model: torch.nn.Module, ctx: DistContext) -> str:
     every: list[str | None] = [None] * ctx.world_size
     dist.all_gather_object(every, mine)
     if len(set(every)) != 1:
-        raise HandoverMLError(f"ranks ended with different weights: {every}")
+        raise HandoverError(f"ranks ended with different weights: {every}")
     log.info("rank %d: weights sha256 %s (same on all %d ranks)", ctx.rank, mine, ctx.world_size)
     return mine
 

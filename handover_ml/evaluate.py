@@ -38,11 +38,11 @@ from sklearn.metrics import (
     roc_auc_score,
 )
 
+from handover_core.errors import StoreError
+from handover_core.progress import progress_bar
 from handover_ml.augment import Impact, inject_random_impact
 from handover_ml.detector import Detector, episode_baseline
-from handover_ml.errors import StoreError
 from handover_ml.events import first_true, label_window_start, score_event, summarize_outcomes
-from handover_ml.progress import progress_bar
 from handover_ml.store import EpisodeStore
 from handover_ml.thresholds import force_change_n
 

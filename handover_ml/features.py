@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from handover_ml.config import StrictModel
+from handover_core.config import StrictModel
 
 
 class FeatureConfig(StrictModel):

@@ -22,7 +22,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from handover_ml.config import StrictModel
+from handover_core.config import StrictModel
 
 N_CHANNELS = 6
 

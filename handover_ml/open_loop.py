@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from handover_ml.errors import InputError
+from handover_core.errors import InputError
+from handover_core.files import safe_name
 
 if TYPE_CHECKING:
     from handover_ml.detector import Detector
@@ -68,11 +69,6 @@ def run_open_loop(
 
     pd.DataFrame([asdict(r) for r in rows]).to_csv(out_dir / "open_loop.csv", index=False)
     return rows
-
-
-def safe_name(name: str) -> str:
-    """`name` as a file name: anything but letters, digits and -_. becomes _."""
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
 def _plot_open_loop(ep: Any, scores: np.ndarray, first: int | None, path: Path) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from handover_ml.config import StrictModel
+from handover_core.config import StrictModel
 
 
 class PullOnsetConfig(StrictModel):

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from handover_core.errors import StoreError
 from handover_ml import __version__
 from handover_ml.config import WindowConfig
-from handover_ml.errors import StoreError
 from handover_ml.store import read_store
 from handover_ml.summary import summarize_store
 

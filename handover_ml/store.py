@@ -36,25 +36,15 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from handover_core.errors import StoreError
 from handover_ml import __version__
 from handover_ml.config import LabelRule
-from handover_ml.errors import StoreError
 from handover_ml.events import label_window_start
 
 log = logging.getLogger(__name__)
 
 WRENCH_CHANNELS: tuple[str, ...] = ("fx", "fy", "fz", "tx", "ty", "tz")
 JOINT_CHANNELS: tuple[str, ...] = ("qd1", "qd2", "qd3", "qd4", "qd5", "qd6")
-# The joints of qd1..qd6: the UR ROS driver's names, in the order of the published
-# joint_states_data.csv header (base to wrist).
-UR_JOINT_NAMES: tuple[str, ...] = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
 UNITS: dict[str, str] = {
     "t": "s",
     **{c: "N" for c in WRENCH_CHANNELS[:3]},

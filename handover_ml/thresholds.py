@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from handover_ml.config import StrictModel
+from handover_core.config import StrictModel
 from handover_ml.events import on_time_start
 
 

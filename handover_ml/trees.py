@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handover_ml.errors import ArtifactError, ConfigError
+from handover_core.errors import ArtifactError, ConfigError
 
 TREE_KEYS = ("feature", "threshold", "left", "right", "is_leaf", "value", "missing_left", "roots")
 

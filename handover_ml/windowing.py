@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.model_selection import GroupKFold, LeaveOneGroupOut
 
+from handover_core.errors import ConfigError
 from handover_ml.config import WindowConfig
-from handover_ml.errors import ConfigError
 
 BALANCE_STRATEGIES = ("weighted_loss", "oversampling", "undersampling")
 

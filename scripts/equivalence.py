@@ -71,7 +71,9 @@ def digest_dir(root: Path) -> dict[str, str]:
 
 def _replays(detector: str, out: Path) -> None:
     base = [*CLI, "replay", "--detector", detector, "--impacts"]
-    subprocess.run([*base, "--episodes", "4", "--seed", "5", "--out", str(out / "replay")], check=True)
+    subprocess.run(
+        [*base, "--episodes", "4", "--seed", "5", "--out", str(out / "replay")], check=True
+    )
     subprocess.run(
         [*base, "--episodes", "15", "--seed", "7", "--faults", "all", "--workers", "2"]
         + ["--out", str(out / "faults")],

@@ -17,7 +17,7 @@ import logging
 import sys
 from pathlib import Path
 
-from handover_ml.errors import HandoverMLError
+from handover_core.errors import HandoverError
 from handover_ml.report import splice_results
 
 log = logging.getLogger("readme_results")
@@ -50,7 +50,7 @@ def main() -> int:
             return 2
         try:
             readme = splice_results(readme, text, name)
-        except HandoverMLError as err:
+        except HandoverError as err:
             log.error("%s", err)
             return 2
         log.info("%s: %s from %s", args.readme, name, path)

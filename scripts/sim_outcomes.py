@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from handover_ml.errors import HandoverMLError
+from handover_core.errors import HandoverError
 from handover_ml.events import HANDOVER_OUTCOMES, summarize_outcomes
 from handover_ml.pull import PullOnsetConfig, pull_onset
 from handover_ml.store import EpisodeStore, read_store
@@ -38,15 +38,15 @@ def handover_events(events: pd.DataFrame, store: EpisodeStore, detector: str) ->
         & events["outcome"].isin(HANDOVER_OUTCOMES)
     ]
     if e.empty:
-        raise HandoverMLError(f"events: no clean handover events of detector {detector!r}")
+        raise HandoverError(f"events: no clean handover events of detector {detector!r}")
     eps = store.episodes
     missing = {"moving", "n_impacts", "pull_force_max_n", "release_delay_s"} - set(eps.columns)
     if missing:
-        raise HandoverMLError(f"store: not a simulated store (no {', '.join(sorted(missing))})")
+        raise HandoverError(f"store: not a simulated store (no {', '.join(sorted(missing))})")
     cols = ["episode_id", "moving", "n_impacts", "pull_force_max_n", "release_delay_s"]
     out = e.merge(eps[cols], on="episode_id", how="inner", validate="one_to_one")
     if len(out) != len(e):
-        raise HandoverMLError("events: episodes not in the store (another store's events?)")
+        raise HandoverError("events: episodes not in the store (another store's events?)")
     return out.reset_index(drop=True)
 
 
@@ -112,7 +112,7 @@ def main() -> int:
         events = pd.read_csv(args.events)
         store = read_store(args.store)
         h = handover_events(events, store, args.detector)
-    except (OSError, HandoverMLError) as err:
+    except (OSError, HandoverError) as err:
         log.error("%s", err)
         return 2
     still = ~h["moving"].astype(bool) & (h["n_impacts"].fillna(0) == 0)

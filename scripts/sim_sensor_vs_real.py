@@ -38,10 +38,10 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy.signal import welch  # noqa: E402
 
+from handover_core.progress import progress_bar  # noqa: E402
 from handover_ml.augment import ImpactConfig, find_impacts  # noqa: E402
 from handover_ml.config import IngestConfig, WindowConfig  # noqa: E402
 from handover_ml.ingest import ingest  # noqa: E402
-from handover_ml.progress import progress_bar  # noqa: E402
 from handover_ml.store import WRENCH_CHANNELS, EpisodeStore, read_store  # noqa: E402
 from sim_generator.config import load_sim_config  # noqa: E402
 from sim_generator.generate import simulate_episode  # noqa: E402

@@ -13,8 +13,9 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from handover_ml.config import LabelRule, StrictModel, load_section, read_yaml
-from handover_ml.errors import ConfigError
+from handover_core.config import StrictModel, load_section, read_yaml
+from handover_core.errors import ConfigError
+from handover_ml.config import LabelRule
 from handover_robot.robot import ROBOTIQ_2F85
 
 Range = tuple[float, float]

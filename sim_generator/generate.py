@@ -26,8 +26,8 @@ from typing import Any, NamedTuple
 import mujoco
 import numpy as np
 
-from handover_ml.config import ConfigError
-from handover_ml.progress import progress_bar
+from handover_core.errors import ConfigError
+from handover_core.progress import progress_bar
 from handover_ml.store import Episode, EpisodeStore, build_store
 from sim_generator.config import SimConfig
 from sim_generator.scenario import Scenario, sample_scenario

@@ -3,7 +3,7 @@
 One file per episode (`handover-ml simulate --mcap DIR`): handovers as
 ``DIR/<episode_id>.mcap``, disturbance and no-grasp episodes as
 ``DIR/disturbances/<episode_id>.mcap`` (ingest them with `--disturbance`). Channels
-are those of the replay logs (`handover_ml.mcap_log.EpisodeMcap`): ``/ft_sensor/wrench``
+are those of the replay logs (`handover_core.mcap_log.EpisodeMcap`): ``/ft_sensor/wrench``
 (geometry_msgs/WrenchStamped, the stored readings), ``/joint_states``
 (sensor_msgs/JointState, positions and velocities), ``/gripper/command``
 (std_msgs/Bool, True from the release reading on: its rising edge is the release, and
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from handover_ml.mcap_log import EpisodeMcap
+from handover_core.mcap_log import EpisodeMcap
 from handover_ml.store import Episode
 
 DISTURBANCE_DIR = "disturbances"

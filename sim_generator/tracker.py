@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handover_ml.errors import ConfigError
+from handover_core.errors import ConfigError
 from sim_generator.config import SimConfig, TrackerConfig
 
 # `sim_generator.scenario.episode_rng` streams: 0 the scenario, 1 the FT sensor's seed,

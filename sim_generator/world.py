@@ -61,7 +61,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from handover_ml.errors import HandoverMLError
+from handover_core.errors import HandoverError
 from handover_robot.robot import ROBOTIQ_2F85, UR10E
 from sim_generator.config import SimConfig
 from sim_generator.model import build_model
@@ -102,7 +102,7 @@ GRAVITY_M_S2 = 9.81
 ABSENT_OFFSET_M = np.array([100.0, 0.0, 0.0])
 
 
-class SimulationError(HandoverMLError):
+class SimulationError(HandoverError):
     """A bad command to the simulated world (wrong shape, NaN) or a broken scenario."""
 
 

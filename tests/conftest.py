@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from handover_ml.config import IngestConfig, WindowConfig, parse_config
+from handover_core.config import parse_config
+from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.ingest import ingest
 from handover_ml.store import EpisodeStore
 from handover_ml.train import TrainConfig, TrainResult, train

@@ -10,6 +10,7 @@ import ast
 from pathlib import Path
 
 PACKAGES = (
+    "handover_core",
     "handover_ml",
     "handover_robot",
     "controller",
@@ -42,17 +43,27 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
     deps = imports_of(pytestconfig.rootpath)
     # The layers, bottom up; each imports only those below it.
     assert deps == {
-        "handover_ml": set(),
+        "handover_core": set(),
+        "handover_ml": {"handover_core"},
         "handover_robot": set(),
-        "controller": {"handover_ml", "handover_robot"},
-        "sim_generator": {"handover_ml", "handover_robot"},
-        # The monitor reads the standard's tables (`handover_robot.iso_ts_15066`).
-        "handover_closed_loop": {"controller", "handover_ml", "handover_robot", "sim_generator"},
+        "controller": {"handover_core", "handover_robot"},
+        # The simulator writes the published store's episodes and labels.
+        "sim_generator": {"handover_core", "handover_ml", "handover_robot"},
+        # The monitor reads the standard's tables (`handover_robot.iso_ts_15066`); the
+        # learned detectors run in the loop.
+        "handover_closed_loop": {
+            "controller",
+            "handover_core",
+            "handover_ml",
+            "handover_robot",
+            "sim_generator",
+        },
         # The live nodes: the detector (`serve`), the controller (`control`) and
         # replay's cell (`sim-cell`) on the wire, with the simulator's tracker model.
         "handover_live": {
             "controller",
             "handover_closed_loop",
+            "handover_core",
             "handover_ml",
             "handover_robot",
             "sim_generator",

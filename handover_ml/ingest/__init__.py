@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from handover_core.errors import ConfigError, InputError
+from handover_core.progress import progress_bar
 from handover_ml.config import IngestConfig, WindowConfig
-from handover_ml.errors import ConfigError, InputError
 from handover_ml.ingest.bags import BagStreams, is_ros2_bag_folder, read_bag
 from handover_ml.ingest.csvlog import (
     CSV_RATE_HZ,
@@ -33,7 +34,6 @@ from handover_ml.ingest.resample import (
     measured_rate_hz,
     uniform_grid,
 )
-from handover_ml.progress import progress_bar
 from handover_ml.store import Episode, EpisodeStore, build_store, file_fingerprint
 
 log = logging.getLogger(__name__)

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from handover_core.errors import InputError
+from handover_core.ur import UR_JOINT_NAMES
 from handover_ml.config import IngestConfig
-from handover_ml.errors import InputError
 from handover_ml.ingest.resample import Stream
-from handover_ml.store import UR_JOINT_NAMES
 
 log = logging.getLogger(__name__)
 

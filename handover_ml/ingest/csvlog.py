@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from handover_ml.errors import InputError
+from handover_core.errors import InputError
 
 FT_STEM = "ft_sensor_data.csv"
 JOINT_STEM = "joint_states_data.csv"

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handover_ml.errors import InputError
+from handover_core.errors import InputError
 
 log = logging.getLogger(__name__)
 

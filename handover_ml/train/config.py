@@ -12,8 +12,9 @@ from typing import Literal
 import yaml
 from pydantic import Field, model_validator
 
+from handover_core.config import StrictModel
 from handover_ml.augment import AugmentConfig, ImpactConfig
-from handover_ml.config import StrictModel, WindowConfig
+from handover_ml.config import WindowConfig
 from handover_ml.features import FeatureConfig
 from handover_ml.lstm import LSTMConfig
 from handover_ml.pull import PullOnsetConfig
@@ -177,7 +178,7 @@ def default_train_config() -> TrainConfig:
     """
     from importlib import resources
 
-    from handover_ml.config import parse_config
+    from handover_core.config import parse_config
 
     text = resources.files("handover_ml").joinpath(DEFAULT_PRESET).read_text()
     return parse_config(TrainConfig, yaml.safe_load(text), f"handover_ml/{DEFAULT_PRESET}")
@@ -186,7 +187,7 @@ def default_train_config() -> TrainConfig:
 def load_train_config(path: Path, section: str | None = None) -> TrainConfig:
     """`TrainConfig` from a YAML file: the given section; else the `train` section of a
     params file (configs/cpu.yaml, paper.yaml, smoke.yaml); else the whole file."""
-    from handover_ml.config import load_section, read_yaml
+    from handover_core.config import load_section, read_yaml
 
     if section is None and "train" in read_yaml(path):
         section = "train"

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from handover_core.errors import StoreError
 from handover_ml.artifact import ArtifactSpec
 from handover_ml.augment import (
     AugmentConfig,
@@ -28,7 +29,6 @@ from handover_ml.augment import (
     synthetic_impacts,
 )
 from handover_ml.detector import episode_baseline
-from handover_ml.errors import StoreError
 from handover_ml.events import first_true, label_window_start, on_time_start
 from handover_ml.pull import pull_onset
 from handover_ml.store import EpisodeStore

@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from handover_core.errors import ConfigError, StoreError
+from handover_core.progress import progress_bar
 from handover_ml import distributed
 from handover_ml.augment import Impact, drift_windows
-from handover_ml.errors import ConfigError, StoreError
 from handover_ml.lstm import ReleaseLSTM
-from handover_ml.progress import progress_bar
 from handover_ml.train.config import TrainConfig
 from handover_ml.train.data import (
     TrainData,

@@ -23,9 +23,9 @@ import torch
 from scipy.special import expit
 from scipy.special import logit as logit_fn
 
+from handover_core.errors import StoreError
 from handover_ml.artifact import ArtifactSpec
 from handover_ml.detector import Detector
-from handover_ml.errors import StoreError
 from handover_ml.thresholds import Tuned, tune_on_events, tuning_objective
 from handover_ml.train.config import TrainConfig
 from handover_ml.train.data import TrainData, impact_pool, split_episodes, tuning_set

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import torch
 
+from handover_core.errors import StoreError
 from handover_ml.artifact import save_artifact
 from handover_ml.device import describe_device, resolve_device
-from handover_ml.errors import StoreError
 from handover_ml.store import EpisodeStore
 from handover_ml.train.config import TrainConfig
 from handover_ml.train.data import prepare

@@ -7,8 +7,8 @@ import pytest
 
 from controller.config import ControllerConfig
 from controller.handover import ControllerInput, HandoverController, Phase
-from handover_ml.config import parse_config
-from handover_ml.errors import ConfigError
+from handover_core.config import parse_config
+from handover_core.errors import ConfigError
 
 DT = 0.002
 # The scripted detectors below open without a pull on the tool: these tests are about

@@ -253,7 +253,7 @@ def test_ssm_with_the_arms_stopping_limits_takes_the_larger_stop():
     from controller.config import ControllerConfig
     from controller.handover import HandoverController
     from controller.safety import ssm_limit
-    from handover_ml.config import parse_config
+    from handover_core.config import parse_config
 
     cfg = parse_config(
         ControllerConfig, {"safety": {"stopping_limits": {"time_s": 0.3, "distance_m": 0.2}}}
@@ -357,7 +357,7 @@ def test_pfl_on_the_relative_speed_leaves_the_arm_what_the_person_does_not_take(
     from controller.config import ControllerConfig
     from controller.coverage import RobotCapsule
     from controller.handover import HandoverController
-    from handover_ml.config import parse_config
+    from handover_core.config import parse_config
 
     m_r = 29.104 / 2 + 0.925 + 0.3
     mu = 1.0 / (1.0 / m_r + 1.0 / 0.6)

@@ -25,8 +25,8 @@ from handover_closed_loop.faults import (
     parse_faults,
 )
 from handover_closed_loop.runner import replay_closed_loop
+from handover_core.errors import ConfigError
 from handover_ml.detector import Detector
-from handover_ml.errors import ConfigError
 from sim_generator.config import SimConfig
 from sim_generator.scenario import sample_scenario
 
@@ -183,7 +183,7 @@ def test_fault_campaign_summary_and_workers(tmp_path) -> None:
 
 
 def test_shipped_fault_ranges_equal_the_defaults(request) -> None:
-    from handover_ml.config import load_section
+    from handover_core.config import load_section
 
     path = request.config.rootpath / "configs" / "controller.yaml"
     assert load_section(FaultConfig, path, "faults") == FaultConfig()

@@ -13,9 +13,9 @@ from controller.config import ControllerConfig
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import OUTCOMES
 from handover_closed_loop.runner import replay_closed_loop, run_closed_loop
+from handover_core.errors import ConfigError
 from handover_ml.cli import _parse_pairs
 from handover_ml.config import IngestConfig, WindowConfig
-from handover_ml.errors import ConfigError
 from sim_generator.config import SimConfig
 
 
@@ -163,7 +163,7 @@ def test_hand_packed_cdr_equals_rosbags_serializer(tmp_path):
     from mcap.reader import make_reader
     from rosbags.typesys import Stores, get_typestore
 
-    from handover_ml.mcap_log import TOPICS, EpisodeMcap
+    from handover_core.mcap_log import TOPICS, EpisodeMcap
 
     rng = np.random.default_rng(1)
     wrench, q, qd, hand = (

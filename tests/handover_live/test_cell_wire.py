@@ -24,6 +24,7 @@ from controller.config import ControllerConfig
 from controller.handover import Phase
 from handover_closed_loop.faults import fault_plan
 from handover_closed_loop.runner import run_closed_loop
+from handover_core.ur import UR_JOINT_NAMES
 from handover_live.dds import Transport, close, take_raw
 from handover_live.msgs import (
     Empty,
@@ -38,7 +39,6 @@ from handover_live.msgs import (
 )
 from handover_live.sim_cell import SimCellConfig, WireTrace, sim_cell
 from handover_ml.detector import Detector
-from handover_ml.store import UR_JOINT_NAMES
 from sim_generator.config import load_sim_config
 from tests.handover_live.wire import REPLAY, SEEDS, VELOCITY, cell, control_node
 
@@ -344,7 +344,7 @@ def test_the_events_name_each_handover(lstm_artifact: Path, sim: object, tmp_pat
     # The MCAP has replay's channels, on one time line, a joint state per tick.
     from mcap.reader import make_reader
 
-    from handover_ml.mcap_log import TOPICS
+    from handover_core.mcap_log import TOPICS
 
     with (tmp_path / "control.mcap").open("rb") as f:
         msgs = [(ch.topic, m.log_time) for _, ch, m in make_reader(f).iter_messages()]

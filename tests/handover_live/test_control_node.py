@@ -12,11 +12,11 @@ import pytest
 
 from controller.config import ControllerConfig
 from controller.handover import ControllerInput, Phase, StepOutput
+from handover_core.errors import InputError
+from handover_core.ur import UR_JOINT_NAMES
 from handover_live import control
 from handover_live.control import ControlConfig, ControlNode, ControlTopics, Tick
 from handover_live.ur import ToolDescription
-from handover_ml.errors import InputError
-from handover_ml.store import UR_JOINT_NAMES
 
 S = 1_700_000_000_123_456_789  # a wall-clock stamp (ns)
 PERIOD_NS = 2_000_000  # 500 Hz

@@ -9,6 +9,8 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from controller.config import CapsuleConfig
+from handover_core.errors import ConfigError, InputError
+from handover_core.ur import UR_JOINT_NAMES
 from handover_live.control import ControlConfig
 from handover_live.msgs import DiagnosticStatus
 from handover_live.ur import (
@@ -21,8 +23,6 @@ from handover_live.ur import (
     trajectory_points,
     trajectory_rejection,
 )
-from handover_ml.errors import ConfigError, InputError
-from handover_ml.store import UR_JOINT_NAMES
 
 # A gripper's joint among the arm's, the arm's in another order.
 SHUFFLED = [

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from handover_ml.config import parse_config
+from handover_core.config import parse_config
 from handover_ml.store import EpisodeStore
 from handover_ml.train import TrainConfig, TrainResult, train
 from tests.conftest import SMOKE_LSTM

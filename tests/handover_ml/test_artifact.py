@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
+from handover_core.errors import ArtifactError
 from handover_ml.artifact import SPEC_FILE, WEIGHTS_FILE, load_artifact
 from handover_ml.detector import Detector
-from handover_ml.errors import ArtifactError
 from handover_ml.train import write_training
 
 

@@ -8,6 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from handover_core.config import parse_config
+from handover_core.errors import ConfigError
 from handover_ml.augment import (
     AugmentConfig,
     DriftConfig,
@@ -25,8 +27,6 @@ from handover_ml.augment import (
     store_impacts,
     synthetic_impacts,
 )
-from handover_ml.config import parse_config
-from handover_ml.errors import ConfigError
 
 
 def _recording() -> np.ndarray:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from handover_core.errors import ArtifactError, InputError
 from handover_ml.augment import ImpactConfig, inject_impact, store_impacts
 from handover_ml.detector import Detector
-from handover_ml.errors import ArtifactError, InputError
 
 
 def _stream(det: Detector, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,11 +12,11 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from handover_core.config import parse_config
+from handover_core.errors import ConfigError
 from handover_ml.cli import app
-from handover_ml.config import parse_config
 from handover_ml.detector import Detector
 from handover_ml.device import describe_device, resolve_device
-from handover_ml.errors import ConfigError
 from handover_ml.store import EpisodeStore, write_store
 from handover_ml.train import TrainConfig, TrainResult, train, write_training
 from tests.conftest import SMOKE_LSTM

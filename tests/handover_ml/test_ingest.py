@@ -14,9 +14,9 @@ import pytest
 from bagfixtures import BagSpec, Handover, messages, write_bag, write_ros1
 from typer.testing import CliRunner
 
+from handover_core.errors import InputError
 from handover_ml.cli import app
 from handover_ml.config import IngestConfig, LabelRule, WindowConfig
-from handover_ml.errors import InputError
 from handover_ml.ingest import ingest
 from handover_ml.ingest.csvlog import read_test_folder
 from handover_ml.store import JOINT_CHANNELS, read_store, write_store

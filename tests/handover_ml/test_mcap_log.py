@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handover_ml.mcap_log import DeferredEpisodeMcap, EpisodeMcap, McapWriterPool
+from handover_core.mcap_log import DeferredEpisodeMcap, EpisodeMcap, McapWriterPool
 
 
 def _ticks(n: int):

@@ -9,8 +9,8 @@ import re
 import pytest
 from typer.testing import CliRunner
 
+from handover_core.errors import StoreError
 from handover_ml.cli import app
-from handover_ml.errors import StoreError
 from handover_ml.report import splice_results
 from handover_ml.store import write_store
 from tests.conftest import SMOKE_LSTM
@@ -157,7 +157,7 @@ def _png_width(path) -> int:
 def test_training_section_shows_each_detectors_rule_and_record(
     tmp_path, few_store, lstm_result, gbt_result
 ) -> None:
-    from handover_ml.config import parse_config
+    from handover_core.config import parse_config
     from handover_ml.report import ReportInputs, build_report
     from handover_ml.train import TrainConfig, train, write_training
 

@@ -19,8 +19,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from handover_core.config import parse_config
 from handover_ml.augment import Impact, ImpactConfig, inject_impact, store_impacts
-from handover_ml.config import parse_config
 from handover_ml.detector import Detector
 from handover_ml.evaluate import injected_condition
 from handover_ml.events import first_true, on_time_start, score_event

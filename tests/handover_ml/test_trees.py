@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from sklearn.ensemble import HistGradientBoostingClassifier
 
-from handover_ml.errors import ArtifactError
+from handover_core.errors import ArtifactError
 from handover_ml.trees import TreeEnsemble
 
 

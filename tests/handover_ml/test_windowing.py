@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from handover_core.errors import ConfigError
 from handover_ml.config import WindowConfig
-from handover_ml.errors import ConfigError
 from handover_ml.windowing import (
     balance,
     build_window_index,

@@ -10,16 +10,11 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from handover_core.errors import ConfigError
 from handover_ml.cli import app
-from handover_ml.config import ConfigError, IngestConfig, WindowConfig
+from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.ingest import ingest
-from handover_ml.store import (
-    EPISODE_COLUMNS,
-    EpisodeStore,
-    concat_stores,
-    read_store,
-    write_store,
-)
+from handover_ml.store import EPISODE_COLUMNS, EpisodeStore, concat_stores, read_store, write_store
 from sim_generator.config import SimConfig, load_sim_config, parse_shard
 from sim_generator.generate import generate_store, shard_indices, simulate_episode
 

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from handover_ml.errors import ConfigError
+from handover_core.errors import ConfigError
 from handover_robot.robot import UR10E
 from sim_generator.config import SimConfig, SimImpactConfig
 from sim_generator.scenario import flange_x_world, sample_scenario

@@ -21,7 +21,7 @@ import numpy as np
 from mcap.writer import Writer
 from rosbags.typesys import Stores, get_typestore
 
-from handover_ml.store import UR_JOINT_NAMES as UR_JOINTS
+from handover_core.ur import UR_JOINT_NAMES as UR_JOINTS
 
 TOPICS = {
     "wrench": ("/ft_sensor/wrench", "geometry_msgs/msg/WrenchStamped"),

@@ -8,15 +8,15 @@ by the CLI without a traceback.
 from __future__ import annotations
 
 
-class HandoverMLError(Exception):
+class HandoverError(Exception):
     """Base class of every error the project raises on purpose."""
 
 
-class ConfigError(HandoverMLError):
+class ConfigError(HandoverError):
     """A configuration file or value is missing, unknown, of the wrong type or impossible."""
 
 
-class InputError(HandoverMLError):
+class InputError(HandoverError):
     """An input recording (CSV folder, bag, MCAP) cannot be read or is invalid."""
 
     def __init__(self, source: str, reason: str) -> None:
@@ -25,13 +25,13 @@ class InputError(HandoverMLError):
         super().__init__(f"{source}: {reason}")
 
 
-class StoreError(HandoverMLError):
+class StoreError(HandoverError):
     """An episode store is missing, incomplete or does not follow the schema."""
 
 
-class ArtifactError(HandoverMLError):
+class ArtifactError(HandoverError):
     """A model artifact is malformed, foreign or incompatible."""
 
 
-class TransportError(HandoverMLError):
+class TransportError(HandoverError):
     """A DDS domain cannot be joined, or a topic carries another message type."""
