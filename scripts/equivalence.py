@@ -12,7 +12,7 @@ Runs, on fixed seeds:
   interface (3 episodes, impacts), each in its own process on a DDS domain of its own;
 then writes `digest.json`: every output file's SHA-256 (MCAP logs and plots as they are;
 `episodes.csv` and `summary.json` with their timing fields left out: wall and CPU time,
-step and latency percentiles, real-time factors). With `--compare` it exits 1 and names
+step and latency percentiles, real-time factors, the DDS domain). With `--compare` it exits 1 and names
 the files that differ.
 """
 
@@ -33,8 +33,8 @@ import pandas as pd
 
 log = logging.getLogger("equivalence")
 CLI = [sys.executable, "-m", "handover_ml.cli"]
-# Fields that measure the machine, not the run.
-TIMING = ("wall", "cpu", "_us", "realtime", "throughput", "latency", "overrun")
+# Fields that measure the machine, not the run (and the DDS domain the run chose).
+TIMING = ("wall", "cpu", "_us", "realtime", "throughput", "latency", "overrun", "domain_id")
 
 
 def _timing(name: str) -> bool:
@@ -103,7 +103,7 @@ def main() -> None:
     ap.add_argument("--detector", required=True)
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--compare", type=Path, help="a digest.json to compare with")
-    ap.add_argument("--domain-id", type=int, default=230)
+    ap.add_argument("--domain-id", type=int, default=230, help="0-232")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
