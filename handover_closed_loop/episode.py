@@ -13,7 +13,7 @@ frame of the episode store it was trained on (`StoreFrameDetector`).
 The episode's outcome (success, drop, failed_release, timeout, abort) is decided by
 `episode_outcome`, after every step of the world.
 
-ISO check at every tick (`Tally.tick`), outside the controller: the monitor
+ISO check at every tick (`Tally.add_judgement`), outside the controller: the monitor
 `handover_closed_loop.iso_monitor.IsoMonitor` reads the simulator's true state (every
 robot geom against every geom of the person's body, MuJoCo's distances, true
 velocities) and counts an excess of the true speed towards the person over its limit
@@ -32,25 +32,20 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from controller.config import ControllerConfig
 from controller.handover import (
-    ControllerInput,
     HandoverController,
     Phase,
     ReleaseDetector,
-    stamp_ns,
-    tick_time_s,
 )
 from handover_closed_loop.config import IsoMonitorConfig, ReplayConfig
 from handover_closed_loop.faults import (
     FAULT_STREAM,
-    STOPPING_FAULTS,
     FailingDetector,
     Fault,
     FaultConfig,
@@ -59,7 +54,6 @@ from handover_closed_loop.faults import (
     faulted_scenario,
 )
 from handover_closed_loop.iso_monitor import IsoMonitor, monitor_model, smallest_face_cm2
-from handover_closed_loop.stops import protective_stop_meter
 from handover_core.config import parse_config
 
 OUTCOMES = ("success", "drop", "failed_release", "timeout", "abort")
@@ -276,34 +270,24 @@ class Tally:
     gripper_open: bool = False
     t_done: float | None = None  # the controller back at rest after the release settled
 
-    def tick(self, obs: Any, out: Any, data: Any) -> Any:
-        """Add one tick; returns the monitor's worst pair of it (`MonitorTick`)."""
-        mt = self.check(obs, data)
-        self.note(obs, out)
-        return mt
-
-    def check(self, obs: Any, data: Any) -> Any:
-        """The ISO check of one tick from the world's true state, before its command is
-        known (the object is the robot's while the gripper holds it: not once released,
-        nor once it fell out of the closed gripper)."""
-        return self.add(self.monitor.tick(data, self.robot_holds(obs)))
-
     def robot_holds(self, obs: Any) -> bool:
         """Whether the object is the robot's for the ISO check of this tick (before the
-        tick's command is noted)."""
+        tick's command is added): not once released, nor once it fell out of the closed
+        gripper."""
         return not self.gripper_open and not obs.object_dropped
 
-    def add(self, mt: Any) -> Any:
-        """Add the monitor's worst pair of one tick (`MonitorTick`); returns it."""
+    def add_judgement(self, mt: Any) -> Any:
+        """Add the ISO monitor's judgement of one tick (its worst pair, `MonitorTick`);
+        returns it."""
         if mt.excess_m_s > self.worst[0]:
             self.worst = (mt.excess_m_s, mt.speed_m_s, mt.limit_m_s)
             self.worst_pair = mt.pair
         self.n_viol += mt.excess_m_s > self.tol_m_s
         return mt
 
-    def note(self, obs: Any, out: Any) -> None:
-        """The rest of one tick once its command is known: the controller's own figures,
-        the peaks, the opening."""
+    def add_command(self, obs: Any, out: Any) -> None:
+        """Add one tick's command (`StepOutput` or what the wire tells of it) and the
+        world it met: the controller's own figures, the peaks, the opening."""
         if out.iso_point >= 0:
             self.worst_ctrl = max(self.worst_ctrl, out.iso_excess_m_s)
             self.worst_cmd = max(self.worst_cmd, out.cmd_excess_m_s)
@@ -362,27 +346,6 @@ def episode_outcome(
     ):
         return "success" if obs.phase == "holding" else "drop"
     return "timeout" if out_of_time else None
-
-
-def _trace_tick(tr: Trace, obs: Any, out: Any, mt: Any) -> None:
-    tr.t_s.append(obs.t_s)
-    tr.force_n.append(math.hypot(*obs.wrench[:3].tolist()))
-    tr.probability.append(out.probability)
-    tr.alpha.append(out.alpha)
-    # The monitor's worst pair: the true speed towards the person and its limit.
-    tr.speed_toward_m_s.append(mt.speed_m_s)
-    tr.limit_m_s.append(mt.limit_m_s)
-    tr.gripper_open.append(out.gripper_open)
-
-
-def _open_mcap(mcap_path: Path | None, mcap_pool: Any) -> Any:
-    if mcap_path is None:
-        return None
-    from handover_core.mcap_log import DeferredEpisodeMcap, EpisodeMcap
-
-    if mcap_pool is not None:
-        return DeferredEpisodeMcap(mcap_path, mcap_pool).__enter__()
-    return EpisodeMcap(mcap_path).__enter__()
 
 
 @dataclass
@@ -460,106 +423,6 @@ class LoopEnd:
     protective_stop: dict[str, Any] = field(default_factory=dict)  # `StopMeter.record`
 
 
-def _tick_loop(
-    ep: EpisodeSetup, replay_cfg: ReplayConfig, fault_cfg: FaultConfig, writer: Any
-) -> LoopEnd:
-    """The 500 Hz loop until `episode_outcome` decides: what the controller sees (through
-    the fault and the tracker), its step, the MCAP tick, the tally, the world's step."""
-    from sim_generator.tracker import episode_tracker
-
-    world, ctrl, tally, tr = ep.world, ep.ctrl, ep.tally, ep.trace
-    fault, inject, obs = ep.fault, ep.inject, ep.obs
-    tracker = episode_tracker(world.cfg, ep.scenario.seed, ep.scenario.index)
-    hand_pos, body, hand_t = None, None, -math.inf
-    step_us: list[float] = []
-    stop_ms = math.nan
-    stopping = fault is not None and fault.name in STOPPING_FAULTS
-    braking = None
-    if fault is not None and fault.name == "protective_stop":
-        braking = protective_stop_meter(world.model, ctrl.cfg, fault_cfg)
-    n_ticks = round(replay_cfg.max_duration_s / world.dt_s)
-    clock = time.perf_counter
-    out = None
-    for tick in range(n_ticks):
-        if fault is not None:
-            # A late tick: the world runs on with the last command meanwhile.
-            late = inject.late_ticks(obs.t_s, tick, world.dt_s, fault_cfg.tick_late_every)
-            for _ in range(late):
-                if out is None or obs.object_dropped:
-                    break
-                obs = world.step(out.qdot_cmd, out.gripper_open)
-            lunge = inject.lunge_offset(
-                obs.t_s, obs.hand_pos_m - world.person_offset_m, lambda: world.link_points_m()[-1]
-            )
-            world.person_offset_m = np.zeros(3) if lunge is None else lunge
-            tracked, seen = inject.hand(obs.t_s, obs.hand_tracked, obs.hand_pos_m)
-            wrench, wrench_t = inject.wrench(obs.t_s, obs.wrench)
-            ep.clock_s[0] = obs.t_s
-        else:
-            tracked, seen, wrench, wrench_t = obs.hand_tracked, obs.hand_pos_m, obs.wrench, obs.t_s
-        # The person's points as the tracker delivers what the fault lets it see: the
-        # newest frame, stamped with its capture (`sim_generator.tracker`).
-        frame = tracker.observe(obs.t_s, seen, obs.body_m, tracked)
-        if frame is not None:
-            hand_pos, body = frame.hand_m, frame.body_m
-            hand_t = tick_time_s(stamp_ns(frame.stamp_s))
-        # The controller's times through a stamp, as on the wire (`tick_time_s`).
-        inp = ControllerInput(
-            tick_time_s(stamp_ns(obs.t_s)),
-            obs.q,
-            obs.qdot,
-            wrench,
-            tick_time_s(stamp_ns(wrench_t)),
-            hand_pos,
-            hand_t,
-            obs.phase != "idle",
-            body,
-        )
-        t0 = clock()
-        out = ctrl.step(inp)
-        step_us.append((clock() - t0) * 1e6)
-        if braking is not None and obs.t_s >= fault.t_s:
-            # A protective stop: the arm brakes whatever the controller commands, the
-            # gripper stays as it is (`handover_closed_loop.stops`).
-            d, held = world.data, tally.robot_holds(obs)
-            cmd = braking.command(obs.t_s, d.qpos, d.qvel, tally.gripper_open, held)
-            out = replace(out, qdot_cmd=np.array(cmd), gripper_open=braking.gripper_open)
-        if (
-            stopping
-            and math.isnan(stop_ms)
-            and obs.t_s >= fault.t_s
-            and out.watchdog
-            and not np.any(out.qdot_cmd)
-        ):
-            stop_ms = (obs.t_s - fault.t_s) * 1e3
-        if writer is not None:
-            writer.tick(
-                obs.t_s,
-                obs.wrench,
-                obs.q,
-                obs.qdot,
-                out.gripper_open,
-                obs.hand_pos_m if obs.hand_tracked else None,
-            )
-        mt = tally.tick(obs, out, world.data)
-        if tr is not None:
-            _trace_tick(tr, obs, out, mt)
-        obs = world.step(out.qdot_cmd, out.gripper_open)
-        tally.after_step(obs.t_s, ctrl.phase, replay_cfg.settle_s)
-        outcome = episode_outcome(obs, out, tally, replay_cfg, tick == n_ticks - 1)
-        if braking is not None and braking.started:
-            rest = episode_outcome(obs, out, tally, replay_cfg, True) if braking.finished else None
-            outcome = braking.outcome(outcome, rest)
-        if outcome is not None:
-            return LoopEnd(outcome, obs, step_us, stop_ms, _stop_record(braking))
-    # max_duration_s under one tick
-    return LoopEnd("timeout", obs, step_us, stop_ms, _stop_record(braking))
-
-
-def _stop_record(braking: Any) -> dict[str, Any]:
-    return {} if braking is None else braking.record()
-
-
 def episode_result(
     ep: EpisodeSetup, end: LoopEnd, seed: int, index: int, wall0: float, cpu0: float
 ) -> EpisodeResult:
@@ -604,33 +467,3 @@ def episode_result(
         **end.protective_stop,
         **({} if fault is None else fault.record()),
     )
-
-
-def run_episode(
-    ctrl_cfg: ControllerConfig,
-    replay_cfg: ReplayConfig,
-    sim_cfg: Any,
-    detector: ReleaseDetector,
-    seed: int,
-    index: int,
-    mcap_path: Path | None = None,
-    trace: bool = False,
-    mcap_pool: Any = None,
-    fault_name: str | None = None,
-    fault_cfg: FaultConfig | None = None,
-) -> tuple[EpisodeResult, Trace | None]:
-    """One closed-loop handover; `sim_cfg` as from `replay_sim_config`; with
-    `fault_name`, that fault drawn for the episode (`handover_closed_loop.faults`)."""
-    wall0 = time.perf_counter()
-    cpu0 = time.process_time()
-    fault_cfg = fault_cfg or FaultConfig()
-    ep = start_episode(
-        ctrl_cfg, sim_cfg, detector, seed, index, fault_name, fault_cfg, trace, replay_cfg.monitor
-    )
-    writer = _open_mcap(mcap_path, mcap_pool)
-    try:
-        end = _tick_loop(ep, replay_cfg, fault_cfg, writer)
-    finally:
-        if writer is not None:
-            writer.__exit__(None, None, None)
-    return episode_result(ep, end, seed, index, wall0, cpu0), ep.trace

@@ -3,7 +3,7 @@
 same episodes).
 
 Episode i of a run seeded S is the simulator's closed-loop scenario (S, i)
-(`handover_closed_loop.episode.run_episode`), and the detector is reset at every
+(`handover_closed_loop.loop.run_episode`), and the detector is reset at every
 episode, so the episodes run one after the other in this process (the MCAP files
 written by a writer process beside it) or side by side in worker processes
 (`replay.workers`) with the same results.
@@ -29,8 +29,9 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.handover import ReleaseDetector
 from handover_closed_loop.config import ReplayConfig
-from handover_closed_loop.episode import EpisodeResult, Trace, replay_sim_config, run_episode
+from handover_closed_loop.episode import EpisodeResult, Trace, replay_sim_config
 from handover_closed_loop.faults import FaultConfig, fault_plan
+from handover_closed_loop.loop import run_episode
 from handover_closed_loop.results import (
     ReplayRun,
     summarize_episodes,

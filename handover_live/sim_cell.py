@@ -58,18 +58,17 @@ from controller.handover import Phase, stamp_ns, tick_time_s
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import (
     EpisodeResult,
-    LoopEnd,
-    episode_outcome,
     episode_result,
     replay_sim_config,
     start_episode,
 )
-from handover_closed_loop.faults import STOPPING_FAULTS, FaultConfig
-from handover_closed_loop.iso_monitor import WorldState
+from handover_closed_loop.faults import FaultConfig
+from handover_closed_loop.loop import McapRows, Sensed, run_ticks
 from handover_closed_loop.results import ReplayRun, summarize_episodes, write_closed_loop
 from handover_core.config import StrictModel
 from handover_core.errors import ConfigError, TransportError
 from handover_core.progress import progress_bar
+from handover_core.stats import p50_p99
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
 from handover_live.control import CommandInterface
@@ -211,10 +210,11 @@ class _NoDetector:
 
 @dataclass
 class _WireOut:
-    """What the cell knows of the controller's tick (`Tally.note`, `episode_outcome`)."""
+    """What the cell knows of the controller's tick (`Tally.add_command`, `episode_outcome`)."""
 
     phase: Phase = Phase.IDLE
     gripper_open: bool = False
+    qdot_cmd: np.ndarray = field(default_factory=lambda: np.zeros(6))  # as the arm applies it
     watchdog: str = ""
     iso_point: int = -1  # the controller's own ISO figures are not on the wire
     iso_excess_m_s: float = -math.inf
@@ -417,6 +417,157 @@ def _publish_tick(
     )
 
 
+class _WireSource:
+    """The cell's command source (`handover_closed_loop.loop.CommandSource`): each tick
+    published, the node's answer applied as the arm's controller applies it; lockstep or
+    real time, the two clocks of the same loop."""
+
+    defer_monitor = True  # the monitor's ~0.3 ms a tick is not taken from the period
+
+    def __init__(
+        self,
+        wire: _Wire,
+        cclock: _Clock,
+        obs: Any,
+        stop: threading.Event,
+        trace: WireTrace | None,
+    ) -> None:
+        cfg = wire.cfg
+        self.wire, self.cclock, self.cfg, self._stop, self.trace = wire, cclock, cfg, stop, trace
+        self.t0_ns = cclock.offset_ns
+        self.applied = _Applied(
+            [0.0] * 6,
+            0.0,
+            TrajectoryFollower(6, cfg.trajectory_kp_per_s, cfg.trajectory_cmd_timeout_s),
+        )
+        self.applied.follower.reset(obs.q.tolist())
+        self.out = _WireOut()
+        self.lock_s = cfg.lockstep_timeout_ms / 1e3
+        self.started = False
+        self.last_wrench_t = -math.inf
+        self.last_frame_t = -math.inf
+        self.stats = _WireStats()
+        self.t_wall0 = time.perf_counter()
+        self.fresh = False  # real time: the answer to the last tick came in its period
+        # This tick's stamp, publication time, start and time spent waiting.
+        self._ns, self._t_pub, self._t_tick, self._wait_us = 0, 0.0, 0.0, 0.0
+
+    def stopped(self) -> bool:
+        return self._stop.is_set()
+
+    def held(self, obs: Any, last: Any) -> tuple[np.ndarray, bool]:
+        return _qdot(self.cfg, self.applied, obs.t_s, obs.q), self.applied.gripper_open
+
+    def decide(self, obs: Any, sensed: Sensed) -> _WireOut:
+        """Publish the tick, take the answer (lockstep: wait for it; real time: the one
+        that came within the last period) and what the node says of its state."""
+        wire, cclock, st = self.wire, self.cclock, self.stats
+        ns = self._ns = cclock.stamp(obs.t_s)
+        self._t_tick = time.perf_counter()
+        if not cclock.lockstep:
+            st.late_us.append((self._t_tick - self.t_wall0 - obs.t_s) * 1e6)
+        self._wait_us = 0.0
+        if not self.started and obs.phase != "idle":
+            wire.start.write(Empty())
+            wire.start.wait_for_acks(wait_ns(500))
+            self.started = True
+        new_wrench = sensed.wrench_t_s > self.last_wrench_t
+        if new_wrench:
+            self.last_wrench_t = sensed.wrench_t_s
+        # A tracker frame goes out once, when delivered, stamped with its capture.
+        frame, person = sensed.frame, None
+        if frame is not None and frame.stamp_s > self.last_frame_t:
+            self.last_frame_t = frame.stamp_s
+            person = (frame.hand_m, frame.body_m, cclock.stamp(frame.stamp_s))
+        wrench_ns = cclock.stamp(sensed.wrench_t_s) if new_wrench else None
+        _publish_tick(wire, ns, obs, sensed.wrench, wrench_ns, person)
+        self._t_pub = time.perf_counter()
+        st.published += 1
+        if cclock.lockstep:  # the world waits for tick k's answer
+            t_w = time.perf_counter()
+            answered = self._answer(obs.t_s, self._t_pub + self.lock_s, True)
+            self._wait_us = (time.perf_counter() - t_w) * 1e6
+        else:  # ros2_control's cycle: the command in by now runs this period
+            answered = self.fresh
+        _take_release_state(wire, self.applied, self.out)
+        self.out.qdot_cmd = _qdot(self.cfg, self.applied, obs.t_s, obs.q)
+        self._answered = answered
+        return self.out
+
+    def _answer(self, t_s: float, end: float, upto_answer: bool) -> bool:
+        n, answered, lat = _await_answer(
+            self.wire, self.applied, self._ns, t_s, self.t0_ns, self._t_pub, end, upto_answer
+        )
+        self.stats.commands += n
+        if answered:
+            self.stats.latencies.append(lat)
+        else:
+            self.stats.missed += 1
+        return answered
+
+    def record(self, obs: Any, out: Any, monitor_tick: Any) -> None:
+        tr = self.trace
+        if tr is None:
+            return
+        tr.t_s.append(obs.t_s)
+        tr.answered.append(self._answered)
+        tr.applied_max_rad_s.append(float(np.max(np.abs(out.qdot_cmd))))
+        tr.true_max_rad_s.append(float(np.max(np.abs(obs.qdot))))
+        tr.gripper_open.append(self.applied.gripper_open)
+
+    def after_step(self, obs: Any) -> None:
+        """Real time: take the answer until the next tick is due, then sleep to it."""
+        st = self.stats
+        st.busy_us.append((time.perf_counter() - self._t_tick) * 1e6 - self._wait_us)
+        if self.cclock.lockstep:
+            return
+        overran = time.perf_counter() > self.t_wall0 + obs.t_s
+        # Tick k's answer may come until tick k + 1 goes out (T0 + (k + 1) dt).
+        self.fresh = self._answer(obs.t_s, self.t_wall0 + obs.t_s, False)
+        if self.trace is not None:
+            self.trace.late_us.append(st.late_us[-1])
+            self.trace.overran.append(overran)
+        if overran:
+            # Tick k + 1 goes out now and the schedule counts from it: a cell that ran on
+            # behind its schedule would publish with no period left for the node, and
+            # count the node's misses for its own lateness.
+            st.overruns += 1
+            self.t_wall0 = time.perf_counter() - obs.t_s
+        _sleep_until(self.t_wall0 + obs.t_s)
+
+    def phase(self) -> Phase:
+        return self.out.phase
+
+
+@dataclass
+class _WireStats:
+    """What an episode on the wire adds up to, beside `replay`'s figures."""
+
+    published: int = 0
+    commands: int = 0
+    missed: int = 0
+    overruns: int = 0
+    latencies: list[float] = field(default_factory=list)
+    busy_us: list[float] = field(default_factory=list)  # the cell's own work per tick
+    late_us: list[float] = field(default_factory=list)  # real time: publication lateness
+
+
+def _send_tool(wire: _Wire, ep: Any, index: int) -> None:
+    """The episode's tool description (latched), acknowledged before the first tick."""
+    ecfg = ep.ctrl.cfg
+    capsule = next((c for c in ecfg.safety.tool_capsules if c.name == "object"), None)
+    tool = ToolDescription(
+        name=ep.scenario.obj.name,
+        tcp_m=ecfg.kinematics.tcp_m,
+        object_capsule=capsule,
+        detector_torque_point_m=tuple(ep.scenario.torque_point_m),
+        contact_area_cm2=ecfg.safety.tool_contact_area_cm2,
+    )
+    wire.tool.write(tool.to_message())
+    if not wire.tool.wait_for_acks(wait_ns(2000)):
+        log.warning("episode %d: the tool description was not acknowledged", index)
+
+
 def run_cell_episode(
     wire: _Wire,
     cclock: _Clock,
@@ -432,9 +583,6 @@ def run_cell_episode(
     trace: WireTrace | None = None,
 ) -> CellEpisodeResult | None:
     """One episode on the wire (None: stopped before its end); `trace` gets its ticks."""
-    from sim_generator.tracker import episode_tracker
-
-    cfg = wire.cfg
     wall0, cpu0 = time.perf_counter(), time.process_time()
     ep = start_episode(
         ctrl_cfg,
@@ -447,205 +595,47 @@ def run_cell_episode(
         False,
         replay_cfg.monitor,
     )
-    world, tally, inject, fault, obs = ep.world, ep.tally, ep.inject, ep.fault, ep.obs
-    # The person's points through the tracker, as replay's loop has them.
-    tracker = episode_tracker(world.cfg, ep.scenario.seed, ep.scenario.index)
-    last_frame_t = -math.inf
-    ecfg = ep.ctrl.cfg
-    capsule = next((c for c in ecfg.safety.tool_capsules if c.name == "object"), None)
-    tool = ToolDescription(
-        name=ep.scenario.obj.name,
-        tcp_m=ecfg.kinematics.tcp_m,
-        object_capsule=capsule,
-        detector_torque_point_m=tuple(ep.scenario.torque_point_m),
-        contact_area_cm2=ecfg.safety.tool_contact_area_cm2,
-    )
-    wire.tool.write(tool.to_message())
-    if not wire.tool.wait_for_acks(wait_ns(2000)):
-        log.warning("episode %d: the tool description was not acknowledged", index)
-    dt = world.dt_s
+    _send_tool(wire, ep, index)
     if not cclock.lockstep:
         cclock.offset_ns = time.time_ns()
-    t0_ns = cclock.offset_ns
     # What the last episode's controller sent after its end is not this episode's.
     take_raw(wire.command, 1000)
-    applied = _Applied(
-        [0.0] * 6, 0.0, TrajectoryFollower(6, cfg.trajectory_kp_per_s, cfg.trajectory_cmd_timeout_s)
-    )
-    applied.follower.reset(obs.q.tolist())
-    wout = _WireOut()
+    source = _WireSource(wire, cclock, ep.obs, stop, trace)
     # The MCAP's ticks, written once the episode is over: not in the 2 ms loop.
-    logged: list[tuple[Any, ...]] | None = [] if mcap_path is not None else None
-    stopping = fault is not None and fault.name in STOPPING_FAULTS
-    stop_ms = math.nan
-    started = False
-    last_wrench_t = -math.inf
-    n_ticks = round(replay_cfg.max_duration_s / dt)
-    monitored: list[tuple[WorldState, bool]] = []
-    latencies: list[float] = []
-    busy_us: list[float] = []  # the cell's own work per tick (publish, monitor, step)
-    late_us: list[float] = []  # real time: each tick's publication after its schedule
-    overruns = 0
-    missed = commands = published = 0
-    outcome = None
-    lock_s = cfg.lockstep_timeout_ms / 1e3
-    t_wall0 = time.perf_counter()
-    fresh = False  # real time: the answer to the last tick came in its period
+    rows = McapRows(mcap_path) if mcap_path is not None else None
     try:
-        for tick in range(n_ticks):
-            if stop.is_set():
-                return None
-            if fault is not None:
-                late = inject.late_ticks(obs.t_s, tick, dt, fault_cfg.tick_late_every)
-                for _ in range(late):  # a late tick: the world runs on, nothing published
-                    if obs.object_dropped:
-                        break
-                    obs = world.step(_qdot(cfg, applied, obs.t_s, obs.q), applied.gripper_open)
-                lunge = inject.lunge_offset(
-                    obs.t_s,
-                    obs.hand_pos_m - world.person_offset_m,
-                    lambda: world.link_points_m()[-1],
-                )
-                world.person_offset_m = np.zeros(3) if lunge is None else lunge
-                tracked, seen = inject.hand(obs.t_s, obs.hand_tracked, obs.hand_pos_m)
-                wrench, wrench_t = inject.wrench(obs.t_s, obs.wrench)
-            else:
-                tracked, seen, wrench, wrench_t = (
-                    obs.hand_tracked,
-                    obs.hand_pos_m,
-                    obs.wrench,
-                    obs.t_s,
-                )
-            ns = cclock.stamp(obs.t_s)
-            t_tick = time.perf_counter()
-            if not cclock.lockstep:
-                late_us.append((t_tick - t_wall0 - obs.t_s) * 1e6)
-            wait_us = 0.0
-            if not started and obs.phase != "idle":
-                wire.start.write(Empty())
-                wire.start.wait_for_acks(wait_ns(500))
-                started = True
-            new_wrench = wrench_t > last_wrench_t
-            if new_wrench:
-                last_wrench_t = wrench_t
-            # A tracker frame goes out once, when delivered, stamped with its capture.
-            frame = tracker.observe(obs.t_s, seen, obs.body_m, tracked)
-            person = None
-            if frame is not None and frame.stamp_s > last_frame_t:
-                last_frame_t = frame.stamp_s
-                person = (frame.hand_m, frame.body_m, cclock.stamp(frame.stamp_s))
-            _publish_tick(
-                wire,
-                ns,
-                obs,
-                wrench,
-                cclock.stamp(wrench_t) if new_wrench else None,
-                person,
-            )
-            t_pub = time.perf_counter()
-            published += 1
-            # The ISO monitor judges the recorded states after the episode: its ~0.3 ms a
-            # tick is not taken from the period the cell must keep.
-            monitored.append((WorldState.of(world.data), tally.robot_holds(obs)))
-            if cclock.lockstep:  # the world waits for tick k's answer
-                t_w = time.perf_counter()
-                n, answered, lat = _await_answer(
-                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_pub + lock_s, True
-                )
-                wait_us = (time.perf_counter() - t_w) * 1e6
-                commands += n
-                if answered:
-                    latencies.append(lat)
-                else:
-                    missed += 1
-            else:  # ros2_control's cycle: the command in by now runs this period
-                answered = fresh
-            _take_release_state(wire, applied, wout)
-            qdot = _qdot(cfg, applied, obs.t_s, obs.q)
-            if (
-                stopping
-                and math.isnan(stop_ms)
-                and obs.t_s >= fault.t_s
-                and wout.watchdog
-                and not np.any(qdot)
-            ):
-                stop_ms = (obs.t_s - fault.t_s) * 1e3
-            tally.note(obs, wout)
-            if trace is not None:
-                trace.t_s.append(obs.t_s)
-                trace.answered.append(answered)
-                trace.applied_max_rad_s.append(float(np.max(np.abs(qdot))))
-                trace.true_max_rad_s.append(float(np.max(np.abs(obs.qdot))))
-                trace.gripper_open.append(applied.gripper_open)
-            if logged is not None:
-                logged.append(
-                    (
-                        obs.t_s,
-                        obs.wrench,
-                        obs.q,
-                        obs.qdot,
-                        applied.gripper_open,
-                        obs.hand_pos_m if obs.hand_tracked else None,
-                    )
-                )
-            obs = world.step(qdot, applied.gripper_open)
-            busy_us.append((time.perf_counter() - t_tick) * 1e6 - wait_us)
-            if not cclock.lockstep:
-                overran = time.perf_counter() > t_wall0 + obs.t_s
-                # Tick k's answer may come until tick k + 1 goes out (T0 + (k + 1) dt).
-                n, fresh, lat = _await_answer(
-                    wire, applied, ns, obs.t_s, t0_ns, t_pub, t_wall0 + obs.t_s, False
-                )
-                commands += n
-                if fresh:
-                    latencies.append(lat)
-                else:
-                    missed += 1
-                if trace is not None:
-                    trace.late_us.append(late_us[-1])
-                    trace.overran.append(overran)
-                if overran:
-                    # Tick k + 1 goes out now and the schedule counts from it: a cell that
-                    # ran on behind its schedule would publish with no period left for
-                    # the node, and count the node's misses for its own lateness.
-                    overruns += 1
-                    t_wall0 = time.perf_counter() - obs.t_s
-                _sleep_until(t_wall0 + obs.t_s)
-            tally.after_step(obs.t_s, wout.phase, replay_cfg.settle_s)
-            outcome = episode_outcome(obs, wout, tally, replay_cfg, tick == n_ticks - 1)
-            if outcome is not None:
-                break
+        end = run_ticks(ep, source, replay_cfg, fault_cfg, rows)
     finally:
-        if logged is not None and mcap_path is not None:
-            from handover_core.mcap_log import EpisodeMcap
-
-            with EpisodeMcap(mcap_path) as writer:
-                for row in logged:
-                    writer.tick(*row)
-    for state, held in monitored:
-        tally.add(tally.monitor.tick(state, held))
+        if rows is not None:
+            rows.write()
+    if end is None:
+        return None
     if cclock.lockstep:
-        cclock.offset_ns = cclock.stamp(obs.t_s + EPISODE_GAP_S)
-    base = episode_result(
-        ep, LoopEnd(outcome or "timeout", obs, [], stop_ms), seed, index, wall0, cpu0
-    )
-    lat = np.asarray(latencies) if latencies else np.full(1, np.nan)
-    late = np.asarray(late_us) if late_us else np.full(1, np.nan)
+        cclock.offset_ns = cclock.stamp(end.obs.t_s + EPISODE_GAP_S)
+    base = episode_result(ep, end, seed, index, wall0, cpu0)
+    return _cell_result(base, source)
+
+
+def _cell_result(base: EpisodeResult, source: _WireSource) -> CellEpisodeResult:
+    st = source.stats
+    lat_p50, lat_p99 = p50_p99(st.latencies) if st.latencies else (math.nan, math.nan)
+    busy_p50, busy_p99 = p50_p99(st.busy_us)
+    late_p50, late_p99 = p50_p99(st.late_us)
     return CellEpisodeResult(
         **{k: getattr(base, k) for k in EpisodeResult.__dataclass_fields__},
-        ticks_published=published,
-        commands=commands,
-        commands_per_tick=commands / max(published, 1),
-        missed_ticks=missed,
-        commands_rejected=applied.rejected,
-        latency_p50_us=float(np.percentile(lat, 50)),
-        latency_p99_us=float(np.percentile(lat, 99)),
-        latency_max_us=float(np.max(lat)),
-        cell_tick_p50_us=float(np.percentile(busy_us, 50)) if busy_us else math.nan,
-        cell_tick_p99_us=float(np.percentile(busy_us, 99)) if busy_us else math.nan,
-        cell_overruns=overruns,
-        publish_late_p50_us=float(np.percentile(late, 50)),
-        publish_late_p99_us=float(np.percentile(late, 99)),
+        ticks_published=st.published,
+        commands=st.commands,
+        commands_per_tick=st.commands / max(st.published, 1),
+        missed_ticks=st.missed,
+        commands_rejected=source.applied.rejected,
+        latency_p50_us=lat_p50,
+        latency_p99_us=lat_p99,
+        latency_max_us=max(st.latencies, default=math.nan),
+        cell_tick_p50_us=busy_p50,
+        cell_tick_p99_us=busy_p99,
+        cell_overruns=st.overruns,
+        publish_late_p50_us=late_p50,
+        publish_late_p99_us=late_p99,
     )
 
 

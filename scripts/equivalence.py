@@ -12,8 +12,8 @@ Runs, on fixed seeds:
   interface (3 episodes, impacts), each in its own process on a DDS domain of its own;
 then writes `digest.json`: every output file's SHA-256 (MCAP logs and plots as they are;
 `episodes.csv` and `summary.json` with their timing fields left out: wall and CPU time,
-step and latency percentiles, real-time factors, the DDS domain). With `--compare` it exits 1 and names
-the files that differ.
+step and latency percentiles, real-time factors, the DDS domain). With `--compare` it
+exits 1 and names the files that differ.
 """
 
 from __future__ import annotations

@@ -90,10 +90,10 @@ MODULE_LAYERS = {
         "iso_monitor",
         "stops",
         "episode",
+        "loop",
         "plots",
         "results",
         "runner",
-        "replay",
     ),
 }
 

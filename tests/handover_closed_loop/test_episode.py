@@ -12,9 +12,9 @@ from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import (
     StoreFrameDetector,
     replay_sim_config,
-    run_episode,
     tool_point_in_flange,
 )
+from handover_closed_loop.loop import run_episode
 from handover_robot.kinematics import Kinematics, frame_matrix, point_jacobian_rows
 from handover_robot.robot import UR10E
 from sim_generator import generate

@@ -16,7 +16,8 @@ import pytest
 
 from controller.config import ControllerConfig
 from handover_closed_loop.config import ReplayConfig
-from handover_closed_loop.episode import replay_sim_config, run_episode
+from handover_closed_loop.episode import replay_sim_config
+from handover_closed_loop.loop import run_episode
 from handover_ml.detector import Detector
 from sim_generator.config import SimConfig
 

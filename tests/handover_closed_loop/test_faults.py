@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from controller.config import ControllerConfig
 from handover_closed_loop.config import ReplayConfig
-from handover_closed_loop.episode import OUTCOMES, run_episode
+from handover_closed_loop.episode import OUTCOMES
 from handover_closed_loop.faults import (
     FAULT_NAMES,
     Fault,
@@ -24,6 +24,7 @@ from handover_closed_loop.faults import (
     faulted_scenario,
     parse_faults,
 )
+from handover_closed_loop.loop import run_episode
 from handover_closed_loop.runner import replay_closed_loop
 from handover_core.errors import ConfigError
 from handover_ml.detector import Detector

@@ -11,7 +11,7 @@ import pytest
 
 from controller.config import ControllerConfig
 from handover_closed_loop.config import ReplayConfig
-from handover_closed_loop.episode import run_episode
+from handover_closed_loop.loop import run_episode
 from handover_closed_loop.stops import (
     StopMeter,
     StopSettings,
