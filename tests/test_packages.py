@@ -59,14 +59,13 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
             "sim_generator",
         },
         # The live nodes: the detector (`serve`), the controller (`control`) and
-        # replay's cell (`sim-cell`) on the wire, with the simulator's tracker model.
+        # replay's cell (`sim-cell`, through the closed loop's tick loop) on the wire.
         "handover_live": {
             "controller",
             "handover_closed_loop",
             "handover_core",
             "handover_ml",
             "handover_robot",
-            "sim_generator",
         },
     }
 
