@@ -51,10 +51,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import Field
 
 from controller.config import ControllerConfig
-from controller.handover import Phase, stamp_ns, tick_time_s
+from controller.handover import Phase
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import (
     EpisodeResult,
@@ -65,96 +64,44 @@ from handover_closed_loop.episode import (
 from handover_closed_loop.faults import FaultConfig
 from handover_closed_loop.loop import McapRows, Sensed, run_ticks
 from handover_closed_loop.results import ReplayRun, summarize_episodes, write_closed_loop
-from handover_core.config import StrictModel
 from handover_core.errors import ConfigError, TransportError
 from handover_core.progress import progress_bar
 from handover_core.stats import p50_p99
-from handover_core.units import NS_PER_S
-from handover_core.ur import UR_JOINT_NAMES
-from handover_live.control import CommandInterface
+from handover_live.cell_wire import (
+    AppliedCommand,
+    CellClock,
+    CellWire,
+    WireOut,
+    applied_velocity,
+    await_answer,
+    publish_tick,
+    sleep_until,
+    take_release_state,
+)
+from handover_live.config_sim_cell import SimCellConfig
 from handover_live.dds import (
-    MAX_DOMAIN_ID,
-    QosName,
     Transport,
     close,
     stop_on_signals,
     take_raw,
     wait_ns,
-    write_raw,
 )
 from handover_live.msgs import (
-    Bool,
-    Clock,
-    DiagnosticStatus,
     Empty,
-    Float64MultiArray,
-    JointState,
-    JointTrajectory,
-    PoseArray,
-    PoseStamped,
-    String,
-    WrenchStamped,
-    clock,
-    decode_float64_multi_array,
-    decode_joint_trajectory,
-    encode_joint_state,
-    encode_pose_array,
-    encode_pose_stamped,
-    encode_wrench_stamped,
 )
 from handover_live.ur import (
-    BASE_FRAME,
-    COMMAND_TOPICS,
-    GRASP_TOPIC,
-    WRENCH_FRAME,
-    JointOrder,
     ToolDescription,
     TrajectoryFollower,
-    WireTopics,
-    read_state,
-    trajectory_rejection,
 )
 
 log = logging.getLogger(__name__)
 
 # Simulated time between two episodes' stamps (the clock never goes back).
 EPISODE_GAP_S = 1.0
-PHASES = {p.value for p in Phase}
 # Faults the cell does not apply: the detector's lives in the controller's process; a
 # protective stop is carried out and measured by replay's loop only
 # (`handover_closed_loop.stops`).
 CONTROLLER_FAULTS = ("detector_error", "protective_stop")
-
-
-class CellTopics(WireTopics):
-    grasp: str = GRASP_TOPIC
-    clock: str = "/clock"
-
-
-class SimCellConfig(StrictModel):
-    """How the simulated cell speaks on the wire (besides `replay`'s episode config)."""
-
-    topics: CellTopics = CellTopics()
-    command_interface: CommandInterface = "trajectory"
-    command_timeout_ms: float | None = Field(
-        None, gt=0, description="velocity interface: zero after this long without a command"
-    )
-    trajectory_cmd_timeout_s: float = Field(
-        0.1, gt=0, description="the trajectory controller's cmd_timeout (from the trajectory's end)"
-    )
-    trajectory_kp_per_s: float = Field(
-        20.0, ge=0, description="the trajectory controller's position gain"
-    )
-    lockstep: bool = False
-    lockstep_timeout_ms: float = Field(
-        2000.0, gt=0, description="lockstep: no answer within this: a missed tick"
-    )
-    grasp_signal: bool = False
-    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
-    qos: QosName = "reliable"
-    wait_controller_s: float = Field(
-        30.0, ge=0, description="how long to wait for a node on the command topic"
-    )
 
 
 @dataclass
@@ -208,215 +155,6 @@ class _NoDetector:
         return False
 
 
-@dataclass
-class _WireOut:
-    """What the cell knows of the controller's tick (`Tally.add_command`, `episode_outcome`)."""
-
-    phase: Phase = Phase.IDLE
-    gripper_open: bool = False
-    qdot_cmd: np.ndarray = field(default_factory=lambda: np.zeros(6))  # as the arm applies it
-    watchdog: str = ""
-    iso_point: int = -1  # the controller's own ISO figures are not on the wire
-    iso_excess_m_s: float = -math.inf
-    cmd_excess_m_s: float = -math.inf
-    lp_feasible: bool = True
-
-
-class _Wire:
-    """The cell's endpoints, and the commands as they arrive."""
-
-    def __init__(self, transport: Transport, cfg: SimCellConfig) -> None:
-        t = cfg.topics
-        self.cfg = cfg
-        self.command_topic = t.command or COMMAND_TOPICS[cfg.command_interface]
-        self.trajectory = cfg.command_interface == "trajectory"
-        cmd_type = JointTrajectory if self.trajectory else Float64MultiArray
-        self.joints = transport.writer(t.joint_states, JointState, cfg.qos)
-        self.wrench = transport.writer(t.wrench, WrenchStamped, cfg.qos)
-        self.hand = transport.writer(t.hand, PoseStamped, cfg.qos)
-        self.body = transport.writer(t.body, PoseArray, cfg.qos)
-        self.start = transport.writer(t.start, Empty)
-        self.grasp = transport.writer(t.grasp, Bool, cfg.qos) if cfg.grasp_signal else None
-        self.tool = transport.writer(t.tool, String, "latched")
-        self.clock = transport.writer(t.clock, Clock, "sensor-data") if cfg.lockstep else None
-        self.command = transport.reader(self.command_topic, cmd_type, "reliable", 50)
-        self.release = transport.reader(t.release, Bool)
-        self.state = transport.reader(t.state, DiagnosticStatus, "reliable", 50)
-        self.waitset = transport.waitset([self.command])
-        self.expected = {
-            t.joint_states: [JointState],
-            t.wrench: [WrenchStamped],
-            t.hand: [PoseStamped],
-            t.body: [PoseArray],
-            t.start: [Empty, Bool],
-            self.command_topic: [cmd_type],
-            t.release: [Bool],
-            t.state: [DiagnosticStatus],
-            t.tool: [String],
-        }
-        self.order = JointOrder(UR_JOINT_NAMES, self.command_topic)
-
-
-@dataclass
-class _Applied:
-    """The command the arm applies, as the chosen controller holds it."""
-
-    velocity: list[float]
-    velocity_t_s: float  # when the last velocity command arrived (simulated time)
-    follower: TrajectoryFollower
-    gripper_open: bool = False
-    rejected: int = 0  # commands the arm's controller would reject (`_reject`)
-
-
-def _reject(wire: _Wire, applied: _Applied, why: str) -> None:
-    """A command the arm's controller rejects (logged, the first of an episode): the
-    arm keeps what it was doing, as ros2_controllers' controllers do."""
-    applied.rejected += 1
-    if applied.rejected == 1:
-        log.warning(
-            "command on %s rejected, as the arm's controller rejects it: %s (the arm keeps "
-            "its last command; further ones counted)",
-            wire.command_topic,
-            why,
-        )
-
-
-def _take_commands(
-    wire: _Wire, applied: _Applied, tick_ns: int, t_s: float, t0_ns: int, upto_answer: bool
-) -> tuple[int, bool]:
-    """Apply every command waiting (`upto_answer`: up to the first that answers the
-    tick, the rest wait for the next one); returns (how many, whether one answers the
-    tick stamped `tick_ns`). `t0_ns`: the stamp of the episode's t = 0."""
-    n, answered = 0, False
-    for raw, src in take_raw(wire.command, 1 if upto_answer else 50):
-        n += 1
-        answered = answered or src >= tick_ns
-        if wire.trajectory:
-            stamp, names, points = decode_joint_trajectory(raw)
-            if 0 < stamp < t0_ns:  # stamped before this episode: the last one's
-                continue
-            why = trajectory_rejection(wire.order, names, points)
-            if why is not None:  # the controller rejects it and keeps its trajectory
-                _reject(wire, applied, why)
-                continue
-            idx = wire.order.index(names)
-            pts = [
-                ([p[i] for i in idx], [v[i] for i in idx] if v else [0.0] * 6, ns)
-                for p, v, ns in points
-            ]
-            start_s = t_s if stamp == 0 else tick_time_s(stamp - t0_ns)
-            applied.follower.set(start_s, pts)
-        else:
-            values = decode_float64_multi_array(raw)
-            if len(values) != 6:  # the forward command controller ignores it
-                _reject(wire, applied, f"{len(values)} values, the arm has 6")
-                continue
-            applied.velocity = [float(v) for v in values]
-            applied.velocity_t_s = t_s
-    return n, answered
-
-
-def _await_answer(
-    wire: _Wire,
-    applied: _Applied,
-    ns: int,
-    t_s: float,
-    t0_ns: int,
-    t_pub: float,
-    end: float,
-    upto_answer: bool,
-) -> tuple[int, bool, float]:
-    """Take the commands until one answers the tick stamped `ns` or `end` (perf_counter
-    s) passes; returns (commands taken, answered, its latency from `t_pub` in us).
-    `upto_answer` (lockstep): what comes after the answer is the next tick's (a node's
-    timer zero sent after it must not replace it)."""
-    n_all = 0
-    while True:
-        n, ans = _take_commands(wire, applied, ns, t_s, t0_ns, upto_answer)
-        n_all += n
-        if ans:
-            return n_all, True, (time.perf_counter() - t_pub) * 1e6
-        if n and upto_answer:
-            continue
-        left = end - time.perf_counter()
-        if left <= 0:
-            return n_all, False, math.nan
-        wire.waitset.wait(wait_ns(min(left, 0.1) * 1e3))
-
-
-def _take_release_state(wire: _Wire, applied: _Applied, out: _WireOut) -> None:
-    for s in wire.release.take(N=16):
-        if isinstance(s, Bool) and s.data:
-            applied.gripper_open = True
-    # (A node that leaves disposes of its writer: an invalid sample, no state.)
-    states = [read_state(s) for s in wire.state.take(N=50) if isinstance(s, DiagnosticStatus)]
-    for st in states:
-        # DONE holds for the rest of the episode: the node resets to IDLE for its next
-        # handover at once, and a cell that took both states at one tick (real time, a
-        # late cell) would never see the controller back at rest.
-        if st["phase"] in PHASES and out.phase is not Phase.DONE:
-            out.phase = Phase(st["phase"])
-    if states:
-        # A watchdog in any state of the take stopped the arm at this tick.
-        out.watchdog = next((w for st in states if (w := st.get("watchdog", ""))), "")
-    out.gripper_open = applied.gripper_open
-
-
-def _qdot(cfg: SimCellConfig, applied: _Applied, t_s: float, q: np.ndarray) -> np.ndarray:
-    if cfg.command_interface == "trajectory":
-        return np.array(applied.follower.velocity(t_s, q.tolist()))
-    if (
-        cfg.command_timeout_ms is not None
-        and t_s - applied.velocity_t_s > cfg.command_timeout_ms / 1e3
-    ):
-        return np.zeros(6)
-    return np.array(applied.velocity)
-
-
-def _sleep_until(due: float) -> None:
-    """Sleep (not spin: the DDS threads and the controller's process need the cores;
-    a sleep overshoots by ~0.1 ms, a 20th of a period)."""
-    left = due - time.perf_counter()
-    if left > 0:
-        time.sleep(left)
-
-
-@dataclass
-class _Clock:
-    """Stamps (ns) of the cell: simulated time in lockstep, else wall time; continuous
-    over the episodes."""
-
-    lockstep: bool
-    offset_ns: int = NS_PER_S  # not 0: a trajectory stamped 0 starts "now"
-
-    def stamp(self, t_s: float) -> int:
-        return self.offset_ns + stamp_ns(t_s)
-
-
-def _publish_tick(
-    wire: _Wire,
-    ns: int,
-    obs: Any,
-    wrench: np.ndarray,
-    wrench_ns: int | None,
-    person: tuple[np.ndarray, np.ndarray, int] | None,
-) -> None:
-    if wire.grasp is not None:
-        wire.grasp.write(Bool(bool(obs.object_in_hand)))
-    if wrench_ns is not None:
-        write_raw(wire.wrench, encode_wrench_stamped(wrench.tolist(), wrench_ns, WRENCH_FRAME))
-    if person is not None:  # (hand, body points, their frame's stamp)
-        hand, body, person_ns = person
-        write_raw(wire.hand, encode_pose_stamped(hand.tolist(), person_ns, BASE_FRAME))
-        write_raw(wire.body, encode_pose_array(body.tolist(), person_ns, BASE_FRAME))
-    if wire.clock is not None:
-        wire.clock.write(clock(ns))
-    write_raw(
-        wire.joints,
-        encode_joint_state(UR_JOINT_NAMES, obs.q.tolist(), obs.qdot.tolist(), ns),
-    )
-
-
 class _WireSource:
     """The cell's command source (`handover_closed_loop.loop.CommandSource`): each tick
     published, the node's answer applied as the arm's controller applies it; lockstep or
@@ -426,8 +164,8 @@ class _WireSource:
 
     def __init__(
         self,
-        wire: _Wire,
-        cclock: _Clock,
+        wire: CellWire,
+        cclock: CellClock,
         obs: Any,
         stop: threading.Event,
         trace: WireTrace | None,
@@ -435,13 +173,13 @@ class _WireSource:
         cfg = wire.cfg
         self.wire, self.cclock, self.cfg, self._stop, self.trace = wire, cclock, cfg, stop, trace
         self.t0_ns = cclock.offset_ns
-        self.applied = _Applied(
+        self.applied = AppliedCommand(
             [0.0] * 6,
             0.0,
             TrajectoryFollower(6, cfg.trajectory_kp_per_s, cfg.trajectory_cmd_timeout_s),
         )
         self.applied.follower.reset(obs.q.tolist())
-        self.out = _WireOut()
+        self.out = WireOut()
         self.lock_s = cfg.lockstep_timeout_ms / 1e3
         self.started = False
         self.last_wrench_t = -math.inf
@@ -456,9 +194,9 @@ class _WireSource:
         return self._stop.is_set()
 
     def held(self, obs: Any, last: Any) -> tuple[np.ndarray, bool]:
-        return _qdot(self.cfg, self.applied, obs.t_s, obs.q), self.applied.gripper_open
+        return applied_velocity(self.cfg, self.applied, obs.t_s, obs.q), self.applied.gripper_open
 
-    def decide(self, obs: Any, sensed: Sensed) -> _WireOut:
+    def decide(self, obs: Any, sensed: Sensed) -> WireOut:
         """Publish the tick, take the answer (lockstep: wait for it; real time: the one
         that came within the last period) and what the node says of its state."""
         wire, cclock, st = self.wire, self.cclock, self.stats
@@ -480,7 +218,7 @@ class _WireSource:
             self.last_frame_t = frame.stamp_s
             person = (frame.hand_m, frame.body_m, cclock.stamp(frame.stamp_s))
         wrench_ns = cclock.stamp(sensed.wrench_t_s) if new_wrench else None
-        _publish_tick(wire, ns, obs, sensed.wrench, wrench_ns, person)
+        publish_tick(wire, ns, obs, sensed.wrench, wrench_ns, person)
         self._t_pub = time.perf_counter()
         st.published += 1
         if cclock.lockstep:  # the world waits for tick k's answer
@@ -489,13 +227,13 @@ class _WireSource:
             self._wait_us = (time.perf_counter() - t_w) * 1e6
         else:  # ros2_control's cycle: the command in by now runs this period
             answered = self.fresh
-        _take_release_state(wire, self.applied, self.out)
-        self.out.qdot_cmd = _qdot(self.cfg, self.applied, obs.t_s, obs.q)
+        take_release_state(wire, self.applied, self.out)
+        self.out.qdot_cmd = applied_velocity(self.cfg, self.applied, obs.t_s, obs.q)
         self._answered = answered
         return self.out
 
     def _answer(self, t_s: float, end: float, upto_answer: bool) -> bool:
-        n, answered, lat = _await_answer(
+        n, answered, lat = await_answer(
             self.wire, self.applied, self._ns, t_s, self.t0_ns, self._t_pub, end, upto_answer
         )
         self.stats.commands += n
@@ -533,7 +271,7 @@ class _WireSource:
             # count the node's misses for its own lateness.
             st.overruns += 1
             self.t_wall0 = time.perf_counter() - obs.t_s
-        _sleep_until(self.t_wall0 + obs.t_s)
+        sleep_until(self.t_wall0 + obs.t_s)
 
     def phase(self) -> Phase:
         return self.out.phase
@@ -552,7 +290,7 @@ class _WireStats:
     late_us: list[float] = field(default_factory=list)  # real time: publication lateness
 
 
-def _send_tool(wire: _Wire, ep: Any, index: int) -> None:
+def _send_tool(wire: CellWire, ep: Any, index: int) -> None:
     """The episode's tool description (latched), acknowledged before the first tick."""
     ecfg = ep.ctrl.cfg
     capsule = next((c for c in ecfg.safety.tool_capsules if c.name == "object"), None)
@@ -569,8 +307,8 @@ def _send_tool(wire: _Wire, ep: Any, index: int) -> None:
 
 
 def run_cell_episode(
-    wire: _Wire,
-    cclock: _Clock,
+    wire: CellWire,
+    cclock: CellClock,
     ctrl_cfg: ControllerConfig,
     replay_cfg: ReplayConfig,
     sim_cfg: Any,
@@ -639,7 +377,7 @@ def _cell_result(base: EpisodeResult, source: _WireSource) -> CellEpisodeResult:
     )
 
 
-def _wait_for_controller(wire: _Wire, cfg: SimCellConfig, stop: threading.Event) -> None:
+def _wait_for_controller(wire: CellWire, cfg: SimCellConfig, stop: threading.Event) -> None:
     t_end = time.monotonic() + cfg.wait_controller_s
     while not wire.command.get_matched_publications():
         if stop.is_set():
@@ -691,11 +429,11 @@ def sim_cell(
     with stop_on_signals(stop):
         transport = Transport(cfg.domain_id)
         try:
-            wire = _Wire(transport, cfg)
+            wire = CellWire(transport, cfg)
             if on_ready is not None:
                 on_ready()
             _wait_for_controller(wire, cfg, stop)
-            cclock = _Clock(cfg.lockstep)
+            cclock = CellClock(cfg.lockstep)
             gc.freeze()  # MuJoCo, the models: the collector walks only what the loop makes
             with progress_bar(progress) as bar:
                 task = bar.add_task("sim-cell", total=episodes, status="")

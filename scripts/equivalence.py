@@ -12,8 +12,8 @@ Runs, on fixed seeds:
   interface (3 episodes, impacts), each in its own process on a DDS domain of its own;
 then writes `digest.json`: every output file's SHA-256 (MCAP logs and plots as they are;
 `episodes.csv` and `summary.json` with their timing fields left out: wall and CPU time,
-step and latency percentiles, real-time factors, the DDS domain). With `--compare` it
-exits 1 and names the files that differ.
+step and latency percentiles, real-time factors, the commands a node sent, the DDS
+domain). With `--compare` it exits 1 and names the files that differ.
 """
 
 from __future__ import annotations
@@ -33,12 +33,15 @@ import pandas as pd
 
 log = logging.getLogger("equivalence")
 CLI = [sys.executable, "-m", "handover_ml.cli"]
-# Fields that measure the machine, not the run (and the DDS domain the run chose).
-TIMING = ("wall", "cpu", "_us", "realtime", "throughput", "latency", "overrun", "domain_id")
+# Fields that measure the machine, not the run: times, and the commands a node sent
+# (beside each tick's answer, its timer's zero when a joint state comes late); the DDS
+# domain the run chose.
+TIMING = ("wall", "cpu", "_us", "realtime", "throughput", "latency", "overrun")
+MACHINE = ("commands", "commands_per_tick", "domain_id")
 
 
 def _timing(name: str) -> bool:
-    return any(t in name for t in TIMING)
+    return name in MACHINE or any(t in name for t in TIMING)
 
 
 def _strip(obj: Any) -> Any:
@@ -98,13 +101,17 @@ def _lockstep(detector: str, out: Path, domain: int) -> None:
         node.wait(timeout=30)
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--detector", required=True)
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--compare", type=Path, help="a digest.json to compare with")
     ap.add_argument("--domain-id", type=int, default=230, help="0-232")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
     _replays(args.detector, args.out)

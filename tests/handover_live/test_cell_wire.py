@@ -516,7 +516,7 @@ def test_the_cell_keeps_done_once_the_controller_reported_it() -> None:
     and scores a timeout). A watchdog in any state of the take counts for the tick."""
     from types import SimpleNamespace
 
-    from handover_live.sim_cell import _Applied, _take_release_state, _WireOut
+    from handover_live.cell_wire import AppliedCommand, WireOut, take_release_state
     from handover_live.ur import TrajectoryFollower, state_fields, state_status
 
     def states(*spec: tuple[str, str]) -> list[object]:
@@ -533,10 +533,10 @@ def test_the_cell_keeps_done_once_the_controller_reported_it() -> None:
         release=SimpleNamespace(take=lambda N: []),
         state=SimpleNamespace(take=lambda N: next(takes)),
     )
-    applied = _Applied([0.0] * 6, 0.0, TrajectoryFollower(6, 1.0, None))
-    out = _WireOut()
+    applied = AppliedCommand([0.0] * 6, 0.0, TrajectoryFollower(6, 1.0, None))
+    out = WireOut()
     for _ in range(3):
-        _take_release_state(wire, applied, out)  # type: ignore[arg-type]
+        take_release_state(wire, applied, out)  # type: ignore[arg-type]
         assert out.phase is Phase.DONE
     wire.state = SimpleNamespace(
         take=lambda N: states(("approach", ""), ("approach", "ft_stale"), ("approach", ""))

@@ -1,0 +1,268 @@
+"""The simulated cell's side of the wire: its endpoints, its ticks published, the
+commands applied as the UR driver's controllers apply them (`handover_live.ur`), the
+node's release and state taken, the cell's clock."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controller.handover import Phase, stamp_ns, tick_time_s
+from handover_core.units import NS_PER_S
+from handover_core.ur import UR_JOINT_NAMES
+from handover_live.config_sim_cell import SimCellConfig
+from handover_live.dds import (
+    Transport,
+    take_raw,
+    wait_ns,
+    write_raw,
+)
+from handover_live.msgs import (
+    Bool,
+    Clock,
+    DiagnosticStatus,
+    Empty,
+    Float64MultiArray,
+    JointState,
+    JointTrajectory,
+    PoseArray,
+    PoseStamped,
+    String,
+    WrenchStamped,
+    clock,
+    decode_float64_multi_array,
+    decode_joint_trajectory,
+    encode_joint_state,
+    encode_pose_array,
+    encode_pose_stamped,
+    encode_wrench_stamped,
+)
+from handover_live.ur import (
+    BASE_FRAME,
+    COMMAND_TOPICS,
+    WRENCH_FRAME,
+    JointOrder,
+    TrajectoryFollower,
+    read_state,
+    trajectory_rejection,
+)
+
+log = logging.getLogger(__name__)
+
+PHASES = {p.value for p in Phase}
+
+
+@dataclass
+class WireOut:
+    """What the cell knows of the controller's tick (`Tally.add_command`, `episode_outcome`)."""
+
+    phase: Phase = Phase.IDLE
+    gripper_open: bool = False
+    qdot_cmd: np.ndarray = field(default_factory=lambda: np.zeros(6))  # as the arm applies it
+    watchdog: str = ""
+    iso_point: int = -1  # the controller's own ISO figures are not on the wire
+    iso_excess_m_s: float = -math.inf
+    cmd_excess_m_s: float = -math.inf
+    lp_feasible: bool = True
+
+
+class CellWire:
+    """The cell's endpoints, and the commands as they arrive."""
+
+    def __init__(self, transport: Transport, cfg: SimCellConfig) -> None:
+        t = cfg.topics
+        self.cfg = cfg
+        self.command_topic = t.command or COMMAND_TOPICS[cfg.command_interface]
+        self.trajectory = cfg.command_interface == "trajectory"
+        cmd_type = JointTrajectory if self.trajectory else Float64MultiArray
+        self.joints = transport.writer(t.joint_states, JointState, cfg.qos)
+        self.wrench = transport.writer(t.wrench, WrenchStamped, cfg.qos)
+        self.hand = transport.writer(t.hand, PoseStamped, cfg.qos)
+        self.body = transport.writer(t.body, PoseArray, cfg.qos)
+        self.start = transport.writer(t.start, Empty)
+        self.grasp = transport.writer(t.grasp, Bool, cfg.qos) if cfg.grasp_signal else None
+        self.tool = transport.writer(t.tool, String, "latched")
+        self.clock = transport.writer(t.clock, Clock, "sensor-data") if cfg.lockstep else None
+        self.command = transport.reader(self.command_topic, cmd_type, "reliable", 50)
+        self.release = transport.reader(t.release, Bool)
+        self.state = transport.reader(t.state, DiagnosticStatus, "reliable", 50)
+        self.waitset = transport.waitset([self.command])
+        self.expected = {
+            t.joint_states: [JointState],
+            t.wrench: [WrenchStamped],
+            t.hand: [PoseStamped],
+            t.body: [PoseArray],
+            t.start: [Empty, Bool],
+            self.command_topic: [cmd_type],
+            t.release: [Bool],
+            t.state: [DiagnosticStatus],
+            t.tool: [String],
+        }
+        self.order = JointOrder(UR_JOINT_NAMES, self.command_topic)
+
+
+@dataclass
+class AppliedCommand:
+    """The command the arm applies, as the chosen controller holds it."""
+
+    velocity: list[float]
+    velocity_t_s: float  # when the last velocity command arrived (simulated time)
+    follower: TrajectoryFollower
+    gripper_open: bool = False
+    rejected: int = 0  # commands the arm's controller would reject (`reject_command`)
+
+
+def reject_command(wire: CellWire, applied: AppliedCommand, why: str) -> None:
+    """A command the arm's controller rejects (logged, the first of an episode): the
+    arm keeps what it was doing, as ros2_controllers' controllers do."""
+    applied.rejected += 1
+    if applied.rejected == 1:
+        log.warning(
+            "command on %s rejected, as the arm's controller rejects it: %s (the arm keeps "
+            "its last command; further ones counted)",
+            wire.command_topic,
+            why,
+        )
+
+
+def take_commands(
+    wire: CellWire, applied: AppliedCommand, tick_ns: int, t_s: float, t0_ns: int, upto_answer: bool
+) -> tuple[int, bool]:
+    """Apply every command waiting (`upto_answer`: up to the first that answers the
+    tick, the rest wait for the next one); returns (how many, whether one answers the
+    tick stamped `tick_ns`). `t0_ns`: the stamp of the episode's t = 0."""
+    n, answered = 0, False
+    for raw, src in take_raw(wire.command, 1 if upto_answer else 50):
+        n += 1
+        answered = answered or src >= tick_ns
+        if wire.trajectory:
+            stamp, names, points = decode_joint_trajectory(raw)
+            if 0 < stamp < t0_ns:  # stamped before this episode: the last one's
+                continue
+            why = trajectory_rejection(wire.order, names, points)
+            if why is not None:  # the controller rejects it and keeps its trajectory
+                reject_command(wire, applied, why)
+                continue
+            idx = wire.order.index(names)
+            pts = [
+                ([p[i] for i in idx], [v[i] for i in idx] if v else [0.0] * 6, ns)
+                for p, v, ns in points
+            ]
+            start_s = t_s if stamp == 0 else tick_time_s(stamp - t0_ns)
+            applied.follower.set(start_s, pts)
+        else:
+            values = decode_float64_multi_array(raw)
+            if len(values) != 6:  # the forward command controller ignores it
+                reject_command(wire, applied, f"{len(values)} values, the arm has 6")
+                continue
+            applied.velocity = [float(v) for v in values]
+            applied.velocity_t_s = t_s
+    return n, answered
+
+
+def await_answer(
+    wire: CellWire,
+    applied: AppliedCommand,
+    ns: int,
+    t_s: float,
+    t0_ns: int,
+    t_pub: float,
+    end: float,
+    upto_answer: bool,
+) -> tuple[int, bool, float]:
+    """Take the commands until one answers the tick stamped `ns` or `end` (perf_counter
+    s) passes; returns (commands taken, answered, its latency from `t_pub` in us).
+    `upto_answer` (lockstep): what comes after the answer is the next tick's (a node's
+    timer zero sent after it must not replace it)."""
+    n_all = 0
+    while True:
+        n, ans = take_commands(wire, applied, ns, t_s, t0_ns, upto_answer)
+        n_all += n
+        if ans:
+            return n_all, True, (time.perf_counter() - t_pub) * 1e6
+        if n and upto_answer:
+            continue
+        left = end - time.perf_counter()
+        if left <= 0:
+            return n_all, False, math.nan
+        wire.waitset.wait(wait_ns(min(left, 0.1) * 1e3))
+
+
+def take_release_state(wire: CellWire, applied: AppliedCommand, out: WireOut) -> None:
+    for s in wire.release.take(N=16):
+        if isinstance(s, Bool) and s.data:
+            applied.gripper_open = True
+    # (A node that leaves disposes of its writer: an invalid sample, no state.)
+    states = [read_state(s) for s in wire.state.take(N=50) if isinstance(s, DiagnosticStatus)]
+    for st in states:
+        # DONE holds for the rest of the episode: the node resets to IDLE for its next
+        # handover at once, and a cell that took both states at one tick (real time, a
+        # late cell) would never see the controller back at rest.
+        if st["phase"] in PHASES and out.phase is not Phase.DONE:
+            out.phase = Phase(st["phase"])
+    if states:
+        # A watchdog in any state of the take stopped the arm at this tick.
+        out.watchdog = next((w for st in states if (w := st.get("watchdog", ""))), "")
+    out.gripper_open = applied.gripper_open
+
+
+def applied_velocity(
+    cfg: SimCellConfig, applied: AppliedCommand, t_s: float, q: np.ndarray
+) -> np.ndarray:
+    if cfg.command_interface == "trajectory":
+        return np.array(applied.follower.velocity(t_s, q.tolist()))
+    if (
+        cfg.command_timeout_ms is not None
+        and t_s - applied.velocity_t_s > cfg.command_timeout_ms / 1e3
+    ):
+        return np.zeros(6)
+    return np.array(applied.velocity)
+
+
+def sleep_until(due: float) -> None:
+    """Sleep (not spin: the DDS threads and the controller's process need the cores;
+    a sleep overshoots by ~0.1 ms, a 20th of a period)."""
+    left = due - time.perf_counter()
+    if left > 0:
+        time.sleep(left)
+
+
+@dataclass
+class CellClock:
+    """Stamps (ns) of the cell: simulated time in lockstep, else wall time; continuous
+    over the episodes."""
+
+    lockstep: bool
+    offset_ns: int = NS_PER_S  # not 0: a trajectory stamped 0 starts "now"
+
+    def stamp(self, t_s: float) -> int:
+        return self.offset_ns + stamp_ns(t_s)
+
+
+def publish_tick(
+    wire: CellWire,
+    ns: int,
+    obs: Any,
+    wrench: np.ndarray,
+    wrench_ns: int | None,
+    person: tuple[np.ndarray, np.ndarray, int] | None,
+) -> None:
+    if wire.grasp is not None:
+        wire.grasp.write(Bool(bool(obs.object_in_hand)))
+    if wrench_ns is not None:
+        write_raw(wire.wrench, encode_wrench_stamped(wrench.tolist(), wrench_ns, WRENCH_FRAME))
+    if person is not None:  # (hand, body points, their frame's stamp)
+        hand, body, person_ns = person
+        write_raw(wire.hand, encode_pose_stamped(hand.tolist(), person_ns, BASE_FRAME))
+        write_raw(wire.body, encode_pose_array(body.tolist(), person_ns, BASE_FRAME))
+    if wire.clock is not None:
+        wire.clock.write(clock(ns))
+    write_raw(
+        wire.joints,
+        encode_joint_state(UR_JOINT_NAMES, obs.q.tolist(), obs.qdot.tolist(), ns),
+    )
