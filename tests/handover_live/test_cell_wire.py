@@ -541,8 +541,8 @@ def test_the_cell_keeps_done_once_the_controller_reported_it() -> None:
     wire.state = SimpleNamespace(
         take=lambda N: states(("approach", ""), ("approach", "ft_stale"), ("approach", ""))
     )
-    fresh = _WireOut()
-    _take_release_state(wire, applied, fresh)  # type: ignore[arg-type]
+    fresh = WireOut()
+    take_release_state(wire, applied, fresh)  # type: ignore[arg-type]
     assert fresh.phase is Phase.APPROACH and fresh.watchdog == "ft_stale"
 
 
