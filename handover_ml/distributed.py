@@ -1,6 +1,6 @@
 """Data-parallel training across processes (`torchrun`), gloo on CPU, NCCL on GPU.
 
-    torchrun --nproc_per_node 2 -m handover_ml.cli train --data STORE --config params.yaml \\
+    torchrun --nproc_per_node 2 -m handover_cli train --data STORE --config params.yaml \\
         --section train --out models/lstm
 
 torchrun sets RANK / WORLD_SIZE / MASTER_ADDR / MASTER_PORT; `init_from_env` joins the

@@ -31,7 +31,7 @@ import pandas as pd
 from handover_ml.report import cpu_steal_total
 
 log = logging.getLogger("bench_cell")
-CLI = [sys.executable, "-m", "handover_ml.cli"]
+CLI = [sys.executable, "-m", "handover_cli"]
 
 
 def run(args: argparse.Namespace) -> dict:

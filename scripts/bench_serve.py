@@ -150,7 +150,7 @@ def main() -> None:
     episodes = [store.episode(i) for i, k in enumerate(kinds) if k == "handover"]
     det = Detector.load(args.detector)
     events = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-serve-{os.getpid()}.jsonl"
-    cmd = [sys.executable, "-m", "handover_ml.cli", "-q", "serve", "--detector", args.detector]
+    cmd = [sys.executable, "-m", "handover_cli", "-q", "serve", "--detector", args.detector]
     cmd += ["--domain-id", str(args.domain_id), "--qos", args.qos, "--events-out", str(events)]
     serve = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     transport = Transport(args.domain_id)

@@ -32,7 +32,7 @@ from typing import Any
 import pandas as pd
 
 log = logging.getLogger("equivalence")
-CLI = [sys.executable, "-m", "handover_ml.cli"]
+CLI = [sys.executable, "-m", "handover_cli"]
 # Fields that measure the machine, not the run.
 TIMING = ("wall", "cpu", "_us", "realtime", "throughput", "latency", "overrun")
 

@@ -25,7 +25,7 @@ import pytest
 import typer
 import yaml
 
-from handover_ml.cli import app
+from handover_cli.app import app
 from handover_ml.detector import BUILTIN
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,7 +1,7 @@
 """The package boundaries run one way: no two top-level packages import each other.
 
-`handover_ml.cli` is the one module allowed to import every package (it is the
-command line over all of them).
+`handover_cli` is the one package allowed to import every other package (it is the
+command line over all of them), and no package imports it.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ PACKAGES = (
     "sim_generator",
     "handover_closed_loop",
     "handover_live",
+    "handover_cli",
 )
-ENTRY_POINT = Path("handover_ml") / "cli.py"
 
 
 def imports_of(root: Path) -> dict[str, set[str]]:
@@ -26,8 +26,6 @@ def imports_of(root: Path) -> dict[str, set[str]]:
     out: dict[str, set[str]] = {p: set() for p in PACKAGES}
     for pkg in PACKAGES:
         for path in sorted((root / pkg).rglob("*.py")):
-            if path.relative_to(root) == ENTRY_POINT:
-                continue
             for node in ast.walk(ast.parse(path.read_text())):
                 names = []
                 if isinstance(node, ast.Import):
@@ -66,6 +64,17 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
             "handover_core",
             "handover_ml",
             "handover_robot",
+            "sim_generator",
+        },
+        # The command line over the others: parse, load config, call the stage (the
+        # robot's parameters reach it only through the controller and the simulator).
+        # No other set names it: nothing imports the command line.
+        "handover_cli": {
+            "controller",
+            "handover_closed_loop",
+            "handover_core",
+            "handover_live",
+            "handover_ml",
             "sim_generator",
         },
     }

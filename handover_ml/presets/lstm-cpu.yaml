@@ -1,5 +1,5 @@
 # The default detector, lstm-cpu: what `handover-ml train` uses without --config.
-# The same as the `train` section of configs/cpu.yaml (tests/handover_ml/test_cli.py
+# The same as the `train` section of configs/cpu.yaml (tests/handover_cli/test_cli.py
 # checks), where every key is explained.
 detector: lstm
 name: lstm-cpu

@@ -1,5 +1,5 @@
 """Many closed-loop episodes against the simulator: a run's files and MCAP output,
-workers, errors, and the CLI's pairing of controllers and detectors."""
+workers and errors."""
 
 from __future__ import annotations
 
@@ -13,19 +13,8 @@ from controller.config import ControllerConfig
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import OUTCOMES
 from handover_closed_loop.runner import replay_closed_loop, run_closed_loop
-from handover_core.errors import ConfigError
-from handover_ml.cli import _parse_pairs
 from handover_ml.config import IngestConfig, WindowConfig
 from sim_generator.config import SimConfig
-
-
-def test_parse_pairs():
-    assert _parse_pairs(["a", "b"], ["stiff"]) == [("stiff", "a"), ("stiff", "b")]
-    assert _parse_pairs(["a"], ["compliant", "stiff"]) == [("compliant", "a"), ("stiff", "a")]
-    with pytest.raises(ConfigError, match="equally often"):
-        _parse_pairs(["a", "b", "c"], ["stiff", "compliant"])
-    with pytest.raises(ConfigError, match="compliant or stiff"):
-        _parse_pairs(["a"], ["soft"])
 
 
 def test_closed_loop_episode_outputs(tmp_path):

@@ -397,7 +397,7 @@ def test_the_grasp_signal_keeps_an_early_pull_from_dropping(sim: object, tmp_pat
 def test_bad_options_are_one_line_errors(args: list[str], message: str) -> None:
     from typer.testing import CliRunner
 
-    from handover_ml.cli import app
+    from handover_cli.app import app
 
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 2, res.output

@@ -18,18 +18,18 @@ import pytest
 from cyclonedds.util import duration
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_live.dds import Transport, close, matched
 from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
 from handover_live.play import PlayConfig, play
 from handover_ml.augment import ImpactConfig, store_impacts
-from handover_ml.cli import app
 from handover_ml.detector import Detector
 from handover_ml.evaluate import injected_condition
 from handover_ml.store import Episode, EpisodeStore, build_store
 
 # A domain of its own per test run, so that parallel runs on one host do not meet.
 DOMAIN = 100 + os.getpid() % 100
-CLI = [sys.executable, "-m", "handover_ml.cli"]
+CLI = [sys.executable, "-m", "handover_cli"]
 # The e2e runs tolerate a 100 ms hiccup of a loaded CI machine; stale input has its own test.
 MAX_AGE_MS = "100"
 # What a gripper's driver subscribes: `serve`'s release topic (handover_live.serve.Topics).

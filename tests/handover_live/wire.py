@@ -13,7 +13,7 @@ from pathlib import Path
 from handover_closed_loop.config import ReplayConfig
 from handover_live.sim_cell import SimCellConfig
 
-CLI = [sys.executable, "-m", "handover_ml.cli"]
+CLI = [sys.executable, "-m", "handover_cli"]
 REPLAY = ReplayConfig(mcap=False, plot_episodes=0)
 SEEDS = (3, 11)
 EPISODES = 6

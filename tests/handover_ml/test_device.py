@@ -12,9 +12,9 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_core.config import parse_config
 from handover_core.errors import ConfigError
-from handover_ml.cli import app
 from handover_ml.detector import Detector
 from handover_ml.device import describe_device, resolve_device
 from handover_ml.store import EpisodeStore, write_store

@@ -44,7 +44,7 @@ def test_two_cpu_processes_reach_the_same_weights(real_store, tmp_path) -> None:
         "--nproc_per_node",
         "2",
         "-m",
-        "handover_ml.cli",
+        "handover_cli",
         "-v",
         "train",
         "--data",

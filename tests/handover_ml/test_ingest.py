@@ -14,8 +14,8 @@ import pytest
 from bagfixtures import BagSpec, Handover, messages, write_bag, write_ros1
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_core.errors import InputError
-from handover_ml.cli import app
 from handover_ml.config import IngestConfig, LabelRule, WindowConfig
 from handover_ml.ingest import ingest
 from handover_ml.ingest.csvlog import read_test_folder

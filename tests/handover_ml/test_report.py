@@ -9,8 +9,8 @@ import re
 import pytest
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_core.errors import StoreError
-from handover_ml.cli import app
 from handover_ml.report import splice_results
 from handover_ml.store import write_store
 from tests.conftest import SMOKE_LSTM

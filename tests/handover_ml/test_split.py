@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_ml.augment import ImpactConfig, find_impacts
-from handover_ml.cli import app
 from handover_ml.split import cut_disturbance, split_store
 from handover_ml.store import read_store, write_store
 

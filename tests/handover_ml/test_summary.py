@@ -6,7 +6,7 @@ import json
 
 from typer.testing import CliRunner
 
-from handover_ml.cli import app
+from handover_cli.app import app
 from handover_ml.config import WindowConfig
 from handover_ml.store import write_store
 from handover_ml.summary import summarize_store

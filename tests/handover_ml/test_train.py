@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_core.config import parse_config
 from handover_core.errors import ConfigError
-from handover_ml.cli import app
 from handover_ml.store import write_store
 from handover_ml.train import TrainConfig, load_train_config, train, write_training
 

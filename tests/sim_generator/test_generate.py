@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_core.errors import ConfigError
-from handover_ml.cli import app
 from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.ingest import ingest
 from handover_ml.store import EPISODE_COLUMNS, EpisodeStore, concat_stores, read_store, write_store

@@ -15,7 +15,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from handover_ml.cli import app
+from handover_cli.app import app
 
 runner = CliRunner()
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import tomllib
 from typer.testing import CliRunner
 
+from handover_cli.app import app
 from handover_ml import __version__
-from handover_ml.cli import app
 from handover_ml.store import write_store
 from handover_ml.train import TrainConfig, default_train_config, load_train_config
 
@@ -54,10 +54,12 @@ def test_train_without_config_trains_the_default(monkeypatch, few_store, tmp_pat
 
 
 def test_plain_pytest_finds_the_package(pytestconfig) -> None:
-    # `tests/handover_ml` must not shadow the package when pytest runs without `-m`.
+    # `tests/handover_ml` and `tests/handover_cli` must not shadow their packages when
+    # pytest runs without `-m`.
     exe = Path(sys.executable).parent / "pytest"
+    files = ["tests/handover_ml/test_windowing.py", "tests/handover_cli/test_common.py"]
     r = subprocess.run(
-        [str(exe), "--collect-only", "tests/handover_ml/test_windowing.py"],
+        [str(exe), "--collect-only", *files],
         cwd=pytestconfig.rootpath,
         capture_output=True,
         text=True,
