@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.util
 import json
 import logging
 import signal
@@ -32,7 +33,12 @@ from typing import Any
 import pandas as pd
 
 log = logging.getLogger("equivalence")
-CLI = [sys.executable, "-m", "handover_ml.cli"]
+# The command line of the tree under test (`handover_ml.cli` before it was a package).
+CLI = [
+    sys.executable,
+    "-m",
+    "handover_cli" if importlib.util.find_spec("handover_cli") else "handover_ml.cli",
+]
 # Fields that measure the machine, not the run: times, and the commands a node sent
 # (beside each tick's answer, its timer's zero when a joint state comes late); the DDS
 # domain the run chose.
