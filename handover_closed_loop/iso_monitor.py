@@ -45,10 +45,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
 
+from handover_core.vec3 import add3, cross3, norm3
 from handover_robot.iso_ts_15066 import ISO_TS_15066_BODY_REGIONS, BodyRegion
 from sim_generator.person_body import PERSON_PART_REGIONS
 
@@ -237,56 +239,21 @@ class IsoMonitor:
         self, world_data: mujoco.MjData | WorldState, object_held_by_robot: bool
     ) -> MonitorTick:
         """The worst pair at the world's present state (positions and velocities), or at
-        a recorded one (`WorldState`: the same figures, the ticks taken in order).
-
-        The world's data are only read: the monitor works on its own `MjData`, given the
-        world's joint positions, velocities and the person's (mocap) poses, so that it
-        never changes what the world computes next."""
-        m = self.model
-        data = self._data
-        data.qpos[:] = world_data.qpos
-        data.qvel[:] = world_data.qvel
-        data.mocap_pos[:] = world_data.mocap_pos
-        data.mocap_quat[:] = world_data.mocap_quat
-        # Positions and velocities of the present state (after a step MuJoCo's derived
-        # quantities are those of the step's start; the mocap person moved since).
-        mujoco.mj_kinematics(m, data)
-        mujoco.mj_comPos(m, data)
-        mujoco.mj_comVel(m, data)
+        a recorded one (`WorldState`: the same figures, the ticks taken in order)."""
+        data = self._load(world_data)
         person = self._person_motion(data)
         t_s, t_at_speed = self.stop_time_s(data.qvel[:6].tolist())
         robot = self.robot_geoms + (self.object_geoms if object_held_by_robot else [])
         which = 0 if object_held_by_robot else 1
-        # Each robot body's twist once: (angular, linear at its centre of mass, that
-        # centre: `mj_objectVelocity` of a body is taken at its xipos).
-        res = self._res
-        twist: dict[int, tuple[list[float], list[float], list[float]]] = {}
-        bodies = {self.geom_body[g] for g in self.robot_geoms} | {self.tool_body} - {-1}
-        for b in bodies:
-            mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
-            twist[b] = (res[:3].tolist(), res[3:].tolist(), data.xipos[b].tolist())
-        # The held object moves with the tool: its speed is the tool's motion at its
-        # points. (An impact shakes it within the grip; that motion is the hit's, not
-        # the arm's.)
-        if self.tool_body >= 0:
-            twist[self.object_body] = twist[self.tool_body]
-        gpos = data.geom_xpos
-        rbound = self.rbound
-        # Per robot geom: its centre, bounding radius and a bound on its points' speeds.
-        geoms = []
-        for rg in robot:
-            w, v0, o = twist[self.geom_body[rg]]
-            gp = gpos[rg].tolist()
-            vr_max = _norm(v0) + _norm(w) * (math.dist(gp, o) + rbound[rg])
-            geoms.append((rg, gp, rbound[rg], vr_max, w, v0, o))
+        geoms = self._robot_motion(data, robot)
         worst = MonitorTick()
-        ft = self._fromto
         relative = self.mm.pfl_on_relative_speed
         for j, hg in enumerate(self.person_geoms):
             ph, vh_lin, vh_ang = person[j]
-            rb_h = rbound[hg]
-            vh_max = _norm(vh_lin) + _norm(vh_ang) * rb_h  # the person geom's fastest point
-            for rg, gp, rb_r, vr_max, w, v0, o in geoms:
+            rb_h = self.rbound[hg]
+            vh_max = norm3(vh_lin) + norm3(vh_ang) * rb_h  # the person geom's fastest point
+            for geom in geoms:
+                rg, gp, rb_r, vr_max = geom[:4]
                 pfl = self.pfl[rg, hg][which]
                 # A pair that cannot violate is not queried: its closing speed is within
                 # PFL whatever the direction, or its robot speed within SSM at the
@@ -298,45 +265,96 @@ class IsoMonitor:
                     lb = math.dist(gp, ph) - rb_r - rb_h
                     if lb > 0.0 and vr_max <= self.ssm_speed(lb, vh_max, t_s, t_at_speed):
                         continue
-                dist = mujoco.mj_geomDistance(m, data, rg, hg, DIST_MAX_M, ft)
-                if dist >= DIST_MAX_M:
-                    continue  # beyond the query's range: no closest points, no concern
-                cr, ch = ft[:3].tolist(), ft[3:].tolist()
-                d = (ch[0] - cr[0], ch[1] - cr[1], ch[2] - cr[2])
-                nd = _norm(d)
-                rel = (cr[0] - o[0], cr[1] - o[1], cr[2] - o[2])
-                v_rp = _add(v0, _cross(w, rel))
-                u_h = _add(vh_lin, _cross(vh_ang, (ch[0] - ph[0], ch[1] - ph[1], ch[2] - ph[2])))
-                if dist <= 0.0 or nd < 1e-9:
-                    # In contact, whatever the direction: the robot's speed at the contact
-                    # (and the two bodies' relative speed there: a hand holding the
-                    # object moves with it, no closing speed).
-                    sep, v_r, ssm = 0.0, _norm(v_rp), 0.0
-                    rel_v = (v_rp[0] - u_h[0], v_rp[1] - u_h[1], v_rp[2] - u_h[2])
-                    v_close = _norm(rel_v) if relative else v_r
-                else:
-                    n = (d[0] / nd, d[1] / nd, d[2] / nd)
-                    v_r = n[0] * v_rp[0] + n[1] * v_rp[1] + n[2] * v_rp[2]
-                    u_n = n[0] * u_h[0] + n[1] * u_h[1] + n[2] * u_h[2]
-                    v_close = v_r - u_n if relative else v_r
-                    sep = dist
-                    ssm = self.ssm_speed(sep, max(-u_n, 0.0), t_s, t_at_speed)
-                e_ssm, e_pfl = v_r - ssm, v_close - pfl
-                excess = e_ssm if e_ssm < e_pfl else e_pfl
-                if excess > worst.excess_m_s:
-                    name = m.geom(rg).name or f"{m.body(self.geom_body[rg]).name}#{rg}"
-                    speed, limit = (v_r, ssm) if e_ssm < e_pfl else (v_close, pfl)
-                    worst = MonitorTick(excess, speed, limit, sep, f"{name}:{m.geom(hg).name}")
+                judged = self._judge(data, geom, hg, person[j], pfl, t_s, t_at_speed)
+                if judged is not None and judged[0] > worst.excess_m_s:
+                    name = self.model.geom(rg).name or (
+                        f"{self.model.body(self.geom_body[rg]).name}#{rg}"
+                    )
+                    worst = MonitorTick(*judged, f"{name}:{self.model.geom(hg).name}")
         return worst
 
+    def _load(self, world_data: mujoco.MjData | WorldState) -> mujoco.MjData:
+        """The monitor's own `MjData` at the world's joint positions, velocities and the
+        person's (mocap) poses: the world's data are only read, so that the monitor
+        never changes what the world computes next."""
+        m, data = self.model, self._data
+        data.qpos[:] = world_data.qpos
+        data.qvel[:] = world_data.qvel
+        data.mocap_pos[:] = world_data.mocap_pos
+        data.mocap_quat[:] = world_data.mocap_quat
+        # Positions and velocities of the present state (after a step MuJoCo's derived
+        # quantities are those of the step's start; the mocap person moved since).
+        mujoco.mj_kinematics(m, data)
+        mujoco.mj_comPos(m, data)
+        mujoco.mj_comVel(m, data)
+        return data
 
-def _norm(v: tuple[float, ...] | list[float]) -> float:
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    def _robot_motion(self, data: mujoco.MjData, robot: list[int]) -> list[tuple[Any, ...]]:
+        """Per robot geom: (geom, centre, bounding radius, a bound on its points' speeds,
+        its body's angular velocity, linear velocity at the body's centre of mass, that
+        centre)."""
+        # Each robot body's twist once (`mj_objectVelocity` of a body is taken at its
+        # xipos).
+        res = self._res
+        twist: dict[int, tuple[list[float], list[float], list[float]]] = {}
+        bodies = {self.geom_body[g] for g in self.robot_geoms} | {self.tool_body} - {-1}
+        for b in bodies:
+            mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
+            twist[b] = (res[:3].tolist(), res[3:].tolist(), data.xipos[b].tolist())
+        # The held object moves with the tool: its speed is the tool's motion at its
+        # points. (An impact shakes it within the grip; that motion is the hit's, not
+        # the arm's.)
+        if self.tool_body >= 0:
+            twist[self.object_body] = twist[self.tool_body]
+        gpos, rbound = data.geom_xpos, self.rbound
+        geoms = []
+        for rg in robot:
+            w, v0, o = twist[self.geom_body[rg]]
+            gp = gpos[rg].tolist()
+            vr_max = norm3(v0) + norm3(w) * (math.dist(gp, o) + rbound[rg])
+            geoms.append((rg, gp, rbound[rg], vr_max, w, v0, o))
+        return geoms
 
-
-def _cross(a: list[float] | tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _add(a: list[float] | tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+    def _judge(
+        self,
+        data: mujoco.MjData,
+        geom: tuple[Any, ...],
+        hg: int,
+        person: tuple[list[float], ...],
+        pfl: float,
+        t_s: float,
+        t_at_speed: float,
+    ) -> tuple[float, float, float, float] | None:
+        """One pair's (excess, speed, limit, separation) from MuJoCo's distance query:
+        the smaller of the SSM and the PFL excess (module doc); None: beyond the query's
+        range."""
+        rg, _, _, _, w, v0, o = geom
+        ph, vh_lin, vh_ang = person
+        ft = self._fromto
+        dist = mujoco.mj_geomDistance(self.model, data, rg, hg, DIST_MAX_M, ft)
+        if dist >= DIST_MAX_M:
+            return None  # no closest points, no concern
+        cr, ch = ft[:3].tolist(), ft[3:].tolist()
+        d = (ch[0] - cr[0], ch[1] - cr[1], ch[2] - cr[2])
+        nd = norm3(d)
+        v_rp = add3(v0, cross3(w, (cr[0] - o[0], cr[1] - o[1], cr[2] - o[2])))
+        u_h = add3(vh_lin, cross3(vh_ang, (ch[0] - ph[0], ch[1] - ph[1], ch[2] - ph[2])))
+        relative = self.mm.pfl_on_relative_speed
+        if dist <= 0.0 or nd < 1e-9:
+            # In contact, whatever the direction: the robot's speed at the contact (and
+            # the two bodies' relative speed there: a hand holding the object moves with
+            # it, no closing speed).
+            sep, v_r, ssm = 0.0, norm3(v_rp), 0.0
+            rel_v = (v_rp[0] - u_h[0], v_rp[1] - u_h[1], v_rp[2] - u_h[2])
+            v_close = norm3(rel_v) if relative else v_r
+        else:
+            n = (d[0] / nd, d[1] / nd, d[2] / nd)
+            v_r = n[0] * v_rp[0] + n[1] * v_rp[1] + n[2] * v_rp[2]
+            u_n = n[0] * u_h[0] + n[1] * u_h[1] + n[2] * u_h[2]
+            v_close = v_r - u_n if relative else v_r
+            sep = dist
+            ssm = self.ssm_speed(sep, max(-u_n, 0.0), t_s, t_at_speed)
+        e_ssm, e_pfl = v_r - ssm, v_close - pfl
+        if e_ssm < e_pfl:
+            return e_ssm, v_r, ssm, sep
+        return e_pfl, v_close, pfl, sep
