@@ -35,6 +35,35 @@ class ReplayRun:
     summary: dict[str, Any]
 
 
+def run_summary(
+    results: Sequence[EpisodeResult],
+    step_us_p: dict[str, float],
+    *,
+    detector: str,
+    controller: str,
+    seed: int,
+    impacts: bool,
+    with_faults: bool,
+    run_wall_s: float,
+    configs: dict[str, Any],
+) -> dict[str, Any]:
+    """The `summary.json` of a run, of `replay` and of `sim-cell` alike: the episodes'
+    summary (`summarize_episodes`), with faults the counts per fault, what ran, and every
+    config that shaped it (`configs`: name -> pydantic model)."""
+    summary = summarize_episodes(results, step_us_p)
+    if with_faults:
+        summary["faults"] = summarize_faults(results)
+    summary["run_wall_s"] = run_wall_s
+    summary.update(
+        detector=detector,
+        controller=controller,
+        seed=seed,
+        impacts=impacts,
+        config={name: cfg.model_dump(mode="json") for name, cfg in configs.items()},
+    )
+    return summary
+
+
 def summarize_episodes(
     results: Sequence[EpisodeResult], step_us_p: dict[str, float]
 ) -> dict[str, Any]:

@@ -34,8 +34,7 @@ from handover_closed_loop.faults import FaultConfig, fault_plan
 from handover_closed_loop.loop import run_episode
 from handover_closed_loop.results import (
     ReplayRun,
-    summarize_episodes,
-    summarize_faults,
+    run_summary,
     write_closed_loop,
     write_comparison,
 )
@@ -86,31 +85,24 @@ def run_closed_loop(
     run_wall_s = time.perf_counter() - t_run
     results = [res for res, _ in found]
     traces = {r.episode: tr for r, tr in found if tr is not None}
-    summary = summarize_episodes(
+    # The loop's own speed is `realtime_factor` (its episodes' wall time); with workers
+    # the run as a whole takes less: simulated time over the run's wall time.
+    summary = run_summary(
         results,
         {
             "step_p50_us": float(np.median([r.step_p50_us for r in results])),
             "step_p99_us": float(np.median([r.step_p99_us for r in results])),
         },
-    )
-    # The loop's own speed is `realtime_factor` (its episodes' wall time); with workers
-    # the run as a whole takes less: simulated time over the run's wall time.
-    if faults is not None:
-        summary["faults"] = summarize_faults(results)
-    summary["workers"] = workers
-    summary["run_wall_s"] = run_wall_s
-    summary["throughput_factor"] = summary["simulated_s"] / run_wall_s
-    summary.update(
         detector=detector_name,
         controller=ctrl_cfg.mode,
         seed=seed,
         impacts=impacts,
-        config={
-            "controller": ctrl_cfg.model_dump(mode="json"),
-            "replay": replay_cfg.model_dump(mode="json"),
-            "sim": scfg.model_dump(mode="json"),
-        },
+        with_faults=faults is not None,
+        run_wall_s=run_wall_s,
+        configs={"controller": ctrl_cfg, "replay": replay_cfg, "sim": scfg},
     )
+    summary["workers"] = workers
+    summary["throughput_factor"] = summary["simulated_s"] / run_wall_s
     return ReplayRun(
         f"{ctrl_cfg.mode}-{Path(detector_name).name}",
         detector_name,

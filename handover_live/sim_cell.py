@@ -63,7 +63,7 @@ from handover_closed_loop.episode import (
 )
 from handover_closed_loop.faults import FaultConfig
 from handover_closed_loop.loop import McapRows, Sensed, run_ticks
-from handover_closed_loop.results import ReplayRun, summarize_episodes, write_closed_loop
+from handover_closed_loop.results import ReplayRun, run_summary, write_closed_loop
 from handover_core.errors import ConfigError, TransportError
 from handover_core.progress import progress_bar
 from handover_core.stats import p50_p99
@@ -392,6 +392,15 @@ def _wait_for_controller(wire: CellWire, cfg: SimCellConfig, stop: threading.Eve
         time.sleep(0.05)
 
 
+def _check_faults(faults: Sequence[str | None] | None) -> None:
+    bad = sorted({f for f in faults or () if f in CONTROLLER_FAULTS})
+    if bad:
+        where = (
+            "happens in the controller's process" if bad[0] == "detector_error" else "is replay's"
+        )
+        raise ConfigError(f"fault {bad[0]} {where}: run it with replay")
+
+
 def sim_cell(
     ctrl_cfg: ControllerConfig,
     replay_cfg: ReplayConfig,
@@ -411,12 +420,7 @@ def sim_cell(
     """`episodes` handovers on the wire; `episodes.csv`, `summary.json` and the MCAP of
     each episode into `out_dir` when given; each episode's `WireTrace` into `traces`."""
     stop = stop or threading.Event()
-    bad = sorted({f for f in faults or () if f in CONTROLLER_FAULTS})
-    if bad:
-        where = (
-            "happens in the controller's process" if bad[0] == "detector_error" else "is replay's"
-        )
-        raise ConfigError(f"fault {bad[0]} {where}: run it with replay")
+    _check_faults(faults)
     fault_cfg = fault_cfg or FaultConfig()
     scfg = replay_sim_config(sim_cfg, impacts)
     plan = list(faults) if faults is not None else [None] * episodes
@@ -459,11 +463,7 @@ def sim_cell(
                     results.append(res)
                     log.info(
                         "episode %d: %s (release %.3f s, %d missed ticks, latency p99 %.0f us)",
-                        i,
-                        res.outcome,
-                        res.release_s,
-                        res.missed_ticks,
-                        res.latency_p99_us,
+                        *(i, res.outcome, res.release_s, res.missed_ticks, res.latency_p99_us),
                     )
                     bar.update(task, completed=i + 1, status=res.outcome)
         finally:
@@ -485,15 +485,21 @@ def _run_record(
     t_run: float,
     out_dir: Path | None,
 ) -> ReplayRun:
-    from handover_closed_loop.results import summarize_faults
-
-    summary = summarize_episodes(results, {"step_p50_us": math.nan, "step_p99_us": math.nan})
-    if faults is not None:
-        summary["faults"] = summarize_faults(results)
     ticks = sum(r.ticks_published for r in results)
     missed = sum(r.missed_ticks for r in results)
     overruns = sum(r.cell_overruns for r in results)
     lat = [r.latency_p99_us for r in results if math.isfinite(r.latency_p99_us)]
+    summary = run_summary(
+        results,
+        {"step_p50_us": math.nan, "step_p99_us": math.nan},
+        detector="(on the wire)",
+        controller="wire",
+        seed=seed,
+        impacts=impacts,
+        with_faults=faults is not None,
+        run_wall_s=time.perf_counter() - t_run,
+        configs={"controller": ctrl_cfg, "replay": replay_cfg, "sim": scfg, "cell": cfg},
+    )
     summary["wire"] = {
         "command_interface": cfg.command_interface,
         "lockstep": cfg.lockstep,
@@ -509,19 +515,6 @@ def _run_record(
         else math.nan,
         "latency_p99_us_max": max(lat, default=math.nan),
     }
-    summary["run_wall_s"] = time.perf_counter() - t_run
-    summary.update(
-        detector="(on the wire)",
-        controller="wire",
-        seed=seed,
-        impacts=impacts,
-        config={
-            "controller": ctrl_cfg.model_dump(mode="json"),
-            "replay": replay_cfg.model_dump(mode="json"),
-            "sim": scfg.model_dump(mode="json"),
-            "cell": cfg.model_dump(mode="json"),
-        },
-    )
     run = ReplayRun("sim-cell", "(on the wire)", "wire", results, {}, summary)
     if out_dir is not None:
         write_closed_loop(run, out_dir)
