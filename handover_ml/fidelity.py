@@ -79,31 +79,38 @@ IMPACT_STATISTICS = (
 )
 
 
+def _still_noise(w: np.ndarray, n: int, rate_hz: float) -> dict[str, float]:
+    """The sensor's noise in the first 0.5 s (the arm still): its std after a linear
+    detrend, its lag-1 autocorrelation, its share of power above 50 Hz."""
+    n_still = int(0.5 * rate_hz)
+    if n < n_still:
+        return {}
+    seg = w[:n_still].astype(np.float64)
+    x = np.arange(n_still)
+    detrended = (
+        seg - np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyfit(x, seg, 1)).T
+    )
+    resid = detrended[:, :3]
+    std = resid.std(axis=0)
+    lag1 = [
+        np.corrcoef(r[:-1], r[1:])[0, 1] if s > 0 else np.nan
+        for r, s in zip(resid.T, std, strict=True)
+    ]
+    spec = np.abs(np.fft.rfft(resid, axis=0)) ** 2
+    freqs = np.fft.rfftfreq(n_still, 1.0 / rate_hz)
+    hf = spec[freqs > 50.0].sum(axis=0) / np.maximum(spec[1:].sum(axis=0), 1e-300)
+    return dict(
+        noise_std_n=float(std.mean()),
+        noise_std_nm=float(detrended[:, 3:].std(axis=0).mean()),
+        noise_lag1=float(np.nanmean(lag1)),
+        noise_hf_share=float(hf.mean()),
+    )
+
+
 def _handover_row(w: np.ndarray, release: int, rate_hz: float, onset_cfg: PullOnsetConfig) -> dict:
     f = w[:, :3].astype(np.float64)
     row: dict[str, float] = {k: np.nan for k, _ in HANDOVER_STATISTICS}
-    n_still = int(0.5 * rate_hz)
-    if len(f) >= n_still:
-        seg = w[:n_still].astype(np.float64)
-        x = np.arange(n_still)
-        detrended = (
-            seg - np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyfit(x, seg, 1)).T
-        )
-        resid = detrended[:, :3]
-        std = resid.std(axis=0)
-        lag1 = [
-            np.corrcoef(r[:-1], r[1:])[0, 1] if s > 0 else np.nan
-            for r, s in zip(resid.T, std, strict=True)
-        ]
-        spec = np.abs(np.fft.rfft(resid, axis=0)) ** 2
-        freqs = np.fft.rfftfreq(n_still, 1.0 / rate_hz)
-        hf = spec[freqs > 50.0].sum(axis=0) / np.maximum(spec[1:].sum(axis=0), 1e-300)
-        row.update(
-            noise_std_n=float(std.mean()),
-            noise_std_nm=float(detrended[:, 3:].std(axis=0).mean()),
-            noise_lag1=float(np.nanmean(lag1)),
-            noise_hf_share=float(hf.mean()),
-        )
+    row.update(_still_noise(w, len(f), rate_hz))
     n_drift = int(2.0 * rate_hz)
     if len(f) >= n_drift:
         t = np.arange(n_drift) / rate_hz

@@ -207,24 +207,15 @@ def _counts(kinds: Sequence[str], readings: int, positive: int) -> dict[str, int
     }
 
 
-def build_store(
+def _sample_columns(
     episodes: Sequence[Episode],
-    rule: LabelRule,
+    ids: list[str],
+    n: np.ndarray,
     rate_hz: float,
-    producer: str,
-    inputs: dict[str, str] | None = None,
-    extra_meta: dict[str, Any] | None = None,
-) -> EpisodeStore:
-    """Assemble episodes into a store, labelling every reading with `rule`."""
-    if not episodes:
-        raise StoreError("no episodes to store")
-    ids = [e.episode_id for e in episodes]
-    _check_unique(ids, "duplicate episode ids")
-    for e in episodes:
-        if not np.isclose(e.rate_hz, rate_hz):
-            raise StoreError(f"{e.episode_id}: rate {e.rate_hz} Hz differs from {rate_hz} Hz")
-    with_joints = any(e.joint_velocity is not None for e in episodes)
-    n = np.array([e.n_samples for e in episodes], dtype=np.int64)
+    rule: LabelRule,
+    with_joints: bool,
+) -> dict[str, Any]:
+    """The samples table's columns: every episode's readings end to end, labelled."""
     total = int(n.sum())
     wrench = np.concatenate([e.wrench for e in episodes]).astype(np.float32, copy=False)
     sample = np.concatenate([np.arange(k, dtype=np.int64) for k in n])
@@ -250,11 +241,15 @@ def build_store(
             o += k
         for j, c in enumerate(JOINT_CHANNELS):
             cols[c] = qd[:, j]
-    samples = pd.DataFrame(cols)
+    return cols
+
+
+def _episode_table(episodes: Sequence[Episode], ids: list[str], n: np.ndarray) -> pd.DataFrame:
+    """One row per episode: its source, kind, object, size, release and extra fields."""
     extra_keys: list[str] = []
     for e in episodes:
         extra_keys += [k for k in e.extra if k not in extra_keys]
-    table = pd.DataFrame(
+    return pd.DataFrame(
         {
             "episode_id": ids,
             "source": [e.source for e in episodes],
@@ -267,6 +262,30 @@ def build_store(
             **{k: [e.extra.get(k) for e in episodes] for k in extra_keys},
         }
     )
+
+
+def build_store(
+    episodes: Sequence[Episode],
+    rule: LabelRule,
+    rate_hz: float,
+    producer: str,
+    inputs: dict[str, str] | None = None,
+    extra_meta: dict[str, Any] | None = None,
+) -> EpisodeStore:
+    """Assemble episodes into a store, labelling every reading with `rule`."""
+    if not episodes:
+        raise StoreError("no episodes to store")
+    ids = [e.episode_id for e in episodes]
+    _check_unique(ids, "duplicate episode ids")
+    for e in episodes:
+        if not np.isclose(e.rate_hz, rate_hz):
+            raise StoreError(f"{e.episode_id}: rate {e.rate_hz} Hz differs from {rate_hz} Hz")
+    with_joints = any(e.joint_velocity is not None for e in episodes)
+    n = np.array([e.n_samples for e in episodes], dtype=np.int64)
+    total = int(n.sum())
+    cols = _sample_columns(episodes, ids, n, rate_hz, rule, with_joints)
+    samples = pd.DataFrame(cols)
+    table = _episode_table(episodes, ids, n)
     meta = {
         "schema_version": SCHEMA_VERSION,
         "producer": producer,
