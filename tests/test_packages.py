@@ -130,3 +130,57 @@ def test_modules_of_a_split_package_import_only_those_before_them(pytestconfig) 
                 and node.module.startswith(pkg + ".")
             }
             assert used <= set(order[:k]), f"{pkg}.{name} imports {sorted(used - set(order[:k]))}"
+
+
+# The size a reader can hold: a module, a function body (a command's option block in its
+# signature is not counted), the state of the controller and of the simulated world.
+MAX_MODULE_LINES = 600
+MAX_FUNCTION_LINES = 60
+MAX_STATE_ATTRIBUTES = 24
+STATEFUL = {
+    ("controller", "handover.py", "HandoverController"),
+    ("sim_generator", "world.py", "HandoverWorld"),
+}
+
+
+def _body_lines(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    body = fn.body
+    first = body[0]
+    if len(body) > 1 and isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+        first = body[1]  # the docstring is not code
+    return fn.end_lineno - first.lineno + 1  # type: ignore[operator]
+
+
+def _instance_attributes(cls: ast.ClassDef) -> set[str]:
+    names = {
+        node.attr
+        for node in ast.walk(cls)
+        if isinstance(node, ast.Attribute)
+        and isinstance(node.ctx, ast.Store)
+        and isinstance(node.value, ast.Name)
+        and node.value.id == "self"
+    }
+    return names | {
+        st.target.id
+        for st in cls.body
+        if isinstance(st, ast.AnnAssign) and isinstance(st.target, ast.Name)
+    }
+
+
+def test_modules_functions_and_state_stay_readable(pytestconfig) -> None:
+    root = pytestconfig.rootpath
+    too_long = []
+    for pkg in PACKAGES:
+        for path in sorted((root / pkg).rglob("*.py")):
+            text = path.read_text()
+            rel = path.relative_to(root)
+            if text.count("\n") > MAX_MODULE_LINES:
+                too_long.append(f"{rel}: {text.count(chr(10))} lines")
+            for node in ast.walk(ast.parse(text)):
+                fn = isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)
+                if fn and (n := _body_lines(node)) > MAX_FUNCTION_LINES:
+                    too_long.append(f"{rel}:{node.lineno} {node.name}: {n} lines")
+                state = isinstance(node, ast.ClassDef) and (pkg, path.name, node.name) in STATEFUL
+                if state and (n := len(_instance_attributes(node))) > MAX_STATE_ATTRIBUTES:
+                    too_long.append(f"{rel}: {node.name} has {n} attributes")
+    assert not too_long, "\n".join(too_long)
