@@ -81,7 +81,7 @@ def assumed_stop(
     SSM's T_r budgets before the stop (`SafetyConfig.arm_reaction_s`), at speed (its
     time added to T_s, v_r times it to S_s).
 
-    "joint_limits" (`HandoverController._iso_rows`): T_s = max_j |q'_j| / q''_max_j plus
+    "joint_limits" (`SafetyLayer.rows`): T_s = max_j |q'_j| / q''_max_j plus
     one control period (the tick's command can still raise the speeds), and S_s =
     v_r T_s / 2, the distance of a linear stop (`controller.safety.
     ssm_speed_limit_stop_time`). "constant_decel" (the paper's eq. 2): a point at v_r

@@ -84,6 +84,23 @@ MODULE_LAYERS = {
         "force",
         "stage",
     ),
+    # The controller: the standard's formulas (which the config's validation reads), the
+    # config, the parts, and the sequence that composes them.
+    "controller": (
+        "safety",
+        "config",
+        "inputs",
+        "clock",
+        "trajectory",
+        "admittance",
+        "capsules",
+        "ft_input",
+        "person",
+        "planning",
+        "admittance_state",
+        "safety_layer",
+        "handover",
+    ),
     "handover_closed_loop": (
         "config",
         "faults",

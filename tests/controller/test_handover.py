@@ -372,16 +372,16 @@ def test_the_lp_gets_the_iso_limit_less_the_speed_margin(monkeypatch, margin):
     # The measured motion lags the command (velocity loop, one period) while v_max
     # moves with the hand: the LP plans against (1 − margin) v_max, replay checks the
     # measured speed against v_max itself.
-    import controller.handover as seq
+    import controller.safety_layer as layer
 
     seen: list[list[float]] = []
-    real = seq.velocity_scaling_values
+    real = layer.velocity_scaling_values
 
     def spy(jr, v_max, *args):
         seen.append(list(v_max))
         return real(jr, v_max, *args)
 
-    monkeypatch.setattr(seq, "velocity_scaling_values", spy)
+    monkeypatch.setattr(layer, "velocity_scaling_values", spy)
     # The hand as the face's region (0.128 m/s quasi-static): rows bind from the start.
     part = {"name": "h", "points": ["hand"], "radius_m": 0.1, "body_region": "face"}
     cfg = parse_config(
@@ -703,7 +703,7 @@ def test_a_reacquired_person_is_taken_to_approach_at_iso_13855_k():
     """After a tracking loss the speed filter restarts: until it has frames spanning its
     time constant (20 ms) the limits take the person as approaching at K = 1.6 m/s
     (ISO 13855), not as standing still; afterwards at the measured speed (still: 0)."""
-    from controller.coverage import capsule_ends, pair_rows
+    from controller.capsules import capsule_ends, pair_rows
     from controller.safety import ssm_speed_limit_stop_time
 
     cfg = ControllerConfig()
@@ -731,7 +731,11 @@ def test_a_reacquired_person_is_taken_to_approach_at_iso_13855_k():
         ]
 
     def limits_now(q):
-        return ctrl._iso_rows(ctrl.kin.chain(q.tolist()), [0.0] * 6, person)[1]
+        frames = ctrl.kin.chain(q.tolist())
+        tracker = ctrl.person
+        return ctrl.safety_layer.rows(
+            frames, [0.0] * 6, person, tracker.velocities, tracker.speed_floor_m_s
+        )[1]
 
     back_k = 500  # tracked again from t = 1.0 s
     outs, qs = run(ctrl, lambda t: hand, back_k + 1, track_of_t=lambda t: not 0.6 <= t < 1.0)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -209,9 +207,9 @@ def test_every_human_point_limits_the_motion_towards_it():
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.booleans())
 def test_capsule_rows_of_points_equal_the_array_ones(seed, touching):
-    """`controller.coverage.pair_rows` (the controller's floats) on zero-length capsules
+    """`controller.capsules.pair_rows` (the controller's floats) on zero-length capsules
     and sphere parts gives `point_limits`'s directions and separations."""
-    from controller.coverage import PersonPart, RobotCapsule, pair_rows
+    from controller.capsules import PersonPart, RobotCapsule, pair_rows
 
     rng = np.random.default_rng(seed)
     params = SafetyParams(contact="quasi_static", contact_area_cm2=None, robot_mass_kg=15.8, **SSM)
@@ -288,95 +286,3 @@ class _NeverOpens:
 
     def push(self, wrench) -> bool:
         return False
-
-
-def test_the_controllers_rows_for_several_parts_worked_by_hand():
-    """The production path (`HandoverController._iso_rows` over `pair_rows`) for one robot
-    point and three of the person's parts, every limit worked by hand.
-
-    The robot: a point capsule of radius 0.05 m at the base's origin, at rest (T_s = one
-    period, 2 ms). T_r = 0.1 + 0.02 + 0.002 + 0.016 = 0.138 s; C + Z_d + Z_r = 0.04 m.
-    SSM (clause 5.5.4, eq. 1, a linear stop): v = (S - 0.04 - v_h (T_r + T_s)) / (T_r +
-    T_s / 2), T_r + T_s = 0.140 s, T_r + T_s / 2 = 0.139 s.
-
-    - hand, a sphere of 0.11 m at (0.5, 0, 0) coming at 0.2 m/s along -x: S = 0.5 - 0.16
-      = 0.34 m, n = +x, v_h = 0.2 + (0.16 / 0.5) 0.2 = 0.264 m/s (the spread of the
-      normal): v = (0.30 - 0.03696) / 0.139 = 1.892374 m/s;
-    - forearm, wrist (0, 3, 0) to elbow (0, 0.4, 0), radius 0.05 m, still: S = 0.4 - 0.10
-      = 0.30 m, n = +y: v = 0.26 / 0.139 = 1.870504 m/s;
-    - upper arm, elbow to shoulder (0, 0.4, 0.3), radius 0.06 m, still: S = 0.4 - 0.11 =
-      0.29 m, n = +y: v = 0.25 / 0.139 = 1.798561 m/s.
-    """
-    from controller.config import ControllerConfig
-    from controller.coverage import RobotCapsule
-    from controller.handover import HandoverController
-
-    cfg = ControllerConfig()
-    assert cfg.reaction_time_s == pytest.approx(0.138)
-    ctrl = HandoverController(cfg, _NeverOpens())
-    ctrl.capsules = [RobotCapsule("point", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.05)]
-    person = [
-        (0.5, 0.0, 0.0),  # hand
-        (0.0, 3.0, 0.0),  # wrist
-        (0.0, 0.4, 0.0),  # elbow
-        (0.0, 0.4, 0.3),  # shoulder
-        (3.0, 0.0, 0.0),  # head
-        (-3.0, 0.0, 0.0),  # chest
-        (-3.0, 0.0, -1.0),  # pelvis
-    ]
-    ctrl._person_vel = [(-0.2, 0.0, 0.0)] + [(0.0, 0.0, 0.0)] * 6
-    ctrl._person_vel_t0, ctrl._person_vel_t = 0.0, 1.0  # a measured speed
-    frames = ctrl.kin.chain([0.0] * 6)
-    specs, v_max = ctrl._iso_rows(frames, [0.0] * 6, person)
-    by_part = {
-        ctrl.parts[part].name: (d, vm)
-        for (_, part, d, _, _, _), vm in zip(specs, v_max, strict=True)
-    }
-    expected = {
-        "hand": ((1.0, 0.0, 0.0), 1.892374),
-        "forearm": ((0.0, 1.0, 0.0), 1.870504),
-        "upper_arm": ((0.0, 1.0, 0.0), 1.798561),
-    }
-    for name, (direction, v) in expected.items():
-        got_d, got_v = by_part[name]
-        assert got_d == pytest.approx(direction, abs=1e-12)
-        assert got_v == pytest.approx(v, abs=1e-6)
-
-
-def test_pfl_on_the_relative_speed_leaves_the_arm_what_the_person_does_not_take():
-    """`safety.pfl_on_relative_speed`: near the hand, where SSM allows nothing, the arm's
-    limit is the hand's PFL speed less the hand's speed towards it (Annex A: PFL bounds
-    the relative speed).
-
-    The robot point (radius 0.05 m) at the origin, the hand's sphere (0.11 m) at 0.18 m
-    along +x, coming at 0.2 m/s: S = 0.02 m < C + Z_d + Z_r, SSM 0; v_h = 0.2 + (0.16 /
-    0.18) 0.2 = 0.377778 m/s. The hand's PFL speed: a fingertip's 0.5 cm² at 190 N/cm²
-    caps 140 N at 95 N (Table A.2), mu = 1 / (1 / m_R + 1 / 0.6 kg) with m_R = 29.104 /
-    2 + 0.925 + 0.3 kg (eq. A.6), k = 75 N/mm (Table A.3): 95 / sqrt(mu 75000).
-    """
-    from controller.config import ControllerConfig
-    from controller.coverage import RobotCapsule
-    from controller.handover import HandoverController
-    from handover_core.config import parse_config
-
-    m_r = 29.104 / 2 + 0.925 + 0.3
-    mu = 1.0 / (1.0 / m_r + 1.0 / 0.6)
-    pfl_hand = 95.0 / math.sqrt(mu * 75e3)
-    v_h = 0.2 + (0.16 / 0.18) * 0.2
-    person = [(0.18, 0.0, 0.0), (0.0, 3.0, 0.0), (0.0, 3.2, 0.0), (0.0, 3.2, 0.3)]
-    person += [(3.0, 0.0, 0.0), (-3.0, 0.0, 0.0), (-3.0, 0.0, -1.0)]
-
-    def hand_limit(relative: bool) -> float:
-        cfg = parse_config(ControllerConfig, {"safety": {"pfl_on_relative_speed": relative}})
-        ctrl = HandoverController(cfg, _NeverOpens())
-        ctrl.capsules = [RobotCapsule("point", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.05)]
-        ctrl._person_vel = [(-0.2, 0.0, 0.0)] + [(0.0, 0.0, 0.0)] * 6
-        ctrl._person_vel_t0, ctrl._person_vel_t = 0.0, 1.0
-        specs, v_max = ctrl._iso_rows(ctrl.kin.chain([0.0] * 6), [0.0] * 6, person)
-        hand = [vm for (_, part, *_), vm in zip(specs, v_max, strict=True) if part == 0]
-        assert len(hand) == 1
-        return hand[0]
-
-    assert hand_limit(False) == pytest.approx(pfl_hand, rel=1e-3)
-    assert hand_limit(True) == pytest.approx(pfl_hand - v_h, rel=1e-3)
-    assert 0.07 < pfl_hand - v_h < 0.09

@@ -6,7 +6,7 @@ the tool in the flange frame (gripper body, fingers, the held object). The perso
 set of parts, spheres around one tracked point or capsules between two (hand, forearm,
 head, ...), each with its ISO/TS 15066 body region.
 
-For every pair (robot capsule, person part) the rule of `pair_row` gives one row of the
+For every pair (robot capsule, person part) the rule of `pair_rows` gives one row of the
 paper's LP (eq. 7): the closest points c_r (robot segment) and c_h (person segment),
 the separation s = |c_h - c_r| - r_r - r_h and the unit direction n = (c_h - c_r)/|...|.
 The separation of the two capsules shrinks at n . v(c_r) - n . v(c_h): the closest
@@ -32,6 +32,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from handover_core.vec3 import norm3
 from handover_robot.kinematics import Frame, Vec3, point_in_frame, point_velocity
 from handover_robot.robot import RobotParams
 
@@ -170,7 +171,7 @@ def pair_rows(
         halves = [
             0.5 * math.dist(e0, e1) + c.radius_m for (e0, e1), c in zip(ends, capsules, strict=True)
         ]
-    rows = []
+    rows: list[PairRow] = []
     for j, part in enumerate(parts):
         h0 = points_m[part.points[0]]
         h1 = points_m[part.points[-1]]
@@ -179,7 +180,7 @@ def pair_rows(
         if prune:
             h_mid = _lerp(h0, h1, 0.5)
             h_half = 0.5 * math.dist(h0, h1) + part.radius_m
-            uh_max = max(_norm(u0), _norm(u1))
+            uh_max = max(norm3(u0), norm3(u1))
             # Spread <= 1: within the limit at any separation (the lowest, at 0).
             anywhere = limit(0.0, 2.0 * uh_max, part.pfl_m_s)  # type: ignore[misc]
         for i, cap in enumerate(capsules):
@@ -195,30 +196,42 @@ def pair_rows(
                     vh_b = (1.0 + sp) * uh_max
                     if bound <= limit(lb, vh_b, part.pfl_m_s):  # type: ignore[misc]
                         continue
-            e0, e1 = ends[i]
-            s, t = closest_segment_points(e0, e1, h0, h1)
-            cr, ch = _lerp(e0, e1, s), _lerp(h0, h1, t)
-            d = (ch[0] - cr[0], ch[1] - cr[1], ch[2] - cr[2])
-            dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            sep = dist - cap.radius_m - part.radius_m
-            if sep <= 0.0 or dist < 1e-9:
-                # In contact any point of the capsule may be the one touching: bound
-                # the fastest, at one of its ends (a rigid segment's velocity is linear
-                # along it), in every direction.
-                rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), e0, 0.0))
-                if e1 != e0:
-                    rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), e1, 0.0))
-                continue
-            n = (d[0] / dist, d[1] / dist, d[2] / dist)
-            spread = (cap.radius_m + part.radius_m) / dist
-            uh = _lerp(u0, u1, t)
-            vh = max(-(n[0] * uh[0] + n[1] * uh[1] + n[2] * uh[2]), 0.0) + spread * _norm(uh)
-            rows.append(PairRow(i, j, sep, n, cr, vh, spread))
+            _append_pair_rows(rows, i, j, cap, part, ends[i], (h0, h1), (u0, u1))
     return rows
 
 
-def _norm(v: Vec3) -> float:
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+def _append_pair_rows(
+    rows: list[PairRow],
+    i: int,
+    j: int,
+    cap: RobotCapsule,
+    part: PersonPart,
+    ends: tuple[Vec3, Vec3],
+    points_m: tuple[Vec3, Vec3],
+    velocities_m_s: tuple[Vec3, Vec3],
+) -> None:
+    """The rows of capsule `i` (its two `ends`) against part `j` (the segment between its
+    two `points_m`, moving at `velocities_m_s`), appended to `rows` (`pair_rows`)."""
+    e0, e1 = ends
+    h0, h1 = points_m
+    s, t = closest_segment_points(e0, e1, h0, h1)
+    cr, ch = _lerp(e0, e1, s), _lerp(h0, h1, t)
+    d = (ch[0] - cr[0], ch[1] - cr[1], ch[2] - cr[2])
+    dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    sep = dist - cap.radius_m - part.radius_m
+    if sep <= 0.0 or dist < 1e-9:
+        # In contact any point of the capsule may be the one touching: bound the
+        # fastest, at one of its ends (a rigid segment's velocity is linear along it),
+        # in every direction.
+        rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), e0, 0.0))
+        if e1 != e0:
+            rows.append(PairRow(i, j, 0.0, (0.0, 0.0, 0.0), e1, 0.0))
+        return
+    n = (d[0] / dist, d[1] / dist, d[2] / dist)
+    spread = (cap.radius_m + part.radius_m) / dist
+    uh = _lerp(velocities_m_s[0], velocities_m_s[1], t)
+    vh = max(-(n[0] * uh[0] + n[1] * uh[1] + n[2] * uh[2]), 0.0) + spread * norm3(uh)
+    rows.append(PairRow(i, j, sep, n, cr, vh, spread))
 
 
 def end_speed_bounds(
@@ -235,7 +248,7 @@ def end_speed_bounds(
         for sm in sums:
             tw = sm[c.link]
             w = math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
-            ends_v = max(_norm(point_velocity(tw, e0)), _norm(point_velocity(tw, e1)))
+            ends_v = max(norm3(point_velocity(tw, e0)), norm3(point_velocity(tw, e1)))
             v_b = max(v_b, ends_v)
             turn_b = max(turn_b, c.radius_m * w)
         out.append((v_b, turn_b))

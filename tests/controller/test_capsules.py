@@ -16,8 +16,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from controller.capsules import closest_segment_points, dh_segment_in_link
 from controller.config import ControllerConfig
-from controller.coverage import closest_segment_points, dh_segment_in_link
 from controller.handover import HandoverController
 from handover_robot.kinematics import Kinematics, point_in_frame, twist_sums
 from handover_robot.robot import UR10E
@@ -130,17 +130,19 @@ def test_the_capsules_cover_the_simulated_arm(fingers_open):
 
 
 def _rows_and_alpha(ctrl, q, qdot_adm, person, vel):
+    """The safety layer's rows with the person's speed not measured yet (ISO 13855's K
+    at least), and alpha of the command `qdot_adm` (the acceleration limits off)."""
     frames = ctrl.kin.chain(q)
-    ctrl._person_vel = vel
-    specs, v_max = ctrl._iso_rows(frames, [0.0] * 6, person)
+    layer = ctrl.safety_layer
+    specs, v_max = layer.rows(frames, [0.0] * 6, person, vel, ctrl.person.speed_floor_m_s)
     sums = twist_sums(frames, qdot_adm)
-    from controller.coverage import row_speed
+    from controller.capsules import row_speed
     from controller.safety import velocity_scaling_values
 
     a = [row_speed(dd, r, sums[ctrl.capsules[c].link], p, sp) for c, _, dd, p, r, sp in specs]
-    keep = ctrl._speed_keep
+    keep = layer.speed_keep
     alpha, _ = velocity_scaling_values(
-        a, [v * keep for v in v_max], qdot_adm, qdot_adm, ctrl._qd_max_l, [1e9] * 6
+        a, [v * keep for v in v_max], qdot_adm, qdot_adm, layer.qd_max, [1e9] * 6
     )
     return specs, v_max, alpha
 
@@ -209,22 +211,24 @@ def test_lost_tracking_bounds_every_point_by_the_smallest_pfl():
             from handover_robot.kinematics import point_velocity
 
             v = point_velocity(sums[cap.link], point_in_frame(frames[cap.link], e))
-            assert math.hypot(*v) + cap.radius_m * w <= face * ctrl._speed_keep + 1e-12
+            assert math.hypot(*v) + cap.radius_m * w <= face * ctrl.safety_layer.speed_keep + 1e-12
 
 
-def _alpha_with_and_without_pruning(ctrl, q, qdot_adm, qdot, person):
+def _alpha_with_and_without_pruning(ctrl, q, qdot_adm, qdot, person, vel):
     """alpha (and the row count) of the same tick with every pair and with the pairs
-    that cannot bind left out (the LP's acceleration limits off: only ISO binds)."""
-    from controller.coverage import row_speed
+    that cannot bind left out (the LP's acceleration limits off: only ISO binds), the
+    person moving at `vel`, measured."""
+    from controller.capsules import row_speed
     from controller.safety import velocity_scaling_values
 
+    layer = ctrl.safety_layer
     frames = ctrl.kin.chain(list(q))
     sums_adm, sums_meas = twist_sums(frames, list(qdot_adm)), twist_sums(frames, list(qdot))
 
     def alpha(sums):
-        specs, v_max = ctrl._iso_rows(frames, list(qdot), person, sums)
+        specs, v_max = layer.rows(frames, list(qdot), person, vel, 0.0, sums)
         a = [row_speed(d, r, sums_adm[ctrl.capsules[c].link], p, sp) for c, _, d, p, r, sp in specs]
-        lims = ctrl._qd_max_l
+        lims = layer.qd_max
         got = velocity_scaling_values(a, v_max, list(qdot_adm), list(qdot), lims, [1e9] * 6)
         return got[0], len(specs)
 
@@ -247,10 +251,9 @@ def test_leaving_out_pairs_that_cannot_bind_keeps_alpha(seed, person_spread_m, s
     tool = np.asarray(point_in_frame(frames[6], (0.0, 0.0, 0.17)))
     hand = tool + rng.normal(0, person_spread_m, 3)
     person = [tuple(hand)] + [tuple(hand + rng.normal(0, 0.3, 3)) for _ in range(6)]
-    ctrl._person_vel = [tuple(rng.normal(0, 0.5, 3)) for _ in range(7)]
-    ctrl._person_vel_t0, ctrl._person_vel_t = 0.0, 1.0  # a measured speed
+    vel = [tuple(rng.normal(0, 0.5, 3)) for _ in range(7)]
     (full, n_full), (pruned, n_pruned) = _alpha_with_and_without_pruning(
-        ctrl, q, qdot_adm, qdot, person
+        ctrl, q, qdot_adm, qdot, person, vel
     )
     assert pruned == pytest.approx(full, abs=1e-9) and n_pruned <= n_full
 
@@ -279,10 +282,9 @@ def test_a_tool_driven_at_the_hand_keeps_its_alpha_when_pairs_are_pruned():
     away[2] = 0.0
     away = -away / np.linalg.norm(away)
     person = [tuple(hand)] + [tuple(hand + 0.3 * (k + 1) * away) for k in range(6)]
-    ctrl._person_vel = [(0.0, 0.0, 0.0)] * 7
-    ctrl._person_vel_t0, ctrl._person_vel_t = 0.0, 1.0  # measured: standing still
+    still = [(0.0, 0.0, 0.0)] * 7
     (full, n_full), (pruned, n_pruned) = _alpha_with_and_without_pruning(
-        ctrl, q, qdot, qdot, person
+        ctrl, q, qdot, qdot, person, still
     )
     assert full < 1.0  # the object's row binds
     assert pruned == pytest.approx(full, abs=1e-9)
@@ -292,7 +294,7 @@ def test_a_tool_driven_at_the_hand_keeps_its_alpha_when_pairs_are_pruned():
 def test_in_contact_both_ends_of_the_capsule_are_bounded():
     """A part touching a capsule: two rows, at the segment's two ends, with no direction
     (the speed in every direction), the part's PFL speed as their limit."""
-    from controller.coverage import PersonPart, RobotCapsule, pair_rows
+    from controller.capsules import PersonPart, RobotCapsule, pair_rows
 
     cap = RobotCapsule("c", 1, (0.0, 0.0, 0.0), (0.5, 0.0, 0.0), 0.05)
     ends = [((0.0, 0.0, 0.0), (0.5, 0.0, 0.0))]
