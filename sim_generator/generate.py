@@ -30,8 +30,9 @@ from handover_core.errors import ConfigError
 from handover_core.progress import progress_bar
 from handover_ml.store import Episode, EpisodeStore, build_store
 from sim_generator.config import SimConfig
+from sim_generator.gripper import LOOSE_M
 from sim_generator.scenario import Scenario, sample_scenario
-from sim_generator.world import LOOSE_M, HandoverWorld, SimulationError
+from sim_generator.world import HandoverWorld, SimulationError
 
 log = logging.getLogger(__name__)
 

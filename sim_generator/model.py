@@ -35,7 +35,7 @@ import numpy as np
 
 from handover_robot.robot import ROBOTIQ_2F85, UR10E, GripperParams, RobotParams
 from sim_generator.config import ArmConfig, SimConfig
-from sim_generator.person_body import person_xml
+from sim_generator.person_body import PERSON_PART_REGIONS, person_xml
 
 # Cylinder radius per link used for the (unpublished) link inertias and visuals.
 LINK_RADIUS_M: tuple[float, ...] = (0.075, 0.075, 0.06, 0.05, 0.05, 0.045)
@@ -49,6 +49,8 @@ PAD_HALF_M = (0.012, 0.006, 0.018)  # x, y (thickness), z
 # 0.1 mm/s under a 15 N pull.
 PAD_SOLREF = "0.004 1"
 PAD_SOLIMP = "0.99 0.999 0.001"
+# The bodies whose origins the closed loop's safety layer tracks (`HandoverWorld`).
+LINK_POINTS: tuple[str, ...] = ("link3", "link4", "link5", "link6", "tool", "object")
 
 
 @dataclass(frozen=True)
@@ -268,3 +270,38 @@ def build_mjcf(
 def build_model(cfg: SimConfig, obj: ObjectGeometry) -> mujoco.MjModel:
     """Compile the world for one object."""
     return mujoco.MjModel.from_xml_string(build_mjcf(cfg, obj))
+
+
+@dataclass(frozen=True)
+class ModelIndex:
+    """Where the world's parts find their bodies, sites, joints and actuators in a model
+    of `build_model`: MuJoCo's ids and addresses, looked up once per world."""
+
+    object_body: int
+    tool_body: int
+    object_qpos: int  # the object's free joint: position (3) then quaternion (4)
+    pad_site: int
+    handle_site: int
+    hand_mocap: int
+    part_mocap: dict[str, int]  # the person's parts (`PERSON_PART_REGIONS`)
+    finger_qpos: np.ndarray  # (2,): left, right (each half the opening)
+    finger_actuator: int  # the left finger's; the right one's comes next
+    link_point_bodies: np.ndarray  # (k,): the bodies of `LINK_POINTS`
+
+    @classmethod
+    def of(cls, m: mujoco.MjModel) -> ModelIndex:
+        """The index of a compiled world."""
+        return cls(
+            object_body=m.body("object").id,
+            tool_body=m.body("tool").id,
+            object_qpos=int(m.joint("object").qposadr[0]),
+            pad_site=m.site("pad_centre").id,
+            handle_site=m.site("object_handle").id,
+            hand_mocap=int(m.body_mocapid[m.body("hand").id]),
+            part_mocap={name: int(m.body_mocapid[m.body(name).id]) for name in PERSON_PART_REGIONS},
+            finger_qpos=np.array(
+                [m.joint("finger_left").qposadr[0], m.joint("finger_right").qposadr[0]]
+            ),
+            finger_actuator=m.actuator("finger_left").id,
+            link_point_bodies=np.array([m.body(n).id for n in LINK_POINTS]),
+        )

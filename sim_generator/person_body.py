@@ -18,7 +18,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
+
+from handover_core.vec3 import cross3, norm3
 
 UPPER_ARM_M = 0.30
 FOREARM_M = 0.26
@@ -68,21 +71,8 @@ def person_frame(hand_target_m: np.ndarray, away: np.ndarray) -> PersonFrame:
     return PersonFrame(shoulder, away, side)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    # np.cross costs ~15 us a call; the person is placed every 2 ms tick.
-    return np.array(
-        (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-    )
-
-
-def _norm(v: np.ndarray) -> float:
-    # What np.linalg.norm computes for a vector (sqrt of the dot product), without its
-    # argument handling (~4 us a call, a dozen calls a tick): the same float.
-    return math.sqrt(v.dot(v))
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = _norm(v)
+    n = norm3(v)
     return v / n if n > 1e-12 else np.array([0.0, 0.0, -1.0])
 
 
@@ -92,12 +82,12 @@ def person_points(frame: PersonFrame, hand_m: np.ndarray) -> dict[str, np.ndarra
     to_hand = _unit(hand_m - s)
     wrist = hand_m - WRIST_TO_PALM_M * to_hand
     sw = wrist - s
-    d = _norm(sw)
+    d = norm3(sw)
     e_sw = _unit(sw)
     # Elbow down: in the plane of the shoulder-wrist line and the vertical.
     down = np.array([0.0, 0.0, -1.0])
     perp = down - float(down @ e_sw) * e_sw
-    perp = _unit(perp) if _norm(perp) > 1e-6 else _unit(_cross(e_sw, frame.medial))
+    perp = _unit(perp) if norm3(perp) > 1e-6 else _unit(np.array(cross3(e_sw, frame.medial)))
     reach = min(d, UPPER_ARM_M + FOREARM_M - 1e-9)
     cos_b = (UPPER_ARM_M**2 + reach**2 - FOREARM_M**2) / (2.0 * UPPER_ARM_M * max(reach, 1e-9))
     b = math.acos(min(1.0, max(-1.0, cos_b)))
@@ -127,8 +117,6 @@ def segment_pose(p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray
     x0, x1, x2 = _unit(np.array(c)).tolist()
     y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
     quat = np.zeros(4)
-    import mujoco
-
     # The rotation's rows (its columns are x, y, z).
     mujoco.mju_mat2Quat(quat, np.array((x0, y0, z0, x1, y1, z1, x2, y2, z2)))
     return 0.5 * (p0 + p1), quat

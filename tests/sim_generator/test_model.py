@@ -8,7 +8,8 @@ import pytest
 
 from handover_robot.robot import ROBOTIQ_2F85, UR10E
 from sim_generator.config import SimConfig
-from sim_generator.model import ObjectGeometry, build_model
+from sim_generator.model import LINK_POINTS, ModelIndex, ObjectGeometry, build_model
+from sim_generator.person_body import PERSON_PART_REGIONS
 
 OBJ = ObjectGeometry("box", 0.2, (0.08, 0.045, 0.03), (0.04, 0.045, 0.03), 0.06, 0.25)
 
@@ -102,3 +103,22 @@ def test_joint_limits_are_the_published_ones(world: tuple[mujoco.MjModel, mujoco
     for i in range(6):
         lo, hi = m.jnt_range[m.joint(f"joint{i + 1}").id]
         assert (lo, hi) == (UR10E.q_min_rad[i], UR10E.q_max_rad[i])
+
+
+def test_the_model_index_names_the_parts() -> None:
+    m = build_model(SimConfig(), OBJ)
+    ix = ModelIndex.of(m)
+    assert m.body(ix.object_body).name == "object" and m.body(ix.tool_body).name == "tool"
+    assert m.site(ix.pad_site).name == "pad_centre"
+    assert m.site(ix.handle_site).name == "object_handle"
+    assert ix.object_qpos == m.jnt_qposadr[m.joint("object").id]
+    mocap_body = {int(m.body_mocapid[b]): m.body(b).name for b in range(m.nbody)}
+    assert mocap_body[ix.hand_mocap] == "hand"
+    assert {mocap_body[k]: k for k in ix.part_mocap.values()} == ix.part_mocap
+    assert set(ix.part_mocap) == set(PERSON_PART_REGIONS)
+    fingers = [m.joint(j).name for j in range(m.njnt) if m.jnt_qposadr[j] in ix.finger_qpos]
+    assert fingers == ["finger_left", "finger_right"]
+    # The fingers' two actuators come last, after the arm's two per joint.
+    assert ix.finger_actuator == 12 == m.nu - 2
+    assert m.actuator(ix.finger_actuator + 1).name == "finger_right"
+    assert [m.body(b).name for b in ix.link_point_bodies] == list(LINK_POINTS)

@@ -10,8 +10,9 @@ import pytest
 from handover_robot.robot import ROBOTIQ_2F85
 from sim_generator.config import SimConfig
 from sim_generator.model import ObjectGeometry
+from sim_generator.person import GRAVITY_M_S2
 from sim_generator.scenario import Pulse, Scenario, sample_scenario
-from sim_generator.world import GRAVITY_M_S2, HandoverWorld, SimulationError
+from sim_generator.world import HandoverWorld, SimulationError
 
 
 def quiet(sc: Scenario, **changes: object) -> Scenario:
