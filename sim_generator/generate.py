@@ -180,6 +180,40 @@ def episode_problem(scenario: Scenario, release: int | None, world: HandoverWorl
     return None
 
 
+def episode_columns(sc: Scenario, release: int | None, world: HandoverWorld) -> dict[str, Any]:
+    """The episode table's columns of a simulated episode: the scenario's draws and the
+    world's ground truth (docs/simulator.md "Ground truth"; NaN where it did not happen)."""
+    tr = world.truth
+    return {
+        "scenario": sc.kind,
+        "seed": int(sc.seed),
+        "episode_index": int(sc.index),
+        "attempt": int(sc.attempt),
+        "object_mass_kg": float(sc.obj.mass_kg),
+        "grip_force_n": float(sc.grip_force_n),
+        **{f"torque_point_{a}_m": float(v) for a, v in zip("xyz", sc.torque_point_m, strict=True)},
+        **{f"pull_offset_{a}_m": float(v) for a, v in zip("xyz", sc.pull_offset_m, strict=True)},
+        "moving": bool(sc.moving),
+        "n_impacts": len(sc.impacts),
+        "n_bumps": len(sc.bumps) if tr.arrival_s is not None else 0,
+        "first_impact_s": _time(world.impact_times_s[0] if world.impact_times_s else None),
+        "t_arrival_s": _time(tr.arrival_s),
+        "t_first_contact_s": _time(tr.first_contact_s),
+        "t_grasp_s": _time(tr.grasp_s),
+        "t_load_taken_s": _time(tr.load_taken_s),
+        "t_pull_s": _time(tr.pull_s),
+        "t_release_ideal_s": _time(tr.release_ideal_s),
+        "release_pull_force_n": float(sc.release_force_n) if release is not None else NAN,
+        "release_delay_s": float(sc.release_delay_s) if release is not None else NAN,
+        "pull_force_max_n": float(sc.pull_force_max_n) if release is not None else NAN,
+        "pull_rise_s": (
+            float(sc.pull_force_max_n / sc.pull_rate_n_per_s) if release is not None else NAN
+        ),
+        "transfer_duration_s": float(sc.transfer_duration_s) if tr.grasp_s is not None else NAN,
+        "load_share": float(sc.load_share) if tr.grasp_s is not None else NAN,
+    }
+
+
 def simulate_episode(
     cfg: SimConfig, seed: int, index: int, mcap_dir: Path | None = None
 ) -> Episode:
@@ -209,47 +243,17 @@ def simulate_episode(
     wrench = to_store_frame(
         world.sensor.apply(raw), cfg.episodes.store_frame, scenario.torque_point_m
     ).astype(np.float32)
-    tr = world.truth
-    sc = scenario
-    extra: dict[str, Any] = {
-        "scenario": sc.kind,
-        "seed": int(seed),
-        "episode_index": int(index),
-        "attempt": int(scenario.attempt),
-        "object_mass_kg": float(sc.obj.mass_kg),
-        "grip_force_n": float(sc.grip_force_n),
-        **{f"torque_point_{a}_m": float(v) for a, v in zip("xyz", sc.torque_point_m, strict=True)},
-        **{f"pull_offset_{a}_m": float(v) for a, v in zip("xyz", sc.pull_offset_m, strict=True)},
-        "moving": bool(sc.moving),
-        "n_impacts": len(sc.impacts),
-        "n_bumps": len(sc.bumps) if tr.arrival_s is not None else 0,
-        "first_impact_s": _time(world.impact_times_s[0] if world.impact_times_s else None),
-        "t_arrival_s": _time(tr.arrival_s),
-        "t_first_contact_s": _time(tr.first_contact_s),
-        "t_grasp_s": _time(tr.grasp_s),
-        "t_load_taken_s": _time(tr.load_taken_s),
-        "t_pull_s": _time(tr.pull_s),
-        "t_release_ideal_s": _time(tr.release_ideal_s),
-        "release_pull_force_n": float(sc.release_force_n) if release is not None else NAN,
-        "release_delay_s": float(sc.release_delay_s) if release is not None else NAN,
-        "pull_force_max_n": float(sc.pull_force_max_n) if release is not None else NAN,
-        "pull_rise_s": (
-            float(sc.pull_force_max_n / sc.pull_rate_n_per_s) if release is not None else NAN
-        ),
-        "transfer_duration_s": float(sc.transfer_duration_s) if tr.grasp_s is not None else NAN,
-        "load_share": float(sc.load_share) if tr.grasp_s is not None else NAN,
-    }
     episode = Episode(
         episode_id=episode_id(seed, index),
         source=f"sim_generator seed={seed} index={index}",
-        kind="handover" if sc.kind == "handover" else "disturbance",
+        kind="handover" if scenario.kind == "handover" else "disturbance",
         wrench=wrench,
         rate_hz=cfg.physics.control_rate_hz,
         input_rate_hz=cfg.physics.control_rate_hz,
         release_index=release,
-        object=sc.obj.name,
+        object=scenario.obj.name,
         joint_velocity=qd.astype(np.float32),
-        extra=extra,
+        extra=episode_columns(scenario, release, world),
     )
     if mcap_dir is not None:
         from sim_generator.mcap_export import write_episode_mcap

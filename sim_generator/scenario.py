@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.special import ndtr, ndtri
@@ -447,6 +447,42 @@ def _draw_late_additions(
     return torque_point, relax, load_share, pull_offset  # type: ignore[return-value]
 
 
+def _no_grasp_duration(reach_start_s: float, p: _PersonDraw) -> float:
+    """A no-grasp episode's length: the hand reaches, fumbles, withdraws (as long as it
+    reached) and lingers."""
+    return (
+        reach_start_s
+        + p.reach_duration_s
+        + p.fumble_duration_s
+        + p.reach_duration_s
+        + p.no_grasp_linger_s
+    )
+
+
+def _person_fields(p: _PersonDraw, reach_start_s: float) -> dict[str, Any]:
+    """The person's fields of a `Scenario`, the reach starting at `reach_start_s`."""
+    err, d = p.reach_error_m, p.pull_direction_obj
+    return {
+        "reach_start_s": reach_start_s,
+        "reach_duration_s": p.reach_duration_s,
+        "reach_error_m": (float(err[0]), float(err[1]), float(err[2])),
+        "fumble_duration_s": p.fumble_duration_s,
+        "transfer_duration_s": p.transfer_duration_s,
+        "pull_delay_s": p.pull_delay_s,
+        "pull_rate_n_per_s": p.pull_rate_n_per_s,
+        "pull_force_max_n": p.pull_force_max_n,
+        "release_delay_s": p.release_delay_s,
+        "pull_direction_obj": (float(d[0]), float(d[1]), float(d[2])),
+        "no_grasp_linger_s": p.no_grasp_linger_s,
+        "tracking_lost_s": p.tracking_lost_s,
+    }
+
+
+def _sensor_seed(seed: int, index: int, attempt: int) -> int:
+    """The sensor model's own seed (stream 1 of the episode's entropy)."""
+    return int(np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0])
+
+
 def sample_scenario(
     cfg: SimConfig, seed: int, index: int, mode: Mode = "episode", attempt: int = 0
 ) -> Scenario:
@@ -474,17 +510,9 @@ def sample_scenario(
         rng, mode, moving, q_h, offset, move_duration, p
     )
     if kind == "no_grasp":
-        # The hand reaches, fumbles, withdraws (as long as it reached) and lingers.
-        duration = (
-            reach_start
-            + p.reach_duration_s
-            + p.fumble_duration_s
-            + p.reach_duration_s
-            + p.no_grasp_linger_s
-        )
+        duration = _no_grasp_duration(reach_start, p)
     torque_point, relax, load_share, pull_offset = _draw_late_additions(rng, cfg, spec)
 
-    err, d = p.reach_error_m, p.pull_direction_obj
     return Scenario(
         seed=int(seed),
         index=int(index),
@@ -496,18 +524,7 @@ def sample_scenario(
         q_start_rad=tuple(float(x) for x in q_start),  # type: ignore[arg-type]
         move_start_s=float(move_start),
         move_duration_s=float(move_duration_out),
-        reach_start_s=reach_start,
-        reach_duration_s=p.reach_duration_s,
-        reach_error_m=(float(err[0]), float(err[1]), float(err[2])),
-        fumble_duration_s=p.fumble_duration_s,
-        transfer_duration_s=p.transfer_duration_s,
-        pull_delay_s=p.pull_delay_s,
-        pull_rate_n_per_s=p.pull_rate_n_per_s,
-        pull_force_max_n=p.pull_force_max_n,
-        release_delay_s=p.release_delay_s,
-        pull_direction_obj=(float(d[0]), float(d[1]), float(d[2])),
-        no_grasp_linger_s=p.no_grasp_linger_s,
-        tracking_lost_s=p.tracking_lost_s,
+        **_person_fields(p, reach_start),
         bumps=tuple(bumps),
         impacts=tuple(impacts),
         duration_s=float(duration),
@@ -517,7 +534,5 @@ def sample_scenario(
         pull_relax_fraction=relax,
         pull_relax_tau_s=cfg.person.pull_relax_tau_s,
         load_share=load_share,
-        sensor_seed=int(
-            np.random.SeedSequence(_entropy(seed, index, 1, attempt)).generate_state(1)[0]
-        ),
+        sensor_seed=_sensor_seed(seed, index, attempt),
     )
