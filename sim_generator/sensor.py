@@ -32,7 +32,7 @@ import numpy as np
 from scipy.signal import lfilter
 from scipy.stats import norm
 
-from sim_generator.config import SensorConfig
+from sim_generator.sensing_config import SensorConfig
 
 BLOCK = 4096
 COLUMNS = 19  # noise 0:6, random walk 6:12, repeat 12, slow noise 13:19

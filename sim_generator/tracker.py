@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from handover_core.errors import ConfigError
-from sim_generator.config import SimConfig, TrackerConfig
+from sim_generator.config import SimConfig
+from sim_generator.sensing_config import TrackerConfig
 
 # `sim_generator.scenario.episode_rng` streams: 0 the scenario, 1 the FT sensor's seed,
 # 7 the faults (`handover_closed_loop.faults.FAULT_STREAM`); the tracker draws from its

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_generator.config import SensorConfig
+from sim_generator.sensing_config import SensorConfig
 from sim_generator.sensor import BLOCK, SensorModel, shift_torques
 
 

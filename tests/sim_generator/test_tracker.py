@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from sim_generator.config import SimConfig, TrackerConfig
+from sim_generator.config import SimConfig
+from sim_generator.sensing_config import TrackerConfig
 from sim_generator.tracker import TRACKER_STREAM, TrackerModel, episode_tracker
 
 DT_S = 0.002  # the closed loop's 500 Hz tick
