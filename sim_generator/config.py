@@ -351,8 +351,8 @@ ImpactDistribution = Literal["uniform", "log_uniform", "log_normal"]
 class SimImpactConfig(RangeModel):
     """Short force pulses on the object or the gripper (half-sine).
 
-    Peak force and duration stay within `force_n_range` and `duration_s_range` (the
-    issue's 5-40 N, 50-400 ms); `distribution` says how they are drawn there:
+    Peak force and duration stay within `force_n_range` and `duration_s_range` (by
+    default 5-40 N, 50-400 ms); `distribution` says how they are drawn there:
     ``uniform``; ``log_uniform`` (uniform on a log scale); ``log_normal`` (the
     default): a log-normal around `typical_force_n` and `typical_duration_s` with
     log-standard deviation `log_spread`, truncated to the ranges. The typical values

@@ -428,8 +428,7 @@ def _draw_late_additions(
     rng: np.random.Generator, cfg: SimConfig, spec: ObjectSpec
 ) -> tuple[Vec3, float, float, Vec3]:
     """The torque point, the pull's relaxation, the hand's load share and the pull's
-    offset: drawn last, so that the draws before them are those of the scenarios from
-    before they were added."""
+    offset: drawn last, so that their ranges change none of the draws before them."""
     point_ranges = [
         getattr(spec, f"torque_point_{a}_m_range")
         or getattr(cfg.episodes, f"torque_point_{a}_m_range")

@@ -152,7 +152,7 @@ class TrackerConfig(StrictModel):
     # Markers are located to well under a millimetre (OptiTrack PrimeX 22: ±0.12 to
     # ±0.74 mm, Krumpek et al., arXiv 2502.21189); the points the controller uses are
     # joint centres and a palm point estimated from skin markers, which move over the
-    # bones: the "a few millimetres".
+    # bones: a few millimetres.
     noise_m: float = Field(
         0.002,
         ge=0,
