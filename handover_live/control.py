@@ -8,9 +8,9 @@ of the same tracker frame (`geometry_msgs/PoseArray`, `safety.tracked_points[1:]
 order, stamped as the hand), runs `HandoverController.step`, and sends the six joint
 velocities, within the arm's limits, to the arm's velocity controller
 (`Float64MultiArray`) or streamed as a joint trajectory (`JointTrajectory`:
-`handover_live.ur.trajectory_points`). The release goes
-out once per handover on the release topic (`std_msgs/Bool` true, as `serve` sends it),
-the phase, α, score and watchdog on the state topic (`diagnostic_msgs/DiagnosticStatus`).
+`handover_live.ur.trajectory_points`). The release goes out once per handover on the
+release topic (`std_msgs/Bool` true, as `serve` sends it), the phase, α, score and
+watchdog on the state topic (`diagnostic_msgs/DiagnosticStatus`).
 
 A handover: a start message (`std_msgs/Empty` or `Bool` true) is the person's request;
 it lasts until the controller is back at rest (DONE: the controller is reset, idle and
@@ -24,12 +24,13 @@ future-stamped input: a wrench or tracker frame stamped after the tick's joint s
 more than `sequence.stamp_skew_max_s`); a joint state stamped ahead of the node's own
 clock by more than that, or not after the last one (`joint_state_future_stamp`,
 `joint_state_stale`: zero, and the controller is not stepped on it); joint states that
-stop for `joint_state_timeout_ms` (a timer); Ctrl-C, SIGTERM,
-an exception, an input error or `max_handovers`: the `finally` of `control` sends zero
-(on the trajectory interface a trajectory holding the last position) and waits for its
-acknowledgement before the participant goes.
+stop for `joint_state_timeout_s` (the loop's deadline); Ctrl-C, SIGTERM, an exception,
+an input error or `max_handovers`: the frame's way out (`handover_live.node_frame`)
+sends zero (on the trajectory interface a trajectory holding the last position) and
+waits for its acknowledgement before the participant goes.
 
-`ControlNode` is the logic without the transport; `control` is the DDS loop around it.
+`ControlNode` is the logic without the transport, its config
+`handover_live.config_control.ControlConfig`; `control` runs it in the node frame.
 """
 
 from __future__ import annotations
@@ -44,12 +45,11 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from cyclonedds.idl import IdlStruct
-from pydantic import Field, model_validator
-from threadpoolctl import threadpool_limits
+from cyclonedds.sub import DataReader
 
 from controller.config import ControllerConfig
 from controller.handover import (
@@ -61,25 +61,15 @@ from controller.handover import (
     tick_time_s,
 )
 from handover_closed_loop.episode import StoreFrameDetector, with_tool
-from handover_core.config import StrictModel
 from handover_core.errors import InputError
-from handover_core.progress import progress_bar
+from handover_core.stats import p50_p99
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
-from handover_live.dds import (
-    MAX_DOMAIN_ID,
-    QosName,
-    Transport,
-    close,
-    stop_on_signals,
-    take_raw,
-    wait_ns,
-    write_raw,
-)
+from handover_live.config_control import ControlConfig
+from handover_live.dds import take_raw, wait_ns, write_raw
 from handover_live.msgs import (
     Bool,
     DiagnosticStatus,
-    Empty,
     Float64MultiArray,
     JointState,
     JointTrajectory,
@@ -92,20 +82,9 @@ from handover_live.msgs import (
     decode_pose_stamped,
     decode_wrench_stamped,
     encode_diagnostic_status,
-    encode_float64_multi_array,
-    encode_joint_trajectory,
 )
-from handover_live.serve import _EventLog
-from handover_live.ur import (
-    BASE_FRAME,
-    COMMAND_TOPICS,
-    WRENCH_FRAME,
-    JointOrder,
-    ToolDescription,
-    WireTopics,
-    state_fields,
-    trajectory_points,
-)
+from handover_live.node_frame import Endpoints, EventLog, run_node
+from handover_live.ur import COMMAND_TOPICS, Commander, JointOrder, ToolDescription, state_fields
 from handover_robot.robot import UR10E
 
 log = logging.getLogger(__name__)
@@ -114,58 +93,6 @@ TAKE_BATCH = 64
 # Tracker frames kept per topic to pair a hand with its body points by stamp: the two
 # topics are at most a frame apart as a tick reads them; a few more cover reordering.
 PAIRING_FRAMES = 4
-CommandInterface = Literal["trajectory", "velocity"]
-
-
-class ControlTopics(WireTopics):
-    grasp: str | None = Field(None, description="std_msgs/Bool grasp signal (None: not used)")
-
-
-class ControlConfig(StrictModel):
-    """Everything `control` needs besides the detector and the controller's config."""
-
-    topics: ControlTopics = ControlTopics()
-    command_interface: CommandInterface = "trajectory"
-    domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
-    qos: QosName = Field("reliable", description="QoS of the joint state and sensor topics")
-    base_frame: str = Field(BASE_FRAME, description="the frame of the hand pose and points")
-    wrench_frame: str = Field(WRENCH_FRAME, description="the frame of the wrench (the flange)")
-    detector_frame: Literal["recordings", "flange"] = Field(
-        "recordings", description="the frame the detector was trained in (`store_frame`)"
-    )
-    tool: ToolDescription = ToolDescription()
-    trajectory_horizon_s: float = Field(
-        0.008, gt=0, description="the streamed trajectory's end, where it brings the arm to rest"
-    )
-    trajectory_hold_s: float = Field(
-        0.004,
-        gt=0,
-        description="the streamed trajectory keeps the commanded velocities this long (a late "
-        "answer finds the arm at speed), then ramps them to rest at the horizon",
-    )
-    joint_state_timeout_ms: float = Field(
-        10.0,
-        gt=0,
-        description="no joint state for this long after the last command: zero is commanded",
-    )
-    grasp_max_age_ms: float = Field(
-        50.0, gt=0, description="a grasp message older than this does not allow a release"
-    )
-    max_handovers: int | None = Field(None, ge=1, description="stop after this many handovers")
-    type_check_s: float = Field(1.0, gt=0, description="how often other nodes' types are checked")
-    state_rate_hz: float = Field(
-        50.0, gt=0, description="the state topic's rate (besides every change of phase)"
-    )
-
-    @model_validator(mode="after")
-    def _hold_within_horizon(self) -> ControlConfig:
-        if self.trajectory_hold_s >= self.trajectory_horizon_s:
-            raise ValueError(
-                f"trajectory_hold_s ({self.trajectory_hold_s}) must be shorter than "
-                f"trajectory_horizon_s ({self.trajectory_horizon_s}): the streamed "
-                "trajectory would not bring the arm to rest"
-            )
-        return self
 
 
 @dataclass
@@ -244,7 +171,7 @@ class ControlNode:
     def __post_init__(self) -> None:
         self.order = JointOrder(UR_JOINT_NAMES, self.cfg.topics.joint_states)
         self.qd_max = list(UR10E.qd_max_rad_s)
-        self.gate = GraspGate(None, self.cfg.grasp_max_age_ms / 1e3) if self.grasp else None
+        self.gate = GraspGate(None, self.cfg.grasp_max_age_s) if self.grasp else None
         # The inputs with their header stamps (ns); the controller's times count from
         # the stamp of the tick it was reset at (`tick_time_s`).
         self.wrench: tuple[float, ...] | None = None
@@ -444,123 +371,27 @@ class ControlNode:
         return Tick(cmd, release, out, t_s, q, qd, hand)
 
 
-# ---- the DDS loop ----------------------------------------------------------------------
-def _frame_prefix(frame: str) -> bytes:
-    """The CDR bytes of a header's frame_id (length with the NUL, then the bytes)."""
-    raw = frame.encode() + b"\x00"
-    return struct.pack("<I", len(raw)) + raw
-
-
-@dataclass
+# ---- on the wire -----------------------------------------------------------------------
 class _Endpoints:
-    joints: Any
-    wrench: Any
-    hand: Any
-    body: Any
-    starts: list[Any]
-    grasp: Any
-    tool: Any
-    command: Any
-    release: Any
-    state: Any
-    waitset: Any
-    expected: dict[str, list[type[IdlStruct]]]
+    """`control`'s readers and writers (`ControlConfig.topics`), and its commander."""
 
-
-def _open(transport: Transport, cfg: ControlConfig) -> _Endpoints:
-    t = cfg.topics
-    command_topic = t.command or COMMAND_TOPICS[cfg.command_interface]
-    cmd_type: type[IdlStruct] = (
-        JointTrajectory if cfg.command_interface == "trajectory" else Float64MultiArray
-    )
-    joints = transport.reader(t.joint_states, JointState, cfg.qos, 10)
-    wrench = transport.reader(t.wrench, WrenchStamped, cfg.qos, 10)
-    hand = transport.reader(t.hand, PoseStamped, cfg.qos, 10)
-    body = transport.reader(t.body, PoseArray, cfg.qos, 10)
-    starts = [transport.reader(t.start, Empty), transport.reader(t.start, Bool)]
-    grasp = None if t.grasp is None else transport.reader(t.grasp, Bool, cfg.qos, 10)
-    tool = transport.reader(t.tool, String, "latched")
-    expected: dict[str, list[type[IdlStruct]]] = {
-        t.joint_states: [JointState],
-        t.wrench: [WrenchStamped],
-        t.hand: [PoseStamped],
-        t.body: [PoseArray],
-        t.start: [Empty, Bool],
-        command_topic: [cmd_type],
-        t.release: [Bool],
-        t.state: [DiagnosticStatus],
-        t.tool: [String],
-    }
-    if t.grasp is not None:
-        expected[t.grasp] = [Bool]
-    return _Endpoints(
-        joints=joints,
-        wrench=wrench,
-        hand=hand,
-        body=body,
-        starts=starts,
-        grasp=grasp,
-        tool=tool,
-        command=transport.writer(command_topic, cmd_type),
-        release=transport.writer(t.release, Bool),
-        state=transport.writer(t.state, DiagnosticStatus),
-        waitset=transport.waitset([joints]),
-        expected=expected,
-    )
-
-
-class _Commander:
-    """Sends the commands of one interface; remembers the last one (for the zero)."""
-
-    def __init__(self, ep: _Endpoints, cfg: ControlConfig, dt_s: float) -> None:
-        self.ep = ep
-        self.trajectory = cfg.command_interface == "trajectory"
-        self.horizon_s = cfg.trajectory_horizon_s
-        self.hold_s = cfg.trajectory_hold_s
-        self.dt_s = dt_s
-        self.last_q: list[float] | None = None
-        self.last_ns = 0  # the stamp of the last joint state answered
-
-    def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
-        self.last_q = q
-        self.last_ns = stamp_ns
-        if self.trajectory:
-            pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s, self.hold_s)
-            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, stamp_ns)
-        else:
-            raw = encode_float64_multi_array(qdot)
-        # The source timestamp is the joint state's stamp: the cell pairs the command
-        # with its tick by it (a ROS 2 node ignores it).
-        write_raw(self.ep.command, raw, stamp_ns)
-
-    def zero(self) -> None:
-        """Zero velocity; on the trajectory interface a trajectory holding the last
-        position, stamped as the last joint state (a cell that has moved on since can
-        tell it is stale); nothing known yet: an empty trajectory (a stop for ROS 1's
-        trajectory controller; ROS 2's rejects it and keeps what it was doing, which
-        this node never commanded)."""
-        if self.trajectory:
-            pts = [] if self.last_q is None else [(self.last_q, [0.0] * 6, round(self.dt_s * 1e9))]
-            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, self.last_ns)
-        else:
-            raw = encode_float64_multi_array([0.0] * 6)
-        write_raw(self.ep.command, raw, self.last_ns or None)
-
-
-def control(
-    detector: Any,
-    ctrl_cfg: ControllerConfig,
-    cfg: ControlConfig,
-    events_out: Path | None = None,
-    mcap_out: Path | None = None,
-    stop: threading.Event | None = None,
-    on_ready: Callable[[], None] | None = None,
-    progress: bool = False,
-) -> ControlSummary:
-    """Run the node until `stop`, Ctrl-C, SIGTERM, an error or `cfg.max_handovers`."""
-    stop = stop or threading.Event()
-    with stop_on_signals(stop):
-        return _control(detector, ctrl_cfg, cfg, events_out, mcap_out, stop, on_ready, progress)
+    def __init__(self, ep: Endpoints, cfg: ControlConfig, dt_s: float) -> None:
+        t = cfg.topics
+        cmd_type: type[IdlStruct] = (
+            JointTrajectory if cfg.command_interface == "trajectory" else Float64MultiArray
+        )
+        self.joints = ep.reader(t.joint_states, JointState, cfg.qos, 10)
+        self.wrench = ep.reader(t.wrench, WrenchStamped, cfg.qos, 10)
+        self.hand = ep.reader(t.hand, PoseStamped, cfg.qos, 10)
+        self.body = ep.reader(t.body, PoseArray, cfg.qos, 10)
+        self.starts = ep.starts(t.start)
+        self.grasp = None if t.grasp is None else ep.reader(t.grasp, Bool, cfg.qos, 10)
+        self.tool = ep.reader(t.tool, String, "latched")
+        command = ep.writer(t.command or COMMAND_TOPICS[cfg.command_interface], cmd_type)
+        self.release = ep.writer(t.release, Bool)
+        self.state = ep.writer(t.state, DiagnosticStatus)
+        horizon_s, hold_s = cfg.trajectory_horizon_s, cfg.trajectory_hold_s
+        self.cmd = Commander(command, cfg.command_interface, dt_s, horizon_s, hold_s)
 
 
 def _drain(node: ControlNode, ep: _Endpoints, cfg: ControlConfig, wrench_frame: bytes) -> None:
@@ -570,14 +401,12 @@ def _drain(node: ControlNode, ep: _Endpoints, cfg: ControlConfig, wrench_frame: 
     for raw, _ in take_raw(ep.tool, 4):
         text = String.deserialize(raw).data
         node.set_tool(ToolDescription.from_text(text, f"tool description on {cfg.topics.tool}"))
-    empty_r, bool_r = ep.starts
-    # std_msgs/Empty, or Bool true (its byte after the 4-byte encapsulation header).
-    if take_raw(empty_r, 16) or any(raw[4] for raw, _ in take_raw(bool_r, 16)):
+    if ep.starts.take():
         node.start()
     if ep.grasp is not None:
         grasps = take_raw(ep.grasp, 16)
         if grasps:
-            node.set_grasp(bool(grasps[-1][0][4]))
+            node.set_grasp(Bool.deserialize(grasps[-1][0]).data)
     # The last frames of each (not only the newest): a hand and its body points pair
     # by stamp, and one of the two may be a frame ahead of the other.
     for raw, _ in take_raw(ep.hand, TAKE_BATCH)[-PAIRING_FRAMES:]:
@@ -598,136 +427,7 @@ def _drain(node: ControlNode, ep: _Endpoints, cfg: ControlConfig, wrench_frame: 
         node.set_wrench(values, stamp)
 
 
-def _control(
-    detector: Any,
-    ctrl_cfg: ControllerConfig,
-    cfg: ControlConfig,
-    events_out: Path | None,
-    mcap_out: Path | None,
-    stop: threading.Event,
-    on_ready: Callable[[], None] | None,
-    progress: bool,
-) -> ControlSummary:
-    node = ControlNode(detector, ctrl_cfg, cfg, grasp=cfg.topics.grasp is not None)
-    transport = Transport(cfg.domain_id)
-    out = _EventLog(events_out)
-    writer = None
-    skipped = timeouts = 0
-    cmd: _Commander | None = None
-    timing: list[tuple[int, int, int]] = []  # per tick: inputs, step, publish (ns)
-    try:
-        ep = _open(transport, cfg)
-        cmd = _Commander(ep, cfg, ctrl_cfg.dt_s)
-        if mcap_out is not None:
-            from handover_core.mcap_log import EpisodeMcap
-
-            writer = EpisodeMcap(mcap_out, t0_ns=0).__enter__()
-        wrench_frame = _frame_prefix(cfg.wrench_frame)
-        state_every = max(1, round(ctrl_cfg.rate_hz / cfg.state_rate_hz))
-        # Everything loaded so far (torch, the detector, the controller) stays: the
-        # collector walks only what the loop makes (a full collection costs ms).
-        gc.freeze()
-        timeout_ns = wait_ns(cfg.joint_state_timeout_ms)
-        wait = wait_ns(min(cfg.joint_state_timeout_ms / 2, 100.0))
-        log.info(
-            "controlling on %s (domain %d): %s interface on %s",
-            cfg.topics.joint_states,
-            cfg.domain_id,
-            cfg.command_interface,
-            cfg.topics.command or COMMAND_TOPICS[cfg.command_interface],
-        )
-        if on_ready is not None:
-            on_ready()
-        last_js = time.monotonic_ns()
-        silent = True  # no joint state yet, or they stopped: zero was sent
-        next_check = 0.0
-        n_events = 0
-        with progress_bar(progress) as bar, threadpool_limits(limits=1):
-            task = bar.add_task("control", total=cfg.max_handovers, status="waiting")
-            while not stop.is_set():
-                if cfg.max_handovers is not None and node.ended >= cfg.max_handovers:
-                    break
-                ep.waitset.wait(wait)
-                t_wake = time.perf_counter_ns()
-                # The joint states first, then the rest: the cell publishes a tick's joint
-                # state last, so everything of that tick is in by then. Taken the other
-                # way, an input arriving between the two takes is one tick old.
-                states = take_raw(ep.joints, TAKE_BATCH)
-                _drain(node, ep, cfg, wrench_frame)
-                now = time.monotonic_ns()
-                if states:
-                    skipped += len(states) - 1
-                    stamp, names, pos, vel = decode_joint_state(states[-1][0])
-                    t_in = time.perf_counter_ns()
-                    tick = node.joint_state(names, pos, vel, stamp)
-                    t_step = time.perf_counter_ns()
-                    _publish(ep, cmd, node, tick, stamp, state_every)
-                    t_out = time.perf_counter_ns()
-                    timing.append((t_in - t_wake, t_step - t_in, t_out - t_step))
-                    # The timeout counts from the command just sent: a tick that took
-                    # long to compute is not joint states that stopped.
-                    last_js, silent = time.monotonic_ns(), False
-                    if writer is not None and tick.out is not None:
-                        writer.tick(
-                            stamp / NS_PER_S,  # the wire's stamps: one time line for all
-                            np.array(node.wrench),
-                            np.array(tick.q),
-                            np.array(tick.qdot),
-                            tick.out.gripper_open,
-                            tick.hand,
-                        )
-                elif not silent and now - last_js > timeout_ns:
-                    cmd.zero()
-                    silent = True
-                    timeouts += 1
-                    node.events.append({"event": "joint_states_timeout"})
-                    log.warning("no joint state for %.1f ms: zero commanded", (now - last_js) / 1e6)
-                while n_events < len(node.events):
-                    out.write({**node.events[n_events], "time_ns": time.time_ns()})
-                    n_events += 1
-                if time.monotonic() >= next_check:
-                    transport.check_types(ep.expected)
-                    next_check = time.monotonic() + cfg.type_check_s
-                    bar.update(
-                        task,
-                        completed=node.ended,
-                        status=f"handover {node.handover}, {node.releases} released, "
-                        f"{node.ticks} ticks",
-                    )
-    finally:
-        if cmd is not None:
-            try:
-                cmd.zero()
-                cmd.ep.command.wait_for_acks(timeout=wait_ns(200))
-            except Exception:  # noqa: BLE001 - the zero is best effort on a broken transport
-                log.exception("could not send the final zero command")
-        if writer is not None:
-            writer.__exit__(None, None, None)
-        out.close()
-        close(transport)
-    summary = ControlSummary(node.ended, node.releases, node.ticks, skipped, timeouts)
-    if timing:
-        tm = np.asarray(timing) / 1e3
-        summary.inputs_us, summary.step_us, summary.publish_us = (
-            (float(np.percentile(tm[:, i], 50)), float(np.percentile(tm[:, i], 99)))
-            for i in range(3)
-        )
-        log.info(
-            "per tick (p50/p99 us): inputs %.0f/%.0f, controller %.0f/%.0f, publish %.0f/%.0f",
-            *summary.inputs_us,
-            *summary.step_us,
-            *summary.publish_us,
-        )
-    log.info(
-        "controlled %d handovers: %d releases, %d ticks (%d skipped, %d joint-state timeouts)",
-        *(summary.handovers, summary.releases, summary.ticks, skipped, timeouts),
-    )
-    return summary
-
-
-def _publish(
-    ep: _Endpoints, cmd: _Commander, node: ControlNode, tick: Tick, stamp: int, every: int
-) -> None:
+def _publish(ep: _Endpoints, node: ControlNode, tick: Tick, stamp: int, every: int) -> None:
     """The release first (the gripper waits for it), the state, then the command: the
     cell reads the release and the state of a tick once its command is in. The state
     goes out when the phase, the watchdog or the gripper change, and every `every`
@@ -744,4 +444,154 @@ def _publish(
                 o.phase.value, o.alpha, o.probability, o.watchdog, node.handover, o.gripper_open
             )
             write_raw(ep.state, encode_diagnostic_status(*fields))
-    cmd.send(tick.qdot_cmd, tick.q, stamp)
+    ep.cmd.send(tick.qdot_cmd, tick.q, stamp)
+
+
+class _ControlWire:
+    """`control` in the node frame: a tick of `ControlNode` per joint state, and zero when
+    the joint states stop or the node stops."""
+
+    name = "control"
+    _ep: _Endpoints  # set by `open`, which the frame calls before any turn
+    _events: EventLog
+
+    def __init__(
+        self, node: ControlNode, ctrl_cfg: ControllerConfig, mcap_out: Path | None
+    ) -> None:
+        self.node = node
+        self.cfg = node.cfg
+        self.deadline_s = self.cfg.joint_state_timeout_s
+        self._timeout_ns = round(self.deadline_s * NS_PER_S)
+        self._dt_s = ctrl_cfg.dt_s
+        self._state_every = max(1, round(ctrl_cfg.rate_hz / self.cfg.state_rate_hz))
+        # The wrench's frame_id as CDR has it in the header (length with the NUL, bytes).
+        frame = self.cfg.wrench_frame.encode() + b"\x00"
+        self._wrench_frame = struct.pack("<I", len(frame)) + frame
+        self._mcap_out = mcap_out
+        self._mcap: Any = None
+        self._cmd: Commander | None = None
+        self.skipped = self.timeouts = 0
+        self.timing: list[tuple[int, int, int]] = []  # per tick: inputs, step, publish (ns)
+        self._last_js = time.monotonic_ns()
+        self._silent = True  # no joint state yet, or they stopped: zero was sent
+        self._n_events = 0
+
+    @property
+    def ended(self) -> int:
+        return self.node.ended
+
+    def open(self, ep: Endpoints, events: EventLog) -> list[DataReader]:
+        cfg = self.cfg
+        self._ep = _Endpoints(ep, cfg, self._dt_s)
+        self._cmd = self._ep.cmd  # for `halt`, which runs even if `open` did not get here
+        self._events = events
+        if self._mcap_out is not None:
+            from handover_core.mcap_log import EpisodeMcap
+
+            self._mcap = EpisodeMcap(self._mcap_out, t0_ns=0).__enter__()
+        # Everything loaded so far (torch, the detector, the controller) stays: the
+        # collector walks only what the loop makes (a full collection costs ms).
+        gc.freeze()
+        log.info(
+            "controlling on %s (domain %d): %s interface on %s",
+            cfg.topics.joint_states,
+            cfg.domain_id,
+            cfg.command_interface,
+            cfg.topics.command or COMMAND_TOPICS[cfg.command_interface],
+        )
+        self._last_js = time.monotonic_ns()
+        return [self._ep.joints]
+
+    def turn(self, woke_ns: int) -> None:
+        # The joint states first, then the rest: the cell publishes a tick's joint state
+        # last, so everything of that tick is in by then. Taken the other way, an input
+        # arriving between the two takes is one tick old.
+        states = take_raw(self._ep.joints, TAKE_BATCH)
+        _drain(self.node, self._ep, self.cfg, self._wrench_frame)
+        now = time.monotonic_ns()
+        if states:
+            self._tick(states, woke_ns)
+        elif not self._silent and now - self._last_js > self._timeout_ns:
+            self._joint_states_stopped(now)
+        for rec in self.node.events[self._n_events :]:
+            self._events.write(rec)
+        self._n_events = len(self.node.events)
+
+    def _tick(self, states: list[tuple[bytes, int]], woke_ns: int) -> None:
+        """Answer the newest joint state (the older ones are skipped)."""
+        self.skipped += len(states) - 1
+        stamp, names, pos, vel = decode_joint_state(states[-1][0])
+        t_in = time.perf_counter_ns()
+        tick = self.node.joint_state(names, pos, vel, stamp)
+        t_step = time.perf_counter_ns()
+        _publish(self._ep, self.node, tick, stamp, self._state_every)
+        t_out = time.perf_counter_ns()
+        self.timing.append((t_in - woke_ns, t_step - t_in, t_out - t_step))
+        # The timeout counts from the command just sent: a tick that took long to
+        # compute is not joint states that stopped.
+        self._last_js, self._silent = time.monotonic_ns(), False
+        if self._mcap is not None and tick.out is not None:
+            self._mcap.tick(
+                stamp / NS_PER_S,  # the wire's stamps: one time line for all
+                np.array(self.node.wrench),
+                np.array(tick.q),
+                np.array(tick.qdot),
+                tick.out.gripper_open,
+                tick.hand,
+            )
+
+    def _joint_states_stopped(self, now: int) -> None:
+        """Zero: the velocity controller would hold the last command with no timeout
+        (ros2_controllers issue #95)."""
+        self._ep.cmd.zero()
+        self._silent = True
+        self.timeouts += 1
+        self.node.events.append({"event": "joint_states_timeout"})
+        log.warning("no joint state for %.1f ms: zero commanded", (now - self._last_js) / 1e6)
+
+    def status(self) -> str:
+        n = self.node
+        return f"handover {n.handover}, {n.releases} released, {n.ticks} ticks"
+
+    def halt(self) -> None:
+        """Zero, acknowledged (or 200 ms) before the participant goes."""
+        if self._cmd is not None:
+            self._cmd.zero()
+            self._cmd.writer.wait_for_acks(timeout=wait_ns(200))
+
+    def close(self) -> None:
+        if self._mcap is not None:
+            self._mcap.__exit__(None, None, None)
+
+    def summary(self) -> ControlSummary:
+        n = self.node
+        tm = np.asarray(self.timing, dtype=float).reshape(-1, 3) / 1e3
+        parts = (p50_p99(tm[:, i]) for i in range(3))
+        return ControlSummary(n.ended, n.releases, n.ticks, self.skipped, self.timeouts, *parts)
+
+
+def control(
+    detector: Any,
+    ctrl_cfg: ControllerConfig,
+    cfg: ControlConfig,
+    events_out: Path | None = None,
+    mcap_out: Path | None = None,
+    stop: threading.Event | None = None,
+    on_ready: Callable[[], None] | None = None,
+    progress: bool = False,
+) -> ControlSummary:
+    """Run the node until `stop`, Ctrl-C, SIGTERM, an error or `cfg.max_handovers`."""
+    node = ControlNode(detector, ctrl_cfg, cfg, grasp=cfg.topics.grasp is not None)
+    wire = _ControlWire(node, ctrl_cfg, mcap_out)
+    run_node(wire, cfg, events_out, stop, on_ready, progress)
+    summary = wire.summary()
+    if wire.timing:
+        log.info(
+            "per tick (p50/p99 us): inputs %.0f/%.0f, controller %.0f/%.0f, publish %.0f/%.0f",
+            *(*summary.inputs_us, *summary.step_us, *summary.publish_us),
+        )
+    log.info(
+        "controlled %d handovers: %d releases, %d ticks (%d skipped, %d joint-state timeouts)",
+        *(summary.handovers, summary.releases, summary.ticks, wire.skipped, wire.timeouts),
+    )
+    return summary

@@ -3,8 +3,8 @@
 A start message arms the node and resets the detector; every reading after it goes to
 `Detector.push`, indexed from 0 as `release_index` is in the episode store; the first
 release disarms it. Input the detector was not trained on never leads to a release
-until the next start: a stream that stops for longer than `max_age_ms` (stale), a
-header stamp that goes back or jumps by more than `max_stamp_gap_ms` (lost or
+until the next start: a stream that stops for longer than `max_age_s` (stale), a
+header stamp that goes back or jumps by more than `max_stamp_gap_s` (lost or
 reordered readings: the window would join two stretches of force), and a stream whose
 rate is not the detector's.
 
@@ -21,9 +21,8 @@ import logging
 from dataclasses import dataclass
 from typing import Literal
 
-from pydantic import Field
-
-from handover_core.config import StrictModel
+from handover_core.units import NS_PER_S
+from handover_live.config_serve import NodeConfig
 from handover_ml.detector import Detector
 
 log = logging.getLogger(__name__)
@@ -31,21 +30,6 @@ log = logging.getLogger(__name__)
 NS_PER_MS = 1_000_000
 
 EventName = Literal["start", "release", "stale", "stamp_gap", "rate"]
-
-
-class NodeConfig(StrictModel):
-    """When the node stops trusting its input (the detector needs an unbroken stream)."""
-
-    max_age_ms: float = Field(10.0, gt=0, description="no reading for this long: stale input")
-    max_stamp_gap_ms: float = Field(
-        10.0, gt=0, description="header stamps further apart than this: readings were lost"
-    )
-    rate_readings: int = Field(
-        100, ge=2, description="readings after the start over which the stream's rate is checked"
-    )
-    rate_tolerance: float = Field(
-        0.1, gt=0, lt=1, description="largest relative difference from the detector's rate"
-    )
 
 
 @dataclass(frozen=True)
@@ -83,6 +67,8 @@ class ReleaseNode:
         self._first_stamp = 0
         self._last_stamp = 0
         self._last_arrival = 0
+        self._max_gap_ns = round(cfg.max_stamp_gap_s * NS_PER_S)
+        self._max_age_ns = round(cfg.max_age_s * NS_PER_S)
 
     def start(self, stamp_ns: int) -> Event:
         if self.armed:
@@ -113,7 +99,7 @@ class ReleaseNode:
             return Step()
         if self._n:
             gap_ns = stamp_ns - self._last_stamp
-            if gap_ns <= 0 or gap_ns > self.cfg.max_stamp_gap_ms * NS_PER_MS:
+            if gap_ns <= 0 or gap_ns > self._max_gap_ns:
                 what = "went back" if gap_ns <= 0 else "jumped"
                 detail = f"header stamp {what} by {abs(gap_ns) / NS_PER_MS:.1f} ms"
                 return Step(event=self._disarm("stamp_gap", stamp_ns, detail))
@@ -153,10 +139,10 @@ class ReleaseNode:
         return Step(True, p, Event("release", self.handover, n, int(stamp_ns)))
 
     def tick(self, now_ns: int) -> Event | None:
-        """Stale input: armed, fed at least once, and no reading for `max_age_ms`."""
+        """Stale input: armed, fed at least once, and no reading for `max_age_s`."""
         if not (self.armed and self._n):
             return None
         age_ns = now_ns - self._last_arrival
-        if age_ns <= self.cfg.max_age_ms * NS_PER_MS:
+        if age_ns <= self._max_age_ns:
             return None
         return self._disarm("stale", self._last_stamp, f"no reading for {age_ns / 1e6:.1f} ms")

@@ -19,22 +19,17 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+from cyclonedds.pub import DataWriter
 from cyclonedds.util import duration
-from pydantic import Field, field_validator
+from pydantic import Field
 
 from handover_core.config import StrictModel
 from handover_core.errors import InputError
 from handover_core.progress import progress_bar
-from handover_live.dds import (
-    MAX_DOMAIN_ID,
-    QosName,
-    Transport,
-    check_topic,
-    close,
-    matched,
-    stop_on_signals,
-)
+from handover_core.units import NS_PER_S
+from handover_live.dds import MAX_DOMAIN_ID, QosName, Transport, close, matched, stop_on_signals
 from handover_live.msgs import Bool, Empty, WrenchStamped, wrench_stamped
+from handover_live.node_frame import TopicSet
 from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.ingest import ingest
 from handover_ml.store import META_FILE, Episode, read_store
@@ -46,24 +41,25 @@ log = logging.getLogger(__name__)
 SPIN_S = 2e-4
 
 
+class PlayTopics(TopicSet):
+    """`serve`'s inputs (`handover_live.config_serve.ServeTopics`), by default the same names."""
+
+    wrench: str = "/ft_sensor/wrench"
+    start: str = "/handover/start"
+
+
 class PlayConfig(StrictModel):
-    wrench_topic: str = "/ft_sensor/wrench"
-    start_topic: str = "/handover/start"
+    topics: PlayTopics = PlayTopics()
     start_type: Literal["empty", "bool"] = "empty"
     domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)
     qos: QosName = "reliable"
     frame_id: str = "ft_sensor"
     rate_factor: float = Field(1.0, gt=0, le=100, description="1: real time; 2: twice as fast")
-    lead_ms: float = Field(50.0, ge=0, description="from the start message to the first reading")
+    lead_s: float = Field(0.05, ge=0, description="from the start message to the first reading")
     gap_s: float = Field(1.0, ge=0, description="silence after each handover")
     wait_subscribers_s: float = Field(
         10.0, ge=0, description="how long to wait for a subscriber before publishing"
     )
-
-    @field_validator("wrench_topic", "start_topic")
-    @classmethod
-    def _ros_names(cls, v: str) -> str:
-        return check_topic(v)
 
 
 @dataclass
@@ -119,6 +115,24 @@ def play(
         return _play(episodes, cfg, stop, progress)
 
 
+def _wait_for_subscribers(
+    writers: list[DataWriter], cfg: PlayConfig, stop: threading.Event
+) -> None:
+    """Up to `cfg.wait_subscribers_s` for a subscriber on each writer."""
+    deadline = time.monotonic() + cfg.wait_subscribers_s
+    while min(map(matched, writers)) == 0 and time.monotonic() < deadline and not stop.is_set():
+        time.sleep(0.01)
+    if min(map(matched, writers)) == 0 and not stop.is_set():
+        log.warning(
+            "no subscriber on %s and %s after %.0f s: publishing anyway",
+            cfg.topics.wrench,
+            cfg.topics.start,
+            cfg.wait_subscribers_s,
+        )
+    else:
+        time.sleep(0.2)  # matched on our side; let the subscriber learn of us too
+
+
 def _play(
     episodes: Sequence[Episode], cfg: PlayConfig, stop: threading.Event, progress: bool
 ) -> PlaySummary:
@@ -126,25 +140,10 @@ def _play(
     t_begin = time.perf_counter()
     sent = late = done = 0
     try:
-        wrench_w = transport.writer(cfg.wrench_topic, WrenchStamped, cfg.qos)
+        wrench_w = transport.writer(cfg.topics.wrench, WrenchStamped, cfg.qos)
         start_cls = Empty if cfg.start_type == "empty" else Bool
-        start_w = transport.writer(cfg.start_topic, start_cls)
-        deadline = time.monotonic() + cfg.wait_subscribers_s
-        while (
-            min(matched(wrench_w), matched(start_w)) == 0
-            and time.monotonic() < deadline
-            and not stop.is_set()
-        ):
-            time.sleep(0.01)
-        if min(matched(wrench_w), matched(start_w)) == 0 and not stop.is_set():
-            log.warning(
-                "no subscriber on %s and %s after %.0f s: publishing anyway",
-                cfg.wrench_topic,
-                cfg.start_topic,
-                cfg.wait_subscribers_s,
-            )
-        else:
-            time.sleep(0.2)  # matched on our side; let the subscriber learn of us too
+        start_w = transport.writer(cfg.topics.start, start_cls)
+        _wait_for_subscribers([wrench_w, start_w], cfg, stop)
         total = sum(e.n_samples for e in episodes)
         with progress_bar(progress) as bar:
             task = bar.add_task("play", total=total, status="")
@@ -154,8 +153,8 @@ def _play(
                 bar.update(task, status=f"{k + 1}/{len(episodes)} {ep.episode_id}")
                 start_w.write(Empty() if start_cls is Empty else Bool(True))
                 period_s = 1.0 / (ep.rate_hz * cfg.rate_factor)
-                t0 = time.perf_counter() + cfg.lead_ms / 1e3
-                stamp0 = time.time_ns() + int(cfg.lead_ms * 1e6)
+                t0 = time.perf_counter() + cfg.lead_s
+                stamp0 = time.time_ns() + round(cfg.lead_s * NS_PER_S)
                 step_ns = 1e9 / ep.rate_hz
                 wrench = np.asarray(ep.wrench, dtype=np.float64)
                 for i in range(len(wrench)):

@@ -72,7 +72,6 @@ from handover_core.errors import ConfigError, TransportError
 from handover_core.progress import progress_bar
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
-from handover_live.control import CommandInterface
 from handover_live.dds import (
     MAX_DOMAIN_ID,
     QosName,
@@ -108,6 +107,7 @@ from handover_live.ur import (
     COMMAND_TOPICS,
     GRASP_TOPIC,
     WRENCH_FRAME,
+    CommandInterface,
     JointOrder,
     ToolDescription,
     TrajectoryFollower,

@@ -11,6 +11,8 @@
   streams it (`trajectory_points`); the joint trajectory controller holds position when
   its trajectory ends and aborts on `cmd_timeout` (`TrajectoryFollower` is the simulated
   cell's model of it).
+- The node's side of both: `Commander` sends the one interface's command and its zero
+  (six zeros; a point holding the last position).
 - The held tool: a YAML `ToolDescription` in a `std_msgs/String` on a transient-local
   topic, as `/robot_description` carries the URDF: where the person grasps the object
   (the controller's tool point), the object's capsule, and the point the detector's
@@ -25,16 +27,18 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import yaml
-from pydantic import Field, field_validator
+from cyclonedds.pub import DataWriter
+from pydantic import Field
 
 from controller.config import CapsuleConfig, Vec3
 from handover_core.config import StrictModel, parse_config
 from handover_core.errors import ConfigError, InputError
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
-from handover_live.dds import check_topic
+from handover_live.dds import write_raw
 from handover_live.msgs import ERROR as DIAGNOSTIC_ERROR
 from handover_live.msgs import OK as DIAGNOSTIC_OK
 from handover_live.msgs import WARN as DIAGNOSTIC_WARN
@@ -42,7 +46,10 @@ from handover_live.msgs import (
     DiagnosticStatus,
     KeyValue,
     String,
+    encode_float64_multi_array,
+    encode_joint_trajectory,
 )
+from handover_live.node_frame import TopicSet
 
 # The driver's topics and controllers (Universal_Robots_ROS2_Driver, ur_robot_driver's
 # ur_control.launch.py and config/ur_controllers.yaml).
@@ -51,15 +58,16 @@ WRENCH_TOPIC = "/force_torque_sensor_broadcaster/wrench"
 VELOCITY_TOPIC = "/forward_velocity_controller/commands"
 TRAJECTORY_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
 COMMAND_TOPICS = {"velocity": VELOCITY_TOPIC, "trajectory": TRAJECTORY_TOPIC}
+CommandInterface = Literal["trajectory", "velocity"]
 # The frames: the wrench broadcaster's (`tool0`, the flange) and the arm's base as the
 # controller's DH model has it (UR's `base`, the teach pendant's base frame).
 WRENCH_FRAME = "tool0"
+BASE_FRAME = "base"
 # The simulated hand's grasp signal (std_msgs/Bool), `sim-cell --grasp-signal`.
 GRASP_TOPIC = "/hand/grasp"
-BASE_FRAME = "base"
 
 
-class WireTopics(StrictModel):
+class WireTopics(TopicSet):
     """The cell's topics as both ends name them (`control` and `sim-cell` add their own)."""
 
     joint_states: str = JOINT_STATES_TOPIC
@@ -71,11 +79,6 @@ class WireTopics(StrictModel):
     release: str = "/gripper/release"
     state: str = "/handover/state"
     tool: str = "/handover/tool"
-
-    @field_validator("*")
-    @classmethod
-    def _ros_names(cls, v: str | None) -> str | None:
-        return None if v is None else check_topic(v)
 
 
 class JointOrder:
@@ -137,6 +140,53 @@ def trajectory_points(
         p2 = [a + v * ramp for a, v in zip(points[-1][0], qdot, strict=True)]
         points.append((p2, [0.0] * len(p1), round(horizon_s * NS_PER_S)))
     return points
+
+
+class Commander:
+    """Sends a node's joint velocities on one command interface (the module docstring);
+    remembers the last joint state answered, for the zero."""
+
+    def __init__(
+        self,
+        writer: DataWriter,
+        interface: CommandInterface,
+        dt_s: float,
+        horizon_s: float,
+        hold_s: float,
+    ) -> None:
+        self.writer = writer
+        self.trajectory = interface == "trajectory"
+        self.horizon_s = horizon_s
+        self.hold_s = hold_s
+        self.dt_s = dt_s
+        self.last_q: list[float] | None = None
+        self.last_ns = 0  # the stamp of the last joint state answered
+
+    def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
+        self.last_q = q
+        self.last_ns = stamp_ns
+        if self.trajectory:
+            pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s, self.hold_s)
+            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, stamp_ns)
+        else:
+            raw = encode_float64_multi_array(qdot)
+        # The source timestamp is the joint state's stamp: the cell pairs the command
+        # with its tick by it (a ROS 2 node ignores it).
+        write_raw(self.writer, raw, stamp_ns)
+
+    def zero(self) -> None:
+        """Zero velocity; on the trajectory interface a trajectory holding the last
+        position, stamped as the last joint state (a cell that has moved on since can
+        tell it is stale); nothing known yet: an empty trajectory (a stop for ROS 1's
+        trajectory controller; ROS 2's rejects it, ros2_controllers'
+        `validate_trajectory_msg`, and keeps what it was doing, which this node never
+        commanded)."""
+        if self.trajectory:
+            pts = [] if self.last_q is None else [(self.last_q, [0.0] * 6, round(self.dt_s * 1e9))]
+            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, self.last_ns)
+        else:
+            raw = encode_float64_multi_array([0.0] * 6)
+        write_raw(self.writer, raw, self.last_ns or None)
 
 
 def trajectory_rejection(

@@ -57,6 +57,11 @@ def _given(**options: Any) -> dict[str, Any]:
     return {k: v for k, v in options.items() if v is not None}
 
 
+def _seconds(ms: float | None) -> float | None:
+    """An option given in ms, for a config key in s (None: not given)."""
+    return None if ms is None else ms / 1e3
+
+
 def _device_option() -> Any:
     return typer.Option("cpu", "--device", help="auto|cpu|cuda: where torch runs the LSTM [cpu].")
 
@@ -623,7 +628,7 @@ def serve(
     device: str = _device_option(),
 ) -> None:
     """Run a release detector as a ROS 2 node over DDS (no ROS installation needed)."""
-    from handover_live.serve import ServeConfig
+    from handover_live.config_serve import ServeConfig
     from handover_live.serve import serve as run_serve
     from handover_ml.detector import Detector
     from handover_ml.device import resolve_device
@@ -632,7 +637,7 @@ def serve(
     topics = _given(
         wrench=wrench_topic, start=start_topic, release=release_topic, probability=probability_topic
     )
-    node = _given(max_age_ms=max_age_ms, max_stamp_gap_ms=max_stamp_gap_ms)
+    node = _given(max_age_s=_seconds(max_age_ms), max_stamp_gap_s=_seconds(max_stamp_gap_ms))
     cfg = with_overrides(
         cfg,
         topics=(cfg.topics.model_dump() | topics) if topics else None,
@@ -707,7 +712,7 @@ def control(
 ) -> None:
     """Run the handover controller as a ROS 2 node on a UR arm's topics."""
     from controller.config import load_controller_config
-    from handover_live.control import ControlConfig
+    from handover_live.config_control import ControlConfig
     from handover_live.control import control as run_control
     from handover_ml.detector import Detector
     from handover_ml.device import resolve_device
@@ -865,11 +870,12 @@ def play(
     from handover_live.play import PlayConfig, load_episodes
     from handover_live.play import play as run_play
 
+    cfg = load_section(PlayConfig, config, "play")
+    topics = _given(wrench=wrench_topic, start=start_topic)
     cfg = with_overrides(
-        load_section(PlayConfig, config, "play"),
+        cfg,
+        topics=(cfg.topics.model_dump() | topics) if topics else None,
         rate_factor=rate_factor,
-        wrench_topic=wrench_topic,
-        start_topic=start_topic,
         start_type=start_type,
         domain_id=domain_id,
         qos=qos,

@@ -15,7 +15,8 @@ from controller.handover import ControllerInput, Phase, StepOutput
 from handover_core.errors import InputError
 from handover_core.ur import UR_JOINT_NAMES
 from handover_live import control
-from handover_live.control import ControlConfig, ControlNode, ControlTopics, Tick
+from handover_live.config_control import ControlConfig, ControlTopics
+from handover_live.control import ControlNode, Tick
 from handover_live.ur import ToolDescription
 
 S = 1_700_000_000_123_456_789  # a wall-clock stamp (ns)
@@ -468,7 +469,7 @@ def test_grasp_gate_vetoes_without_a_fresh_grasp(
     gate = node.gate
     assert gate is not None
     assert node.ctrl.detector is gate
-    assert gate.max_age_s == cfg.grasp_max_age_ms / 1e3 == 0.05
+    assert gate.max_age_s == cfg.grasp_max_age_s == 0.05
     assert gate.probability == 0.25  # the detector's, through the gate
     w = np.zeros(6)
 

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handover_live.node import NodeConfig, ReleaseNode
+from handover_live.config_serve import NodeConfig
+from handover_live.node import ReleaseNode
 from handover_ml.detector import Detector
 from handover_ml.store import Episode
 
@@ -97,10 +98,10 @@ def test_readings_before_a_start_are_ignored(
 def test_a_stale_stream_never_releases(
     lstm_artifact: Path, released_handovers: list[Episode], pause_ms: float
 ) -> None:
-    """Readings stop for longer than max_age_ms before the release, then resume with
+    """Readings stop for longer than max_age_s before the release, then resume with
     their own stamps: no release until the next start."""
     ep = released_handovers[0]
-    node, r, t = armed(lstm_artifact, ep, max_age_ms=10.0)
+    node, r, t = armed(lstm_artifact, ep, max_age_s=0.01)
     arrival = t.copy()
     stop = r - 50
     arrival[stop:] += int(pause_ms * 1e6)
@@ -122,7 +123,7 @@ def test_a_pause_shorter_than_max_age_is_not_stale(
     lstm_artifact: Path, released_handovers: list[Episode]
 ) -> None:
     ep = released_handovers[0]
-    node, r, t = armed(lstm_artifact, ep, max_age_ms=10.0)
+    node, r, t = armed(lstm_artifact, ep, max_age_s=0.01)
     arrival = t.copy()
     arrival[r - 50 :] += 8_000_000  # an 8 ms hiccup of the transport, stamps unbroken
     assert feed(node, ep.wrench, t, arrival)[0] == [r]
@@ -135,7 +136,7 @@ def test_a_gap_in_header_stamps_never_releases(
     lstm_artifact: Path, released_handovers: list[Episode], jump_ns: int, what: str
 ) -> None:
     ep = released_handovers[0]
-    node, r, t = armed(lstm_artifact, ep, max_stamp_gap_ms=10.0)
+    node, r, t = armed(lstm_artifact, ep, max_stamp_gap_s=0.01)
     cut = r - 30
     t[cut:] += jump_ns - PERIOD_NS  # reading `cut` is jump_ns after the one before it
     released, events = feed(node, ep.wrench, t, grid(ep.n_samples))
@@ -148,7 +149,7 @@ def test_a_stream_at_another_rate_never_releases(
     lstm_artifact: Path, released_handovers: list[Episode]
 ) -> None:
     ep = released_handovers[0]
-    node = ReleaseNode(Detector.load(lstm_artifact), NodeConfig(max_stamp_gap_ms=10.0))
+    node = ReleaseNode(Detector.load(lstm_artifact), NodeConfig(max_stamp_gap_s=0.01))
     node.start(T0)
     t = T0 + 4_000_000 * np.arange(ep.n_samples, dtype=np.int64)  # 250 Hz
     released, events = feed(node, ep.wrench, t, t)

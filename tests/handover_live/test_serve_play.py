@@ -32,7 +32,7 @@ DOMAIN = 100 + os.getpid() % 100
 CLI = [sys.executable, "-m", "handover_ml.cli"]
 # The e2e runs tolerate a 100 ms hiccup of a loaded CI machine; stale input has its own test.
 MAX_AGE_MS = "100"
-# What a gripper's driver subscribes: `serve`'s release topic (handover_live.serve.Topics).
+# What a gripper's driver subscribes: `serve`'s release topic (`config_serve.ServeTopics`).
 RELEASE_TOPIC = "/gripper/release"
 
 

@@ -11,7 +11,7 @@ from pydantic import ValidationError
 from controller.config import CapsuleConfig
 from handover_core.errors import ConfigError, InputError
 from handover_core.ur import UR_JOINT_NAMES
-from handover_live.control import ControlConfig
+from handover_live.config_control import ControlConfig
 from handover_live.msgs import DiagnosticStatus
 from handover_live.ur import (
     JointOrder,
