@@ -67,6 +67,11 @@ def device_option() -> Any:
     return typer.Option("cpu", "--device", help="auto|cpu|cuda: where torch runs the LSTM [cpu].")
 
 
+def seconds(ms: float | None) -> float | None:
+    """An option given in ms, for a config key in s (None: not given)."""
+    return None if ms is None else ms / 1e3
+
+
 def given(**options: Any) -> dict[str, Any]:
     """The options given on the command line (not None), for a nested config section."""
     return {k: v for k, v in options.items() if v is not None}

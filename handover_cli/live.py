@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from handover_cli.common import device_option, given, handle_errors
+from handover_cli.common import device_option, given, handle_errors, seconds
 from handover_core.config import load_section, with_overrides
 
 # `control` drives the arm through either interface and `sim-cell` serves either.
@@ -51,7 +51,7 @@ def serve(
     device: str = device_option(),
 ) -> None:
     """Run a release detector as a ROS 2 node over DDS (no ROS installation needed)."""
-    from handover_live.serve import ServeConfig
+    from handover_live.config_serve import ServeConfig
     from handover_live.serve import serve as run_serve
     from handover_ml.detector import Detector
     from handover_ml.device import resolve_device
@@ -60,7 +60,7 @@ def serve(
     topics = given(
         wrench=wrench_topic, start=start_topic, release=release_topic, probability=probability_topic
     )
-    node = given(max_age_ms=max_age_ms, max_stamp_gap_ms=max_stamp_gap_ms)
+    node = given(max_age_s=seconds(max_age_ms), max_stamp_gap_s=seconds(max_stamp_gap_ms))
     cfg = with_overrides(
         cfg,
         topics=(cfg.topics.model_dump() | topics) if topics else None,
@@ -131,7 +131,7 @@ def control(
 ) -> None:
     """Run the handover controller as a ROS 2 node on a UR arm's topics."""
     from controller.config import load_controller_config
-    from handover_live.control import ControlConfig
+    from handover_live.config_control import ControlConfig
     from handover_live.control import control as run_control
     from handover_ml.detector import Detector
     from handover_ml.device import resolve_device
@@ -287,11 +287,12 @@ def play(
     from handover_live.play import PlayConfig, load_episodes
     from handover_live.play import play as run_play
 
+    cfg = load_section(PlayConfig, config, "play")
+    topics = given(wrench=wrench_topic, start=start_topic)
     cfg = with_overrides(
-        load_section(PlayConfig, config, "play"),
+        cfg,
+        topics=(cfg.topics.model_dump() | topics) if topics else None,
         rate_factor=rate_factor,
-        wrench_topic=wrench_topic,
-        start_topic=start_topic,
         start_type=start_type,
         domain_id=domain_id,
         qos=qos,

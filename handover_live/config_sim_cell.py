@@ -5,9 +5,8 @@ from __future__ import annotations
 from pydantic import Field
 
 from handover_core.config import StrictModel
-from handover_live.control import CommandInterface
 from handover_live.dds import MAX_DOMAIN_ID, QosName
-from handover_live.ur import GRASP_TOPIC, WireTopics
+from handover_live.ur import GRASP_TOPIC, CommandInterface, WireTopics
 
 
 class CellTopics(WireTopics):
