@@ -15,6 +15,14 @@ import numpy as np
 from controller.handover import Phase, stamp_ns, tick_time_s
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
+from handover_live.cdr import (
+    decode_float64_multi_array,
+    decode_joint_trajectory,
+    encode_joint_state,
+    encode_pose_array,
+    encode_pose_stamped,
+    encode_wrench_stamped,
+)
 from handover_live.config_sim_cell import SimCellConfig
 from handover_live.dds import (
     Transport,
@@ -35,12 +43,6 @@ from handover_live.msgs import (
     String,
     WrenchStamped,
     clock,
-    decode_float64_multi_array,
-    decode_joint_trajectory,
-    encode_joint_state,
-    encode_pose_array,
-    encode_pose_stamped,
-    encode_wrench_stamped,
 )
 from handover_live.ur import (
     BASE_FRAME,

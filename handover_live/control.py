@@ -65,6 +65,13 @@ from handover_core.errors import InputError
 from handover_core.stats import p50_p99
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
+from handover_live.cdr import (
+    decode_joint_state,
+    decode_pose_array,
+    decode_pose_stamped,
+    decode_wrench_stamped,
+    encode_diagnostic_status,
+)
 from handover_live.config_control import ControlConfig
 from handover_live.dds import take_raw, wait_ns, write_raw
 from handover_live.msgs import (
@@ -77,11 +84,6 @@ from handover_live.msgs import (
     PoseStamped,
     String,
     WrenchStamped,
-    decode_joint_state,
-    decode_pose_array,
-    decode_pose_stamped,
-    decode_wrench_stamped,
-    encode_diagnostic_status,
 )
 from handover_live.node_frame import Endpoints, EventLog, run_node
 from handover_live.ur import COMMAND_TOPICS, Commander, JointOrder, ToolDescription, state_fields

@@ -21,9 +21,10 @@ from typing import Any
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 
+from handover_live.cdr import decode_wrench_stamped
 from handover_live.config_serve import ServeConfig
 from handover_live.dds import take_raw
-from handover_live.msgs import Bool, Float64, WrenchStamped, decode_wrench_stamped
+from handover_live.msgs import Bool, Float64, WrenchStamped
 from handover_live.node import Event, ReleaseNode
 from handover_live.node_frame import Endpoints, EventLog, Starts, run_node
 from handover_ml.detector import Detector

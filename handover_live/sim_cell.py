@@ -86,9 +86,7 @@ from handover_live.dds import (
     take_raw,
     wait_ns,
 )
-from handover_live.msgs import (
-    Empty,
-)
+from handover_live.msgs import Empty
 from handover_live.ur import (
     ToolDescription,
     TrajectoryFollower,

@@ -38,17 +38,12 @@ from handover_core.config import StrictModel, parse_config
 from handover_core.errors import ConfigError, InputError
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
+from handover_live.cdr import encode_float64_multi_array, encode_joint_trajectory
 from handover_live.dds import write_raw
 from handover_live.msgs import ERROR as DIAGNOSTIC_ERROR
 from handover_live.msgs import OK as DIAGNOSTIC_OK
 from handover_live.msgs import WARN as DIAGNOSTIC_WARN
-from handover_live.msgs import (
-    DiagnosticStatus,
-    KeyValue,
-    String,
-    encode_float64_multi_array,
-    encode_joint_trajectory,
-)
+from handover_live.msgs import DiagnosticStatus, KeyValue, String
 from handover_live.node_frame import TopicSet
 
 # The driver's topics and controllers (Universal_Robots_ROS2_Driver, ur_robot_driver's

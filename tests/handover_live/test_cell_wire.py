@@ -25,12 +25,11 @@ from controller.handover import Phase
 from handover_closed_loop.faults import fault_plan
 from handover_closed_loop.runner import run_closed_loop
 from handover_core.ur import UR_JOINT_NAMES
+from handover_live.cdr import decode_float64_multi_array, decode_joint_state
 from handover_live.dds import Transport, close, take_raw
 from handover_live.msgs import (
     Empty,
     Float64MultiArray,
-    decode_float64_multi_array,
-    decode_joint_state,
     float64_multi_array,
     joint_state,
     pose_array,
@@ -555,7 +554,7 @@ def test_the_cell_rejects_the_commands_the_arms_controllers_reject(
     from types import SimpleNamespace
 
     from handover_live import sim_cell as sc
-    from handover_live.msgs import encode_float64_multi_array, encode_joint_trajectory
+    from handover_live.cdr import encode_float64_multi_array, encode_joint_trajectory
     from handover_live.ur import JointOrder, TrajectoryFollower
 
     t0_ns = 10**9

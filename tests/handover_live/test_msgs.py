@@ -12,6 +12,21 @@ from hypothesis import strategies as st
 from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_typestore
 
+from handover_live.cdr import (
+    decode_float64_multi_array,
+    decode_joint_state,
+    decode_joint_trajectory,
+    decode_pose_array,
+    decode_pose_stamped,
+    decode_wrench_stamped,
+    encode_diagnostic_status,
+    encode_float64_multi_array,
+    encode_joint_state,
+    encode_joint_trajectory,
+    encode_pose_array,
+    encode_pose_stamped,
+    encode_wrench_stamped,
+)
 from handover_live.msgs import (
     ERROR,
     MESSAGES,
@@ -45,21 +60,8 @@ from handover_live.msgs import (
     WrenchStamped,
     clock,
     dds_type_name,
-    decode_float64_multi_array,
-    decode_joint_state,
-    decode_joint_trajectory,
-    decode_pose_array,
-    decode_pose_stamped,
-    decode_wrench_stamped,
     duration_ns,
     duration_of,
-    encode_diagnostic_status,
-    encode_float64_multi_array,
-    encode_joint_state,
-    encode_joint_trajectory,
-    encode_pose_array,
-    encode_pose_stamped,
-    encode_wrench_stamped,
     float64_multi_array,
     joint_state,
     joint_trajectory,
