@@ -50,7 +50,6 @@ from controller.planning import HandoverPlanner
 from controller.safety import SafetyParams
 from controller.safety_layer import SafetyLayer, Scaling
 from controller.trajectory import PathFollower
-from handover_core.units import NS_PER_S
 from handover_robot.kinematics import (
     Frame,
     Kinematics,
@@ -117,24 +116,6 @@ class _Tick(NamedTuple):
     accepted: bool  # the latest reading was accepted
     decision: bool  # the detector's release decision over this tick's readings
     probability: float  # the detector's
-
-
-def stamp_ns(t_s: float) -> int:
-    """A time as a ROS 2 stamp counts it: whole nanoseconds."""
-    return round(t_s * NS_PER_S)
-
-
-def tick_time_s(ns: int) -> float:
-    """The controller's time from a stamp (ns since the controller's reset).
-
-    The one clock rule of the closed loop and the live node: `replay` gives the
-    controller its simulated times through a stamp (`tick_time_s(stamp_ns(t))`), as
-    `control` gets them from the wire's header stamps, so that both run the same
-    arithmetic (a last-bit difference in a time grows, through the person's contacts,
-    into a different episode). Counted from the reset, the times stay small: a wall-clock
-    stamp of ~1.7e9 s as a float resolves only 0.24 us.
-    """
-    return ns / NS_PER_S
 
 
 class HandoverController:

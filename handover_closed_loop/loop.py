@@ -31,7 +31,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from controller.config import ControllerConfig
-from controller.handover import ControllerInput, Phase, ReleaseDetector, stamp_ns, tick_time_s
+from controller.handover import ControllerInput, Phase, ReleaseDetector
 from handover_closed_loop.config import ReplayConfig
 from handover_closed_loop.episode import (
     EpisodeResult,
@@ -45,6 +45,7 @@ from handover_closed_loop.episode import (
 from handover_closed_loop.faults import STOPPING_FAULTS, FaultConfig
 from handover_closed_loop.iso_monitor import WorldState
 from handover_closed_loop.stops import protective_stop_meter
+from handover_core.units import seconds_to_ns, tick_time_s
 
 
 @dataclass(frozen=True)
@@ -229,13 +230,13 @@ class ControllerSource:
         frame = sensed.frame
         if frame is not None:
             self._hand, self._body = frame.hand_m, frame.body_m
-            self._hand_t = tick_time_s(stamp_ns(frame.stamp_s))
+            self._hand_t = tick_time_s(seconds_to_ns(frame.stamp_s))
         inp = ControllerInput(
-            tick_time_s(stamp_ns(obs.t_s)),
+            tick_time_s(seconds_to_ns(obs.t_s)),
             obs.q,
             obs.qdot,
             sensed.wrench,
-            tick_time_s(stamp_ns(sensed.wrench_t_s)),
+            tick_time_s(seconds_to_ns(sensed.wrench_t_s)),
             self._hand,
             self._hand_t,
             obs.phase != "idle",

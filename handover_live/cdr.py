@@ -19,7 +19,7 @@ from handover_live.msgs import (
     PoseStamped,
     WrenchStamped,
     duration_ns,
-    stamp_ns,
+    stamp_to_ns,
     wrench_values,
 )
 
@@ -52,7 +52,7 @@ def decode_wrench_stamped(raw: bytes) -> tuple[tuple[float, ...], int]:
 
 def _slow(raw: bytes) -> tuple[tuple[float, ...], int]:
     msg = WrenchStamped.deserialize(raw)
-    return wrench_values(msg), stamp_ns(msg.header.stamp)
+    return wrench_values(msg), stamp_to_ns(msg.header.stamp)
 
 
 # The decoders below walk XCDR1 little endian the way `decode_wrench_stamped` does, with
@@ -104,7 +104,7 @@ def decode_joint_state(raw: bytes) -> tuple[int, list[str], tuple[float, ...], t
     if raw[:2] != CDR_LE:
         msg = JointState.deserialize(raw)
         return (
-            stamp_ns(msg.header.stamp),
+            stamp_to_ns(msg.header.stamp),
             list(msg.name),
             tuple(msg.position),
             tuple(msg.velocity),
@@ -126,7 +126,7 @@ def decode_pose_stamped(
     if raw[:2] != CDR_LE:
         msg = PoseStamped.deserialize(raw)
         p, q = msg.pose.position, msg.pose.orientation
-        ns, frame_id = stamp_ns(msg.header.stamp), msg.header.frame_id
+        ns, frame_id = stamp_to_ns(msg.header.stamp), msg.header.frame_id
         return ns, frame_id, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
     ns, frame_id, o = _header(raw)
     x, y, z, qx, qy, qz, qw = _POSE.unpack_from(raw, 4 + ((o + 3) & ~7))
@@ -138,7 +138,7 @@ def decode_pose_array(raw: bytes) -> tuple[int, str, list[tuple[float, float, fl
     if raw[:2] != CDR_LE:
         msg = PoseArray.deserialize(raw)
         return (
-            stamp_ns(msg.header.stamp),
+            stamp_to_ns(msg.header.stamp),
             msg.header.frame_id,
             [(p.position.x, p.position.y, p.position.z) for p in msg.poses],
         )
@@ -173,7 +173,7 @@ def decode_joint_trajectory(
     if raw[:2] != CDR_LE:
         msg = JointTrajectory.deserialize(raw)
         return (
-            stamp_ns(msg.header.stamp),
+            stamp_to_ns(msg.header.stamp),
             list(msg.joint_names),
             [
                 (tuple(p.positions), tuple(p.velocities), duration_ns(p.time_from_start))

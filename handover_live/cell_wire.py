@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.handover import Phase, stamp_ns, tick_time_s
-from handover_core.units import NS_PER_S
+from controller.handover import Phase
+from handover_core.units import NS_PER_S, seconds_to_ns, tick_time_s
 from handover_core.ur import UR_JOINT_NAMES
 from handover_live.cdr import (
     decode_float64_multi_array,
@@ -243,7 +243,7 @@ class CellClock:
     offset_ns: int = NS_PER_S  # not 0: a trajectory stamped 0 starts "now"
 
     def stamp(self, t_s: float) -> int:
-        return self.offset_ns + stamp_ns(t_s)
+        return self.offset_ns + seconds_to_ns(t_s)
 
 
 def publish_tick(

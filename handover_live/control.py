@@ -57,13 +57,11 @@ from controller.handover import (
     HandoverController,
     Phase,
     StepOutput,
-    stamp_ns,
-    tick_time_s,
 )
 from handover_closed_loop.episode import StoreFrameDetector, with_tool
 from handover_core.errors import InputError
 from handover_core.stats import p50_p99
-from handover_core.units import NS_PER_S
+from handover_core.units import NS_PER_S, seconds_to_ns, tick_time_s
 from handover_core.ur import UR_JOINT_NAMES
 from handover_live.cdr import (
     decode_joint_state,
@@ -190,7 +188,7 @@ class ControlNode:
         self._released = False
         self._reset_pending = True
         self._last_js_ns: int | None = None  # the stamp of the last joint state taken
-        self._skew_ns = stamp_ns(self.ctrl_cfg.sequence.stamp_skew_max_s)
+        self._skew_ns = seconds_to_ns(self.ctrl_cfg.sequence.stamp_skew_max_s)
         self.stamps_rejected = 0  # joint states not taken for their stamp
         self.set_tool(self.cfg.tool, announce=False)
 

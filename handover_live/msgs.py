@@ -242,7 +242,7 @@ def stamp_of(ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def stamp_ns(stamp: Time) -> int:
+def stamp_to_ns(stamp: Time) -> int:
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 

@@ -186,7 +186,8 @@ def test_generator_and_closed_loop_both_go_through_the_store_frame_rule(monkeypa
 def test_the_controller_gets_the_person_through_the_tracker(monkeypatch, enabled):
     # Every tick the controller's person is the tracker's newest frame, its time the
     # frame's capture stamp; the tracker is handed what the world shows (seen, visible).
-    from controller.handover import HandoverController, stamp_ns, tick_time_s
+    from controller.handover import HandoverController
+    from handover_core.units import seconds_to_ns, tick_time_s
     from sim_generator.tracker import TrackerModel
 
     frames: list = []
@@ -222,7 +223,7 @@ def test_the_controller_gets_the_person_through_the_tracker(monkeypatch, enabled
             assert inp.hand_pos_m is None and inp.hand_t_s == -np.inf
             continue
         assert inp.hand_pos_m is f.hand_m and inp.body_m is f.body_m
-        assert inp.hand_t_s == tick_time_s(stamp_ns(f.stamp_s))
+        assert inp.hand_t_s == tick_time_s(seconds_to_ns(f.stamp_s))
         if not enabled:  # the truth of the tick, stamped with it
             assert visible and f.stamp_s == t
     if enabled:

@@ -69,8 +69,8 @@ from handover_live.msgs import (
     pose_stamped,
     ros_name_of,
     ros_type_name,
-    stamp_ns,
     stamp_of,
+    stamp_to_ns,
     wrench_stamped,
     wrench_values,
 )
@@ -193,7 +193,7 @@ def test_a_known_wrench_stamped_has_the_expected_bytes() -> None:
 def test_stamps_round_trip(ns: int) -> None:
     t = stamp_of(ns)
     assert 0 <= t.nanosec < 1_000_000_000
-    assert stamp_ns(t) == ns
+    assert stamp_to_ns(t) == ns
     assert t.sec == ns // 1_000_000_000
 
 
@@ -203,11 +203,11 @@ def test_stamps_round_trip(ns: int) -> None:
 )
 def test_the_fast_decoder_reads_what_the_idl_deserializer_reads(msg) -> None:
     raw = msg.serialize()
-    assert decode_wrench_stamped(raw) == (wrench_values(msg), stamp_ns(msg.header.stamp))
+    assert decode_wrench_stamped(raw) == (wrench_values(msg), stamp_to_ns(msg.header.stamp))
     # Big-endian CDR (another vendor's choice) goes through the deserializer.
     be = msg.serialize(endianness=Endianness.Big)
     assert be[:2] == b"\x00\x00"
-    assert decode_wrench_stamped(be) == (wrench_values(msg), stamp_ns(msg.header.stamp))
+    assert decode_wrench_stamped(be) == (wrench_values(msg), stamp_to_ns(msg.header.stamp))
 
 
 # Strings of any length (odd ones and empty ones shift what follows off its alignment) and
@@ -334,17 +334,17 @@ def test_a_known_joint_state_has_the_expected_bytes() -> None:
 
 
 def joint_state_of(msg: JointState) -> tuple:
-    return stamp_ns(msg.header.stamp), list(msg.name), tuple(msg.position), tuple(msg.velocity)
+    return stamp_to_ns(msg.header.stamp), list(msg.name), tuple(msg.position), tuple(msg.velocity)
 
 
 def pose_stamped_of(msg: PoseStamped) -> tuple:
     p, q = msg.pose.position, msg.pose.orientation
-    return stamp_ns(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
+    return stamp_to_ns(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
 
 
 def pose_array_of(msg: PoseArray) -> tuple:
     positions = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
-    return stamp_ns(msg.header.stamp), msg.header.frame_id, positions
+    return stamp_to_ns(msg.header.stamp), msg.header.frame_id, positions
 
 
 def multi_array_of(msg: Float64MultiArray) -> tuple:
@@ -356,7 +356,7 @@ def trajectory_of(msg: JointTrajectory) -> tuple:
         (tuple(p.positions), tuple(p.velocities), duration_ns(p.time_from_start))
         for p in msg.points
     ]
-    return stamp_ns(msg.header.stamp), list(msg.joint_names), points
+    return stamp_to_ns(msg.header.stamp), list(msg.joint_names), points
 
 
 DECODERS = {
