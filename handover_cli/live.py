@@ -221,7 +221,7 @@ def sim_cell(
         cfg,
         topics=(cfg.topics.model_dump() | topics) if topics else None,
         command_interface=command_interface,
-        command_timeout_ms=command_timeout_ms,
+        command_timeout_s=seconds(command_timeout_ms),
         lockstep=lockstep or None,
         grasp_signal=grasp_signal or None,
         domain_id=domain_id,

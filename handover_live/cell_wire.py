@@ -218,10 +218,7 @@ def applied_velocity(
 ) -> np.ndarray:
     if cfg.command_interface == "trajectory":
         return np.array(applied.follower.velocity(t_s, q.tolist()))
-    if (
-        cfg.command_timeout_ms is not None
-        and t_s - applied.velocity_t_s > cfg.command_timeout_ms / 1e3
-    ):
+    if cfg.command_timeout_s is not None and t_s - applied.velocity_t_s > cfg.command_timeout_s:
         return np.zeros(6)
     return np.array(applied.velocity)
 

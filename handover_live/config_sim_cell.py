@@ -19,7 +19,7 @@ class SimCellConfig(StrictModel):
 
     topics: CellTopics = CellTopics()
     command_interface: CommandInterface = "trajectory"
-    command_timeout_ms: float | None = Field(
+    command_timeout_s: float | None = Field(
         None, gt=0, description="velocity interface: zero after this long without a command"
     )
     trajectory_cmd_timeout_s: float = Field(
@@ -29,8 +29,8 @@ class SimCellConfig(StrictModel):
         20.0, ge=0, description="the trajectory controller's position gain"
     )
     lockstep: bool = False
-    lockstep_timeout_ms: float = Field(
-        2000.0, gt=0, description="lockstep: no answer within this: a missed tick"
+    lockstep_timeout_s: float = Field(
+        2.0, gt=0, description="lockstep: no answer within this: a missed tick"
     )
     grasp_signal: bool = False
     domain_id: int = Field(0, ge=0, le=MAX_DOMAIN_ID)

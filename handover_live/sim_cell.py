@@ -13,7 +13,7 @@ tool description (latched) and waits for its acknowledgement.
 
 Commands are applied as the UR driver's controllers apply them
 (`handover_live.ur`): on the velocity interface the last command is held with no
-timeout (`forward_velocity_controller`), unless `command_timeout_ms` models a cell that
+timeout (`forward_velocity_controller`), unless `command_timeout_s` models a cell that
 adds one; on the trajectory interface the arm follows the streamed points, holds
 position when they end and aborts on `cmd_timeout` (`TrajectoryFollower`). A release
 message opens the gripper for the rest of the episode.
@@ -21,7 +21,7 @@ message opens the gripper for the rest of the episode.
 A command answers tick k when its DDS source timestamp is not older than tick k's stamp
 (`control` writes the joint state's stamp; a ROS 2 node writes its own clock, which is
 later). `lockstep`: the world steps when tick k's answer arrives, or after
-`lockstep_timeout_ms` (a missed tick: the held command), and what comes after the
+`lockstep_timeout_s` (a missed tick: the held command), and what comes after the
 answer waits for tick k + 1 (a node's timer zero on a loaded host is not the answer);
 stamps are simulated time (continuous over the episodes) and `/clock` goes out, so a run
 is deterministic.
@@ -178,7 +178,7 @@ class _WireSource:
         )
         self.applied.follower.reset(obs.q.tolist())
         self.out = WireOut()
-        self.lock_s = cfg.lockstep_timeout_ms / 1e3
+        self.lock_s = cfg.lockstep_timeout_s
         self.started = False
         self.last_wrench_t = -math.inf
         self.last_frame_t = -math.inf
@@ -501,7 +501,7 @@ def _run_record(
     summary["wire"] = {
         "command_interface": cfg.command_interface,
         "lockstep": cfg.lockstep,
-        "command_timeout_ms": cfg.command_timeout_ms,
+        "command_timeout_s": cfg.command_timeout_s,
         "ticks": ticks,
         "commands": sum(r.commands for r in results),
         "missed_ticks": missed,

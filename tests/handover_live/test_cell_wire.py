@@ -107,7 +107,12 @@ def test_a_killed_control_node(
     the streamed horizon; the velocity controller only with a timeout the cell adds;
     without one the arm keeps moving. The gripper stays closed."""
     domain = DOMAIN + 5 + (timeout_ms is not None) + 2 * (interface == "trajectory")
-    cfg = cell(domain, interface, command_timeout_ms=timeout_ms, lockstep_timeout_ms=5.0)
+    cfg = cell(
+        domain,
+        interface,
+        command_timeout_s=None if timeout_ms is None else timeout_ms / 1e3,
+        lockstep_timeout_s=0.005,
+    )
     with control_node(lstm_artifact, domain, tmp_path, "--command-interface", interface) as proc:
         tr = _run_until(proc, "kill", sim, cfg)
     t_last, since, applied, true = _after_last_answer(tr)
@@ -137,7 +142,7 @@ def test_an_interrupted_control_node_leaves_a_zero_command(
     lstm_artifact: Path, sim: object, tmp_path: Path
 ) -> None:
     domain = DOMAIN + 9
-    cfg = cell(domain, "velocity", lockstep_timeout_ms=5.0)
+    cfg = cell(domain, "velocity", lockstep_timeout_s=0.005)
     with control_node(lstm_artifact, domain, tmp_path, "--command-interface", "velocity") as proc:
         tr = _run_until(proc, "int", sim, cfg)
         assert proc.wait(timeout=30) == 0
@@ -469,7 +474,7 @@ def test_in_lockstep_a_command_after_the_answer_waits_for_the_next_tick(sim: obj
     node's joint-state timer sending zero on a loaded host) belongs to tick k + 1. A
     stand-in node answers each joint state with a speed that names its tick and sends a
     zero stamped alike right after it; every tick runs at its own answer's speed."""
-    cfg = cell(DOMAIN + 2, "velocity", lockstep_timeout_ms=500.0)
+    cfg = cell(DOMAIN + 2, "velocity", lockstep_timeout_s=0.5)
     tr = _against_stand_in(sim, cfg, lambda k: [_speed(k), 0.0])
     ticks = [round((x - tr.t_s[0]) * 1e9 / DT_NS) for x in tr.t_s]
     assert len(ticks) > 100 and all(tr.answered)
