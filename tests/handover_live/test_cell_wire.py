@@ -558,7 +558,7 @@ def test_the_cell_rejects_the_commands_the_arms_controllers_reject(
     arm keeps its trajectory, or its last velocity."""
     from types import SimpleNamespace
 
-    from handover_live import sim_cell as sc
+    from handover_live import cell_wire as sc
     from handover_live.cdr import encode_float64_multi_array, encode_joint_trajectory
     from handover_live.ur import JointOrder, TrajectoryFollower
 
@@ -570,17 +570,17 @@ def test_the_cell_rejects_the_commands_the_arms_controllers_reject(
     wire = SimpleNamespace(
         command=None, trajectory=True, order=JointOrder(UR_JOINT_NAMES, "/t"), command_topic="/t"
     )
-    applied = sc._Applied([0.0] * 6, 0.0, TrajectoryFollower(6, 0.0, None))
+    applied = sc.AppliedCommand([0.0] * 6, 0.0, TrajectoryFollower(6, 0.0, None))
     applied.follower.reset([0.0] * 6)
     inbox[:] = [good]
-    assert sc._take_commands(wire, applied, t0_ns, 0.0, t0_ns, True) == (1, True)
+    assert sc.take_commands(wire, applied, t0_ns, 0.0, t0_ns, True) == (1, True)
     assert applied.follower.velocity(0.001, [0.0] * 6) == pytest.approx([0.5] * 6)
     inbox[:] = [bad]
-    assert sc._take_commands(wire, applied, t0_ns, 0.0, t0_ns, True) == (1, True)
+    assert sc.take_commands(wire, applied, t0_ns, 0.0, t0_ns, True) == (1, True)
     assert applied.rejected == 1
     assert applied.follower.velocity(0.001, [0.0] * 6) == pytest.approx([0.5] * 6)
     wire.trajectory = False
     applied.velocity = [0.2] * 6
     inbox[:] = [encode_float64_multi_array([1.0, 2.0, 3.0])]
-    sc._take_commands(wire, applied, t0_ns, 0.0, t0_ns, True)
+    sc.take_commands(wire, applied, t0_ns, 0.0, t0_ns, True)
     assert applied.rejected == 2 and applied.velocity == [0.2] * 6
