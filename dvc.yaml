@@ -6,7 +6,7 @@ stages:
     cmd: >-
       handover-ml simulate --config params.yaml --episodes ${simulate.episodes}
       --seed ${simulate.seed} --workers ${simulate.workers} --out data/processed/sim
-    deps: [sim_generator, handover_robot, handover_ml/mcap_log.py]
+    deps: [sim_generator, handover_robot, handover_core]
     params: [sim, simulate]
     outs: [data/processed/sim]
 
@@ -34,7 +34,7 @@ stages:
                           handover_ml/augment.py, handover_ml/features.py,
                           handover_ml/thresholds.py, handover_ml/trees.py,
                           handover_ml/windowing.py, handover_ml/events.py,
-                          handover_ml/device.py]
+                          handover_ml/device.py, handover_ml/streaming_lstm.py]
     params: [train, seed]
     outs: [models/lstm]
 
@@ -135,7 +135,7 @@ stages:
       --out results/replay
     deps: [models/lstm, models/lstm-sim, models/force-threshold-sim, handover_closed_loop, controller,
            handover_ml/open_loop.py,
-           sim_generator, handover_robot, handover_ml/mcap_log.py]
+           sim_generator, handover_robot, handover_core]
     params: [controller, replay, sim, closed_loop]
     outs: [results/replay/compliant-lstm/mcap, results/replay/compliant-lstm-sim/mcap,
            results/replay/stiff-fz-threshold/mcap, results/replay/stiff-force-threshold-sim/mcap]

@@ -22,6 +22,7 @@ import yaml
 COPY = (
     "dvc.yaml",
     "configs",
+    "handover_core",
     "handover_ml",
     "sim_generator",
     "controller",
