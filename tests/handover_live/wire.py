@@ -16,7 +16,9 @@ from handover_live.sim_cell import SimCellConfig
 CLI = [sys.executable, "-m", "handover_cli"]
 REPLAY = ReplayConfig(mcap=False, plot_episodes=0)
 SEEDS = (3, 11)
-EPISODES = 6
+# Two episodes a seed: the second starts from the first's end (the clock's gap, the node's
+# reset), and the velocity interface is held to replay bit for bit, so more add nothing.
+EPISODES = 2
 VELOCITY = "/forward_velocity_controller/commands"
 
 
