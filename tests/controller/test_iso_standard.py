@@ -85,14 +85,17 @@ def expected_pfl(name: str, m_r: float, contact: str, area_cm2: float | None) ->
     return force / math.sqrt(mu * k_n_per_mm * 1000.0)
 
 
-@pytest.mark.parametrize("area_cm2", [None, 0.5, 1.0, 2.0])
-@pytest.mark.parametrize("contact", ["quasi_static", "transient"])
-@pytest.mark.parametrize("m_r", ROBOT_MASSES_KG)
 @pytest.mark.parametrize("name", sorted(STANDARD))
-def test_pfl_all_regions(name: str, m_r: float, contact: str, area_cm2: float | None):
-    """ISO/TS 15066 Annex A.3 (eq. A.2-A.5) with Table A.2/A.3, every region and case."""
-    got = pfl_speed_limit(ISO_TS_15066_BODY_REGIONS[name], m_r, contact, area_cm2)
-    assert got == pytest.approx(expected_pfl(name, m_r, contact, area_cm2), rel=1e-12)
+def test_pfl_all_regions(name: str):
+    """ISO/TS 15066 Annex A.3 (eq. A.2-A.5) with Table A.2/A.3, every region in every case:
+    both contacts (a transient one not permitted for the head), two robot masses, no
+    contact area and areas where the pressure caps the force or does not."""
+    for m_r in ROBOT_MASSES_KG:
+        for contact in ("quasi_static", "transient"):
+            for area_cm2 in (None, 0.5, 1.0, 2.0):
+                got = pfl_speed_limit(ISO_TS_15066_BODY_REGIONS[name], m_r, contact, area_cm2)
+                want = expected_pfl(name, m_r, contact, area_cm2)
+                assert got == pytest.approx(want, rel=1e-12), (m_r, contact, area_cm2)
 
 
 def test_pfl_hands_worked_example():
