@@ -51,31 +51,37 @@ def sim() -> object:
     return load_sim_config(None)
 
 
-def _run_until(
-    proc: subprocess.Popen, act: str, sim: object, cfg: SimCellConfig, after_s: float = 1.5
-) -> WireTrace:
+# How long (simulated) the cell runs on after the node was killed or interrupted: past the
+# stops the tests check (the interface's, the arm's own reaction, settling at rest).
+RUN_ON_S = 0.4
+
+
+def _run_until(proc: subprocess.Popen, act: str, sim: object, cfg: SimCellConfig) -> WireTrace:
     """One episode; once the arm moves at more than 0.2 rad/s on its approach, `act`
-    (kill: SIGKILL, int: SIGINT) the control node, and stop `after_s` later (wall)."""
+    (kill: SIGKILL, int: SIGINT) the control node, and stop `RUN_ON_S` of simulated time
+    later."""
     traces: dict[int, WireTrace] = {}
     stop = threading.Event()
 
     def watch() -> None:
+        t_act = None
         while not stop.is_set():
             tr = traces.get(0)
-            if tr is not None and tr.applied_max_rad_s and tr.applied_max_rad_s[-1] > 0.2:
-                break
+            if tr is not None and tr.t_s:
+                if t_act is None and tr.applied_max_rad_s and tr.applied_max_rad_s[-1] > 0.2:
+                    proc.kill() if act == "kill" else proc.send_signal(signal.SIGINT)
+                    t_act = tr.t_s[-1]
+                elif t_act is not None and tr.t_s[-1] - t_act >= RUN_ON_S:
+                    stop.set()
             time.sleep(0.002)
-        if act == "kill":
-            proc.kill()
-        else:
-            proc.send_signal(signal.SIGINT)
-        time.sleep(after_s)
-        stop.set()
 
     t = threading.Thread(target=watch, daemon=True)
     t.start()
-    sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
-    t.join()
+    try:
+        sim_cell(ControllerConfig(), REPLAY, sim, cfg, 1, 0, False, None, stop=stop, traces=traces)
+    finally:
+        stop.set()
+        t.join()
     return traces[0]
 
 
