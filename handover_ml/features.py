@@ -96,7 +96,10 @@ def window_features(
     f_recent = windows[:, -h:, :3].astype(np.float64)
     width = windows.shape[1]
     for r in cfg.local_refs:
-        ref = windows[:, width - r : width - r + cfg.local_ref_readings, :3].mean(axis=1)
+        # Averaged in float64, as W0 (`detector.episode_baseline`) and every other
+        # input here: a mean of the float32 readings rounds it to float32 (~5e-7 N).
+        part = windows[:, width - r : width - r + cfg.local_ref_readings, :3]
+        ref = part.astype(np.float64).mean(axis=1)
         dl = np.linalg.norm(f_recent - ref[:, None, :], axis=2)
         cols.append(dl[:, -1])
         for n in cfg.spans:
