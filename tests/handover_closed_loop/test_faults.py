@@ -177,8 +177,12 @@ def test_fault_campaign_summary_and_workers(tmp_path) -> None:
     assert frames[0]["fault"].tolist() == ["tracking_loss", "ft_spike"] * 2
     faults = run.summary["faults"]
     assert set(faults) == {"tracking_loss", "ft_spike"}
-    for v in faults.values():
-        assert v["episodes"] == 2 and sum(v[k] for k in OUTCOMES) == 2
+    # Per fault, its two episodes' outcomes as episodes.csv has them.
+    for name, v in faults.items():
+        outcomes = frames[0].loc[frames[0]["fault"] == name, "outcome"]
+        counted = {k: int((outcomes == k).sum()) for k in OUTCOMES}
+        assert v["episodes"] == 2 and {k: v[k] for k in OUTCOMES} == counted
+        assert sum(counted.values()) == 2
     assert faults["tracking_loss"]["releases_during_fault"] is None
     assert faults["ft_spike"]["releases_during_fault"] == 0
 

@@ -40,10 +40,12 @@ def test_closed_loop_episode_outputs(tmp_path):
     ):
         assert key in summary
     assert summary["episodes"] == 1
-    assert sum(summary[k] for k in OUTCOMES) == 1
     assert summary["config"]["controller"]["mode"] == "compliant"
     rows = pd.read_csv(tmp_path / "episodes.csv")
-    assert len(rows) == 1 and rows.outcome[0] in OUTCOMES
+    assert len(rows) == 1
+    # The summary counts the episodes' outcomes, one of which each episode has.
+    counted = {k: int((rows.outcome == k).sum()) for k in OUTCOMES}
+    assert {k: summary[k] for k in OUTCOMES} == counted and sum(counted.values()) == 1
     # The command never exceeds the ISO limit (the LP bounds it by construction).
     assert rows.max_cmd_excess_m_s[0] <= 1e-9
     assert runs[0].results[0].outcome == rows.outcome[0]

@@ -238,7 +238,9 @@ def test_joint_states_that_stop_get_a_zero_within_the_timeout(
     assert not any(zero)
     # The node's 10 ms timer, with 40 ms for a loaded machine's scheduling.
     assert zero_t - t_last < 0.010 + 0.040
-    assert any(any(c) for _, c in got[-20:-1]) or any(any(c) for c in moving)
+    # The zero is the timeout's: the command before it, the answer to the last joint
+    # states, still moved the arm (it was on its approach).
+    assert any(got[-2][1])
 
 
 @pytest.mark.parametrize("ahead", ["wrench", "tracker"])

@@ -282,6 +282,18 @@ def _detector(kind, request, threshold=None) -> Detector:
     return det
 
 
+def _held_over(raw: np.ndarray, at: np.ndarray, hold: int, threshold: float) -> np.ndarray:
+    """The decision rule by hand (docs/detectors.md, "Decision rules"): open at a decision
+    whose score and the `hold` - 1 decisions' before it are all over the threshold; a
+    decision without a score (NaN) is not over it."""
+    want = np.zeros(len(raw), dtype=bool)
+    run = 0
+    for i in at:
+        run = run + 1 if raw[i] > threshold else 0
+        want[i] = run >= hold
+    return want
+
+
 def _releasing(kind, request, w: np.ndarray) -> tuple[Detector, int]:
     """The kind's detector with a threshold that releases on `w` at a reading r whose
     window starts after the baseline's readings, and r.
@@ -324,7 +336,7 @@ def test_a_nonfinite_reading_never_releases(few_store, request, kind, where, bad
     if m < det.baseline_readings and READS_BASELINE[kind]:
         rests[:] = True
     raw[at[rests]] = np.nan
-    want = np.nan_to_num(det.held(raw), nan=-np.inf) > det.threshold
+    want = _held_over(raw, at, det.hold, det.threshold)
 
     w = w.copy()
     w[m, channel] = bad

@@ -26,10 +26,15 @@ no_cuda = pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 
 
-def test_resolve_device() -> None:
+@pytest.mark.parametrize(("has_cuda", "auto"), [(False, "cpu"), (True, "cuda")])
+def test_resolve_device(monkeypatch, has_cuda: bool, auto: str) -> None:
+    # `--device auto`: CUDA where the machine has it, the CPU otherwise
+    # (docs/detectors.md); `cpu` whatever the machine has.
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: has_cuda)
+    assert resolve_device("auto") == torch.device(auto)
     assert resolve_device("cpu") == torch.device("cpu")
-    expected = "cuda" if torch.cuda.is_available() else "cpu"
-    assert resolve_device("auto").type == expected
+    if has_cuda:
+        assert resolve_device("cuda") == torch.device("cuda")
     with pytest.raises(ConfigError, match="--device: expected one of auto, cpu, cuda"):
         resolve_device("gpu")
 

@@ -282,12 +282,13 @@ def _bag_error(bag: Path, **cfg) -> str:
 
 def test_several_wrench_topics(test1_folder, tmp_path) -> None:
     rec = read_test_folder(test1_folder)
-    a = write_bag(tmp_path / "a", BagSpec([Handover(rec.wrench)]), "ros1")
-    # Merge a second wrench topic into the same bag by writing it with another topic name.
+    # Merge a second wrench topic into the same bag by writing it with another topic
+    # name, its readings 1 N and 1 N·m over the first's: each topic's own readings come
+    # back when it is named.
     from bagfixtures import TS, messages
     from rosbags.rosbag1 import Writer
 
-    spec2 = BagSpec([Handover(rec.wrench)], wrench_topic="/ft/raw")
+    spec2 = BagSpec([Handover(rec.wrench + 1.0)], wrench_topic="/ft/raw")
     both = tmp_path / "both.bag"
     with Writer(both) as w:
         conns = {}
@@ -299,9 +300,9 @@ def test_several_wrench_topics(test1_folder, tmp_path) -> None:
             w.write(conns[topic], stamp, TS.serialize_ros1(msg, ty))
     msg = _bag_error(both)
     assert "several wrench topics (/ft/raw, /ft_sensor/wrench)" in msg and "--wrench-topic" in msg
-    store = ingest([both], IngestConfig(wrench_topic="/ft/raw"), WindowConfig()).store
-    np.testing.assert_array_equal(store.episode(0).wrench, rec.wrench.astype(np.float32))
-    assert a.exists()
+    for topic, want in (("/ft/raw", rec.wrench + 1.0), ("/ft_sensor/wrench", rec.wrench)):
+        store = ingest([both], IngestConfig(wrench_topic=topic), WindowConfig()).store
+        np.testing.assert_array_equal(store.episode(0).wrench, want.astype(np.float32))
 
 
 def test_wrench_topic_of_another_type(test1_folder, tmp_path) -> None:
@@ -328,8 +329,7 @@ def test_bag_without_wrench_topic(tmp_path) -> None:
 def test_gap_inside_episode(test1_folder, tmp_path) -> None:
     rec = read_test_folder(test1_folder)
     spec = BagSpec([Handover(rec.wrench)])
-    bag = write_bag(tmp_path / "b", spec, "sqlite3")
-    # Rewrite with 30 readings (60 ms) missing in the middle.
+    # A ROS 2 bag with 30 readings (60 ms) missing in the middle.
     from bagfixtures import TS, messages
     from rosbags.rosbag2 import Writer
 
@@ -351,8 +351,16 @@ def test_gap_inside_episode(test1_folder, tmp_path) -> None:
     store = ingest(
         [gap], IngestConfig(release_topic="/gripper/release", max_gap_ms=62), WindowConfig()
     ).store
-    assert store.episode(0).n_samples == len(rec.wrench)
-    assert bag.exists()
+    # Resampled linearly onto the 500 Hz grid (README, "Data formats"): the missing
+    # readings 2000-2029 lie on the line from reading 1999 to reading 2030, k/31 of the
+    # way; every other reading is the recording's.
+    got = store.episode(0).wrench
+    assert got.shape == rec.wrench.shape
+    want = rec.wrench.copy()
+    k = np.arange(1, 31)[:, None] / 31.0
+    want[2000:2030] = rec.wrench[1999] + k * (rec.wrench[2030] - rec.wrench[1999])
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-5)
+    assert np.abs(got[2000:2030] - rec.wrench[2000:2030]).max() > 1e-3  # not the lost ones
 
 
 def test_stamps_going_backwards(test1_folder, tmp_path) -> None:

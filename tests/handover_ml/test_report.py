@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import datetime
 import json
-import re
 
 import pytest
 from typer.testing import CliRunner
@@ -17,7 +16,15 @@ from tests.conftest import SMOKE_LSTM
 
 
 def test_report_from_stage_outputs(real_store, tmp_path) -> None:
-    ids = list(real_store.episodes["episode_id"][:6])  # the disturbance + 5 handovers
+    """The detector's cells are those of the recordings, by hand: the published Fz rule
+    (open when Fz > 10 N, docs/detectors.md) never opens on Tests 1-5, whose Fz is at
+    most 1.01 N (their `ft_sensor_data.csv.gz`), nor on the disturbance (at most
+    0.25 N): clean 0 on time / 0 premature / 5 missed, no false release. With an impact
+    each, the same: an impact is a cut of the disturbance less a line between readings
+    of the cut, and its Fz spans 5.13 N (-4.89 to 0.25 N), so it cannot take Fz from
+    1.01 N over 10 N."""
+    ids = list(real_store.episodes["episode_id"][:6])  # the disturbance + Tests 1-5
+    assert [i.split(" - ")[0].split("/")[-1] for i in ids[1:]] == [f"Test {k}" for k in range(1, 6)]
     write_store(real_store.select(ids), tmp_path / "store")
     runner = CliRunner()
     res = runner.invoke(
@@ -36,8 +43,6 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
         ],
     )
     assert res.exit_code == 0, res.output
-    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
-    ev = metrics["detectors"]["fz-threshold"]["clean"]["events"]
     replay = tmp_path / "replay"
     replay.mkdir()
     (replay / "summary.json").write_text(
@@ -87,11 +92,8 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
     page = (tmp_path / "r.html").read_text()
     # Dataset row: 6 episodes, 5 handovers, 1 disturbance.
     assert "<td>real</td><td>6</td><td>5</td><td>1</td>" in page
-    # Detector row with the handover count and the on-time rate from metrics.json.
-    on_time = f"{100 * ev['on_time_rate']:.1f}%"
-    assert re.search(
-        rf"<td>fz-threshold</td><td>clean</td><td>5</td><td>{re.escape(on_time)}", page
-    )
+    # Detector row with the handover count and the on-time rate (0 of 5).
+    assert "<td>fz-threshold</td><td>clean</td><td>5</td><td>0.0%" in page
     # The impacts' source, so a reader can check they are not the training ones.
     assert f"one of 5 impacts cut from {ids[0]} added to every handover" in page
     # Closed-loop rows beside the paper's figures, and the ISO check.
@@ -104,15 +106,12 @@ def test_report_from_stage_outputs(real_store, tmp_path) -> None:
     # The headline first, and the same tables in Markdown with the machine and date.
     assert page.index("<h2>Results</h2>") < page.index("<h2>Dataset</h2>")
     md = (tmp_path / "summary.md").read_text().splitlines()
-    e = metrics["detectors"]["fz-threshold"]
-    imp = e["impacts"]["events"]
     assert md[:6] == [
         "**real: release on time / premature / missed, of 5 handovers**",
         "",
         "| detector | clean | impacts | false releases (disturbance) |",
         "|---|---|---|---|",
-        f"| fz-threshold | {ev['on_time']} / {ev['premature']} / {ev['missed']} | "
-        f"{imp['on_time']} / {imp['premature']} / {imp['missed']} | {ev['false_release']}/1 |",
+        "| fz-threshold | 0 / 0 / 5 | 0 / 0 / 5 | 0/1 |",
         "",
     ]
     assert md[6:13] == [

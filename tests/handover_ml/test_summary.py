@@ -68,24 +68,21 @@ def test_split_by_episode(real_store, tmp_path) -> None:
 
     ids = list(real_store.episodes["episode_id"][:21])  # 1 disturbance + 20 handovers
     write_store(real_store.select(ids), tmp_path / "s")
-    args = [
-        "split",
-        str(tmp_path / "s"),
-        "--out-train",
-        str(tmp_path / "tr"),
-        "--out-test",
-        str(tmp_path / "te"),
-        "--test-fraction",
-        "0.25",
-        "--seed",
-        "3",
-    ]
-    res = CliRunner().invoke(app, args)
-    assert res.exit_code == 0, res.output
+
+    def split(out_train: str, out_test: str) -> None:
+        args = ["split", str(tmp_path / "s"), "--out-train", str(tmp_path / out_train)]
+        args += ["--out-test", str(tmp_path / out_test), "--test-fraction", "0.25"]
+        res = CliRunner().invoke(app, [*args, "--seed", "3"])
+        assert res.exit_code == 0, res.output
+
+    split("tr", "te")
     tr, te = read_store(tmp_path / "tr"), read_store(tmp_path / "te")
     a, b = set(tr.episodes["episode_id"]), set(te.episodes["episode_id"])
     assert not a & b and a | b == set(ids)
     assert len(b) == 5 and (te.episodes["kind"] == "handover").all()  # lone disturbance trains
     assert te.meta["split"]["seed"] == 3
-    res = CliRunner().invoke(app, [*args[:-2], "--seed", "3"])
-    assert set(read_store(tmp_path / "te").episodes["episode_id"]) == b
+    # The same seed into other folders: the same split.
+    split("tr2", "te2")
+    tr2, te2 = read_store(tmp_path / "tr2"), read_store(tmp_path / "te2")
+    assert te2.episodes["episode_id"].tolist() == te.episodes["episode_id"].tolist()
+    assert tr2.episodes["episode_id"].tolist() == tr.episodes["episode_id"].tolist()

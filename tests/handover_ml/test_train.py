@@ -190,10 +190,17 @@ def test_paper_config_is_the_published_one_and_trains(few_store) -> None:
         }
     )
     res = train(small, quick, seed=0, progress=False)
+    # The published network (paper Fig. 3): LSTM 6 → 512 (four gates), 512 → 256 → 2.
+    assert res.weights["lstm.weight_ih_l0"].shape == (4 * 512, 6)
     assert res.weights["lstm.weight_hh_l0"].shape == (4 * 512, 512)
     assert res.weights["head.0.weight"].shape == (256, 512)
     assert res.weights["head.2.weight"].shape == (2, 256)
-    assert np.isfinite(res.history[0]["train_loss"])
+    # One epoch of one batch of 8 windows: its loss is the untrained network's, taken
+    # before the step. PyTorch's initial weights (uniform within ±1/√fan-in: ±0.044 and
+    # ±0.0625 for the head's layers) keep the two logits within about ±0.1 of 0, and a
+    # BCE on a logit z is ln 2 ∓ z/2 + O(z²) whatever the target: ln 2 within 0.1.
+    assert [h["epoch"] for h in res.history] == [1]
+    assert abs(res.history[0]["train_loss"] - np.log(2.0)) < 0.1
 
 
 def test_cross_fitted_threshold(lstm_cross_fit_result, few_store) -> None:
@@ -442,15 +449,49 @@ def test_fixed_rule_config_errors(extra: dict, message: str) -> None:
         parse_config(TrainConfig, {**SMOKE_LSTM, **extra})
 
 
-def test_lstm_trains_with_held_pulls_and_drift(few_store, lstm_result) -> None:
+def test_lstm_trains_with_held_pulls_and_drift(few_store, lstm_result, monkeypatch) -> None:
+    """Every training batch goes through both augmentations: half the windows drifted,
+    half the open windows made held pulls (`probability: 0.5` each; handover_ml.augment's
+    HoldConfig: held pulls replace positive windows only), validation windows never."""
+    from handover_ml.train import lstm_fit
     from tests.conftest import SMOKE_LSTM
 
+    seen = {"windows": 0, "drifted": 0, "open": 0, "held": 0, "held_closed": 0}
+    hold_rows, drift_windows = lstm_fit.hold_rows, lstm_fit.drift_windows
+
+    def held_spy(data, idx, rows, w, cfg, rng):
+        held = hold_rows(data, idx, rows, w, cfg, rng)
+        label = idx.label[rows]
+        seen["windows"] += len(rows)
+        seen["open"] += int((label > 0).sum())
+        seen["held"] += int((held > 0).sum())
+        seen["held_closed"] += int(((held > 0) & (label == 0)).sum())
+        return held
+
+    def drift_spy(w, start, cfg, rate_hz, rng):
+        before = w.copy()
+        hit = drift_windows(w, start, cfg, rate_hz, rng)
+        seen["drifted"] += int(hit.sum())
+        changed = (w != before).any(axis=(1, 2))
+        assert np.array_equal(changed, hit)  # the drifted windows, and only those
+        return hit
+
+    monkeypatch.setattr(lstm_fit, "hold_rows", held_spy)
+    monkeypatch.setattr(lstm_fit, "drift_windows", drift_spy)
     aug = {"hold": {"probability": 0.5}, "drift": {"probability": 0.5}}
     cfg = parse_config(TrainConfig, {**SMOKE_LSTM, "augment": aug})
     res = train(few_store, cfg, seed=0, progress=False)
     assert res.spec.train_episodes == lstm_result.spec.train_episodes
+    # The smoke config: 2 epochs of 128 windows, each window drifted with probability
+    # 1/2: Binomial(256, 1/2), 128 ± 8, within 4 standard deviations.
+    assert [h["epoch"] for h in res.history] == [1, 2]
+    assert seen["windows"] == 2 * 128 and 96 <= seen["drifted"] <= 160
+    # Held pulls: open windows only (about half the windows: the classes are balanced),
+    # each with probability 1/2 (every real handover is longer than a window, so each
+    # can be held), again within 4 standard deviations.
+    n_open = seen["open"]
+    assert n_open >= 32 and seen["held_closed"] == 0
+    assert abs(seen["held"] - n_open / 2) <= 2 * np.sqrt(n_open)
     assert all(np.isfinite(h["train_loss"]) for h in res.history)
-    # Same windows, other inputs: the weights differ from the run without them.
-    assert any(not np.array_equal(res.weights[k], v) for k, v in lstm_result.weights.items())
     saved = res.spec.train_config["augment"]
     assert saved["hold"]["probability"] == 0.5 and saved["drift"]["probability"] == 0.5
