@@ -156,24 +156,21 @@ def test_person_no_pull_never_opens_and_the_arm_waits() -> None:
 
 
 def test_fault_campaign_summary_and_workers(tmp_path) -> None:
-    timing = ["step_p50_us", "step_p99_us", "wall_s", "cpu_s"]
-    frames = []
-    for workers in (1, 2):
-        (run,) = replay_closed_loop(
-            [("compliant", "force-threshold")],
-            ControllerConfig(),
-            ReplayConfig(plot_episodes=0, mcap=False, workers=workers),
-            SimConfig(),
-            episodes=4,
-            seed=5,
-            impacts=True,
-            out_dir=tmp_path / f"w{workers}",
-            progress=False,
-            faults=("tracking_loss", "ft_spike"),
-        )
-        rows = pd.read_csv(tmp_path / f"w{workers}" / "episodes.csv")
-        frames.append(rows.drop(columns=timing))
-    pd.testing.assert_frame_equal(frames[0], frames[1])
+    """A campaign in two worker processes (`test_runner` holds workers to one loop):
+    each episode's fault as planned, the summary counted per fault from episodes.csv."""
+    (run,) = replay_closed_loop(
+        [("compliant", "force-threshold")],
+        ControllerConfig(),
+        ReplayConfig(plot_episodes=0, mcap=False, workers=2),
+        SimConfig(),
+        episodes=4,
+        seed=5,
+        impacts=True,
+        out_dir=tmp_path,
+        progress=False,
+        faults=("tracking_loss", "ft_spike"),
+    )
+    frames = [pd.read_csv(tmp_path / "episodes.csv")]
     assert frames[0]["fault"].tolist() == ["tracking_loss", "ft_spike"] * 2
     faults = run.summary["faults"]
     assert set(faults) == {"tracking_loss", "ft_spike"}

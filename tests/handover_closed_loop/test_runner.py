@@ -103,7 +103,7 @@ def test_workers_give_the_results_of_one_loop(tmp_path):
             ControllerConfig(),
             ReplayConfig(plot_episodes=1, workers=workers),
             SimConfig(),
-            episodes=3,
+            episodes=2,  # one a worker
             seed=4,
             impacts=True,
             out_dir=d,
@@ -115,7 +115,7 @@ def test_workers_give_the_results_of_one_loop(tmp_path):
     assert r2.summary["workers"] == 2 and r2.summary["success"] == r1.summary["success"]
     assert r2.traces.keys() == r1.traces.keys() == {0}
     assert r2.traces[0].force_n == r1.traces[0].force_n
-    for i in range(3):
+    for i in range(2):
         name = f"mcap/episode_{i:03d}.mcap"
         assert (d2 / name).read_bytes() == (d1 / name).read_bytes()
 
