@@ -16,21 +16,7 @@ from handover_ml.config import IngestConfig, WindowConfig
 from handover_ml.ingest import ingest
 from handover_ml.store import EpisodeStore
 from handover_ml.train import TrainConfig, TrainResult, train
-
-SMOKE_LSTM = {
-    "detector": "lstm",
-    "name": "lstm-smoke",
-    "decision_period": 10,
-    "lstm": {"hidden_size": 8, "num_layers": 1, "head_size": 8, "pool": 10},
-    "optim": {"batch_size": 64, "max_epochs": 2, "samples_per_epoch": 128},
-    "torch_threads": 1,
-}
-SMOKE_GBT = {
-    "detector": "gbt-features",
-    "name": "gbt-smoke",
-    "decision_period": 10,
-    "gbt": {"max_iter": 10, "augmented_windows": 300},
-}
+from tests.helpers.configs import SMOKE_GBT, SMOKE_LSTM
 
 
 @pytest.fixture(autouse=True)

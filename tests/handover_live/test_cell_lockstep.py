@@ -7,7 +7,6 @@ outcomes, and on the velocity interface the same ticks to the last bit.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -17,16 +16,10 @@ from controller.config import ControllerConfig
 from handover_closed_loop.runner import run_closed_loop
 from handover_live.sim_cell import sim_cell
 from handover_ml.detector import Detector
-from sim_generator.config import load_sim_config
-from tests.handover_live.wire import EPISODES, REPLAY, SEEDS, cell, control_node
+from tests.helpers.dds import domain_block
+from tests.helpers.wire import EPISODES, REPLAY, SEEDS, cell, control_node
 
-# Domains of their own (the other wire tests use 10-89, serve's 100-202).
-DOMAIN = 220 + (os.getpid() % 2) * 6
-
-
-@pytest.fixture(scope="module")
-def sim() -> object:
-    return load_sim_config(None)
+DOMAIN = domain_block(4)
 
 
 @pytest.fixture(scope="module")

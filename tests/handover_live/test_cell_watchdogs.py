@@ -4,27 +4,19 @@ the arm: the same outcomes and time to a zero command as `replay`."""
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from controller.config import ControllerConfig
 from handover_closed_loop.faults import fault_plan
 from handover_closed_loop.runner import run_closed_loop
 from handover_live.sim_cell import sim_cell
 from handover_ml.detector import Detector
-from sim_generator.config import load_sim_config
-from tests.handover_live.wire import REPLAY, SEEDS, cell, control_node
+from tests.helpers.dds import domain_block
+from tests.helpers.wire import REPLAY, SEEDS, cell, control_node
 
-# A domain of its own (the lockstep file uses 220-231 less this one's).
-DOMAIN = 232 - (os.getpid() % 2)
-
-
-@pytest.fixture(scope="module")
-def sim() -> object:
-    return load_sim_config(None)
+DOMAIN = domain_block(1)
 
 
 def test_the_controllers_watchdogs_stop_the_arm_on_the_wire_as_in_replay(

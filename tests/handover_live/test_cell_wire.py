@@ -8,7 +8,6 @@ are each run and checked against the interface semantics of the UR driver's cont
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import threading
@@ -38,17 +37,10 @@ from handover_live.msgs import (
 )
 from handover_live.sim_cell import SimCellConfig, WireTrace, sim_cell
 from handover_ml.detector import Detector
-from sim_generator.config import load_sim_config
-from tests.handover_live.wire import REPLAY, SEEDS, VELOCITY, cell, control_node
+from tests.helpers.dds import domain_block
+from tests.helpers.wire import REPLAY, SEEDS, VELOCITY, cell, control_node
 
-# Domains of their own (serve's tests use 100-202, the lockstep file 220-231), one per
-# test, so that nothing meets.
-DOMAIN = 10 + (os.getpid() % 8) * 10
-
-
-@pytest.fixture(scope="module")
-def sim() -> object:
-    return load_sim_config(None)
+DOMAIN = domain_block(10)
 
 
 # How long (simulated) the cell runs on after the node was killed or interrupted: past the

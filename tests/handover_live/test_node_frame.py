@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import signal
 import threading
 import time
@@ -18,9 +17,9 @@ from handover_core.errors import TransportError
 from handover_live.dds import Transport, close, matched
 from handover_live.msgs import Bool, Empty, Float64
 from handover_live.node_frame import Endpoints, EventLog, FrameConfig, run_node
+from tests.helpers.dds import domain_block
 
-# Domains of their own: the wire tests use 10-89, serve 100-199, lockstep 220-231.
-DOMAIN = 200 + os.getpid() % 20
+DOMAIN = domain_block(3)
 
 
 class Node:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -26,9 +25,9 @@ from handover_ml.augment import ImpactConfig, store_impacts
 from handover_ml.detector import Detector
 from handover_ml.evaluate import injected_condition
 from handover_ml.store import Episode, EpisodeStore, build_store
+from tests.helpers.dds import domain_block
 
-# A domain of its own per test run, so that parallel runs on one host do not meet.
-DOMAIN = 100 + os.getpid() % 100
+DOMAIN = domain_block(3)
 CLI = [sys.executable, "-m", "handover_cli"]
 # The e2e runs tolerate a 100 ms hiccup of a loaded CI machine; stale input has its own test.
 MAX_AGE_MS = "100"

@@ -8,7 +8,7 @@ import torch
 from handover_core.config import parse_config
 from handover_ml.store import EpisodeStore
 from handover_ml.train import TrainConfig, TrainResult, train
-from tests.conftest import SMOKE_LSTM
+from tests.helpers.configs import SMOKE_LSTM
 
 SMOKE_LSTM_CROSS_FIT = {
     **SMOKE_LSTM,

@@ -19,7 +19,7 @@ from handover_ml.detector import Detector
 from handover_ml.device import describe_device, resolve_device
 from handover_ml.store import EpisodeStore, write_store
 from handover_ml.train import TrainConfig, TrainResult, train, write_training
-from tests.conftest import SMOKE_LSTM
+from tests.helpers.configs import SMOKE_LSTM
 
 runner = CliRunner()
 no_cuda = pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")

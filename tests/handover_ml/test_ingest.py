@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from bagfixtures import BagSpec, Handover, messages, write_bag, write_ros1
 from typer.testing import CliRunner
 
 from handover_cli.app import app
@@ -21,6 +20,7 @@ from handover_ml.ingest import ingest
 from handover_ml.ingest.csvlog import read_test_folder
 from handover_ml.store import JOINT_CHANNELS, read_store, write_store
 from handover_ml.windowing import build_window_index
+from tests.helpers.bags import BagSpec, Handover, messages, write_bag, write_ros1
 
 RUNNER = CliRunner()
 
@@ -285,8 +285,9 @@ def test_several_wrench_topics(test1_folder, tmp_path) -> None:
     # Merge a second wrench topic into the same bag by writing it with another topic
     # name, its readings 1 N and 1 N·m over the first's: each topic's own readings come
     # back when it is named.
-    from bagfixtures import TS, messages
     from rosbags.rosbag1 import Writer
+
+    from tests.helpers.bags import TS, messages
 
     spec2 = BagSpec([Handover(rec.wrench + 1.0)], wrench_topic="/ft/raw")
     both = tmp_path / "both.bag"
@@ -316,8 +317,9 @@ def test_wrench_topic_of_another_type(test1_folder, tmp_path) -> None:
 
 
 def test_bag_without_wrench_topic(tmp_path) -> None:
-    from bagfixtures import TS, Bool
     from rosbags.rosbag1 import Writer
+
+    from tests.helpers.bags import TS, Bool
 
     bag = tmp_path / "empty.bag"
     with Writer(bag) as w:
@@ -330,8 +332,9 @@ def test_gap_inside_episode(test1_folder, tmp_path) -> None:
     rec = read_test_folder(test1_folder)
     spec = BagSpec([Handover(rec.wrench)])
     # A ROS 2 bag with 30 readings (60 ms) missing in the middle.
-    from bagfixtures import TS, messages
     from rosbags.rosbag2 import Writer
+
+    from tests.helpers.bags import TS, messages
 
     msgs = [m for m in messages(spec) if m[1] != spec.wrench_topic] + [
         m
@@ -365,7 +368,7 @@ def test_gap_inside_episode(test1_folder, tmp_path) -> None:
 
 def test_stamps_going_backwards(test1_folder, tmp_path) -> None:
     rec = read_test_folder(test1_folder)
-    from bagfixtures import messages
+    from tests.helpers.bags import messages
 
     spec = BagSpec([Handover(rec.wrench)])
     msgs = messages(spec)

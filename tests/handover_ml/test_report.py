@@ -12,7 +12,7 @@ from handover_cli.app import app
 from handover_core.errors import StoreError
 from handover_ml.report import splice_results
 from handover_ml.store import write_store
-from tests.conftest import SMOKE_LSTM
+from tests.helpers.configs import SMOKE_LSTM
 
 
 def test_report_from_stage_outputs(real_store, tmp_path) -> None:

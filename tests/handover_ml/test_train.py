@@ -36,7 +36,7 @@ def test_few_step_lstm_training(lstm_result, few_store, tmp_path) -> None:
 
 
 def test_seeded_training_is_reproducible(few_store, lstm_result) -> None:
-    from tests.conftest import SMOKE_LSTM
+    from tests.helpers.configs import SMOKE_LSTM
 
     again = train(few_store, parse_config(TrainConfig, SMOKE_LSTM), seed=0, progress=False)
     assert again.spec.train_episodes == lstm_result.spec.train_episodes
@@ -398,7 +398,7 @@ def test_seed_members_at_a_fixed_rule(few_store) -> None:
     seeds (seed, seed + MEMBER_SEED_STEP), at the config's threshold and hold."""
     from handover_ml.detector import Detector
     from handover_ml.train import MEMBER_SEED_STEP
-    from tests.conftest import SMOKE_LSTM
+    from tests.helpers.configs import SMOKE_LSTM
 
     fixed = {
         **SMOKE_LSTM,
@@ -443,7 +443,7 @@ def test_seed_members_at_a_fixed_rule(few_store) -> None:
     ],
 )
 def test_fixed_rule_config_errors(extra: dict, message: str) -> None:
-    from tests.conftest import SMOKE_LSTM
+    from tests.helpers.configs import SMOKE_LSTM
 
     with pytest.raises(ConfigError, match=message):
         parse_config(TrainConfig, {**SMOKE_LSTM, **extra})
@@ -454,7 +454,7 @@ def test_lstm_trains_with_held_pulls_and_drift(few_store, lstm_result, monkeypat
     half the open windows made held pulls (`probability: 0.5` each; handover_ml.augment's
     HoldConfig: held pulls replace positive windows only), validation windows never."""
     from handover_ml.train import lstm_fit
-    from tests.conftest import SMOKE_LSTM
+    from tests.helpers.configs import SMOKE_LSTM
 
     seen = {"windows": 0, "drifted": 0, "open": 0, "held": 0, "held_closed": 0}
     hold_rows, drift_windows = lstm_fit.hold_rows, lstm_fit.drift_windows
