@@ -124,9 +124,17 @@ def test_the_capsules_cover_the_simulated_arm(fingers_open):
             rot, pos = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
             for p in local:
                 x = pos + rot @ np.asarray(p)
-                inside = min(_sampled_distance(a, b, x, x, 200) - c.radius_m for a, b, c in caps)
+                inside = min(_point_to_segment_m(x, a, b) - c.radius_m for a, b, c in caps)
                 assert inside <= 1e-3, (body, g)
     assert max(LINK_RADIUS_M) < min(ControllerConfig().safety.link_radii_m)
+
+
+def _point_to_segment_m(x: np.ndarray, a: tuple, b: tuple) -> float:
+    """|x - closest point of the segment ab|: the projection of x on the line, clamped to
+    the segment."""
+    a_, ab = np.asarray(a), np.asarray(b) - np.asarray(a)
+    t = float(np.clip((x - a_) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0))
+    return float(np.linalg.norm(x - (a_ + t * ab)))
 
 
 def _rows_and_alpha(ctrl, q, qdot_adm, person, vel):
