@@ -80,7 +80,7 @@ def server(lstm_artifact: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
 
 
 def fast(**kw) -> PlayConfig:
-    return PlayConfig(domain_id=DOMAIN, rate_factor=4.0, gap_s=0.3, **kw)
+    return PlayConfig(domain_id=DOMAIN, rate_factor=8.0, gap_s=0.3, **kw)
 
 
 def expect(server: Server, before: int, episodes: list[Episode], offline: list[int | None]):
@@ -265,7 +265,7 @@ def test_cli_serve_and_play_a_recording(
     ep = released_handovers[0]
     s = start_server(lstm_artifact, tmp_path, DOMAIN + 1, "--max-handovers", "1")
     played = subprocess.run(
-        [*CLI, "play", ep.source, "--domain-id", str(DOMAIN + 1), "--rate-factor", "4"],
+        [*CLI, "play", ep.source, "--domain-id", str(DOMAIN + 1), "--rate-factor", "8"],
         capture_output=True,
         text=True,
         timeout=120,
