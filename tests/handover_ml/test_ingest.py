@@ -47,6 +47,9 @@ def test_real_recordings_counts(real_store) -> None:
     index = build_window_index(real_store.offsets, real_store.labels(), WindowConfig())
     assert len(index) == 122_024
     assert int(index.label.sum()) == 2_500
+    # 251 FT files, 10 joint files and the object table, each with its sha256.
+    assert len(real_store.meta["inputs"]) == 262
+    assert any(k.endswith("/episodes.csv") for k in real_store.meta["inputs"])
 
 
 def test_real_recordings_episode_table(real_store, shared_data) -> None:
@@ -114,13 +117,22 @@ def test_label_rule_from_config(test1_folder) -> None:
 
 
 def test_cli_ingest_real(shared_data, tmp_path) -> None:
-    res = run_cli("ingest", str(shared_data), "--out", str(tmp_path / "store"))
+    """`handover-ml ingest` of a recordings root (here Tests 1-3 and their rows of
+    episodes.csv): the dataset README's rule, the last 100 readings of each handover
+    positive, and every input file with its sha256."""
+    root = tmp_path / "recordings"
+    root.mkdir()
+    rows = (shared_data / "episodes.csv").read_text().splitlines()[:4]  # header, Tests 1-3
+    (root / "episodes.csv").write_text("\n".join(rows) + "\n")
+    for row in rows[1:]:
+        (root / row.split(",")[0]).symlink_to(shared_data / row.split(",")[0])
+    res = run_cli("ingest", str(root), "--out", str(tmp_path / "store"))
     assert res.exit_code == 0, res.output
     store = read_store(tmp_path / "store")
-    assert store.meta["counts"]["positive"] == 25_000
-    # 251 FT files, 10 joint files and the object table, each with its sha256.
-    assert len(store.meta["inputs"]) == 262
-    assert str(shared_data / "episodes.csv") in store.meta["inputs"]
+    assert store.meta["counts"]["positive"] == 300
+    # Three FT files, Test 1's joint file (episodes.csv: joint_states True) and the table.
+    assert len(store.meta["inputs"]) == 5
+    assert str(root / "episodes.csv") in store.meta["inputs"]
 
 
 # ---------------------------------------------------------------- bags
