@@ -12,7 +12,7 @@
   its trajectory ends and aborts on `cmd_timeout` (`TrajectoryFollower` is the simulated
   cell's model of it).
 - The node's side of both: `Commander` sends the one interface's command and its zero
-  (six zeros; a point holding the last position).
+  (six zeros; a point holding the last finite position).
 - The held tool: a YAML `ToolDescription` in a `std_msgs/String` on a transient-local
   topic, as `/robot_description` carries the URDF: where the person grasps the object
   (the controller's tool point), the object's capsule, and the point the detector's
@@ -158,8 +158,16 @@ class Commander:
         self.last_ns = 0  # the stamp of the last joint state answered
 
     def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
-        self.last_q = q
         self.last_ns = stamp_ns
+        if not all(math.isfinite(x) for x in q):
+            # A joint state with a non-finite position (the controller latches its fault
+            # on it: `qdot` is zero) is no place to stream from or to hold: positions
+            # of NaN would go to the trajectory controller. Hold the last finite one.
+            if self.trajectory:
+                self.zero()
+                return
+        else:
+            self.last_q = q
         if self.trajectory:
             pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s, self.hold_s)
             raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, stamp_ns)
@@ -171,7 +179,7 @@ class Commander:
 
     def zero(self) -> None:
         """Zero velocity; on the trajectory interface a trajectory holding the last
-        position, stamped as the last joint state (a cell that has moved on since can
+        finite position, stamped as the last joint state (a cell that has moved on since can
         tell it is stale); nothing known yet: an empty trajectory (a stop for ROS 1's
         trajectory controller; ROS 2's rejects it, ros2_controllers'
         `validate_trajectory_msg`, and keeps what it was doing, which this node never

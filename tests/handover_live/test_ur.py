@@ -3,6 +3,8 @@ and its follower, the tool description and the state message, against hand-worke
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -11,9 +13,12 @@ from pydantic import ValidationError
 from controller.config import CapsuleConfig
 from handover_core.errors import ConfigError, InputError
 from handover_core.ur import UR_JOINT_NAMES
+from handover_live import ur
+from handover_live.cdr import decode_float64_multi_array, decode_joint_trajectory
 from handover_live.config_control import ControlConfig
 from handover_live.msgs import DiagnosticStatus
 from handover_live.ur import (
+    Commander,
     JointOrder,
     ToolDescription,
     TrajectoryFollower,
@@ -115,6 +120,42 @@ def test_trajectory_points_holding_the_velocity_hand_worked() -> None:
     assert trajectory_points(Q, V, DT, HORIZON, DT) == trajectory_points(Q, V, DT, HORIZON)
     assert trajectory_points(Q, V, DT, HORIZON, 0.001) == trajectory_points(Q, V, DT, HORIZON)
     assert [n for _, _, n in trajectory_points(Q, V, DT, HORIZON, 0.01)] == [2e6, 8e6]
+
+
+def _sent(monkeypatch: pytest.MonkeyPatch) -> list[tuple[bytes, int | None]]:
+    """What `Commander` writes (bytes, source timestamp), without a DDS writer."""
+    sent: list[tuple[bytes, int | None]] = []
+    monkeypatch.setattr(ur, "write_raw", lambda w, raw, ts=None: sent.append((raw, ts)))
+    return sent
+
+
+def test_commander_holds_the_last_finite_position(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A joint state with a NaN position (the controller latches its fault on it, zero
+    velocity): no trajectory from it, nor a zero holding it; the arm holds the last
+    finite position, stamped as the NaN one's tick (its answer), and so does the zero
+    after it."""
+    sent = _sent(monkeypatch)
+    cmd = Commander(None, "trajectory", DT, HORIZON, 0.004)  # type: ignore[arg-type]
+    cmd.send(V, Q, 10)
+    cmd.send([0.0] * 6, [math.nan, *Q[1:]], 12)
+    cmd.zero()
+    stream, held, zero = (decode_joint_trajectory(raw) for raw, _ in sent)
+    assert [ts for _, ts in sent] == [10, 12, 12]
+    assert stream[0] == 10 and len(stream[2]) == 3
+    hold = (tuple(Q), (0.0,) * 6, 2_000_000)
+    assert held == (12, list(UR_JOINT_NAMES), [hold])
+    assert zero == held
+    # Nothing finite yet: the empty trajectory (a trajectory controller keeps its own).
+    sent.clear()
+    first = Commander(None, "trajectory", DT, HORIZON, 0.004)  # type: ignore[arg-type]
+    first.send([0.0] * 6, [math.nan] * 6, 5)
+    assert decode_joint_trajectory(sent[0][0]) == (5, list(UR_JOINT_NAMES), [])
+    # The velocity interface sends the (zero) velocities as they are.
+    sent.clear()
+    vel = Commander(None, "velocity", DT, HORIZON, 0.004)  # type: ignore[arg-type]
+    vel.send([0.0] * 6, [math.nan] * 6, 7)
+    vel.zero()
+    assert [(decode_float64_multi_array(r), ts) for r, ts in sent] == [((0.0,) * 6, 7)] * 2
 
 
 def test_follower_keeps_the_speed_through_a_late_period() -> None:
