@@ -114,6 +114,11 @@ WRENCH = [0.0, 0.0, -3.0, 0.0, 0.0, 0.0]  # the tool's weight, at rest
 # The reading that makes the test detector's score raise (fx is fx in the detector's
 # frame too): a 0.5 N step, well inside what the controller takes as a reading.
 MARK_FX = 0.5
+# The start waits for this many answers: the controller tares on the readings of its
+# idle ticks, and a start at its very first tick, when that tick's newest reading was
+# one stamped ahead of it (a node a reading behind), finds none: the median of nothing
+# is NaN and the controller latches its fault (a defect of its own, not of the exits).
+TARE_ANSWERS = 25
 MOVING_RAD_S = 1e-3  # a command this fast on some joint moves the arm (a stop: 0)
 WAIT_S = 30.0  # the longest wait on anything (a loaded machine), never a sleep
 
@@ -327,8 +332,8 @@ class Listener:
 class StandIn:
     """The arm's side of the wire: each `tick` publishes the wrench, the person and the
     joint state (stamped now, the node's clock), after moving the arm one period at the
-    last command heard; the start goes out from the third tick on (taring readings
-    first) until the arm moves."""
+    last command heard; the start goes out once the node has answered `TARE_ANSWERS`
+    joint states, until the arm moves."""
 
     def __init__(self, listener: Listener) -> None:
         self.listener = listener
@@ -339,7 +344,6 @@ class StandIn:
         self.body = tr.writer("/person/points", PoseArray)
         self.start = tr.writer("/handover/start", Empty)
         self.q = list(HOME)
-        self.ticks = 0
         self.wrench_values = list(WRENCH)
         self.wrench_frame = "tool0"
         self.nan_joint = False  # the next joint state with a non-finite position
@@ -363,7 +367,7 @@ class StandIn:
         write_raw(self.wrench, encode_wrench_stamped(self.wrench_values, ns, self.wrench_frame))
         write_raw(self.hand, encode_pose_stamped(HAND, ns, "base"))
         write_raw(self.body, encode_pose_array(BODY, ns, "base"))
-        if self.ticks >= 2 and not self.moved:
+        if len(cmds) >= TARE_ANSWERS and not self.moved:
             # Until the arm moves: a writer that has matched the node's reader may reach
             # it before the reader has matched the writer, and a volatile sample sent
             # then is lost. The node counts a start once per handover.
@@ -373,7 +377,6 @@ class StandIn:
         self.nan_joint = False
         write_raw(self.joints, encode_joint_state(UR_JOINT_NAMES, q, [0.0] * 6, ns))
         self.published_s = time.monotonic()
-        self.ticks += 1
         # 500 Hz; a late turn goes at once and the schedule counts from it.
         self._next = max(self._next + DT_S, time.monotonic())
         time.sleep(max(0.0, self._next - time.monotonic()))
