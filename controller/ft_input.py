@@ -154,6 +154,12 @@ class FtInput:
         """A reading accepted while the arm waits at rest, for the tare."""
         self.tare_history.append(self.sign * np.asarray(wrench, dtype=float))
 
+    @property
+    def tare_ready(self) -> bool:
+        """A reading of the waiting arm is in the tare's history (a tare of none would be
+        NaN, and the controller's fault)."""
+        return len(self.tare_history) > 0
+
     def tare(self, rot_sensor: np.ndarray) -> None:
         """The payload and the sensor's offset from the waiting arm's readings, the
         sensor at orientation `rot_sensor`. The median over the last `tare_window_s`: an

@@ -341,11 +341,13 @@ class HandoverController:
 
     def _start_on_request(self, inp: ControllerInput, tick: _Tick) -> bool:
         """While idle: keep the sensor's history for the tare; on a request with the hand
-        tracked and fresh FT data, tare and plan the approach (True: the handover
-        starts)."""
+        tracked, fresh FT data and a reading to tare on, tare and plan the approach (True:
+        the handover starts)."""
         if tick.accepted:
             self.ft.add_tare_reading(inp.wrench)
-        if not (inp.request and tick.hand is not None and tick.fresh_ft):
+        # A start waits for a reading of the waiting arm: after a reset the first tick's
+        # reading may have been refused (stamped ahead) while an older one is fresh.
+        if not (inp.request and tick.hand is not None and tick.fresh_ft and self.ft.tare_ready):
             return False
         rot = frame_matrix(tick.frames[-1])[:3, :3]  # type: ignore[arg-type]
         self.ft.tare(rot)

@@ -749,3 +749,21 @@ def test_a_reacquired_person_is_taken_to_approach_at_iso_13855_k():
     outs, qs = run(ctrl, lambda t: hand, back_k + 12, track_of_t=lambda t: not 0.6 <= t < 1.0)
     assert ctrl.person_speed_measured
     np.testing.assert_allclose(limits_now(qs[-1]), v_max_by_hand(qs[-1], 0.0), rtol=1e-12)
+
+
+def test_a_start_waits_for_a_reading_to_tare_on():
+    """The first tick after a reset: an earlier reading is fresh, the tick's own is
+    stamped ahead and refused, so the tare's history is empty. The request waits (a tare
+    of no readings is NaN: the controller's fault) and starts at the next tick."""
+    ctrl = HandoverController(ControllerConfig(), ScriptedDetector(10**9))
+    q = np.asarray(ctrl.cfg.sequence.home_q_rad, dtype=float)
+    ctrl.reset(q)
+    hand = _tcp(ctrl, q) + np.array([0.3, 0.0, 0.0])
+    w, t = np.zeros(6), 0.002
+    ahead = ControllerInput(
+        t, q, np.zeros(6), w, t + 1.0, hand, t, True, _body(hand), earlier_wrenches=((t, w),)
+    )
+    out = ctrl.step(ahead)
+    assert out.phase is Phase.IDLE and ctrl.phase is Phase.IDLE
+    out = ctrl.step(_inp(2 * t, q, np.zeros(6), w, 2 * t, hand, 2 * t))
+    assert out.phase is Phase.APPROACH
