@@ -347,7 +347,10 @@ class StandIn:
         self.q = list(HOME)
         self.wrench_values = list(WRENCH)
         self.wrench_frame = "tool0"
-        self.nan_joint = False  # the next joint state with a non-finite position
+        # From now on joint states with a non-finite position (every one: a node that
+        # fell behind takes only the newest joint state, and one NaN among finite ones
+        # could go unread).
+        self.nan_joint = False
         self.published_s = math.nan  # time.monotonic() of the last joint state
         self.moved = False
         self._next = time.monotonic()
@@ -375,7 +378,6 @@ class StandIn:
             self.start.write(Empty())
         self.moved = self.moved or self.listener.moving()
         q = [math.nan, *self.q[1:]] if self.nan_joint else self.q
-        self.nan_joint = False
         write_raw(self.joints, encode_joint_state(UR_JOINT_NAMES, q, [0.0] * 6, ns))
         self.published_s = time.monotonic()
         # 500 Hz; a late turn goes at once and the schedule counts from it.
