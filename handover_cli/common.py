@@ -77,6 +77,12 @@ def given(**options: Any) -> dict[str, Any]:
     return {k: v for k, v in options.items() if v is not None}
 
 
+def section_with(section: Any, options: dict[str, Any]) -> dict[str, Any] | None:
+    """A nested config section (a pydantic model) with the options `given` on the command
+    line, for `with_overrides`; None when none was given (the section stays as it is)."""
+    return section.model_dump() | options if options else None
+
+
 def named_paths(values: list[str] | None, option: str) -> dict[str, Path]:
     """`NAME=PATH` (or bare `PATH`, named after its folder) → {name: path}."""
     out: dict[str, Path] = {}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from handover_cli.common import device_option, given, handle_errors, seconds
+from handover_cli.common import device_option, given, handle_errors, seconds, section_with
 from handover_core.config import load_section, with_overrides
 
 # `control` drives the arm through either interface and `sim-cell` serves either.
@@ -63,8 +63,8 @@ def serve(
     node = given(max_age_s=seconds(max_age_ms), max_stamp_gap_s=seconds(max_stamp_gap_ms))
     cfg = with_overrides(
         cfg,
-        topics=(cfg.topics.model_dump() | topics) if topics else None,
-        node=(cfg.node.model_dump() | node) if node else None,
+        topics=section_with(cfg.topics, topics),
+        node=section_with(cfg.node, node),
         domain_id=domain_id,
         qos=qos,
         max_handovers=max_handovers,
@@ -151,7 +151,7 @@ def control(
     )
     cfg = with_overrides(
         cfg,
-        topics=(cfg.topics.model_dump() | topics) if topics else None,
+        topics=section_with(cfg.topics, topics),
         command_interface=command_interface,
         domain_id=domain_id,
         max_handovers=max_handovers,
@@ -219,7 +219,7 @@ def sim_cell(
     )
     cfg = with_overrides(
         cfg,
-        topics=(cfg.topics.model_dump() | topics) if topics else None,
+        topics=section_with(cfg.topics, topics),
         command_interface=command_interface,
         command_timeout_s=seconds(command_timeout_ms),
         lockstep=lockstep or None,
@@ -291,7 +291,7 @@ def play(
     topics = given(wrench=wrench_topic, start=start_topic)
     cfg = with_overrides(
         cfg,
-        topics=(cfg.topics.model_dump() | topics) if topics else None,
+        topics=section_with(cfg.topics, topics),
         rate_factor=rate_factor,
         start_type=start_type,
         domain_id=domain_id,

@@ -10,7 +10,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from handover_cli.common import handle_errors, main, named_paths, parse_pairs
+from handover_cli.common import given, handle_errors, main, named_paths, parse_pairs, section_with
 from handover_core.errors import ConfigError, InputError
 
 runner = CliRunner()
@@ -77,3 +77,12 @@ def test_parse_pairs() -> None:
         parse_pairs(["a"], ["soft"])
     with pytest.raises(ConfigError, match="at least one detector"):
         parse_pairs([], ["stiff"])
+
+
+def test_a_nested_section_takes_only_the_options_given() -> None:
+    from handover_live.config_serve import ServeTopics
+
+    topics = ServeTopics()
+    assert section_with(topics, given(wrench=None, start=None)) is None
+    merged = section_with(topics, given(wrench="/ft", start=None))
+    assert merged == topics.model_dump() | {"wrench": "/ft"}
