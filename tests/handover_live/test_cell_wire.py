@@ -38,7 +38,7 @@ from handover_live.msgs import (
 from handover_live.sim_cell import SimCellConfig, WireTrace, sim_cell
 from handover_ml.detector import Detector
 from tests.helpers.dds import domain_block
-from tests.helpers.wire import REPLAY, SEEDS, VELOCITY, cell, control_node
+from tests.helpers.wire import BODY, HAND, REPLAY, SEEDS, VELOCITY, cell, control_node
 
 DOMAIN = domain_block(10)
 
@@ -174,17 +174,6 @@ def _wrench_type() -> type:
 
 
 Q0 = ControllerConfig().sequence.home_q_rad
-# A person 1 m out along x facing the robot, the right hand held out: wrist, elbow,
-# shoulder, head, chest, pelvis (`safety.tracked_points[1:]`) behind the hand.
-HAND = [0.9, 0.3, 0.4]
-BODY = [
-    [0.95, 0.3, 0.4],
-    [1.15, 0.3, 0.35],
-    [1.35, 0.25, 0.6],
-    [1.4, 0.05, 0.85],
-    [1.4, 0.05, 0.55],
-    [1.4, 0.05, 0.2],
-]
 
 
 def _publish(ep: dict, ns: int, names=UR_JOINT_NAMES, hand_frame: str = "base") -> None:

@@ -74,7 +74,7 @@ from handover_live.msgs import (
 )
 from handover_live.ur import COMMAND_TOPICS, JOINT_STATES_TOPIC, WRENCH_TOPIC
 from tests.helpers.dds import domain_block
-from tests.helpers.wire import CLI, REPLAY, cell
+from tests.helpers.wire import BODY, CLI, HAND, REPLAY, cell
 
 # A domain per case (`tests.helpers.dds`).
 _FIRST_DOMAIN = domain_block(19)
@@ -100,17 +100,6 @@ DONE_SEED = 7
 DT_S = ControllerConfig().dt_s
 DT_NS = round(DT_S * 1e9)
 HOME = list(ControllerConfig().sequence.home_q_rad)
-# A person 1 m out along x facing the robot, the right hand held out: the hand, then
-# wrist, elbow, shoulder, head, chest, pelvis (`safety.tracked_points`).
-HAND = [0.9, 0.3, 0.4]
-BODY = [
-    [0.95, 0.3, 0.4],
-    [1.15, 0.3, 0.35],
-    [1.35, 0.25, 0.6],
-    [1.4, 0.05, 0.85],
-    [1.4, 0.05, 0.55],
-    [1.4, 0.05, 0.2],
-]
 WRENCH = [0.0, 0.0, -3.0, 0.0, 0.0, 0.0]  # the tool's weight, at rest
 # The reading that makes the test detector's score raise (fx is fx in the detector's
 # frame too): a 0.5 N step, well inside what the controller takes as a reading.

@@ -49,3 +49,16 @@ def cell(domain: int, interface: str, **kw: object) -> SimCellConfig:
     return SimCellConfig(
         domain_id=domain, lockstep=True, command_interface=interface, wait_controller_s=60, **kw
     )
+
+
+# A person 1 m out along x facing the robot, the right hand held out: the hand, then the
+# wrist, elbow, shoulder, head, chest, pelvis behind it (`safety.tracked_points[1:]`).
+HAND = [0.9, 0.3, 0.4]
+BODY = [
+    [0.95, 0.3, 0.4],
+    [1.15, 0.3, 0.35],
+    [1.35, 0.25, 0.6],
+    [1.4, 0.05, 0.85],
+    [1.4, 0.05, 0.55],
+    [1.4, 0.05, 0.2],
+]
