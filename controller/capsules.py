@@ -129,6 +129,13 @@ def closest_segment_points(p0: Vec3, p1: Vec3, q0: Vec3, q1: Vec3) -> tuple[floa
     return s, t
 
 
+def _dist(p: Vec3, q: Vec3) -> float:
+    """|p - q| as the square root of the sum of squares (not `math.dist`, whose
+    extended-precision sum can differ in the last bit from the compiled kernel's)."""
+    d0, d1, d2 = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
 def _lerp(p: Vec3, q: Vec3, s: float) -> Vec3:
     return (p[0] + s * (q[0] - p[0]), p[1] + s * (q[1] - p[1]), p[2] + s * (q[2] - p[2]))
 
@@ -169,7 +176,7 @@ def pair_rows(
     if prune:
         mids = [_lerp(e0, e1, 0.5) for e0, e1 in ends]
         halves = [
-            0.5 * math.dist(e0, e1) + c.radius_m for (e0, e1), c in zip(ends, capsules, strict=True)
+            0.5 * _dist(e0, e1) + c.radius_m for (e0, e1), c in zip(ends, capsules, strict=True)
         ]
     rows: list[PairRow] = []
     for j, part in enumerate(parts):
@@ -179,7 +186,7 @@ def pair_rows(
         u1 = velocities_m_s[part.points[-1]]
         if prune:
             h_mid = _lerp(h0, h1, 0.5)
-            h_half = 0.5 * math.dist(h0, h1) + part.radius_m
+            h_half = 0.5 * _dist(h0, h1) + part.radius_m
             uh_max = max(norm3(u0), norm3(u1))
             # Spread <= 1: within the limit at any separation (the lowest, at 0).
             anywhere = limit(0.0, 2.0 * uh_max, part.pfl_m_s)  # type: ignore[misc]
@@ -188,7 +195,7 @@ def pair_rows(
                 v_b, turn_b = speed_bounds_m_s[i]  # type: ignore[index]
                 if 2.0 * v_b + turn_b <= anywhere:
                     continue
-                lb = math.dist(mids[i], h_mid) - halves[i] - h_half
+                lb = _dist(mids[i], h_mid) - halves[i] - h_half
                 if lb > 0.0:
                     radii = cap.radius_m + part.radius_m
                     sp = radii / (lb + radii)

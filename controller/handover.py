@@ -255,9 +255,8 @@ class HandoverController:
         # v_lim = max(SSM_lim, PFL_lim); alpha <- optimize(q_dot_adm, v_lim);
         # u = alpha q_dot_adm.
         scaled = self.safety_layer.scale(
-            frames,
+            q,
             qdot,
-            sums_meas,
             qdot_adm,
             tick.person,
             self.person.velocities,

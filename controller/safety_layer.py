@@ -33,13 +33,37 @@ from controller.safety import (
     ISO_TS_15066_BODY_REGIONS,
     BodyRegion,
     SafetyParams,
+    _least_acceleration_excess,
     joint_stop_time_s,
     pfl_speed_limit,
     robot_effective_mass,
     ssm_limit,
     velocity_scaling_values,
 )
-from handover_robot.kinematics import Frame, Vec3, twist_sums
+from controller.safety_kernel import (
+    N_GEO_COLS,
+    N_PARAMS,
+    N_ROW_COLS,
+    P_DT_S,
+    P_FALLBACK,
+    P_HUMAN_UNC,
+    P_INTRUSION,
+    P_KEEP,
+    P_MARGIN_M,
+    P_MAX_DECEL,
+    P_REACTION_S,
+    P_RELATIVE,
+    P_ROBOT_UNC,
+    P_STOP_DISTANCE_LIMIT_M,
+    P_STOP_TIME_LIMIT_S,
+    P_STOPPING,
+    R_ADM,
+    R_CMD,
+    R_MEAS,
+    R_VMAX,
+    scale_kernel,
+)
+from handover_robot.kinematics import Frame, Kinematics, Vec3, twist_sums
 from handover_robot.robot import GripperParams, RobotParams
 
 # An LP row: (capsule, part (-1: none), direction, point, radius, spread).
@@ -122,6 +146,8 @@ class SafetyLayer:
         self.accel_step = (qdd_max * self.dt_s).tolist()
         self.speed_keep = 1.0 - sc.speed_margin
         self.pfl_relative = sc.pfl_on_relative_speed
+        self.kinematics = Kinematics(robot)
+        self._kernel = _KernelData(self)
 
     def pfl(self, region: BodyRegion, part_area_cm2: float | None) -> float:
         """The PFL speed of `region` for this arm: the force capped by the pressure on the
@@ -182,16 +208,86 @@ class SafetyLayer:
 
     def scale(
         self,
-        frames: Sequence[Frame],
+        q: list[float],
         qdot: list[float],
-        sums_meas: Sequence[Sequence[float]],
         qdot_adm: list[float],
         person: list[Vec3] | None,
         velocities: Sequence[Vec3],
         speed_floor_m_s: float,
     ) -> Scaling:
-        """The command `qdot_adm` scaled by alpha, the measured motion (`qdot`, its link
-        motions `sums_meas`) checked against the same limits (`rows`)."""
+        """`scale_reference` in one compiled call (`controller.safety_kernel`): the same
+        figures, bit for bit (tests/controller/test_safety_kernel.py), from the joint
+        positions `q`: the frames and link motions are computed there, as
+        `Kinematics.chain` and `twist_sums` compute them."""
+        kd = self._kernel
+        tracked = person is not None
+        if tracked:
+            pts = np.array(person, dtype=float)
+            vel = np.array(velocities, dtype=float) if len(velocities) else np.zeros_like(pts)
+        else:
+            pts = vel = kd.no_points
+        b = np.array(qdot_adm, dtype=float)
+        qd = np.array(qdot, dtype=float)
+        rows, geo, u = kd.rows, kd.geo, kd.u
+        n, alpha, feasible, fallback, h, worst, worst_i, cmd_excess = scale_kernel(
+            np.array(q, dtype=float),
+            kd.dh,
+            qd,
+            b,
+            tracked,
+            pts,
+            vel,
+            speed_floor_m_s,
+            kd.cap_link,
+            kd.cap_ab,
+            kd.cap_r,
+            kd.part_pts,
+            kd.part_r,
+            kd.part_pfl,
+            kd.params,
+            kd.qd_max,
+            kd.accel_step,
+            kd.qdd_max,
+            True,
+            rows,
+            geo,
+            u,
+        )
+        r = rows[:n]
+        if fallback:
+            nz = b != 0.0
+            alpha = _least_acceleration_excess(b[nz], qd[nz], kd.accel_step[nz], h)
+            u = alpha * b
+            r[:, R_CMD] = alpha * r[:, R_ADM]
+            excess = (r[:, R_CMD] - r[:, R_VMAX]).tolist()
+            cmd_excess = max(excess, default=-math.inf)
+        v_max = r[:, R_VMAX].tolist()
+        return Scaling(
+            u.tolist(),
+            alpha,
+            feasible,
+            v_max,
+            r[:, R_CMD].tolist(),
+            r[:, R_MEAS].tolist(),
+            worst,
+            worst_i,
+            cmd_excess,
+        )
+
+    def scale_reference(
+        self,
+        q: list[float],
+        qdot: list[float],
+        qdot_adm: list[float],
+        person: list[Vec3] | None,
+        velocities: Sequence[Vec3],
+        speed_floor_m_s: float,
+    ) -> Scaling:
+        """The command `qdot_adm` scaled by alpha at the joint positions `q`, the
+        measured motion `qdot` checked against the same limits (`rows`): the plain
+        Python reference of `scale`."""
+        frames = self.kinematics.chain(q)
+        sums_meas = twist_sums(frames, qdot)
         sums_adm = twist_sums(frames, qdot_adm)
         specs, v_max = self.rows(
             frames, qdot, person, velocities, speed_floor_m_s, (sums_adm, sums_meas)
@@ -216,3 +312,45 @@ class SafetyLayer:
         v_cmd = [alpha * x for x in toward_adm]
         cmd_excess = max([c - vm for c, vm in zip(v_cmd, v_max, strict=True)], default=-math.inf)
         return Scaling(u, alpha, feasible, v_max, v_cmd, toward_meas, worst, worst_i, cmd_excess)
+
+
+class _KernelData:
+    """The safety layer's constants as the kernel's arrays, and its output buffers."""
+
+    def __init__(self, layer: SafetyLayer) -> None:
+        caps, parts, p = layer.capsules, layer.parts, layer.params
+        self.dh = layer.kinematics.dh_table
+        self.cap_link = np.array([c.link for c in caps], dtype=np.int64)
+        self.cap_ab = np.array([(c.a_m, c.b_m) for c in caps], dtype=float).reshape(-1, 2, 3)
+        self.cap_r = np.array([c.radius_m for c in caps], dtype=float)
+        self.part_pts = np.array(
+            [(x.points[0], x.points[-1]) for x in parts], dtype=np.int64
+        ).reshape(-1, 2)
+        self.part_r = np.array([x.radius_m for x in parts], dtype=float)
+        self.part_pfl = np.array([x.pfl_m_s for x in parts], dtype=float)
+        params = np.full(N_PARAMS, math.nan)
+        params[P_STOPPING] = 0.0 if layer.stopping == "joint_limits" else 1.0
+        params[P_REACTION_S] = p.reaction_time_s
+        params[P_MARGIN_M] = p.margin_m
+        params[P_MAX_DECEL] = p.max_decel_m_s2
+        params[P_INTRUSION] = p.intrusion_m
+        params[P_HUMAN_UNC] = p.human_uncertainty_m
+        params[P_ROBOT_UNC] = p.robot_uncertainty_m
+        if p.stop_time_limit_s is not None:
+            params[P_STOP_TIME_LIMIT_S] = p.stop_time_limit_s
+        if p.stop_distance_limit_m is not None:
+            params[P_STOP_DISTANCE_LIMIT_M] = p.stop_distance_limit_m
+        params[P_RELATIVE] = 1.0 if layer.pfl_relative else 0.0
+        params[P_DT_S] = layer.dt_s
+        params[P_KEEP] = layer.speed_keep
+        params[P_FALLBACK] = layer.fallback_m_s
+        self.params = params
+        self.qd_max = np.array(layer.qd_max, dtype=float)
+        self.accel_step = np.array(layer.accel_step, dtype=float)
+        self.qdd_max = np.array(layer.qdd_max, dtype=float)
+        # At most two rows per pair (contact), or per capsule untracked.
+        max_rows = 2 * len(caps) * max(len(parts), 1)
+        self.rows = np.zeros((max_rows, N_ROW_COLS))
+        self.geo = np.zeros((max_rows, N_GEO_COLS))
+        self.u = np.zeros(len(layer.qd_max))
+        self.no_points = np.zeros((0, 3))

@@ -62,6 +62,11 @@ class Kinematics:
             for a, d, ca, sa in zip(self._a, self._d, self._ca, self._sa, strict=True)
         )
 
+    @property
+    def dh_table(self) -> np.ndarray:
+        """(n, 4): (a, d, cos alpha, sin alpha) per joint, the constants of `chain`."""
+        return np.array(self._dh, dtype=float)
+
     def link_transform(self, i: int, q_i: float) -> np.ndarray:
         """A_{i+1}(q_i): the DH transform of joint i (0-based) from frame i to frame i+1."""
         a, d, ca, sa = self._dh[i]

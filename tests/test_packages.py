@@ -96,6 +96,7 @@ MODULE_LAYERS = {
     # config, the parts, and the sequence that composes them.
     "controller": (
         "safety",
+        "safety_kernel",
         "config",
         "inputs",
         "clock",

@@ -382,6 +382,9 @@ def test_the_lp_gets_the_iso_limit_less_the_speed_margin(monkeypatch, margin):
         return real(jr, v_max, *args)
 
     monkeypatch.setattr(layer, "velocity_scaling_values", spy)
+    # The reference path calls the LP's function (the compiled one has it inside: the
+    # two are equal, tests/controller/test_safety_kernel.py).
+    monkeypatch.setattr(layer.SafetyLayer, "scale", layer.SafetyLayer.scale_reference)
     # The hand as the face's region (0.128 m/s quasi-static): rows bind from the start.
     part = {"name": "h", "points": ["hand"], "radius_m": 0.1, "body_region": "face"}
     cfg = parse_config(

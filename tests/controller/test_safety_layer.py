@@ -101,7 +101,8 @@ def test_the_person_approaches_at_the_speed_floor_at_least():
     assert all(lo <= hi for lo, hi in pairs) and any(lo < hi for lo, hi in pairs)
 
 
-def test_the_scaled_command_and_its_check_follow_from_the_rows():
+@pytest.mark.parametrize("method", ["scale", "scale_reference"])
+def test_the_scaled_command_and_its_check_follow_from_the_rows(method):
     """u = alpha q_dot_adm with alpha from the LP against (1 - margin) v_max; the
     commanded speeds are alpha times the command's; the worst measured excess is the
     first of the largest."""
@@ -114,7 +115,7 @@ def test_the_scaled_command_and_its_check_follow_from_the_rows():
     qdot_adm = rng.uniform(-0.8, 0.8, 6).tolist()
     qdot = (0.7 * np.asarray(qdot_adm)).tolist()
     sums_adm, sums_meas = twist_sums(frames, qdot_adm), twist_sums(frames, qdot)
-    got = layer.scale(frames, qdot, sums_meas, qdot_adm, person, vel, 0.0)
+    got = getattr(layer, method)(q, qdot, qdot_adm, person, vel, 0.0)
 
     specs, v_max = layer.rows(frames, qdot, person, vel, 0.0, (sums_adm, sums_meas))
     assert got.v_max_m_s == v_max
@@ -134,16 +135,15 @@ def test_the_scaled_command_and_its_check_follow_from_the_rows():
     assert got.cmd_excess_m_s == max(alpha * a - v for a, v in zip(adm, v_max, strict=True))
 
 
-def test_with_no_row_nothing_is_checked():
+@pytest.mark.parametrize("method", ["scale", "scale_reference"])
+def test_with_no_row_nothing_is_checked(method):
     """A person far away with every pair pruned: alpha is the joint limits' alone, and no
     excess is reported."""
     layer = SafetyLayer(CFG, UR10E, ROBOTIQ_2F85)
-    frames = KIN.chain(Q0)
     person = [(30.0 + k, 0.0, 0.0) for k in range(7)]
     still = [(0.0, 0.0, 0.0)] * 7
     qdot_adm = [0.01] * 6  # the arm moving so already: no acceleration limit
-    sums = twist_sums(frames, qdot_adm)
-    got = layer.scale(frames, qdot_adm, sums, qdot_adm, person, still, 0.0)
+    got = getattr(layer, method)(list(Q0), qdot_adm, qdot_adm, person, still, 0.0)
     assert got.v_max_m_s == [] and got.iso_point == -1
     assert got.iso_excess_m_s == -math.inf and got.cmd_excess_m_s == -math.inf
     assert got.alpha == 1.0 and got.u == qdot_adm

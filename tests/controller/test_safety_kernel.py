@@ -1,0 +1,136 @@
+"""The compiled safety layer (`SafetyLayer.scale`, controller/safety_kernel.py) against its
+plain Python reference (`SafetyLayer.scale_reference`): the same figures, bit for bit,
+for every input, and through whole handovers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.config import ControllerConfig
+from controller.handover import HandoverController
+from controller.safety_kernel import chain_into, twist_sums_into
+from controller.safety_layer import SafetyLayer
+from handover_core.config import parse_config
+from handover_robot.kinematics import Kinematics, twist_sums
+from handover_robot.robot import ROBOTIQ_2F85, UR10E
+from tests.controller.test_handover import NO_PULL_NEEDED, ScriptedDetector, _hand_near_home, run
+
+KIN = Kinematics(UR10E)
+
+# The configurations whose rules differ inside the kernel: the two stopping models, the
+# arm's own stopping limits, PFL on the relative speed, one region per part or the
+# defaults' seven tracked points.
+CONFIGS = {
+    "defaults": {},
+    "constant_decel": {"safety": {"stopping": "constant_decel"}},
+    "stopping_limits": {"safety": {"stopping_limits": {"time_s": 0.3, "distance_m": 0.2}}},
+    "relative_pfl": {"safety": {"pfl_on_relative_speed": True}},
+    "limits_and_decel": {
+        "safety": {
+            "stopping": "constant_decel",
+            "stopping_limits": {"time_s": 0.05, "distance_m": 0.01},
+            "pfl_on_relative_speed": True,
+        }
+    },
+}
+LAYERS = {
+    name: SafetyLayer(parse_config(ControllerConfig, over), UR10E, ROBOTIQ_2F85)
+    for name, over in CONFIGS.items()
+}
+
+floats = st.floats(-1.0, 1.0, allow_nan=False)
+vec6 = st.lists(st.floats(-3.2, 3.2, allow_nan=False), min_size=6, max_size=6)
+speed6 = st.lists(floats, min_size=6, max_size=6)
+
+
+@st.composite
+def person_near_the_arm(draw: st.DrawFn) -> tuple[list, list, list] | None:
+    """q, and seven tracked points scattered around a point of the arm (contact, near,
+    far), with their velocities; or None for the person not tracked."""
+    q = draw(vec6)
+    if draw(st.integers(0, 6)) == 0:
+        return q, None, []
+    frames = KIN.chain(q)
+    link = draw(st.integers(1, 6))
+    centre = np.asarray(frames[link][3])
+    spread = draw(st.sampled_from([0.02, 0.15, 0.5, 2.0]))
+    pts = draw(st.lists(st.tuples(floats, floats, floats), min_size=7, max_size=7))
+    vel = draw(st.lists(st.tuples(floats, floats, floats), min_size=7, max_size=7))
+    person = [tuple((centre + spread * np.asarray(p)).tolist()) for p in pts]
+    return q, person, [tuple(2.0 * np.asarray(v)) for v in vel]
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    case=person_near_the_arm(),
+    qdot=speed6,
+    qdot_adm=speed6,
+    floor=st.sampled_from([0.0, 0.2, 1.6]),
+    layer=st.sampled_from(sorted(LAYERS)),
+)
+def test_the_kernel_equals_the_reference_bit_for_bit(case, qdot, qdot_adm, floor, layer):
+    q, person, vel = case
+    sl = LAYERS[layer]
+    fast = sl.scale(q, qdot, qdot_adm, person, vel, floor)
+    ref = sl.scale_reference(q, qdot, qdot_adm, person, vel, floor)
+    assert fast == ref  # every float of the NamedTuple, lists element by element
+
+
+def test_the_random_cases_reach_every_branch():
+    """The cases of the property above take each of the kernel's ways: rows in contact,
+    rows apart, pairs left out, infeasible LPs (the least-excess alpha) and the person
+    not tracked."""
+    rng = np.random.default_rng(0)
+    sl = LAYERS["defaults"]
+    seen = {"contact": 0, "apart": 0, "pruned": 0, "infeasible": 0}
+    for _ in range(200):
+        q = rng.uniform(-3.0, 3.0, 6).tolist()
+        centre = np.asarray(KIN.chain(q)[rng.integers(1, 7)][3])
+        person = [tuple((centre + rng.normal(0.0, 0.15, 3)).tolist()) for _ in range(7)]
+        vel = [tuple(rng.normal(0.0, 0.5, 3).tolist()) for _ in range(7)]
+        qdot, qdot_adm = rng.uniform(-1, 1, 6).tolist(), rng.uniform(-1, 1, 6).tolist()
+        got = sl.scale(q, qdot, qdot_adm, person, vel, 0.0)
+        assert got == sl.scale_reference(q, qdot, qdot_adm, person, vel, 0.0)
+        specs, _ = sl.rows(KIN.chain(q), qdot, person, vel, 0.0)
+        seen["contact"] += any(d == (0.0, 0.0, 0.0) for _, _, d, *_ in specs)
+        seen["apart"] += any(d != (0.0, 0.0, 0.0) for _, _, d, *_ in specs)
+        seen["pruned"] += len(got.v_max_m_s) < len(specs)
+        seen["infeasible"] += not got.feasible
+    assert all(n > 0 for n in seen.values()), seen
+
+
+def test_the_kernels_frames_and_link_motions_are_those_of_the_kinematics():
+    rng = np.random.default_rng(1)
+    frames = np.empty((7, 4, 3))
+    sums = np.empty((7, 6))
+    for _ in range(100):
+        q, qdot = rng.uniform(-6.3, 6.3, 6), rng.uniform(-2.0, 2.0, 6)
+        chain_into(q, KIN.dh_table, frames)
+        ref = KIN.chain(q.tolist())
+        assert frames.tolist() == [[list(v) for v in f] for f in ref]
+        twist_sums_into(frames, qdot, sums)
+        assert sums.tolist() == [list(s) for s in twist_sums(ref, qdot.tolist())]
+
+
+@pytest.mark.parametrize("mode", ["compliant", "stiff"])
+def test_a_whole_handover_scales_as_the_reference(monkeypatch, mode):
+    """Every tick of a handover on an ideal arm (approach, contact, release, retreat):
+    the compiled scaling equals the reference's on the controller's own inputs."""
+    checked = []
+
+    def both(self, *args):
+        fast = SafetyLayer.scale_fast(self, *args)
+        assert fast == SafetyLayer.scale_reference(self, *args)
+        checked.append(len(fast.v_max_m_s))
+        return fast
+
+    monkeypatch.setattr(SafetyLayer, "scale_fast", SafetyLayer.scale, raising=False)
+    monkeypatch.setattr(SafetyLayer, "scale", both)
+    cfg = parse_config(ControllerConfig, {"mode": mode} | NO_PULL_NEEDED)
+    ctrl = HandoverController(cfg, ScriptedDetector(open_at=2500))
+    hand = _hand_near_home(ctrl)
+    run(ctrl, lambda t: hand, 4500)
+    assert len(checked) > 3000 and max(checked) > 0
