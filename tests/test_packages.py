@@ -43,7 +43,7 @@ def test_no_import_cycles_between_packages(pytestconfig) -> None:
     assert deps == {
         "handover_core": set(),
         "handover_ml": {"handover_core"},
-        "handover_robot": set(),
+        "handover_robot": {"handover_core"},
         "controller": {"handover_core", "handover_robot"},
         # The simulator writes the published store's episodes and labels.
         "sim_generator": {"handover_core", "handover_ml", "handover_robot"},

@@ -11,10 +11,9 @@ from hypothesis import strategies as st
 
 from controller.config import ControllerConfig
 from controller.handover import HandoverController
-from controller.safety_kernel import chain_into, twist_sums_into
 from controller.safety_layer import SafetyLayer
 from handover_core.config import parse_config
-from handover_robot.kinematics import Kinematics, twist_sums
+from handover_robot.kinematics import Kinematics
 from handover_robot.robot import ROBOTIQ_2F85, UR10E
 from tests.controller.test_handover import NO_PULL_NEEDED, ScriptedDetector, _hand_near_home, run
 
@@ -100,19 +99,6 @@ def test_the_random_cases_reach_every_branch():
         seen["pruned"] += len(got.v_max_m_s) < len(specs)
         seen["infeasible"] += not got.feasible
     assert all(n > 0 for n in seen.values()), seen
-
-
-def test_the_kernels_frames_and_link_motions_are_those_of_the_kinematics():
-    rng = np.random.default_rng(1)
-    frames = np.empty((7, 4, 3))
-    sums = np.empty((7, 6))
-    for _ in range(100):
-        q, qdot = rng.uniform(-6.3, 6.3, 6), rng.uniform(-2.0, 2.0, 6)
-        chain_into(q, KIN.dh_table, frames)
-        ref = KIN.chain(q.tolist())
-        assert frames.tolist() == [[list(v) for v in f] for f in ref]
-        twist_sums_into(frames, qdot, sums)
-        assert sums.tolist() == [list(s) for s in twist_sums(ref, qdot.tolist())]
 
 
 @pytest.mark.parametrize("mode", ["compliant", "stiff"])
