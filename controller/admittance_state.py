@@ -23,12 +23,23 @@ from controller.admittance import (
     dead_zone_values,
     sensor_to_base_values,
 )
+from controller.admittance_kernel import (
+    ACC_DIFFERENCE,
+    ACC_FIRST,
+    ACC_HOLD,
+    O_QDOT_ADM,
+    O_XDDOT_DES,
+    O_XDOT_ADM,
+    O_XDOT_DES,
+    admittance_kernel,
+)
 from controller.config import ControllerConfig
 from controller.trajectory import PathFollower, SplinePath
 from handover_robot.kinematics import (
     Frame,
     Kinematics,
     Vec3,
+    dls_solve,
     dls_solve_fast,
     point_in_frame,
     point_jacobian_rows,
@@ -58,6 +69,12 @@ class AdmittanceState:
         )
         self.dead_zone = (adm.dead_zone_force_n, adm.dead_zone_torque_nm)
         self.dls = (kc.dls_eps, kc.dls_lambda_max)
+        # The kernel's constants and buffers.
+        self._tcp_arr = np.array(tcp_m, dtype=float)
+        self._dh = kin.dh_table
+        self._gains = np.array(self.gains, dtype=float)
+        self._out = np.zeros((4, 6))
+        self._jac = np.zeros((6, kin.n))
         self.reset()
 
     def reset(self) -> None:
@@ -74,6 +91,7 @@ class AdmittanceState:
 
     def command(
         self,
+        q: list[float],
         frames: list[Frame],
         tcp: Vec3,
         sums_tool: Sequence[float],
@@ -82,7 +100,59 @@ class AdmittanceState:
         desired: tuple[list[float], list[float], list[float]],
         dt_s: float,
     ) -> tuple[list[float], Sequence[float]]:
-        """q_dot_adm and F_ext (base frame, at the tool point, through the dead zone).
+        """`command_reference` with its arithmetic in one compiled call
+        (`controller.admittance_kernel`): the same figures, bit for bit
+        (tests/controller/test_admittance_kernel.py). `q` are the joint positions of
+        `frames` (the kernel computes its own, the same)."""
+        if self.xdot is None:
+            self.xdot = [*point_velocity(sums_tool, tcp), *sums_tool[:3]]
+        q_des, qd_des, qdd_des = desired
+        x_ax, y_ax, z_ax, _ = frames[-1]
+        f_ext: Sequence[float] = (0.0,) * 6
+        if contact is not None:
+            f_base = sensor_to_base_values(contact, x_ax, y_ax, z_ax, self.tcp_m)
+            f_ext = dead_zone_values(f_base, *self.dead_zone)
+        s_now = follower.s
+        if follower.path is not self.path:
+            self.path = follower.path
+            self.xdot_des_prev = None
+        prev = self.xdot_des_prev
+        if prev is None:
+            mode, prev_s, prev_xdot = ACC_FIRST, 0.0, self.xddot_des
+        elif s_now > prev[0]:
+            mode, prev_s, prev_xdot = ACC_DIFFERENCE, prev[0], prev[1]
+        else:
+            mode, prev_s, prev_xdot = ACC_HOLD, prev[0], prev[1]
+        x_in = np.array(
+            (q, q_des, qd_des, qdd_des, self.xdot, f_ext, prev_xdot, self.xddot_des),
+            dtype=float,
+        )
+        out, jac = self._out, self._jac
+        eps, lambda_max = self.dls
+        solved = admittance_kernel(
+            x_in, self._tcp_arr, self._dh, self._gains, mode, prev_s, s_now, dt_s, eps, out, jac
+        )
+        xdot_des = out[O_XDOT_DES].tolist()
+        if mode != ACC_HOLD:
+            self.xddot_des = out[O_XDDOT_DES].tolist()
+        self.xdot_des_prev = (s_now, xdot_des)
+        self.xdot = out[O_XDOT_ADM].tolist()
+        if not solved:  # near a singularity: the SVD of `dls_solve` decides
+            return dls_solve(jac.copy(), out[O_XDOT_ADM].copy(), eps, lambda_max).tolist(), f_ext
+        return out[O_QDOT_ADM].tolist(), f_ext
+
+    def command_reference(
+        self,
+        frames: list[Frame],
+        tcp: Vec3,
+        sums_tool: Sequence[float],
+        contact: list[float] | None,
+        follower: PathFollower,
+        desired: tuple[list[float], list[float], list[float]],
+        dt_s: float,
+    ) -> tuple[list[float], Sequence[float]]:
+        """q_dot_adm and F_ext (base frame, at the tool point, through the dead zone): the
+        plain Python reference of `command`.
 
         `frames` and `tcp` are the arm's and its tool point's now, `sums_tool` the
         measured joint-velocity sums of the flange's link (`twist_sums`), from which the

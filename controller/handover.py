@@ -241,6 +241,7 @@ class HandoverController:
         if self.cfg.mode == "compliant":
             contact = self.ft.contact_wrench(frames[-1], tick.wrench)
             qdot_adm, f_ext = self.admittance.command(
+                q,
                 frames,
                 tick.tcp,
                 sums_meas[self.kin.n],

@@ -97,6 +97,7 @@ MODULE_LAYERS = {
     "controller": (
         "safety",
         "safety_kernel",
+        "admittance_kernel",
         "config",
         "inputs",
         "clock",

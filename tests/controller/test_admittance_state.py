@@ -42,7 +42,9 @@ def _step(adm: AdmittanceState, q: np.ndarray, qdot: np.ndarray, contact, follow
     tcp = point_in_frame(frames[-1], TCP)
     sums = twist_sums(frames, qdot.tolist())[KIN.n]
     q_des, qd_des, qdd_des, _ = follower.desired_values()
-    return adm.command(frames, tcp, sums, contact, follower, (q_des, qd_des, qdd_des), DT)
+    return adm.command(
+        q.tolist(), frames, tcp, sums, contact, follower, (q_des, qd_des, qdd_des), DT
+    )
 
 
 def test_at_rest_on_the_path_with_no_force_the_command_is_zero():
