@@ -75,6 +75,20 @@ class AdmittanceState:
         self._gains = np.array(self.gains, dtype=float)
         self._out = np.zeros((4, 6))
         self._jac = np.zeros((6, kin.n))
+        # The kernel compiled (or loaded from its cache) now, not on the first tick.
+        admittance_kernel(
+            np.zeros((8, 6)),
+            self._tcp_arr,
+            self._dh,
+            self._gains,
+            ACC_FIRST,
+            0.0,
+            0.0,
+            cfg.dt_s,
+            self.dls[0],
+            self._out,
+            self._jac,
+        )
         self.reset()
 
     def reset(self) -> None:

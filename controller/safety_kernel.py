@@ -81,13 +81,12 @@ def _speed_parts(tw: np.ndarray, p0: float, p1: float, p2: float) -> tuple:
 
 
 @kernel
-def row_speed_k(
-    tw: np.ndarray, d: np.ndarray, radius: float, p: np.ndarray, spread: float
-) -> float:
-    """`controller.capsules.row_speed`."""
-    v0, v1, v2, w = _speed_parts(tw, p[0], p[1], p[2])
+def row_speed_k(tw: np.ndarray, g: np.ndarray, radius: float) -> float:
+    """`controller.capsules.row_speed` of the row whose geometry (`geo` row: direction,
+    point, spread) is `g`."""
+    v0, v1, v2, w = _speed_parts(tw, g[3], g[4], g[5])
     speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-    n0, n1, n2 = d[0], d[1], d[2]
+    n0, n1, n2, spread = g[0], g[1], g[2], g[6]
     if n0 == 0.0 and n1 == 0.0 and n2 == 0.0:
         return speed + radius * w
     along = n0 * v0 + n1 * v1 + n2 * v2
@@ -290,9 +289,7 @@ def _append_rows(
         two = e1[0] != e0[0] or e1[1] != e0[1] or e1[2] != e0[2]
         for e in range(2 if two else 1):
             rows[n, R_CAPSULE], rows[n, R_PART], rows[n, R_VMAX] = i, j, lim
-            geo[n, 0:3] = 0.0
-            geo[n, 3:6] = ends[i, e]
-            geo[n, 6] = 1.0
+            _contact_geo(geo, n, ends[i, e])
             n += 1
         return n
     n0, n1, n2 = d0 / dist, d1 / dist, d2 / dist
@@ -358,6 +355,14 @@ def _alpha_rows(rows, n, qdot_adm, qdot, qd_max, accel_step) -> tuple:
 
 
 @kernel
+def _contact_geo(geo: np.ndarray, n: int, p: np.ndarray) -> None:
+    # A row without a direction (speed bounded in every direction) at point p.
+    geo[n, 0], geo[n, 1], geo[n, 2] = 0.0, 0.0, 0.0
+    geo[n, 3], geo[n, 4], geo[n, 5] = p[0], p[1], p[2]
+    geo[n, 6] = 1.0
+
+
+@kernel
 def _untracked_rows(ends, fallback, rows, geo) -> int:
     """`SafetyLayer.rows` with the person not tracked: both ends of every capsule, in
     every direction, within `fallback`."""
@@ -365,9 +370,7 @@ def _untracked_rows(ends, fallback, rows, geo) -> int:
     for i in range(ends.shape[0]):
         for e in range(2):
             rows[n, R_CAPSULE], rows[n, R_PART], rows[n, R_VMAX] = i, -1, fallback
-            geo[n, 0:3] = 0.0
-            geo[n, 3:6] = ends[i, e]
-            geo[n, 6] = 1.0
+            _contact_geo(geo, n, ends[i, e])
             n += 1
     return n
 
@@ -381,8 +384,8 @@ def _row_speeds(n, rows, geo, caps_link, cap_r, sums_adm, sums_meas, params) -> 
     for i in range(n):
         c = int(rows[i, R_CAPSULE])
         k = caps_link[c]
-        a = row_speed_k(sums_adm[k], geo[i, 0:3], cap_r[c], geo[i, 3:6], geo[i, 6])
-        m = row_speed_k(sums_meas[k], geo[i, 0:3], cap_r[c], geo[i, 3:6], geo[i, 6])
+        a = row_speed_k(sums_adm[k], geo[i], cap_r[c])
+        m = row_speed_k(sums_meas[k], geo[i], cap_r[c])
         rows[i, R_ADM], rows[i, R_MEAS] = a, m
         if m - rows[i, R_VMAX] > worst or worst_i < 0:
             worst, worst_i = m - rows[i, R_VMAX], i

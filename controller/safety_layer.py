@@ -148,6 +148,9 @@ class SafetyLayer:
         self.pfl_relative = sc.pfl_on_relative_speed
         self.kinematics = Kinematics(robot)
         self._kernel = _KernelData(self)
+        # The kernel compiled (or loaded from its cache) now, not on the first tick.
+        zeros = [0.0] * robot.n_joints
+        self.scale(zeros, zeros, zeros, None, [], 0.0)
 
     def pfl(self, region: BodyRegion, part_area_cm2: float | None) -> float:
         """The PFL speed of `region` for this arm: the force capped by the pressure on the

@@ -17,8 +17,9 @@ from handover_core.jit import kernel
 def chain_into(q: np.ndarray, dh: np.ndarray, out: np.ndarray) -> None:
     """`Kinematics.chain` into `out` (n+1, 4, 3): frames 0..n,
     their x, y, z axes and origin; `dh` (n, 4) holds (a, d, cos alpha, sin alpha)."""
-    out[0, :, :] = 0.0
-    out[0, 0, 0] = out[0, 1, 1] = out[0, 2, 2] = 1.0
+    for r in range(4):
+        for c in range(3):
+            out[0, r, c] = 1.0 if r == c else 0.0
     x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     o0 = o1 = o2 = 0.0
     for i in range(q.shape[0]):
@@ -47,7 +48,8 @@ def chain_into(q: np.ndarray, dh: np.ndarray, out: np.ndarray) -> None:
 def twist_sums_into(frames: np.ndarray, qdot: np.ndarray, out: np.ndarray) -> None:
     """`twist_sums` into `out` (n+1, 6): per link (W, C), v(p) = W x p - C."""
     w0 = w1 = w2 = c0 = c1 = c2 = 0.0
-    out[0, :] = 0.0
+    for c in range(6):
+        out[0, c] = 0.0
     for j in range(qdot.shape[0]):
         z0, z1, z2 = frames[j, 2, 0], frames[j, 2, 1], frames[j, 2, 2]
         o0, o1, o2 = frames[j, 3, 0], frames[j, 3, 1], frames[j, 3, 2]
@@ -84,7 +86,9 @@ def point_velocity_k(tw: np.ndarray, p0: float, p1: float, p2: float) -> tuple:
 @kernel
 def point_jacobian_into(frames: np.ndarray, link: int, p: tuple, out: np.ndarray) -> None:
     """`point_jacobian_rows` into `out` (6, n)."""
-    out[:, :] = 0.0
+    for r in range(6):
+        for c in range(out.shape[1]):
+            out[r, c] = 0.0
     p0, p1, p2 = p
     for j in range(link):
         z0, z1, z2 = frames[j, 2, 0], frames[j, 2, 1], frames[j, 2, 2]
