@@ -148,9 +148,7 @@ class SafetyLayer:
         self.pfl_relative = sc.pfl_on_relative_speed
         self.kinematics = Kinematics(robot)
         self._kernel = _KernelData(self)
-        # The kernel compiled (or loaded from its cache) now, not on the first tick.
-        zeros = [0.0] * robot.n_joints
-        self.scale(zeros, zeros, zeros, None, [], 0.0)
+        self._kernel.warm()
 
     def pfl(self, region: BodyRegion, part_area_cm2: float | None) -> float:
         """The PFL speed of `region` for this arm: the force capped by the pressure on the
@@ -357,3 +355,31 @@ class _KernelData:
         self.geo = np.zeros((max_rows, N_GEO_COLS))
         self.u = np.zeros(len(layer.qd_max))
         self.no_points = np.zeros((0, 3))
+
+    def warm(self) -> None:
+        """The kernel compiled (or loaded from its cache) now, not on the first tick."""
+        z = np.zeros(len(self.u))
+        scale_kernel(
+            z,
+            self.dh,
+            z,
+            z,
+            False,
+            self.no_points,
+            self.no_points,
+            0.0,
+            self.cap_link,
+            self.cap_ab,
+            self.cap_r,
+            self.part_pts,
+            self.part_r,
+            self.part_pfl,
+            self.params,
+            self.qd_max,
+            self.accel_step,
+            self.qdd_max,
+            True,
+            self.rows,
+            self.geo,
+            self.u,
+        )
