@@ -4,11 +4,13 @@ Runs `handover_closed_loop.runner.run_closed_loop` (one worker, in this process,
 files, impacts on) with a timer around each part below, and reports per part its calls
 per tick, its mean cost per tick and the p50 / p99 of one call, in wall-clock µs (the
 timers are inclusive: a part's figure contains the parts it calls, listed under it).
-A timer adds ~0.3 µs a call; the loop's own per-tick figure is measured in the same run
-with the timers off (`--runs` alternates the two).
+A timer adds ~0.3 µs a call. Alternating with it (`--runs` times), the closed loop
+without timers on `--episodes` episodes: its real-time factor and replay's step p50 /
+p99. The floor is what the physics (`mj_step`) and the detector's `push` alone cost a
+tick, from the timed run.
 
-    .venv/bin/python scripts/profile_tick.py --detector models/lstm --episodes 6 --seed 3
-        [--runs 3] [--out F.json]
+    .venv/bin/python scripts/profile_tick.py --detector models/lstm --episodes 60 \
+        --profile-episodes 6 --seed 3 [--runs 3] [--out F.json]
 """
 
 from __future__ import annotations
@@ -38,14 +40,17 @@ PARTS: list[tuple[str, str]] = [
     ("  person tracker", "controller.person:PersonTracker.update"),
     ("  forward kinematics (chain)", "handover_robot.kinematics:Kinematics.chain"),
     ("  link twists (twist_sums)", "handover_robot.kinematics:twist_sums"),
-    ("  DLS solve", "handover_robot.kinematics:dls_solve_fast"),
+    ("  DLS by SVD (near singularities)", "handover_robot.kinematics:dls_solve"),
     ("  trajectory (follow)", "controller.planning:HandoverPlanner.follow"),
     ("  plans (approach/replan)", "controller.planning:HandoverPlanner.approach"),
     ("  admittance", "controller.admittance_state:AdmittanceState.command"),
+    ("    its kernel", "controller.admittance_kernel:admittance_kernel"),
     ("  safety scale", "controller.safety_layer:SafetyLayer.scale"),
+    ("    its kernel (rows, limits, alpha)", "controller.safety_kernel:scale_kernel"),
+    # The Python path's pieces (`SafetyLayer.scale_reference`; absent from a tree that
+    # runs the kernel): "—" where the tree does not call them.
     ("    LP rows (distances, limits)", "controller.safety_layer:SafetyLayer.rows"),
     ("      capsule-part pairs", "controller.capsules:pair_rows"),
-    ("      speed bounds", "controller.capsules:end_speed_bounds"),
     ("    LP (alpha)", "controller.safety:velocity_scaling_values"),
     ("ISO monitor", "handover_closed_loop.iso_monitor:IsoMonitor.tick"),
     ("world step", "sim_generator.world:HandoverWorld.step"),
@@ -63,11 +68,17 @@ class Timers:
         self._undo: list[tuple[Any, str, Any]] = []
 
     def wrap(self, label: str, target: str) -> None:
+        """Time every call of `target` ("module:attr.path"); one that this tree does not
+        have is left out (its row reads "—")."""
         mod_name, path = target.split(":")
-        owner: Any = importlib.import_module(mod_name)
-        *parents, attr = path.split(".")
-        for p in parents:
-            owner = getattr(owner, p)
+        try:
+            owner: Any = importlib.import_module(mod_name)
+            *parents, attr = path.split(".")
+            for p in parents:
+                owner = getattr(owner, p)
+            getattr(owner, attr)
+        except (ImportError, AttributeError):
+            return
         original = owner.__dict__[attr] if isinstance(owner, type) else getattr(owner, attr)
         record = self.calls.setdefault(label, [])
         clock = time.perf_counter_ns
@@ -116,7 +127,8 @@ def _run(detector: Any, name: str, episodes: int, seed: int) -> tuple[int, float
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--detector", default="models/lstm")
-    ap.add_argument("--episodes", type=int, default=6)
+    ap.add_argument("--episodes", type=int, default=60, help="of the closed loop's figures")
+    ap.add_argument("--profile-episodes", type=int, default=6, help="of the parts' figures")
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--out", default=None)
@@ -147,12 +159,12 @@ def main() -> None:
         for label, target in PARTS:
             timers.wrap(label, target)
         try:
-            ticks_t, wall_t, _ = _run(detector, args.detector, args.episodes, args.seed)
+            ticks_t, wall_t, _ = _run(detector, args.detector, args.profile_episodes, args.seed)
         finally:
             timers.restore()
         timed.append({"us_per_tick": 1e6 * wall_t / ticks_t})
         for label, _ in PARTS:
-            ns = np.asarray(timers.calls[label], dtype=float)
+            ns = np.asarray(timers.calls.get(label, []), dtype=float)
             per_part[label].append(
                 {
                     "calls_per_tick": ns.size / ticks_t,
@@ -177,12 +189,20 @@ def main() -> None:
         rows = per_part[label]
         name = label.strip()
         depth = (len(label) - len(label.lstrip())) // 2
+        if med(rows, "calls_per_tick") == 0.0:
+            lines.append(f"| {'· ' * depth}{name} | — | — | — |")
+            continue
         lines.append(
-            f"| {'&nbsp;' * 4 * depth}{name} | {med(rows, 'calls_per_tick'):.2f} | "
-            f"{med(rows, 'us_per_tick'):.1f} | {med(rows, 'p50_us'):.1f} / {med(rows, 'p99_us'):.1f} |"
+            f"| {'· ' * depth}{name} | {med(rows, 'calls_per_tick'):.2f} | "
+            f"{med(rows, 'us_per_tick'):.1f} | "
+            f"{med(rows, 'p50_us'):.1f} / {med(rows, 'p99_us'):.1f} |"
         )
     lines.append(f"| **the whole tick (no timers)** | 1 | **{med(plain, 'us_per_tick'):.1f}** | |")
     lines.append(f"| the whole tick (timers on) | 1 | {med(timed, 'us_per_tick'):.1f} | |")
+    floor = med(per_part["  physics (mj_step)"], "us_per_tick") + med(
+        per_part["    detector push"], "us_per_tick"
+    )
+    lines.append(f"| the floor: physics + detector push | | {floor:.1f} | |")
     table = "\n".join(lines)
     sys.stdout.write(table + "\n")
     log.info(
