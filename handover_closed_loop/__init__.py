@@ -5,6 +5,6 @@ The one place that composes `controller`, `sim_generator` and a `handover_ml` de
 `handover-ml sim-cell` runs its tick loop on the wire. One episode's set-up, tally and
 outcome rule: `episode`; the tick loop of every cell and replay's command source: `loop`;
 many episodes: `runner`; their summaries and files: `results`, `plots`; the `replay:`
-config: `config`; seeded faults: `faults`; the ISO monitor: `iso_monitor`; protective
-stops: `stops`.
+config: `config`; seeded faults: `faults`; the ISO monitor: `iso_monitor` (its compiled
+arithmetic: `iso_kernels`); protective stops: `stops`.
 """

@@ -50,6 +50,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from handover_closed_loop import iso_kernels as K
 from handover_core.vec3 import add3, cross3, norm3
 from handover_robot.iso_ts_15066 import ISO_TS_15066_BODY_REGIONS, BodyRegion
 from sim_generator.person_body import PERSON_PART_REGIONS
@@ -160,16 +161,40 @@ class WorldState:
         )
 
 
+def speed_bound(
+    v0: list[float], w: list[float], gp: list[float], o: list[float], rbound: float
+) -> float:
+    """A bound on the speeds of a geom's points (centre `gp`, bounding radius `rbound`)
+    on a body moving at `v0` at its centre of mass `o` and turning at `w`."""
+    return norm3(v0) + norm3(w) * (math.dist(gp, o) + rbound)
+
+
 class IsoMonitor:
-    """The monitor of one world (`HandoverWorld.model`/`data`); `tick` once per period."""
+    """The monitor of one world (`HandoverWorld.model`/`data`); `tick` once per period.
+
+    Two paths give the same figures bit for bit: the compiled one (`iso_kernels`: the
+    motion, the pruning and the judgement of all pairs over arrays, MuJoCo's distance
+    query for the pairs that survive the pruning) and, with `reference`, the plain
+    Python one it is checked against (tests/handover_closed_loop/
+    test_iso_monitor_fast.py)."""
+
+    # The relative half-width of the compiled path's brackets on `math.dist`
+    # (`iso_kernels` module doc); a test widens it to send every pair to the exact test.
+    dist_slack: float = K.DIST_SLACK
 
     def __init__(
-        self, model: mujoco.MjModel, mm: MonitorModel, dt_s: float, prune: bool = True
+        self,
+        model: mujoco.MjModel,
+        mm: MonitorModel,
+        dt_s: float,
+        prune: bool = True,
+        reference: bool = False,
     ) -> None:
         self.model = model
         self.mm = mm
         self.dt_s = dt_s
         self.prune = prune  # skip pairs that cannot violate (bounding spheres)
+        self.reference = reference
         body_of = model.geom_bodyid
         names = [model.body(int(b)).name for b in body_of]
         self.robot_geoms = [g for g in range(model.ngeom) if names[g] in ARM_BODIES + FINGER_BODIES]
@@ -200,9 +225,15 @@ class IsoMonitor:
         self._data = mujoco.MjData(model)
         self._res = np.zeros(6)
         self._fromto = np.zeros(6)
+        # Of the last tick: the pairs MuJoCo's distance query measured, and those the
+        # compiled pruning left to the exact test (`iso_kernels.PAIR_UNDECIDED`).
+        self.pairs_measured = 0
+        self.pairs_undecided = 0
+        self._compiled_setup()
 
     def reset(self) -> None:
         self._prev = None
+        self._has_prev = False
 
     def _person_motion(self, data: mujoco.MjData) -> list[tuple[list[float], ...]]:
         """Per person geom: position, linear and angular velocity (finite differences of
@@ -241,13 +272,38 @@ class IsoMonitor:
         """The worst pair at the world's present state (positions and velocities), or at
         a recorded one (`WorldState`: the same figures, the ticks taken in order)."""
         data = self._load(world_data)
+        if self.reference:
+            return self._reference_tick(data, object_held_by_robot)
+        return self._compiled_tick(data, object_held_by_robot)
+
+    def _cannot_violate(
+        self,
+        vr_max: float,
+        vh_max: float,
+        pfl: float,
+        gp: list[float],
+        ph: list[float],
+        rbounds: tuple[float, float],
+        stop: tuple[float, float],
+    ) -> bool:
+        """The pruning of a pair: its closing speed is within PFL whatever the direction,
+        or its robot speed within SSM at the bounding spheres' separation (a lower bound
+        of the geoms', `rbounds` the robot's and the person's radii), the limit growing
+        with the separation and falling with the person's speed."""
+        if vr_max + (vh_max if self.mm.pfl_on_relative_speed else 0.0) <= pfl:
+            return True
+        lb = math.dist(gp, ph) - rbounds[0] - rbounds[1]
+        return lb > 0.0 and vr_max <= self.ssm_speed(lb, vh_max, *stop)
+
+    def _reference_tick(self, data: mujoco.MjData, object_held_by_robot: bool) -> MonitorTick:
+        """`tick` in plain Python, a pair at a time: the compiled path's reference."""
         person = self._person_motion(data)
         t_s, t_at_speed = self.stop_time_s(data.qvel[:6].tolist())
         robot = self.robot_geoms + (self.object_geoms if object_held_by_robot else [])
         which = 0 if object_held_by_robot else 1
         geoms = self._robot_motion(data, robot)
         worst = MonitorTick()
-        relative = self.mm.pfl_on_relative_speed
+        self.pairs_measured = 0
         for j, hg in enumerate(self.person_geoms):
             ph, vh_lin, vh_ang = person[j]
             rb_h = self.rbound[hg]
@@ -255,16 +311,12 @@ class IsoMonitor:
             for geom in geoms:
                 rg, gp, rb_r, vr_max = geom[:4]
                 pfl = self.pfl[rg, hg][which]
-                # A pair that cannot violate is not queried: its closing speed is within
-                # PFL whatever the direction, or its robot speed within SSM at the
-                # bounding spheres' separation (a lower bound of the geoms'), the limit
-                # growing with the separation and falling with the person's speed.
-                if self.prune:
-                    if vr_max + (vh_max if relative else 0.0) <= pfl:
-                        continue
-                    lb = math.dist(gp, ph) - rb_r - rb_h
-                    if lb > 0.0 and vr_max <= self.ssm_speed(lb, vh_max, t_s, t_at_speed):
-                        continue
+                # A pair that cannot violate is not queried.
+                if self.prune and self._cannot_violate(
+                    vr_max, vh_max, pfl, gp, ph, (rb_r, rb_h), (t_s, t_at_speed)
+                ):
+                    continue
+                self.pairs_measured += 1
                 judged = self._judge(data, geom, hg, person[j], pfl, t_s, t_at_speed)
                 if judged is not None and judged[0] > worst.excess_m_s:
                     name = self.model.geom(rg).name or (
@@ -311,7 +363,7 @@ class IsoMonitor:
         for rg in robot:
             w, v0, o = twist[self.geom_body[rg]]
             gp = gpos[rg].tolist()
-            vr_max = norm3(v0) + norm3(w) * (math.dist(gp, o) + rbound[rg])
+            vr_max = speed_bound(v0, w, gp, o, rbound[rg])
             geoms.append((rg, gp, rbound[rg], vr_max, w, v0, o))
         return geoms
 
@@ -358,3 +410,166 @@ class IsoMonitor:
         if e_ssm < e_pfl:
             return e_ssm, v_r, ssm, sep
         return e_pfl, v_close, pfl, sep
+
+    def _compiled_setup(self) -> None:
+        """The compiled path's tables and buffers; its kernels compiled (or loaded from
+        numba's cache) here, on this monitor's own arrays, not at the first tick."""
+        self._compiled_tables()
+        self._compiled_buffers()
+        # Both kernels, on these very arrays (the types the ticks will pass), and the
+        # matmul of a second tick.
+        for _ in range(2):
+            self._prepare(self._data, len(self.robot_geoms), 0)
+        self._judge_listed(0, 0, 0.0, 0.0)
+        self._has_prev = False
+
+    def _compiled_tables(self) -> None:
+        """What the kernels read of the model: per robot geom (the arm's, then the
+        object's) its id, the body whose twist moves it, that body's root and whether
+        it moves; the radii, the PFL speeds (held, released), the parameters."""
+        m = self.model
+        geoms = self.robot_geoms + self.object_geoms
+        # The held object moves with the tool (`_robot_motion`).
+        carrier = {OBJECT_BODY: self.tool_body} if self.tool_body >= 0 else {}
+        bodies = [carrier.get(m.body(self.geom_body[g]).name, self.geom_body[g]) for g in geoms]
+        self._table = np.array(
+            [
+                (g, b, m.body_rootid[b], m.body_dofnum[m.body_weldid[b]] > 0)
+                for g, b in zip(geoms, bodies, strict=True)
+            ],
+            dtype=np.int64,
+        ).reshape(len(geoms), 4)
+        self._geom_ids = (geoms, list(self.person_geoms))
+        self._hg = np.array(self.person_geoms, dtype=np.int64)
+        self._rb_r = np.array([self.rbound[g] for g in geoms], dtype=np.float64)
+        self._rb_h = np.array([self.rbound[g] for g in self.person_geoms], dtype=np.float64)
+        self._pfl_rows = np.array(
+            [[[self.pfl[rg, hg][w] for hg in self.person_geoms] for rg in geoms] for w in (0, 1)],
+            dtype=np.float64,
+        ).reshape(2, len(geoms), len(self.person_geoms))
+        mm = self.mm
+        params = (mm.reaction_time_s, mm.stop_lag_s, mm.stop_decel_rad_s2, self.dt_s)
+        self._params = np.array([*params, self.dist_slack], dtype=np.float64)
+        self._names = [[self._pair_name(rg, hg) for hg in self.person_geoms] for rg in geoms]
+        self._n_arm = min(6, m.nv)  # the arm's joints of `stop_time_s`: qvel[:6]
+
+    def _compiled_buffers(self) -> None:
+        """The kernels' rows, the listed pairs and their distance queries, the person
+        geoms' poses of the last tick; the data's arrays the kernels read (`_mj`)."""
+        n_r, n_h = len(self.robot_geoms) + len(self.object_geoms), len(self.person_geoms)
+        self._robot = np.zeros((n_r, K.ROBOT_COLUMNS))
+        self._person = np.zeros((n_h, K.PERSON_COLUMNS))
+        self._pairs = np.zeros((n_r * n_h, 3), dtype=np.int64)
+        self._dist = np.zeros(n_r * n_h)
+        self._ft = np.zeros((n_r * n_h, 6))
+        self._out = np.zeros(4)
+        d = self._data
+        self._mj = (d.geom_xpos, d.geom_xmat, d.xipos, d.cvel, d.subtree_com, d.qvel)
+        # The person geoms' poses a period ago, and R R0^T between then and now for
+        # numpy's stacked matmul: the reference's `r @ r0.T`, matrix by matrix, the same
+        # bits. Their rotations now: a view of the data where the geoms are in a row
+        # (the simulator's person), else gathered each tick.
+        self._prev_pos, self._prev_mat = np.zeros((n_h, 3)), np.zeros((n_h, 9))
+        self._mat, self._dr = np.zeros((n_h, 9)), np.zeros((n_h, 9))
+        first = self.person_geoms[0] if self.person_geoms else 0
+        in_row = self.person_geoms == list(range(first, first + n_h))
+        now = d.geom_xmat[first : first + n_h] if in_row else self._mat
+        self._gather = not in_row
+        self._mats = (
+            now.reshape(n_h, 3, 3),
+            self._prev_mat.reshape(n_h, 3, 3).transpose(0, 2, 1),
+            self._dr.reshape(n_h, 3, 3),
+        )
+        self._has_prev = False
+
+    def _pair_name(self, rg: int, hg: int) -> str:
+        """The pair's name, `robot geom:person geom`; an unnamed robot geom by its body
+        and id."""
+        name = self.model.geom(rg).name or f"{self.model.body(self.geom_body[rg]).name}#{rg}"
+        return f"{name}:{self.model.geom(hg).name}"
+
+    def _prepare(self, data: mujoco.MjData, n_active: int, which: int) -> tuple[float, float, int]:
+        """`iso_kernels.prepare` on the monitor's data (`self._mj`, the arrays of
+        `data`)."""
+        if self._has_prev:
+            if self._gather:
+                np.take(data.geom_xmat, self._hg, axis=0, out=self._mat)
+            np.matmul(self._mats[0], self._mats[1], out=self._mats[2])
+        got = K.prepare(
+            *self._mj,
+            self._prev_pos,
+            self._prev_mat,
+            self._dr,
+            self._has_prev,
+            self._table,
+            self._hg,
+            self._rb_r,
+            self._rb_h,
+            self._pfl_rows[which],
+            self._params,
+            n_active,
+            self._n_arm,
+            self.mm.pfl_on_relative_speed,
+            self.prune,
+            self._robot,
+            self._person,
+            self._pairs,
+        )
+        self._has_prev = True
+        return got
+
+    def _judge_listed(self, n: int, which: int, t_s: float, t_at_speed: float) -> int:
+        """`iso_kernels.judge_pairs` on the first `n` listed pairs."""
+        return K.judge_pairs(
+            self._pairs,
+            n,
+            self._dist,
+            self._ft,
+            DIST_MAX_M,
+            self._robot,
+            self._person,
+            self._pfl_rows[which],
+            self.mm.pfl_on_relative_speed,
+            t_s,
+            t_at_speed,
+            self.mm.reaction_time_s,
+            self._out,
+        )
+
+    def _compiled_tick(self, data: mujoco.MjData, object_held_by_robot: bool) -> MonitorTick:
+        """`tick` on arrays: the motion and the pruning in one kernel call, MuJoCo's
+        distance query for each pair that survives it, their judgement in another."""
+        n_active = len(self.robot_geoms) + (len(self.object_geoms) if object_held_by_robot else 0)
+        which = 0 if object_held_by_robot else 1
+        t_s, t_at_speed, n = self._prepare(data, n_active, which)
+        self.pairs_measured = self.pairs_undecided = 0
+        if n == 0:
+            return MonitorTick()
+        rgs, hgs = self._geom_ids
+        listed = self._pairs[:n].tolist()
+        for e, (i, j, state) in enumerate(listed):
+            if state == K.PAIR_UNDECIDED:
+                self.pairs_undecided += 1
+                if self._exact_pruned(i, j, which, (t_s, t_at_speed)):
+                    self._pairs[e, 2] = 0
+                    continue
+            self.pairs_measured += 1
+            ft = self._ft[e]
+            self._dist[e] = mujoco.mj_geomDistance(self.model, data, rgs[i], hgs[j], DIST_MAX_M, ft)
+        best = self._judge_listed(n, which, t_s, t_at_speed)
+        if best < 0:
+            return MonitorTick()
+        i, j = listed[best][:2]
+        excess, speed, limit, sep = self._out.tolist()
+        return MonitorTick(excess, speed, limit, sep, self._names[i][j])
+
+    def _exact_pruned(self, i: int, j: int, which: int, stop: tuple[float, float]) -> bool:
+        """The reference's pruning test of robot row `i` and person row `j`, where the
+        compiled brackets could not decide it (`iso_kernels` module doc)."""
+        r, p = self._robot[i].tolist(), self._person[j].tolist()
+        o, gp = r[K.R_O : K.R_O + 3], r[K.R_GP : K.R_GP + 3]
+        vr_max = speed_bound(r[K.R_V0 : K.R_V0 + 3], r[K.R_W : K.R_W + 3], gp, o, self._rb_r[i])
+        pfl = float(self._pfl_rows[which, i, j])
+        rbounds = (float(self._rb_r[i]), float(self._rb_h[j]))
+        ph = p[K.P_POS : K.P_POS + 3]
+        return self._cannot_violate(vr_max, p[K.P_VMAX], pfl, gp, ph, rbounds, stop)

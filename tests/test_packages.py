@@ -112,6 +112,7 @@ MODULE_LAYERS = {
     "handover_closed_loop": (
         "config",
         "faults",
+        "iso_kernels",
         "iso_monitor",
         "stops",
         "episode",
