@@ -161,14 +161,6 @@ class WorldState:
         )
 
 
-def speed_bound(
-    v0: list[float], w: list[float], gp: list[float], o: list[float], rbound: float
-) -> float:
-    """A bound on the speeds of a geom's points (centre `gp`, bounding radius `rbound`)
-    on a body moving at `v0` at its centre of mass `o` and turning at `w`."""
-    return norm3(v0) + norm3(w) * (math.dist(gp, o) + rbound)
-
-
 class IsoMonitor:
     """The monitor of one world (`HandoverWorld.model`/`data`); `tick` once per period.
 
@@ -223,6 +215,8 @@ class IsoMonitor:
         self.rbound = [float(r) for r in model.geom_rbound]
         self._prev: list[tuple[np.ndarray, np.ndarray]] | None = None
         self._data = mujoco.MjData(model)
+        d = self._data
+        self._state = (d.qpos, d.qvel, d.mocap_pos, d.mocap_quat)
         self._res = np.zeros(6)
         self._fromto = np.zeros(6)
         # Of the last tick: the pairs MuJoCo's distance query measured, and those the
@@ -276,25 +270,6 @@ class IsoMonitor:
             return self._reference_tick(data, object_held_by_robot)
         return self._compiled_tick(data, object_held_by_robot)
 
-    def _cannot_violate(
-        self,
-        vr_max: float,
-        vh_max: float,
-        pfl: float,
-        gp: list[float],
-        ph: list[float],
-        rbounds: tuple[float, float],
-        stop: tuple[float, float],
-    ) -> bool:
-        """The pruning of a pair: its closing speed is within PFL whatever the direction,
-        or its robot speed within SSM at the bounding spheres' separation (a lower bound
-        of the geoms', `rbounds` the robot's and the person's radii), the limit growing
-        with the separation and falling with the person's speed."""
-        if vr_max + (vh_max if self.mm.pfl_on_relative_speed else 0.0) <= pfl:
-            return True
-        lb = math.dist(gp, ph) - rbounds[0] - rbounds[1]
-        return lb > 0.0 and vr_max <= self.ssm_speed(lb, vh_max, *stop)
-
     def _reference_tick(self, data: mujoco.MjData, object_held_by_robot: bool) -> MonitorTick:
         """`tick` in plain Python, a pair at a time: the compiled path's reference."""
         person = self._person_motion(data)
@@ -303,6 +278,7 @@ class IsoMonitor:
         which = 0 if object_held_by_robot else 1
         geoms = self._robot_motion(data, robot)
         worst = MonitorTick()
+        relative = self.mm.pfl_on_relative_speed
         self.pairs_measured = 0
         for j, hg in enumerate(self.person_geoms):
             ph, vh_lin, vh_ang = person[j]
@@ -311,11 +287,16 @@ class IsoMonitor:
             for geom in geoms:
                 rg, gp, rb_r, vr_max = geom[:4]
                 pfl = self.pfl[rg, hg][which]
-                # A pair that cannot violate is not queried.
-                if self.prune and self._cannot_violate(
-                    vr_max, vh_max, pfl, gp, ph, (rb_r, rb_h), (t_s, t_at_speed)
-                ):
-                    continue
+                # A pair that cannot violate is not queried: its closing speed is within
+                # PFL whatever the direction, or its robot speed within SSM at the
+                # bounding spheres' separation (a lower bound of the geoms'), the limit
+                # growing with the separation and falling with the person's speed.
+                if self.prune:
+                    if vr_max + (vh_max if relative else 0.0) <= pfl:
+                        continue
+                    lb = math.dist(gp, ph) - rb_r - rb_h
+                    if lb > 0.0 and vr_max <= self.ssm_speed(lb, vh_max, t_s, t_at_speed):
+                        continue
                 self.pairs_measured += 1
                 judged = self._judge(data, geom, hg, person[j], pfl, t_s, t_at_speed)
                 if judged is not None and judged[0] > worst.excess_m_s:
@@ -330,10 +311,11 @@ class IsoMonitor:
         person's (mocap) poses: the world's data are only read, so that the monitor
         never changes what the world computes next."""
         m, data = self.model, self._data
-        data.qpos[:] = world_data.qpos
-        data.qvel[:] = world_data.qvel
-        data.mocap_pos[:] = world_data.mocap_pos
-        data.mocap_quat[:] = world_data.mocap_quat
+        qpos, qvel, mocap_pos, mocap_quat = self._state  # views of `data`'s arrays
+        qpos[:] = world_data.qpos
+        qvel[:] = world_data.qvel
+        mocap_pos[:] = world_data.mocap_pos
+        mocap_quat[:] = world_data.mocap_quat
         # Positions and velocities of the present state (after a step MuJoCo's derived
         # quantities are those of the step's start; the mocap person moved since).
         mujoco.mj_kinematics(m, data)
@@ -363,7 +345,7 @@ class IsoMonitor:
         for rg in robot:
             w, v0, o = twist[self.geom_body[rg]]
             gp = gpos[rg].tolist()
-            vr_max = speed_bound(v0, w, gp, o, rbound[rg])
+            vr_max = norm3(v0) + norm3(w) * (math.dist(gp, o) + rbound[rg])
             geoms.append((rg, gp, rbound[rg], vr_max, w, v0, o))
         return geoms
 
@@ -550,7 +532,7 @@ class IsoMonitor:
         for e, (i, j, state) in enumerate(listed):
             if state == K.PAIR_UNDECIDED:
                 self.pairs_undecided += 1
-                if self._exact_pruned(i, j, which, (t_s, t_at_speed)):
+                if self._exact_pruned(i, j, which, t_s, t_at_speed):
                     self._pairs[e, 2] = 0
                     continue
             self.pairs_measured += 1
@@ -563,13 +545,18 @@ class IsoMonitor:
         excess, speed, limit, sep = self._out.tolist()
         return MonitorTick(excess, speed, limit, sep, self._names[i][j])
 
-    def _exact_pruned(self, i: int, j: int, which: int, stop: tuple[float, float]) -> bool:
-        """The reference's pruning test of robot row `i` and person row `j`, where the
-        compiled brackets could not decide it (`iso_kernels` module doc)."""
+    def _exact_pruned(self, i: int, j: int, which: int, t_s: float, t_at_speed: float) -> bool:
+        """The reference's pruning test (`_reference_tick`, on `_robot_motion`'s speed
+        bound) of robot row `i` and person row `j`, where the compiled brackets could not
+        decide it (`iso_kernels` module doc); its arithmetic that of the reference, which
+        tests/handover_closed_loop/test_iso_monitor_fast.py holds it to."""
         r, p = self._robot[i].tolist(), self._person[j].tolist()
-        o, gp = r[K.R_O : K.R_O + 3], r[K.R_GP : K.R_GP + 3]
-        vr_max = speed_bound(r[K.R_V0 : K.R_V0 + 3], r[K.R_W : K.R_W + 3], gp, o, self._rb_r[i])
-        pfl = float(self._pfl_rows[which, i, j])
-        rbounds = (float(self._rb_r[i]), float(self._rb_h[j]))
-        ph = p[K.P_POS : K.P_POS + 3]
-        return self._cannot_violate(vr_max, p[K.P_VMAX], pfl, gp, ph, rbounds, stop)
+        w, v0 = r[K.R_W : K.R_W + 3], r[K.R_V0 : K.R_V0 + 3]
+        o, gp, ph = r[K.R_O : K.R_O + 3], r[K.R_GP : K.R_GP + 3], p[K.P_POS : K.P_POS + 3]
+        rb_r, rb_h = float(self._rb_r[i]), float(self._rb_h[j])
+        vr_max = norm3(v0) + norm3(w) * (math.dist(gp, o) + rb_r)
+        vh_max, pfl = p[K.P_VMAX], float(self._pfl_rows[which, i, j])
+        if vr_max + (vh_max if self.mm.pfl_on_relative_speed else 0.0) <= pfl:
+            return True
+        lb = math.dist(gp, ph) - rb_r - rb_h
+        return lb > 0.0 and vr_max <= self.ssm_speed(lb, vh_max, t_s, t_at_speed)

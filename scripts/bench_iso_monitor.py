@@ -6,8 +6,9 @@ plain-Python reference (`IsoMonitor(..., reference=True)`) on the same recorded 
    default controller), as the loop hands them to the monitor.
 2. Times `tick` over all those ticks, a fresh monitor per episode, both paths in the
    same run, interleaved (the order swapped every run), `--runs` times: p50/p99/mean of
-   the per-tick time per run, the medians over the runs, the ratio; and checks that the
-   two paths gave the same figures at every tick.
+   the per-tick time per run, wall clock and the thread's CPU time (the tick's own cost
+   without the time slices of other processes), the medians over the runs, the ratios;
+   and checks that the two paths gave the same figures at every tick.
 3. The pairs per tick that survive the pruning (MuJoCo's distance query measures each)
    and those the compiled brackets left to the exact test.
 4. The kernels' compilation: a fresh process constructing a monitor with an empty numba
@@ -78,29 +79,32 @@ def record(n_episodes: int, seed: int) -> list[Episode]:
     return out
 
 
-def _run(episodes: list[Episode], reference: bool) -> tuple[list[float], list[Any], np.ndarray]:
-    """Per-tick times (us), figures, and pairs measured and left undecided, of one path
-    over the episodes."""
-    times, figures, pairs = [], [], []
+def _run(episodes: list[Episode], reference: bool) -> tuple[dict, list[Any], np.ndarray]:
+    """Per-tick wall and thread CPU times (us), figures, and pairs measured and left
+    undecided, of one path over the episodes."""
+    wall, cpu, figures, pairs = [], [], [], []
     for ep in episodes:
         m = ep.monitor
         mon = IsoMonitor(m.model, m.mm, m.dt_s, reference=reference)
         for state, held in ep.states:
+            c0 = time.thread_time_ns()
             t0 = time.perf_counter_ns()
             mt = mon.tick(state, held)
-            times.append((time.perf_counter_ns() - t0) * 1e-3)
+            wall.append((time.perf_counter_ns() - t0) * 1e-3)
+            cpu.append((time.thread_time_ns() - c0) * 1e-3)
             figures.append((mt.excess_m_s, mt.speed_m_s, mt.limit_m_s, mt.separation_m, mt.pair))
             pairs.append((mon.pairs_measured, mon.pairs_undecided))
-    return times, figures, np.array(pairs)
+    return {"wall": wall, "cpu": cpu}, figures, np.array(pairs)
 
 
-def _stats(x: list[float]) -> dict[str, float]:
-    a = np.asarray(x)
-    return {
-        "p50_us": float(np.percentile(a, 50)),
-        "p99_us": float(np.percentile(a, 99)),
-        "mean_us": float(a.mean()),
-    }
+def _stats(times: dict[str, list[float]]) -> dict[str, float]:
+    out = {}
+    for clock, x in times.items():
+        a = np.asarray(x)
+        out[f"{clock}_p50_us"] = float(np.percentile(a, 50))
+        out[f"{clock}_p99_us"] = float(np.percentile(a, 99))
+        out[f"{clock}_mean_us"] = float(a.mean())
+    return out
 
 
 def bench_ticks(episodes: list[Episode], runs: int) -> dict[str, Any]:
@@ -128,8 +132,7 @@ def bench_ticks(episodes: list[Episode], runs: int) -> dict[str, Any]:
         "ticks": len(same),
         "ticks_equal": int(sum(same)),
         "median": median,
-        "speedup_p50": median["reference"]["p50_us"] / median["compiled"]["p50_us"],
-        "speedup_mean": median["reference"]["mean_us"] / median["compiled"]["mean_us"],
+        "speedup": {k: median["reference"][k] / median["compiled"][k] for k in median["compiled"]},
         "runs": per_run,
         "pairs_measured_per_tick": {
             "mean": float(measured.mean()),
