@@ -21,6 +21,7 @@ plain-Python reference (`IsoMonitor(..., reference=True)`) on the same recorded 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -201,6 +202,8 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     load_before = os.getloadavg()
     episodes = record(args.episodes, args.seed)
+    gc.collect()
+    gc.freeze()  # as `handover-ml replay` does after loading (handover_closed_loop.runner)
     result = {
         "load_before": load_before,
         "episodes": args.episodes,

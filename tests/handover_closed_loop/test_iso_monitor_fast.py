@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 import struct
+import subprocess
+import sys
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -195,15 +197,37 @@ def test_pairs_the_brackets_leave_open_get_the_exact_test(episodes):
     assert undecided > len(rec.states)
 
 
-def test_the_kernels_are_compiled_before_the_first_tick(episodes):
-    """The monitor's construction compiles (or loads) its two kernels on its own arrays:
-    the types its ticks pass, so that no tick compiles; one signature each after all
-    the ticks of this module's monitors, that of the first construction."""
-    rec = episodes["wrong-0"]
-    mon = _monitor(rec, True, True)
-    for state, held in rec.states:
-        mon.tick(state, held)
-    assert len(K.prepare.signatures) == 1 and len(K.judge_pairs.signatures) == 1
+_FRESH = """
+import sys
+import mujoco
+from handover_closed_loop import iso_kernels as K
+from handover_closed_loop.iso_monitor import IsoMonitor, MonitorModel, WorldState
+
+m = mujoco.MjModel.from_xml_string(sys.stdin.read())
+mm = MonitorModel(0.05, 3.0, 0.01, "quasi_static", 12.0, 11.0, {})
+kernels = (K.prepare, K.judge_pairs)
+assert [len(k.signatures) for k in kernels] == [0, 0]
+mon = IsoMonitor(m, mm, 0.002)
+built = [list(k.signatures) for k in kernels]
+d = mujoco.MjData(m)
+d.qvel[:] = 1.0
+for held in (True, False, True):
+    mujoco.mj_step(m, d)
+    mon.tick(d, held)
+    mon.tick(WorldState.of(d), held)
+assert mon.pairs_measured > 0
+assert [list(k.signatures) for k in kernels] == built and all(len(s) == 1 for s in built)
+"""
+
+
+def test_the_kernels_are_compiled_before_the_first_tick():
+    """In a fresh process: the monitor's construction compiles (or loads from numba's
+    cache) both kernels on its own arrays, the types its ticks pass; its ticks, live or
+    recorded, held or not, with pairs to measure, compile nothing more."""
+    run = subprocess.run(
+        [sys.executable, "-c", _FRESH], input=_XML, capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 0, run.stderr
 
 
 # A hand-built cell for states no episode reaches: two links turning, a tool, a free
