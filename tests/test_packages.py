@@ -114,6 +114,7 @@ MODULE_LAYERS = {
     "handover_closed_loop": (
         "config",
         "faults",
+        "iso_kernels",
         "iso_monitor",
         "stops",
         "episode",
