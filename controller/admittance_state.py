@@ -99,6 +99,12 @@ class AdmittanceState:
         self.xdot_des_prev: tuple[float, list[float]] | None = None  # (s, x_dot_des)
         self.xddot_des = [0.0] * 6
 
+    @property
+    def starting(self) -> bool:
+        """The next command starts the admittance at the arm's measured velocity (the
+        only command that reads it)."""
+        return self.xdot is None
+
     def restart(self) -> None:
         """The arm was stopped: the next command starts at its measured velocity."""
         self.xdot = None

@@ -236,15 +236,17 @@ class HandoverController:
 
         # x_des <- q_des (kinematics); x_ddot_adm (eq. 5); x_dot_adm <- integrate;
         # q_dot_adm = J^-1 x_dot_adm. Stiff: the paper's joint PD instead.
-        sums_meas = twist_sums(frames, qdot)
         f_ext: Sequence[float] = (0.0, 0.0, 0.0)
         if self.cfg.mode == "compliant":
             contact = self.ft.contact_wrench(frames[-1], tick.wrench)
-            qdot_adm, f_ext = self.admittance.command(
+            # The flange's measured motion starts the admittance after a stop (only then).
+            adm = self.admittance
+            sums_tool = twist_sums(frames, qdot)[self.kin.n] if adm.starting else ()
+            qdot_adm, f_ext = adm.command(
                 q,
                 frames,
                 tick.tcp,
-                sums_meas[self.kin.n],
+                sums_tool,
                 contact,
                 follower,
                 (q_des, qd_des, qdd_des),
