@@ -15,7 +15,9 @@ reading (probability `repeat_probability`) copies the previous output, as the 50
 stream of the recordings does for about 5% of its readings. e, g (and the repeat
 draw) are standard normal, drawn in fixed blocks of `BLOCK` readings from the
 episode's own generator, so streaming (`step`, one reading at a time, used by `HandoverWorld`) and
-batch (`apply`, used by the episode generator) give the same numbers.
+batch (`apply`, used by the episode generator) give the same numbers. `step` runs every
+2 ms tick of the closed loop: its arithmetic is the kernel `sensor_step`, channel by
+channel the recurrences above in their order.
 
 The noise terms act on the torques about `torque_point_m` (flange frame), the point the
 episode store refers its torques to: the sensor of the recordings is there, seen from
@@ -32,10 +34,19 @@ import numpy as np
 from scipy.signal import lfilter
 from scipy.stats import norm
 
+from handover_core.jit import kernel
 from sim_generator.sensing_config import SensorConfig
 
 BLOCK = 4096
 COLUMNS = 19  # noise 0:6, random walk 6:12, repeat 12, slow noise 13:19
+# `sensor_step`'s parameters, rows of (10, 6): per channel AR(1) coefficient, its
+# innovation, the slow noise's innovation, the random walk's step, bias, drift rate,
+# std of the first fast and slow draws; then the scalars (a, 1 - a, ρ_s, the repeat's
+# quantile, the rate, tare 1/0) and the torque point (x, y, z, referred 1/0).
+RHO, INNOV, INNOV_S, RW, BIAS, DRIFT, SIGMA, SIGMA_S, SCALARS, POINT = range(10)
+# Its state, rows of (6, 6): filtered wrench, fast noise, slow noise, random walk, tare,
+# the last output (torques about the torque point).
+Y, NOISE, SLOW, WALK, TARE, OUT = range(6)
 
 
 class SensorModel:
@@ -61,11 +72,15 @@ class SensorModel:
         self.sigma_s = np.array(cfg.noise_slow_std, dtype=np.float64)
         self.innov_s = self.sigma_s * np.sqrt(1 - self.rho_s**2)
         self.rw_step = np.array(cfg.random_walk_std_per_sqrt_s) * np.sqrt(1 / self.rate_hz)
-        self._rho_l, self._innov_l = self.rho.tolist(), self.innov.tolist()
-        self._innov_s_l, self._rw_l = self.innov_s.tolist(), self.rw_step.tolist()
         # Repeat when a standard normal falls below this quantile.
         p = cfg.repeat_probability
         self.repeat_below = float(norm.ppf(p)) if p > 0 else -np.inf
+        self._par = np.zeros((10, 6))
+        self._par[[RHO, INNOV, INNOV_S, RW]] = self.rho, self.innov, self.innov_s, self.rw_step
+        self._par[[SIGMA, SIGMA_S]] = self.sigma, self.sigma_s
+        scalars = (self.a, 1 - self.a, self.rho_s, self.repeat_below, self.rate_hz, cfg.tare)
+        self._par[SCALARS] = scalars
+        self._par[POINT] = (*self.torque_point_m, self._refer, 0.0, 0.0)
         self.reset()
 
     def reset(self) -> None:
@@ -73,16 +88,10 @@ class SensorModel:
         self._rng = rng
         self.bias = rng.normal(size=6) * np.array(self.cfg.bias_std)
         self.drift_per_s = rng.normal(size=6) * np.array(self.cfg.drift_rate_std_per_s)
-        self._bias_l, self._drift_l = self.bias.tolist(), self.drift_per_s.tolist()
+        self._par[[BIAS, DRIFT]] = self.bias, self.drift_per_s
         self._blocks: list[np.ndarray] = []
         self.k = 0
-        # The streaming state, per channel as floats (`step`).
-        self._y = [0.0] * 6
-        self._n = [0.0] * 6
-        self._s = [0.0] * 6
-        self._r = [0.0] * 6
-        self._tare = [0.0] * 6
-        self._out = [0.0] * 6
+        self._state = np.zeros((6, 6))  # the streaming state (`step`)
 
     def _draws(self, k0: int, k1: int) -> np.ndarray:
         """Standard normals (k1 - k0, COLUMNS) of readings k0..k1-1."""
@@ -99,57 +108,10 @@ class SensorModel:
         b, off = divmod(k, BLOCK)
         if b >= len(self._blocks):
             self._draws(k, k + 1)
-        w = wrench.tolist()
-        if self._refer:
-            w = shift_torques_floats(w, self.torque_point_m, -1.0)
-        if k == 0:
-            z = self._blocks[b][off]
-            self._y = [float(v) for v in w]
-            self._n = (self.sigma * z[:6]).tolist()
-            self._s = (self.sigma_s * z[13:19]).tolist()
-            self._r = [0.0] * 6
-            self._tare = list(self._y) if self.cfg.tare else [0.0] * 6
-            repeat = False
-        else:
-            # On floats, in the numpy expressions' order: bit-identical to the array
-            # version and faster on six channels (a third less time a reading).
-            z = self._blocks[b][off].tolist()
-            e_n, e_r, e_s = z[:6], z[6:12], z[13:19]
-            a, a1, rho_s = self.a, 1 - self.a, self.rho_s
-            self._y = [a * y + a1 * v for y, v in zip(self._y, w, strict=True)]
-            self._n = [
-                r * n + i * e
-                for r, n, i, e in zip(self._rho_l, self._n, self._innov_l, e_n, strict=True)
-            ]
-            self._s = [
-                rho_s * s + i * e for s, i, e in zip(self._s, self._innov_s_l, e_s, strict=True)
-            ]
-            self._r = [r + st * e for r, st, e in zip(self._r, self._rw_l, e_r, strict=True)]
-            repeat = z[12] < self.repeat_below
+        out = np.empty(6)
+        sensor_step(k, self._blocks[b], off, wrench, self._par, self._state, out)
         self.k = k + 1
-        if repeat:  # the stream repeats the last reading (`repeat_probability`)
-            return self._reading()
-        t = k / self.rate_hz
-        self._out = [
-            y - ta + bi + c * t + r + n + s
-            for y, ta, bi, c, r, n, s in zip(
-                self._y,
-                self._tare,
-                self._bias_l,
-                self._drift_l,
-                self._r,
-                self._n,
-                self._s,
-                strict=True,
-            )
-        ]
-        return self._reading()
-
-    def _reading(self) -> np.ndarray:
-        """The last output, its torques about the flange origin again."""
-        if self._refer:
-            return np.array(shift_torques_floats(self._out, self.torque_point_m, 1.0))
-        return np.array(self._out)
+        return out
 
     def apply(self, wrench: np.ndarray) -> np.ndarray:
         """Readings of a whole episode from its first reading: (n, 6) -> (n, 6) float64."""
@@ -183,9 +145,8 @@ class SensorModel:
         t = np.arange(n)[:, None] / self.rate_hz
         tare = y[0] if self.cfg.tare else np.zeros(6)
         self.k = n
-        self._y, self._r = y[-1].tolist(), walk[-1].tolist()
-        self._n, self._s = fast[-1].tolist(), slow[-1].tolist()
-        self._tare = np.asarray(tare, dtype=np.float64).tolist()
+        st = self._state
+        st[Y], st[WALK], st[NOISE], st[SLOW], st[TARE] = y[-1], walk[-1], fast[-1], slow[-1], tare
         out = y - tare + self.bias + self.drift_per_s * t + walk + noise
         repeat = z[:, 12] < self.repeat_below
         repeat[0] = False
@@ -193,7 +154,7 @@ class SensorModel:
             # Each repeated reading copies the last one that was not repeated.
             last = np.maximum.accumulate(np.where(repeat, 0, np.arange(n)))
             out = out[last]
-        self._out = out[-1].tolist()
+        st[OUT] = out[-1]
         return shift_torques(out, self.torque_point_m, 1.0) if self._refer else out
 
 
@@ -221,3 +182,56 @@ def shift_torques_floats(
         ty + sign * (pz * fx - px * fz),
         tz + sign * (px * fy - py * fx),
     ]
+
+
+@kernel
+def sensor_step(
+    k: int,
+    block: np.ndarray,
+    off: int,
+    wrench: np.ndarray,
+    par: np.ndarray,
+    state: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """`SensorModel.step`'s reading k of `wrench` (6,) into `out` (6,), from the draws
+    `block[off]`; `par` and `state` as `RHO`.. and `Y`.. name their rows. The channels'
+    arithmetic, term for term, that of the module's recurrences (and `shift_torques`)."""
+    a, a1, rho_s = par[SCALARS, 0], par[SCALARS, 1], par[SCALARS, 2]
+    below, rate, tare = par[SCALARS, 3], par[SCALARS, 4], par[SCALARS, 5] != 0.0
+    px, py, pz, refer = par[POINT, 0], par[POINT, 1], par[POINT, 2], par[POINT, 3] != 0.0
+    y, n, s, r, ta, last = state[Y], state[NOISE], state[SLOW], state[WALK], state[TARE], state[OUT]
+    fx, fy, fz, tx, ty, tz = wrench[0], wrench[1], wrench[2], wrench[3], wrench[4], wrench[5]
+    if refer:  # the torques about the torque point (`shift_torques`, sign -1)
+        tx, ty, tz = (
+            tx + -1.0 * (py * fz - pz * fy),
+            ty + -1.0 * (pz * fx - px * fz),
+            tz + -1.0 * (px * fy - py * fx),
+        )
+    w = (fx, fy, fz, tx, ty, tz)
+    z = block[off]
+    if k == 0:  # y_0 = w_0, n_0 = σ e_0, s_0 = σ_s h_0, r_0 = 0
+        for j in range(6):
+            y[j] = w[j]
+            n[j] = par[SIGMA, j] * z[j]
+            s[j] = par[SIGMA_S, j] * z[13 + j]
+            r[j] = 0.0
+            ta[j] = y[j] if tare else 0.0
+    else:
+        for j in range(6):
+            y[j] = a * y[j] + a1 * w[j]
+            n[j] = par[RHO, j] * n[j] + par[INNOV, j] * z[j]
+            s[j] = rho_s * s[j] + par[INNOV_S, j] * z[13 + j]
+            r[j] = r[j] + par[RW, j] * z[6 + j]
+    # Unless the stream repeats the last reading (`repeat_probability`):
+    if k == 0 or not z[12] < below:
+        t = k / rate
+        for j in range(6):
+            last[j] = y[j] - ta[j] + par[BIAS, j] + par[DRIFT, j] * t + r[j] + n[j] + s[j]
+    for j in range(6):
+        out[j] = last[j]
+    if refer:  # back about the flange origin (sign +1)
+        fx, fy, fz = last[0], last[1], last[2]
+        out[3] = last[3] + 1.0 * (py * fz - pz * fy)
+        out[4] = last[4] + 1.0 * (pz * fx - px * fz)
+        out[5] = last[5] + 1.0 * (px * fy - py * fx)

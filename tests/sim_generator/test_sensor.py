@@ -1,12 +1,16 @@
-"""The FT sensor model: streaming equals batch, and its statistics are the configured ones."""
+"""The FT sensor model: streaming equals batch, its statistics are the configured ones,
+and its streaming kernel reads as the per-channel floats it replaced."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sim_generator.sensing_config import SensorConfig
 from sim_generator.sensor import BLOCK, SensorModel, shift_torques
+from tests.sim_generator.reference import ListSensor
 
 
 def signal(n: int) -> np.ndarray:
@@ -113,3 +117,37 @@ def test_repeated_readings() -> None:
     assert same.mean() == pytest.approx(0.05, abs=0.003)
     # A repeat copies all six channels; otherwise no channel repeats.
     assert not ((np.diff(out, axis=0) == 0).any(axis=1) & ~same).any()
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(0, 2**31),
+    st.booleans(),
+    st.sampled_from([0.0, 0.05, 0.6]),
+    st.one_of(st.just((0.0, 0.0, 0.0)), st.tuples(*[st.floats(-0.2, 0.2)] * 3)),
+    st.floats(1e-3, 1e3),
+)
+def test_the_streaming_kernel_reads_as_the_per_channel_floats(
+    seed: int, tare: bool, repeat: float, point: tuple[float, float, float], scale: float
+) -> None:
+    """`SensorModel.step` (`sensor_step`) against the per-channel float recurrences it
+    replaced (`reference.ListSensor`), reading for reading, to the last bit: with and
+    without the tare, repeats and a torque point, on wrenches of any size."""
+    cfg = SensorConfig(tare=tare, repeat_probability=repeat)
+    new = SensorModel(cfg, 500.0, seed, torque_point_m=point)
+    old = ListSensor(cfg, 500.0, seed, torque_point_m=point)
+    w = np.random.default_rng(seed).normal(size=(300, 6)) * scale
+    w[100:120] = 0.0  # zeros, of either sign
+    w[110:120] *= -1.0
+    for x in w:
+        assert new.step(x).tobytes() == old.step(x).tobytes()
+
+
+def test_the_streaming_kernel_reads_as_the_floats_across_blocks() -> None:
+    new = SensorModel(SensorConfig(), 500.0, seed=5, torque_point_m=POINT_M)
+    old = ListSensor(SensorConfig(), 500.0, seed=5, torque_point_m=POINT_M)
+    got = np.array([new.step(x) for x in signal(BLOCK + 200)])  # the second block's draws
+    want = np.array([old.step(x) for x in signal(BLOCK + 200)])
+    assert got.tobytes() == want.tobytes()
+    new.reset()  # and again from the start
+    assert new.step(signal(1)[0]).tobytes() == got[0].tobytes()
