@@ -39,7 +39,7 @@ from sim_generator.config import PersonConfig
 from sim_generator.hand_hold import HandHold
 from sim_generator.impacts import half_sine
 from sim_generator.model import ModelIndex
-from sim_generator.person_body import PersonFrame, part_poses, person_frame, person_points
+from sim_generator.person_body import PersonFrame, arm_rows, person_frame, place_arm
 from sim_generator.scenario import Pulse, Scenario
 from sim_generator.truth import GroundTruth
 
@@ -106,6 +106,18 @@ class Person:
         self._weight_up_n = np.array([0.0, 0.0, scenario.obj.mass_kg * GRAVITY_M_S2])
         self.hold = HandHold(cfg, model, data, ix, self._weight_up_n)
         self.truth = GroundTruth()
+        # `place_body`'s kernel writes into MuJoCo's arrays; the three moving parts'
+        # rotations go through `mju_mat2Quat`, on views made once.
+        self._mocap = (data.mocap_pos, data.mocap_quat)
+        parts = ix.part_mocap
+        self._rows = np.array(
+            [ix.hand_mocap]
+            + [parts[k] for k in ("person_hand", "person_forearm", "person_upper_arm")]
+            + [parts["person_head"], parts["person_torso"]],
+            dtype=np.int64,
+        )
+        self._mats = np.zeros((3, 9))
+        self._quats = [(data.mocap_quat[k], self._mats[i]) for i, k in enumerate(self._rows[1:4])]
 
     # ---------------------------------------------------------------- set-up
     def aim(self) -> None:
@@ -125,7 +137,18 @@ class Person:
         # direction may point anywhere; the person's body does not stand in the arm).
         radial = np.array([self.hand_target_m[0], self.hand_target_m[1], 0.0])
         radial = radial / max(float(np.linalg.norm(radial)), 1e-9)
-        self.frame: PersonFrame = person_frame(self.hand_target_m, radial)
+        self.stand(person_frame(self.hand_target_m, radial))
+
+    def stand(self, frame: PersonFrame) -> None:
+        """Where the person stands (`aim` puts it behind the reach target)."""
+        self._frame = frame
+        # What `place_body` needs that does not move with the hand: present, absent.
+        self._arm_rows = (arm_rows(frame, None), arm_rows(frame, ABSENT_OFFSET_M))
+
+    @property
+    def frame(self) -> PersonFrame:
+        """Where the person stands (`stand`)."""
+        return self._frame
 
     def set_pull(self) -> np.ndarray:
         """`pull_dir_world`: the scenario's object-frame pull direction
@@ -314,19 +337,18 @@ class Person:
             xf[:3] += hand
             xf[3:] += np.array(cross3(arm, hand))
 
-    def place_body(self, hand_m: np.ndarray) -> dict[str, np.ndarray]:
+    def place_body(self, hand_m: np.ndarray) -> np.ndarray:
         """Put the hand at `hand_m` and the body around it (mocap, drawn and seen by
-        the ISO monitor only); the body's points (`person_points`)."""
-        d = self._data
-        d.mocap_pos[self._ix.hand_mocap] = hand_m
-        pts = person_points(self.frame, hand_m)
-        if self.phase == "absent":  # disturbance episodes: nobody in the cell
-            pts = {k: v + ABSENT_OFFSET_M for k, v in pts.items()}
-        for name, (pos, quat) in part_poses(pts).items():
-            k = self._ix.part_mocap[name]
-            d.mocap_pos[k] = pos
-            d.mocap_quat[k] = quat
-        return pts
+        the ISO monitor only); the body's points (6, 3): wrist, elbow, shoulder, head,
+        torso top and bottom (`person_points`; away by `ABSENT_OFFSET_M` when nobody
+        is in the cell, as in disturbance episodes)."""
+        absent = self.phase == "absent"
+        frame, still = self._arm_rows[absent]
+        body = np.empty((6, 3))
+        place_arm(hand_m, frame, absent, 2.0, still, *self._mocap, self._rows, body, self._mats)
+        for quat, mat in self._quats:
+            mujoco.mju_mat2Quat(quat, mat)
+        return body
 
     def tracked(self, t: float) -> bool:
         """False during the scenario's tracking loss (relative to the reach start)."""

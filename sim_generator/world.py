@@ -359,7 +359,7 @@ class HandoverWorld:
             gripper.update_dropped(t, self.truth)
         wt = -d.sensordata[:6]
         hand = person.hand_position(t) + self.person_offset_m
-        pts = person.place_body(hand)
+        body = person.place_body(hand)
         return Observation(
             t_s=t,
             q=d.qpos[:6].copy(),
@@ -368,7 +368,7 @@ class HandoverWorld:
             wrench_true=wt,
             hand_pos_m=hand,
             hand_tracked=person.tracked(t),
-            body_m=np.array([pts[k] for k in BODY_POINTS]),
+            body_m=body,
             object_in_hand=person.phase in HELD_PHASES and not gripper.dropped,
             object_dropped=gripper.dropped,
             hand_force_n=person.hand_force_n,

@@ -1,13 +1,19 @@
-"""The simulated person's body: the arm's two-link geometry and the parts' poses."""
+"""The simulated person's body: the arm's two-link geometry and the parts' poses, and
+the kernel that places them every tick against the rule on arrays."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from sim_generator.config import SimConfig
+from sim_generator.person import Person
 from sim_generator.person_body import (
     FOREARM_M,
     UPPER_ARM_M,
@@ -16,6 +22,9 @@ from sim_generator.person_body import (
     person_points,
     segment_pose,
 )
+from sim_generator.scenario import sample_scenario
+from sim_generator.world import HandoverWorld
+from tests.sim_generator import reference
 
 FRAME = PersonFrame(np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
 
@@ -84,3 +93,75 @@ def test_the_poses_on_floats_are_the_array_computations_floats() -> None:
         "person_head",
         "person_torso",
     }
+
+
+# ---------------------------------------------------------------- the kernel
+@functools.cache
+def one_person() -> Person:
+    """A world's person (its MuJoCo arrays), to place wherever a test says it stands."""
+    cfg = SimConfig()
+    return HandoverWorld(cfg, sample_scenario(cfg, seed=3, index=0)).person
+
+
+def placed(person: Person, hand: np.ndarray, fn: object) -> tuple[bytes, ...]:
+    """The body's points and every mocap pose after `fn(person, hand)`, as bytes."""
+    d = person._data
+    d.mocap_pos[:] = np.nan  # whatever `fn` leaves unwritten shows
+    d.mocap_quat[:] = np.nan
+    body = fn(person, hand)  # type: ignore[operator]
+    return body.tobytes(), d.mocap_pos.tobytes(), d.mocap_quat.tobytes()
+
+
+COORD = st.floats(-2.0, 2.0, allow_nan=False, allow_subnormal=False)
+# Where the hand is from the shoulder: anywhere, straight below or above it (the arm's
+# plane then comes from the medial side), on it, barely off it, beyond the arm's reach.
+REACH = st.one_of(
+    st.tuples(COORD, COORD, COORD),
+    st.tuples(st.just(0.0), st.just(0.0), COORD),
+    st.tuples(st.floats(-1e-7, 1e-7), st.floats(-1e-7, 1e-7), COORD),
+    st.just((0.0, 0.0, 0.0)),
+    st.tuples(*[st.floats(-1e-12, 1e-12)] * 3),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.tuples(COORD, COORD, COORD),
+    st.floats(-math.pi, math.pi),
+    st.booleans(),
+    REACH,
+    st.booleans(),
+)
+def test_the_kernel_places_the_person_as_the_rule_on_arrays(
+    shoulder: tuple[float, float, float],
+    heading: float,
+    flip: bool,
+    reach: tuple[float, float, float],
+    absent: bool,
+) -> None:
+    """`Person.place_body` (`place_arm` and `mju_mat2Quat`) against `person_points` and
+    `part_poses` (`reference.place_body`): points and poses to the last bit."""
+    away = np.array([math.cos(heading), math.sin(heading), 0.0])
+    medial = np.cross([0.0, 0.0, 1.0], away) * (-1.0 if flip else 1.0)
+    person = one_person()
+    person.stand(PersonFrame(np.array(shoulder), away, medial))
+    person.phase = "absent" if absent else "waiting"
+    hand = np.array(shoulder) + np.array(reach)
+    assert placed(person, hand, Person.place_body) == placed(person, hand, reference.place_body)
+
+
+def test_the_kernel_places_the_person_of_an_episode_as_the_rule_on_arrays() -> None:
+    """Over a closed-loop handover and a disturbance (nobody in the cell), tick by tick:
+    the hand where the world puts it, the person where `aim` stands it."""
+    cfg = SimConfig()
+    ticks = 0
+    for index in (1, 3):
+        world = HandoverWorld(cfg, sample_scenario(cfg, seed=1, index=index, mode="closed_loop"))
+        person = world.person
+        while world.t_s < 4.0:
+            obs = world.step(np.zeros(6), False)
+            new = placed(person, obs.hand_pos_m, Person.place_body)
+            assert new == placed(person, obs.hand_pos_m, reference.place_body)
+            assert obs.body_m.tobytes() == new[0]
+            ticks += 1
+    assert ticks == 4000
