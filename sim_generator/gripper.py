@@ -16,8 +16,8 @@ has left the pad centre.
 from __future__ import annotations
 
 import mujoco
-import numpy as np
 
+from handover_core.vec3 import norm3
 from handover_robot.robot import ROBOTIQ_2F85
 from sim_generator.config import GripperConfig
 from sim_generator.model import ModelIndex
@@ -100,8 +100,11 @@ class Gripper:
     def object_distance_m(self) -> float:
         """Distance between the object's grip centre and the pad centre."""
         d = self._data
-        v = d.xpos[self._obj_body] - d.site_xpos[self._pad_site]
-        return float(np.linalg.norm(v))
+        (ox, oy, oz), (px, py, pz) = (
+            d.xpos[self._obj_body].tolist(),
+            d.site_xpos[self._pad_site].tolist(),
+        )
+        return norm3((ox - px, oy - py, oz - pz))  # np.linalg.norm's sum of squares in order
 
     def object_loose(self) -> bool:
         """The object has left its place between the pads."""

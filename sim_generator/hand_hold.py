@@ -9,6 +9,10 @@ inertia, so that a long tool's weight moment about its handle cannot turn it out
 the hand. The pull at the release fades (`release_force_decay_s`). The grip is as
 strong as the share of the load the hand had taken when the gripper opened
 (`capacity`): a release early in the transfer can still drop the object.
+
+The grip's wrench is computed every tick while the person holds the object, by
+`grip_wrench`, a kernel of the arithmetic of the rule on arrays (numpy's, term for term;
+the tests compare the two bit for bit).
 """
 
 from __future__ import annotations
@@ -16,9 +20,16 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from handover_core.vec3 import cross3
+from handover_core.jit import kernel
+from handover_core.mat3 import mat_t_vec, mat_vec
 from sim_generator.config import PersonConfig
 from sim_generator.model import ModelIndex
+
+_SITE = mujoco.mjtObj.mjOBJ_SITE
+# `grip_wrench`'s vectors, rows of (5, 3): the anchor at the release, the retreat's
+# direction, the pull's direction, the weight carried (world up), the object's
+# principal moments of inertia.
+ANCHOR, AWAY, PULL_DIR, WEIGHT, INERTIA = range(5)
 
 
 class HandHold:
@@ -38,6 +49,21 @@ class HandHold:
         self._obj_body = ix.object_body
         self._handle_site = ix.handle_site
         self._weight_up_n = weight_up_n  # (3,): the object's weight, carried (world up)
+        # The kernel's inputs: its vectors and gains, MuJoCo's arrays, two buffers.
+        self._vec = np.zeros((5, 3))
+        self._vec[INERTIA] = model.body_inertia[self._obj_body]
+        self._gains = np.array(
+            [
+                cfg.hand_stiffness_n_per_m,
+                cfg.hand_damping_ns_per_m,
+                cfg.retract_speed_m_s,
+                2 * np.pi * cfg.hand_rot_bandwidth_hz,
+            ]
+        )
+        self._frames = (data.site_xpos, data.xipos, data.xmat, data.ximat)
+        self._quat_now = data.xquat[self._obj_body]
+        self._vel = np.zeros(6)
+        self._err = np.zeros(3)
         self.reset()
 
     def reset(self) -> None:
@@ -50,6 +76,8 @@ class HandHold:
         self._pull_n = 0.0
         self._pull_dir = np.zeros(3)
         self.wrench = np.zeros(6)  # on the object about its centre of mass (world)
+        self._vec[[ANCHOR, AWAY, PULL_DIR]] = 0.0
+        self._vec[WEIGHT] = self._weight_up_n
 
     def start(
         self,
@@ -70,40 +98,81 @@ class HandHold:
         self._pull_n = pull_n
         self._pull_dir = pull_dir
         self._away = away
+        self._vec[[ANCHOR, AWAY, PULL_DIR]] = self._anchor0_m, away, pull_dir
 
     def force(self, t: float) -> np.ndarray:
         """The hand's force (3,) on the object at the handle at time t; the whole
         wrench, with the grip's torque, goes to `wrench`."""
-        cfg, d, ob = self._cfg, self._data, self._obj_body
-        c = self.capacity
+        d = self._data
         since = t - self._t_open_s
-        anchor = self._anchor0_m + self._away * cfg.retract_speed_m_s * min(since, 1.0)
-        v_anchor = self._away * cfg.retract_speed_m_s if since < 1.0 else np.zeros(3)
-        vel = np.zeros(6)
-        mujoco.mj_objectVelocity(
-            self._model, d, mujoco.mjtObj.mjOBJ_SITE, self._handle_site, vel, 0
+        mujoco.mj_objectVelocity(self._model, d, _SITE, self._handle_site, self._vel, 0)
+        mujoco.mju_subQuat(self._err, self._quat_open, self._quat_now)
+        # numpy's exp, as the rule on arrays has it (its own SIMD code, which can round
+        # otherwise than libm's that a kernel would call).
+        fade = np.exp(-since / self._cfg.release_force_decay_s)
+        out = np.empty(6)
+        grip_wrench(
+            since,
+            self.capacity,
+            self._pull_n * fade,
+            self._vel,
+            self._err,
+            self._vec,
+            self._gains,
+            *self._frames,
+            self._handle_site,
+            self._obj_body,
+            out,
         )
-        pos = d.site_xpos[self._handle_site]
-        pull = self._pull_n * np.exp(-since / cfg.release_force_decay_s)
-        f = (
-            c
-            * (
-                cfg.hand_stiffness_n_per_m * (anchor - pos)
-                + cfg.hand_damping_ns_per_m * (v_anchor - vel[3:])
-                + self._weight_up_n
-            )
-            + pull * self._pull_dir
-        )
-        err = np.zeros(3)
-        mujoco.mju_subQuat(err, self._quat_open, d.xquat[ob])
-        r = d.xmat[ob].reshape(3, 3)
-        w = 2 * np.pi * cfg.hand_rot_bandwidth_hz
-        # Per principal axis k: stiffness I_k w², damping 2 I_k w (the same bandwidth).
-        ri = d.ximat[ob].reshape(3, 3)  # principal axes in the world
-        inertia = self._model.body_inertia[ob]
-        e_p = ri.T @ (r @ err)
-        w_p = ri.T @ vel[:3]
-        torque = c * (ri @ (inertia * (w * w * e_p - 2 * w * w_p)))
-        arm = pos - d.xipos[ob]
-        self.wrench = np.concatenate([f, torque + np.array(cross3(arm, f))])
-        return f
+        self.wrench = out
+        return out[:3]
+
+
+@kernel
+def grip_wrench(
+    since: float,
+    c: float,
+    pull: float,
+    vel: np.ndarray,
+    err: np.ndarray,
+    vec: np.ndarray,
+    gains: np.ndarray,
+    site_xpos: np.ndarray,
+    xipos: np.ndarray,
+    xmat: np.ndarray,
+    ximat: np.ndarray,
+    site: int,
+    ob: int,
+    out: np.ndarray,
+) -> None:
+    """The grip's wrench (6,) on the object about its centre of mass into `out`, its
+    force first: `since` the release, capacity `c`, the fading pull `pull`, the handle's
+    velocity `vel` (rotation, translation: `mj_objectVelocity`) and the orientation
+    error `err` (`mju_subQuat`) now; `vec` as `ANCHOR`.. name its rows, `gains`: the
+    stiffness, the damping, the retreat's speed and the rotation's 2π bandwidth."""
+    k, b, speed, w = gains[0], gains[1], gains[2], gains[3]
+    ramp = 1.0 if since > 1.0 else since  # Python's min(since, 1.0)
+    f = np.empty(3)
+    for j in range(3):
+        anchor = vec[ANCHOR, j] + vec[AWAY, j] * speed * ramp
+        v_anchor = vec[AWAY, j] * speed if since < 1.0 else 0.0
+        spring = k * (anchor - site_xpos[site, j]) + b * (v_anchor - vel[3 + j])
+        f[j] = c * (spring + vec[WEIGHT, j]) + pull * vec[PULL_DIR, j]
+    # Per principal axis: stiffness I_k w², damping 2 I_k w (the same bandwidth).
+    r0, r1, r2 = mat_vec(xmat, ob, err[0], err[1], err[2])
+    e0, e1, e2 = mat_t_vec(ximat, ob, r0, r1, r2)
+    p0, p1, p2 = mat_t_vec(ximat, ob, vel[0], vel[1], vel[2])
+    ww, w2 = w * w, 2 * w
+    u0 = vec[INERTIA, 0] * (ww * e0 - w2 * p0)
+    u1 = vec[INERTIA, 1] * (ww * e1 - w2 * p1)
+    u2 = vec[INERTIA, 2] * (ww * e2 - w2 * p2)
+    t0, t1, t2 = mat_vec(ximat, ob, u0, u1, u2)
+    a0, a1, a2 = (
+        site_xpos[site, 0] - xipos[ob, 0],
+        site_xpos[site, 1] - xipos[ob, 1],
+        site_xpos[site, 2] - xipos[ob, 2],
+    )
+    out[0], out[1], out[2] = f[0], f[1], f[2]
+    out[3] = c * t0 + (a1 * f[2] - a2 * f[1])
+    out[4] = c * t1 + (a2 * f[0] - a0 * f[2])
+    out[5] = c * t2 + (a0 * f[1] - a1 * f[0])

@@ -25,6 +25,10 @@ scenario's timings and the object's pose:
   (`Scenario.let_go_after_grasp_s`, the closed loop's fault).
 
 The rest of the body follows the hand kinematically (`sim_generator.person_body`).
+
+The hand's force is a 3-vector of floats (`handover_core.vec3`), with numpy's rounding
+(`handover_core.mat3` for the rotations): it is computed every tick the hand pushes,
+holds or pulls, where numpy's cost on 3-vectors would be most of the work.
 """
 
 from __future__ import annotations
@@ -34,7 +38,8 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from handover_core.vec3 import cross3
+from handover_core.mat3 import mat_vec
+from handover_core.vec3 import Vec3, add3, cross3, norm3
 from sim_generator.config import PersonConfig
 from sim_generator.hand_hold import HandHold
 from sim_generator.impacts import half_sine
@@ -102,8 +107,10 @@ class Person:
         self._data = data
         self._ix = ix
         offset = scenario.pull_offset_m
-        self._pull_offset = np.array(offset) if any(offset) else None
+        self._pull_offset = tuple(float(v) for v in offset) if any(offset) else None
         self._weight_up_n = np.array([0.0, 0.0, scenario.obj.mass_kg * GRAVITY_M_S2])
+        self._weight_up_l = tuple(self._weight_up_n.tolist())
+        self._frames = (data.site_xpos, data.xipos, data.xmat)
         self.hold = HandHold(cfg, model, data, ix, self._weight_up_n)
         self.truth = GroundTruth()
         # `place_body`'s kernel writes into MuJoCo's arrays; the three moving parts'
@@ -183,8 +190,8 @@ class Person:
         self.truth.record(t, phase)
 
     # ---------------------------------------------------------------- the phases
-    def force(self, t: float) -> np.ndarray | None:
-        """The phase transitions at time t, and the hand's force (3,) on the object at
+    def force(self, t: float) -> Vec3 | np.ndarray | None:
+        """The phase transitions at time t, and the hand's force (3) on the object at
         the handle for the coming period (None: none)."""
         sc = self._sc
         self._reach(t)
@@ -206,7 +213,10 @@ class Person:
             force = self._grasp_force(t)
         elif self.phase == "holding":
             force = self.hold.force(t)
-        self.hand_force_n = 0.0 if force is None else float(np.linalg.norm(force))
+            self.hand_force_n = norm3(force.tolist())
+            return force
+        # norm3: np.linalg.norm's sum (OpenBLAS's ddot adds the squares in order).
+        self.hand_force_n = 0.0 if force is None else norm3(force)
         return force
 
     def _withdraw(self, t: float) -> None:
@@ -222,25 +232,27 @@ class Person:
         if self.phase == "reaching" and t >= sc.reach_start_s + sc.reach_duration_s:
             self._enter("waiting", t)
         if self.phase == "waiting":
-            handle = self._data.site_xpos[self._ix.handle_site]
-            if np.linalg.norm(handle - self.hand_target_m) <= self._cfg.grasp_radius_m:
+            hx, hy, hz = self._data.site_xpos[self._ix.handle_site].tolist()
+            tx, ty, tz = self.hand_target_m.tolist()
+            if norm3((hx - tx, hy - ty, hz - tz)) <= self._cfg.grasp_radius_m:
                 self.truth.arrival_s = t
                 self._bump_times = [(t + b.start_s, b) for b in sc.bumps]
                 if sc.bumps:
                     self.truth.first_contact_s = self._bump_times[0][0]
                 self._enter("fumbling", t)
 
-    def _fumble(self, t: float) -> np.ndarray | None:
+    def _fumble(self, t: float) -> Vec3 | None:
         """Fumbling: the bumps' force on the object (None: none now); when the fumbling
         is over, the hand withdraws (no grasp) or closes on the object (None)."""
-        sc, d = self._sc, self._data
+        sc = self._sc
         force = None
         for tb, b in self._bump_times:
             f = half_sine(b, t - tb)
             if f > 0.0:
-                r = d.xmat[self._ix.object_body].reshape(3, 3)
-                v = f * (r @ np.array(b.direction))
-                force = v if force is None else force + v
+                xmat = self._frames[2]
+                rx, ry, rz = mat_vec(xmat, self._ix.object_body, *b.direction)
+                v = (f * rx, f * ry, f * rz)
+                force = v if force is None else add3(force, v)
         if t - self._t_phase >= sc.fumble_duration_s:
             force = None
             if sc.kind == "no_grasp":
@@ -254,7 +266,7 @@ class Person:
                 self._enter("transfer", t)
         return force
 
-    def _grasp_force(self, t: float) -> np.ndarray:
+    def _grasp_force(self, t: float) -> Vec3:
         """The hand closed on the object: it takes the weight over, then pulls."""
         sc, tr = self._sc, self.truth
         assert tr.grasp_s is not None
@@ -270,7 +282,10 @@ class Person:
         if self.phase == "pulling":
             assert tr.pull_s is not None
             self._pull_n = sc.pull_force_n(t - tr.pull_s)
-        return sc.load_share * self._load * self._weight_up_n + self._pull_n * self.pull_dir_world
+        carried = sc.load_share * self._load
+        (w0, w1, w2), (p0, p1, p2) = self._weight_up_l, self.pull_dir_world.tolist()
+        pull = self._pull_n
+        return carried * w0 + pull * p0, carried * w1 + pull * p1, carried * w2 + pull * p2
 
     def on_gripper_open(self, t: float) -> None:
         """The gripper first opened at t: the closed hand holds the object, a hand not
@@ -323,19 +338,26 @@ class Person:
             return self._hand_missed
         return self.hand_rest_m.copy()
 
-    def add_wrench(self, xf: np.ndarray, hand: np.ndarray | None) -> None:
+    def add_wrench(self, xf: list[float] | np.ndarray, hand: Vec3 | None) -> None:
         """Add the hand's wrench on the object about its centre of mass (world) into
-        `xf`: the grip's once holding, else the force `hand` at the handle (or off it
-        by the scenario's pull offset)."""
-        d = self._data
+        `xf` (6): the grip's once holding, else the force `hand` at the handle (or off
+        it by the scenario's pull offset)."""
         if self.phase == "holding":
-            xf[:] = self.hold.wrench
+            xf[:] = self.hold.wrench.tolist()
         if hand is not None:
-            arm = d.site_xpos[self._ix.handle_site] - d.xipos[self._ix.object_body]
+            site_xpos, xipos, xmat = self._frames
+            ob = self._ix.object_body
+            (hx, hy, hz), (cx, cy, cz) = (
+                site_xpos[self._ix.handle_site].tolist(),
+                xipos[ob].tolist(),
+            )
+            arm: Vec3 = (hx - cx, hy - cy, hz - cz)
             if self._pull_offset is not None:
-                arm = arm + d.xmat[self._ix.object_body].reshape(3, 3) @ self._pull_offset
-            xf[:3] += hand
-            xf[3:] += np.array(cross3(arm, hand))
+                arm = add3(arm, mat_vec(xmat, ob, *self._pull_offset))
+            moment = cross3(arm, hand)
+            for j in range(3):
+                xf[j] += hand[j]
+                xf[3 + j] += moment[j]
 
     def place_body(self, hand_m: np.ndarray) -> np.ndarray:
         """Put the hand at `hand_m` and the body around it (mocap, drawn and seen by

@@ -67,6 +67,7 @@ import numpy as np
 from mujoco import rollout
 
 from handover_core.errors import HandoverError
+from handover_core.vec3 import Vec3
 from handover_robot.robot import UR10E
 from sim_generator.config import SimConfig
 from sim_generator.gripper import Gripper
@@ -307,9 +308,9 @@ class HandoverWorld:
     def _set_forces(
         self,
         t: float,
-        force: np.ndarray | None,
-        impact_obj: np.ndarray | None,
-        impact_tool: np.ndarray | None,
+        force: Vec3 | np.ndarray | None,
+        impact_obj: Vec3 | None,
+        impact_tool: Vec3 | None,
     ) -> None:
         """Apply the hand's and the impacts' forces for the coming period (or clear
         them), and when none acts, note when anything can next happen."""
@@ -337,18 +338,18 @@ class HandoverWorld:
     def _apply(
         self,
         t: float,
-        hand: np.ndarray | None,
-        imp_obj: np.ndarray | None,
-        imp_tool: np.ndarray | None,
+        hand: Vec3 | None,
+        imp_obj: Vec3 | None,
+        imp_tool: Vec3 | None,
     ) -> None:
         """Set the object's and the gripper's applied wrenches for the coming period."""
-        d = self.data
-        xf = np.zeros(6)
+        xfrc = self.data.xfrc_applied
+        xf = [0.0] * 6
         self.person.add_wrench(xf, hand)
         if imp_obj is not None:
             self.impacts.add_object_wrench(xf, imp_obj, t)
-        d.xfrc_applied[self.ix.object_body] = xf
-        d.xfrc_applied[self.ix.tool_body] = self.impacts.tool_wrench(imp_tool, t)
+        xfrc[self.ix.object_body] = xf
+        xfrc[self.ix.tool_body] = self.impacts.tool_wrench(imp_tool, t)
         self._xfrc_set = True
 
     # ---------------------------------------------------------------- reading

@@ -1,19 +1,24 @@
-"""The person's soft grip on the object after the release (`HandHold`)."""
+"""The person's soft grip on the object after the release (`HandHold`), and its kernel
+against the rule on arrays."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 from sim_generator.config import SimConfig
 from sim_generator.hand_hold import HandHold
 from sim_generator.person import GRAVITY_M_S2
 from sim_generator.scenario import sample_scenario
 from sim_generator.world import HandoverWorld
+from tests.sim_generator import reference
 
 AWAY = np.array([0.0, 1.0, 0.0])
 PULL = np.array([1.0, 0.0, 0.0])
@@ -92,3 +97,37 @@ def test_reset_forgets_the_grip(fast_cfg: SimConfig) -> None:
     hold.reset()
     assert hold.capacity == 0.0
     np.testing.assert_array_equal(hold.wrench, np.zeros(6))
+
+
+@functools.cache
+def one_hold() -> tuple[HandoverWorld, HandHold]:
+    return held(SimConfig(), capacity=1.0, pull_n=0.0)
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.floats(0.0, 1.0),
+    st.floats(0.0, 40.0),
+    st.one_of(st.sampled_from([0.0, 1.0, 2.0]), st.floats(0.0, 3.0)),
+)
+@example(0, 0.0, 0.0, 1.0)
+def test_the_grip_kernel_is_the_rule_on_arrays(
+    seed: int, capacity: float, pull_n: float, since: float
+) -> None:
+    """`HandHold.force` (`grip_wrench`) against the rule on arrays it replaced
+    (`reference.hold_force`), force and wrench to the last bit, in drawn states of the
+    world (the object turned and moving anyhow), before, at and after the retreat's end."""
+    world, hold = one_hold()
+    rng = np.random.default_rng(seed)
+    reference.shake(world, rng)
+    away = unit(np.array([*rng.normal(size=2), 0.0]))
+    hold.start(1.0, capacity, pull_n, unit(rng.normal(size=3)), away)
+    f = hold.force(1.0 + since).tobytes()
+    wrench = hold.wrench.tobytes()
+    assert reference.hold_force(hold, 1.0 + since).tobytes() == f
+    assert hold.wrench.tobytes() == wrench

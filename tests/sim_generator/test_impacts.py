@@ -1,19 +1,22 @@
-"""The impacts: half-sine pulses at their scheduled times, on the object or the gripper."""
+"""The impacts: half-sine pulses at their scheduled times, on the object or the gripper;
+their forces on floats against the rule on arrays."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_generator.config import SimConfig
 from sim_generator.impacts import GRIPPER_HIT_Z_M, Impacts, half_sine
 from sim_generator.scenario import Pulse, Scenario, sample_scenario
 from sim_generator.world import HandoverWorld
+from tests.sim_generator import reference
 
 UP = (0.0, 0.0, 1.0)
 SIDE = (0.0, 1.0, 0.0)
@@ -119,3 +122,50 @@ def test_an_off_centre_hit_turns_about_the_centre_of_mass(fast_cfg: SimConfig) -
     imp.add_object_wrench(xf, force, 0.65)
     np.testing.assert_array_equal(xf[3:], np.zeros(3))
     np.testing.assert_array_equal(imp.tool_wrench(None, 0.55), np.zeros(6))
+
+
+@functools.cache
+def one_world() -> HandoverWorld:
+    cfg = SimConfig()
+    return HandoverWorld(cfg, disturbance(cfg))
+
+
+VEC = st.tuples(*[st.floats(-1.0, 1.0, allow_subnormal=True)] * 3)
+PULSE = st.builds(
+    Pulse,
+    st.floats(0.0, 0.3),
+    st.floats(0.01, 0.2),
+    st.floats(0.0, 60.0),
+    VEC,
+    st.sampled_from(["object", "gripper"]),
+    st.one_of(st.just((0.0, 0.0, 0.0)), st.tuples(*[st.floats(-0.05, 0.05)] * 3)),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.lists(PULSE, min_size=1, max_size=4), st.floats(0.0, 0.5))
+def test_the_impacts_on_floats_are_the_rule_on_arrays(
+    seed: int, pulses: list[Pulse], t: float
+) -> None:
+    """`Impacts.forces`, `add_object_wrench` and `tool_wrench` against their array forms
+    (`reference`), to the last bit: overlapping pulses on both targets, off-centre, in
+    drawn states of the world."""
+    world = one_world()
+    reference.shake(world, np.random.default_rng(seed))
+    imp = Impacts(replace(world.scenario, impacts=tuple(pulses)), world.data, world.ix)
+    new = imp.forces(t, never_loose)
+    new_n, new_next = imp.force_n, imp.next_s
+    imp.reset()
+    old = reference.impacts_forces(imp, t, never_loose)
+    assert (imp.force_n, imp.next_s) == (new_n, new_next)
+    for a, b in zip(new, old, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert np.array(a).tobytes() == b.tobytes()
+    force = (1.5, -0.0, 2.0e-3)
+    xf, xf_old = [0.0] * 6, np.zeros(6)
+    imp.add_object_wrench(xf, force, t)
+    reference.add_object_wrench(imp, xf_old, np.array(force), t)
+    assert np.array(xf).tobytes() == xf_old.tobytes()
+    tool = np.array(imp.tool_wrench(force, t))
+    assert tool.tobytes() == reference.tool_wrench(imp, np.array(force), t).tobytes()

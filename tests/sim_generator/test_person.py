@@ -1,13 +1,15 @@
-"""The simulated person: its phases, the hand's motion and what it reports."""
+"""The simulated person: its phases, the hand's motion and what it reports, and its
+forces on floats against the rule on arrays."""
 
 from __future__ import annotations
 
+import functools
 import typing
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_generator.config import SimConfig
@@ -20,6 +22,7 @@ from sim_generator.person import (
 )
 from sim_generator.scenario import Pulse, Scenario, sample_scenario
 from sim_generator.world import HandoverWorld, Observation
+from tests.sim_generator import reference
 
 DT_S = 0.002
 
@@ -199,3 +202,74 @@ def test_the_phases_quiet_times(fast_cfg: SimConfig) -> None:
     run(world, sc.reach_start_s + 0.01)
     assert person.phase == "reaching"
     assert person.next_event_s(world.t_s) == sc.reach_start_s + sc.reach_duration_s
+
+
+# ---------------------------------------------------------------- the forces on floats
+VEC = st.tuples(*[st.floats(-50.0, 50.0, allow_subnormal=True)] * 3)
+
+
+@functools.cache
+def one_world() -> HandoverWorld:
+    cfg = SimConfig()
+    return HandoverWorld(cfg, sample_scenario(cfg, seed=1, index=1, mode="closed_loop"))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.one_of(st.none(), VEC),
+    st.booleans(),
+    st.one_of(st.none(), st.tuples(*[st.floats(-0.05, 0.05)] * 3)),
+)
+def test_the_hands_wrench_on_floats_is_the_rule_on_arrays(
+    seed: int, hand: tuple[float, float, float] | None, holding: bool, offset: tuple | None
+) -> None:
+    """`Person.add_wrench` against `reference.add_wrench` (numpy's): the hand's force at
+    the handle or off it, the grip's wrench once holding, in drawn states of the world."""
+    world = one_world()
+    person = world.person
+    rng = np.random.default_rng(seed)
+    reference.shake(world, rng)
+    person.phase = "holding" if holding else "pulling"
+    person.hold.wrench = rng.normal(size=6)
+    person._pull_offset = offset
+    new = [0.0] * 6
+    person.add_wrench(new, hand)
+    old = np.zeros(6)
+    reference.add_wrench(person, old, None if hand is None else np.array(hand))
+    assert np.array(new).tobytes() == old.tobytes()
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.floats(0.0, 1.0),
+    st.floats(0.0, 3.0),
+    st.lists(st.tuples(st.floats(-0.1, 0.0), st.floats(0.01, 0.2), VEC), max_size=3),
+)
+def test_the_hands_forces_on_floats_are_the_rule_on_arrays(
+    seed: int, load_s: float, pulled_s: float, bumps: list
+) -> None:
+    """The pull of `_grasp_force` and the bumps of `_fumble` against their array forms
+    (`reference`): load and pull at drawn times, overlapping bumps in drawn directions."""
+    world = one_world()
+    person, sc = world.person, world.scenario
+    rng = np.random.default_rng(seed)
+    reference.shake(world, rng)
+    person.pull_dir_world = rng.normal(size=3)
+    person.phase, person.truth.grasp_s, person.truth.pull_s = "pulling", 0.0, 1.0
+    t = 1.0 + pulled_s
+    person.truth.grasp_s = t - load_s * sc.transfer_duration_s
+    new = person._grasp_force(t)
+    assert np.array(new).tobytes() == reference.grasp_force(person, t).tobytes()
+    # Bumps that started up to 0.1 s ago, the fumbling not over.
+    person.phase, person._t_phase = "fumbling", t
+    person._bump_times = [
+        (t + start, Pulse(0.0, length, 10.0, tuple(np.array(d) / 50.0), "object"))
+        for start, length, d in bumps
+    ]
+    new = person._fumble(t)
+    old = reference.fumble(person, t)
+    assert (new is None) == (old is None)
+    if new is not None:
+        assert np.array(new).tobytes() == old.tobytes()
