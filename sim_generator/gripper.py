@@ -49,6 +49,8 @@ class Gripper:
         self._finger0 = int(ix.finger_qpos[0])
         act = ix.finger_actuator
         self._ctrl = slice(act, act + 2)
+        self._finger_ctrl = (data.ctrl, act)
+        self._heights = (data.xipos, data.site_xpos)  # the drop's check, every tick
         self._half_stroke = ROBOTIQ_2F85.stroke_m / 2
         # Per period, the target moves at most the 2F-85's finger speed.
         self._target_step_m = cfg.finger_speed_m_s * dt_s
@@ -90,12 +92,13 @@ class Gripper:
         x = self._target_m
         x = min(x + dx, target) if target > x else max(x - dx, target)
         self._target_m = x
-        self._data.ctrl[self._ctrl] = x
+        ctrl, a = self._finger_ctrl
+        ctrl[a] = ctrl[a + 1] = x
 
     @property
     def opening_m(self) -> float:
         """The distance between the pads."""
-        return 2.0 * float(self._data.qpos[self._finger0])
+        return 2.0 * self._data.qpos.item(self._finger0)
 
     def object_distance_m(self) -> float:
         """Distance between the object's grip centre and the pad centre."""
@@ -115,9 +118,9 @@ class Gripper:
         gripper let it go or, the gripper closed, below the pads."""
         if self.dropped:
             return
-        d = self._data
-        z = float(d.xipos[self._obj_body, 2])
-        ref = self._z_open if self.is_open else float(d.site_xpos[self._pad_site, 2])
+        xipos, site_xpos = self._heights
+        z = xipos.item(self._obj_body, 2)
+        ref = self._z_open if self.is_open else site_xpos.item(self._pad_site, 2)
         if z < ref - DROP_HEIGHT_M:
             self.dropped = True
             truth.dropped_s = t_s

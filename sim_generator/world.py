@@ -17,6 +17,10 @@ API (stable; the controller of `controller/` and the episode generator both use 
   ur_rtde speedJ; clipped to the UR10e speed limits), `gripper_open` True commands the
   fingers open (False: closed, squeezing with the scenario's grip force). NaN/inf or a
   wrong shape raises `SimulationError`.
+  A step's work outside `mj_step` is a few kernels (`handover_core.jit`: the command
+  here, the person's body, the grip, the sensor) and 3-vectors of floats, each with the
+  arithmetic of the rule on arrays it replaced, to the last bit (the tests run whole
+  episodes both ways).
 - `Observation` (immutable, a NamedTuple): `t_s`; `q`, `qdot` (6,) rad, rad/s; `wrench` (6,) FT
   reading through the sensor model (fx fy fz N, tx ty tz N·m, flange frame = DH frame
   6, the load the tool exerts on the flange: at rest +z carries the tool's weight when
@@ -67,6 +71,7 @@ import numpy as np
 from mujoco import rollout
 
 from handover_core.errors import HandoverError
+from handover_core.jit import kernel
 from handover_core.vec3 import Vec3
 from handover_robot.robot import UR10E
 from sim_generator.config import SimConfig
@@ -132,10 +137,11 @@ class HandoverWorld:
         self.model = build_model(cfg, scenario.obj)
         self.data = mujoco.MjData(self.model)
         m, d = self.model, self.data
+        self._readings = (d.sensordata, d.qpos, d.qvel)  # MuJoCo's arrays, looked up once
         self.ix = ix = ModelIndex.of(m)
         self.dt_s = cfg.physics.control_dt_s
         self.substeps = cfg.physics.substeps
-        self._qd_max_l: list[float] = list(UR10E.qd_max_rad_s)
+        self._qd_max = np.array(UR10E.qd_max_rad_s, dtype=np.float64)
         self.person = Person(cfg.person, scenario, m, d, ix)
         self.impacts = Impacts(scenario, d, ix)
         self.gripper = Gripper(cfg.gripper, m, d, ix, scenario.grip_force_n, self.dt_s)
@@ -210,15 +216,9 @@ class HandoverWorld:
         qdot = np.asarray(qdot_cmd, dtype=np.float64)
         if qdot.shape != (6,):
             raise SimulationError(f"qdot_cmd: expected shape (6,), got {qdot.shape}")
-        # On six floats: the same checks and clip as np.isfinite / np.clip, without their
-        # per-call cost (~15 us a tick together).
-        vals = qdot.tolist()
-        if not all(map(math.isfinite, vals)):
+        if not command_arm(qdot, self._qd_max, self.data.ctrl):
             raise SimulationError(f"qdot_cmd: not finite at t = {self.t_s:.3f} s: {qdot}")
-        clipped = [
-            -m if v < -m else (m if v > m else v) for v, m in zip(vals, self._qd_max_l, strict=True)
-        ]
-        self.advance(clipped, bool(gripper_open), finger_speed_limited=True)
+        self.advance(None, bool(gripper_open), finger_speed_limited=True)
         return self._observe()
 
     def advance(
@@ -354,29 +354,30 @@ class HandoverWorld:
 
     # ---------------------------------------------------------------- reading
     def _observe(self) -> Observation:
-        d, t = self.data, self.t_s
+        t, (sensordata, qpos, qvel) = self.t_s, self._readings
         person, gripper = self.person, self.gripper
         if not gripper.is_open:
             gripper.update_dropped(t, self.truth)
-        wt = -d.sensordata[:6]
+        wt = -sensordata[:6]
         hand = person.hand_position(t) + self.person_offset_m
         body = person.place_body(hand)
+        # Positional, in the fields' order: by keyword it costs twice (0.7 us against 0.3).
         return Observation(
-            t_s=t,
-            q=d.qpos[:6].copy(),
-            qdot=d.qvel[:6].copy(),
-            wrench=self.sensor.step(wt),
-            wrench_true=wt,
-            hand_pos_m=hand,
-            hand_tracked=person.tracked(t),
-            body_m=body,
-            object_in_hand=person.phase in HELD_PHASES and not gripper.dropped,
-            object_dropped=gripper.dropped,
-            hand_force_n=person.hand_force_n,
-            impact_force_n=self.impacts.force_n,
-            person_pulling_s=person.pulling_s(t),
-            phase=person.phase,
-            gripper_opening_m=gripper.opening_m,
+            t,
+            qpos[:6].copy(),
+            qvel[:6].copy(),
+            self.sensor.step(wt),
+            wt,
+            hand,
+            person.tracked(t),
+            body,
+            person.phase in HELD_PHASES and not gripper.dropped,
+            gripper.dropped,
+            person.hand_force_n,
+            self.impacts.force_n,
+            person.pulling_s(t),
+            person.phase,
+            gripper.opening_m,
         )
 
     @property
@@ -400,3 +401,19 @@ class HandoverWorld:
     def object_distance_m(self) -> float:
         """Distance between the object's grip centre and the pad centre."""
         return self.gripper.object_distance_m()
+
+
+@kernel
+def command_arm(qdot: np.ndarray, qd_max: np.ndarray, ctrl: np.ndarray) -> bool:
+    """`qdot` (6,) clipped to ±`qd_max` into the arm's two actuator blocks of `ctrl`
+    (`ctrl[0:6]`, `ctrl[6:12]`, as `advance` sets them); False, and `ctrl` untouched,
+    if any is not finite."""
+    for j in range(6):
+        if not math.isfinite(qdot[j]):
+            return False
+    for j in range(6):
+        v, m = qdot[j], qd_max[j]
+        v = -m if v < -m else (m if v > m else v)
+        ctrl[j] = v
+        ctrl[6 + j] = v
+    return True
