@@ -25,6 +25,10 @@ scenario's timings and the object's pose:
   (`Scenario.let_go_after_grasp_s`, the closed loop's fault).
 
 The rest of the body follows the hand kinematically (`sim_generator.person_body`).
+
+The hand's force is a 3-vector of floats (`handover_core.vec3`), with numpy's rounding
+(`handover_core.mat3` for the rotations): it is computed every tick the hand pushes,
+holds or pulls, where numpy's cost on 3-vectors would be most of the work.
 """
 
 from __future__ import annotations
@@ -34,12 +38,13 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from handover_core.vec3 import cross3
+from handover_core.mat3 import mat_vec
+from handover_core.vec3 import Vec3, add3, cross3, norm3
 from sim_generator.config import PersonConfig
 from sim_generator.hand_hold import HandHold
 from sim_generator.impacts import half_sine
 from sim_generator.model import ModelIndex
-from sim_generator.person_body import PersonFrame, part_poses, person_frame, person_points
+from sim_generator.person_body import PersonFrame, arm_rows, person_frame, place_arm
 from sim_generator.scenario import Pulse, Scenario
 from sim_generator.truth import GroundTruth
 
@@ -102,10 +107,24 @@ class Person:
         self._data = data
         self._ix = ix
         offset = scenario.pull_offset_m
-        self._pull_offset = np.array(offset) if any(offset) else None
+        self._pull_offset = tuple(float(v) for v in offset) if any(offset) else None
         self._weight_up_n = np.array([0.0, 0.0, scenario.obj.mass_kg * GRAVITY_M_S2])
+        self._weight_up_l = tuple(self._weight_up_n.tolist())
+        self._frames = (data.site_xpos, data.xipos, data.xmat)
         self.hold = HandHold(cfg, model, data, ix, self._weight_up_n)
         self.truth = GroundTruth()
+        # `place_body`'s kernel writes into MuJoCo's arrays; the three moving parts'
+        # rotations go through `mju_mat2Quat`, on views made once.
+        self._mocap = (data.mocap_pos, data.mocap_quat)
+        parts = ix.part_mocap
+        self._rows = np.array(
+            [ix.hand_mocap]
+            + [parts[k] for k in ("person_hand", "person_forearm", "person_upper_arm")]
+            + [parts["person_head"], parts["person_torso"]],
+            dtype=np.int64,
+        )
+        self._mats = np.zeros((3, 9))
+        self._quats = [(data.mocap_quat[k], self._mats[i]) for i, k in enumerate(self._rows[1:4])]
 
     # ---------------------------------------------------------------- set-up
     def aim(self) -> None:
@@ -125,7 +144,18 @@ class Person:
         # direction may point anywhere; the person's body does not stand in the arm).
         radial = np.array([self.hand_target_m[0], self.hand_target_m[1], 0.0])
         radial = radial / max(float(np.linalg.norm(radial)), 1e-9)
-        self.frame: PersonFrame = person_frame(self.hand_target_m, radial)
+        self.stand(person_frame(self.hand_target_m, radial))
+
+    def stand(self, frame: PersonFrame) -> None:
+        """Where the person stands (`aim` puts it behind the reach target)."""
+        self._frame = frame
+        # What `place_body` needs that does not move with the hand: present, absent.
+        self._arm_rows = (arm_rows(frame, None), arm_rows(frame, ABSENT_OFFSET_M))
+
+    @property
+    def frame(self) -> PersonFrame:
+        """Where the person stands (`stand`)."""
+        return self._frame
 
     def set_pull(self) -> np.ndarray:
         """`pull_dir_world`: the scenario's object-frame pull direction
@@ -160,8 +190,8 @@ class Person:
         self.truth.record(t, phase)
 
     # ---------------------------------------------------------------- the phases
-    def force(self, t: float) -> np.ndarray | None:
-        """The phase transitions at time t, and the hand's force (3,) on the object at
+    def force(self, t: float) -> Vec3 | np.ndarray | None:
+        """The phase transitions at time t, and the hand's force (3) on the object at
         the handle for the coming period (None: none)."""
         sc = self._sc
         self._reach(t)
@@ -183,7 +213,10 @@ class Person:
             force = self._grasp_force(t)
         elif self.phase == "holding":
             force = self.hold.force(t)
-        self.hand_force_n = 0.0 if force is None else float(np.linalg.norm(force))
+            self.hand_force_n = norm3(force.tolist())
+            return force
+        # norm3: np.linalg.norm's sum (OpenBLAS's ddot adds the squares in order).
+        self.hand_force_n = 0.0 if force is None else norm3(force)
         return force
 
     def _withdraw(self, t: float) -> None:
@@ -199,25 +232,27 @@ class Person:
         if self.phase == "reaching" and t >= sc.reach_start_s + sc.reach_duration_s:
             self._enter("waiting", t)
         if self.phase == "waiting":
-            handle = self._data.site_xpos[self._ix.handle_site]
-            if np.linalg.norm(handle - self.hand_target_m) <= self._cfg.grasp_radius_m:
+            hx, hy, hz = self._data.site_xpos[self._ix.handle_site].tolist()
+            tx, ty, tz = self.hand_target_m.tolist()
+            if norm3((hx - tx, hy - ty, hz - tz)) <= self._cfg.grasp_radius_m:
                 self.truth.arrival_s = t
                 self._bump_times = [(t + b.start_s, b) for b in sc.bumps]
                 if sc.bumps:
                     self.truth.first_contact_s = self._bump_times[0][0]
                 self._enter("fumbling", t)
 
-    def _fumble(self, t: float) -> np.ndarray | None:
+    def _fumble(self, t: float) -> Vec3 | None:
         """Fumbling: the bumps' force on the object (None: none now); when the fumbling
         is over, the hand withdraws (no grasp) or closes on the object (None)."""
-        sc, d = self._sc, self._data
+        sc = self._sc
         force = None
         for tb, b in self._bump_times:
             f = half_sine(b, t - tb)
             if f > 0.0:
-                r = d.xmat[self._ix.object_body].reshape(3, 3)
-                v = f * (r @ np.array(b.direction))
-                force = v if force is None else force + v
+                xmat = self._frames[2]
+                rx, ry, rz = mat_vec(xmat, self._ix.object_body, *b.direction)
+                v = (f * rx, f * ry, f * rz)
+                force = v if force is None else add3(force, v)
         if t - self._t_phase >= sc.fumble_duration_s:
             force = None
             if sc.kind == "no_grasp":
@@ -231,7 +266,7 @@ class Person:
                 self._enter("transfer", t)
         return force
 
-    def _grasp_force(self, t: float) -> np.ndarray:
+    def _grasp_force(self, t: float) -> Vec3:
         """The hand closed on the object: it takes the weight over, then pulls."""
         sc, tr = self._sc, self.truth
         assert tr.grasp_s is not None
@@ -247,7 +282,10 @@ class Person:
         if self.phase == "pulling":
             assert tr.pull_s is not None
             self._pull_n = sc.pull_force_n(t - tr.pull_s)
-        return sc.load_share * self._load * self._weight_up_n + self._pull_n * self.pull_dir_world
+        carried = sc.load_share * self._load
+        (w0, w1, w2), (p0, p1, p2) = self._weight_up_l, self.pull_dir_world.tolist()
+        pull = self._pull_n
+        return carried * w0 + pull * p0, carried * w1 + pull * p1, carried * w2 + pull * p2
 
     def on_gripper_open(self, t: float) -> None:
         """The gripper first opened at t: the closed hand holds the object, a hand not
@@ -300,33 +338,39 @@ class Person:
             return self._hand_missed
         return self.hand_rest_m.copy()
 
-    def add_wrench(self, xf: np.ndarray, hand: np.ndarray | None) -> None:
+    def add_wrench(self, xf: list[float] | np.ndarray, hand: Vec3 | None) -> None:
         """Add the hand's wrench on the object about its centre of mass (world) into
-        `xf`: the grip's once holding, else the force `hand` at the handle (or off it
-        by the scenario's pull offset)."""
-        d = self._data
+        `xf` (6): the grip's once holding, else the force `hand` at the handle (or off
+        it by the scenario's pull offset)."""
         if self.phase == "holding":
-            xf[:] = self.hold.wrench
+            xf[:] = self.hold.wrench.tolist()
         if hand is not None:
-            arm = d.site_xpos[self._ix.handle_site] - d.xipos[self._ix.object_body]
+            site_xpos, xipos, xmat = self._frames
+            ob = self._ix.object_body
+            (hx, hy, hz), (cx, cy, cz) = (
+                site_xpos[self._ix.handle_site].tolist(),
+                xipos[ob].tolist(),
+            )
+            arm: Vec3 = (hx - cx, hy - cy, hz - cz)
             if self._pull_offset is not None:
-                arm = arm + d.xmat[self._ix.object_body].reshape(3, 3) @ self._pull_offset
-            xf[:3] += hand
-            xf[3:] += np.array(cross3(arm, hand))
+                arm = add3(arm, mat_vec(xmat, ob, *self._pull_offset))
+            moment = cross3(arm, hand)
+            for j in range(3):
+                xf[j] += hand[j]
+                xf[3 + j] += moment[j]
 
-    def place_body(self, hand_m: np.ndarray) -> dict[str, np.ndarray]:
+    def place_body(self, hand_m: np.ndarray) -> np.ndarray:
         """Put the hand at `hand_m` and the body around it (mocap, drawn and seen by
-        the ISO monitor only); the body's points (`person_points`)."""
-        d = self._data
-        d.mocap_pos[self._ix.hand_mocap] = hand_m
-        pts = person_points(self.frame, hand_m)
-        if self.phase == "absent":  # disturbance episodes: nobody in the cell
-            pts = {k: v + ABSENT_OFFSET_M for k, v in pts.items()}
-        for name, (pos, quat) in part_poses(pts).items():
-            k = self._ix.part_mocap[name]
-            d.mocap_pos[k] = pos
-            d.mocap_quat[k] = quat
-        return pts
+        the ISO monitor only); the body's points (6, 3): wrist, elbow, shoulder, head,
+        torso top and bottom (`person_points`; away by `ABSENT_OFFSET_M` when nobody
+        is in the cell, as in disturbance episodes)."""
+        absent = self.phase == "absent"
+        frame, still = self._arm_rows[absent]
+        body = np.empty((6, 3))
+        place_arm(hand_m, frame, absent, 2.0, still, *self._mocap, self._rows, body, self._mats)
+        for quat, mat in self._quats:
+            mujoco.mju_mat2Quat(quat, mat)
+        return body
 
     def tracked(self, t: float) -> bool:
         """False during the scenario's tracking loss (relative to the reach start)."""
