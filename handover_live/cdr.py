@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from handover_core.units import NS_PER_S
 from handover_live.msgs import (
+    DiagnosticStatus,
     Float64MultiArray,
     JointState,
     JointTrajectory,
@@ -196,6 +197,28 @@ def decode_joint_trajectory(
         o += 8
         points.append((positions, velocities, sec * NS_PER_S + nanosec))
     return ns, names, points
+
+
+def decode_diagnostic_status(raw: bytes) -> tuple[int, str, str, str, list[tuple[str, str]]]:
+    """Level, name, message, hardware_id and the key-values (as `state_fields` gives
+    them): the node's state, which a cell reads at up to 500 Hz."""
+    if raw[:2] != CDR_LE:
+        msg = DiagnosticStatus.deserialize(raw)
+        values = [(kv.key, kv.value) for kv in msg.values]
+        return msg.level, msg.name, msg.message, msg.hardware_id, values
+    level = raw[4]
+    name, o = _string(raw, 5)
+    message, o = _string(raw, o)
+    hardware_id, o = _string(raw, o)
+    o = (o + 3) & ~3
+    (count,) = _U32.unpack_from(raw, o)
+    o += 4
+    pairs = []
+    for _ in range(count):
+        key, o = _string(raw, o)
+        value, o = _string(raw, o)
+        pairs.append((key, value))
+    return level, name, message, hardware_id, pairs
 
 
 # ---- encoders for the 500 Hz paths ---------------------------------------------------

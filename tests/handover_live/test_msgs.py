@@ -13,6 +13,7 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_typestore
 
 from handover_live.cdr import (
+    decode_diagnostic_status,
     decode_float64_multi_array,
     decode_joint_state,
     decode_joint_trajectory,
@@ -359,6 +360,10 @@ def trajectory_of(msg: JointTrajectory) -> tuple:
     return stamp_to_ns(msg.header.stamp), list(msg.joint_names), points
 
 
+def status_of(msg: DiagnosticStatus) -> tuple:
+    return msg.level, msg.name, msg.message, msg.hardware_id, [(v.key, v.value) for v in msg.values]
+
+
 DECODERS = {
     "joint_state": (JointState, joint_states, decode_joint_state, joint_state_of),
     "pose_stamped": (PoseStamped, pose_stampeds, decode_pose_stamped, pose_stamped_of),
@@ -370,6 +375,7 @@ DECODERS = {
         multi_array_of,
     ),
     "joint_trajectory": (JointTrajectory, trajectories, decode_joint_trajectory, trajectory_of),
+    "diagnostic_status": (DiagnosticStatus, statuses, decode_diagnostic_status, status_of),
 }
 
 
