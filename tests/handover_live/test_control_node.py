@@ -14,9 +14,9 @@ from controller.config import ControllerConfig
 from controller.handover import ControllerInput, Phase, StepOutput
 from handover_core.errors import InputError
 from handover_core.ur import UR_JOINT_NAMES
-from handover_live import control
+from handover_live import control_node
 from handover_live.config_control import ControlConfig, ControlTopics
-from handover_live.control import ControlNode, Tick
+from handover_live.control_node import ControlNode, Tick
 from handover_live.ur import ToolDescription
 
 S = 1_700_000_000_123_456_789  # a wall-clock stamp (ns)
@@ -454,10 +454,10 @@ def test_command_clipped_to_the_arm_limits(
 # ---- the grasp gate ------------------------------------------------------------------
 @pytest.fixture
 def clock(monkeypatch: pytest.MonkeyPatch) -> SimpleNamespace:
-    """`time.monotonic` as `handover_live.control` sees it, set by the test."""
+    """`time.monotonic` as `handover_live.control_node` sees it, set by the test."""
     c = SimpleNamespace(now=1000.0)
     c.monotonic = lambda: c.now
-    monkeypatch.setattr(control, "time", c)
+    monkeypatch.setattr(control_node, "time", c)
     return c
 
 
