@@ -15,13 +15,15 @@ import numpy as np
 from controller.handover import Phase
 from handover_core.units import NS_PER_S, seconds_to_ns, tick_time_s
 from handover_core.ur import UR_JOINT_NAMES
-from handover_live.cdr import (
-    decode_float64_multi_array,
-    decode_joint_trajectory,
-    encode_joint_state,
-    encode_pose_array,
-    encode_pose_stamped,
-    encode_wrench_stamped,
+from handover_live.cdr import decode_diagnostic_status, decode_float64_multi_array
+from handover_live.cdr_fixed import (
+    BOOL_FALSE,
+    BOOL_TRUE,
+    JointStateEncoder,
+    JointTrajectoryDecoder,
+    PoseArrayEncoder,
+    SixDoublesEncoder,
+    encode_clock,
 )
 from handover_live.config_sim_cell import SimCellConfig
 from handover_live.dds import (
@@ -42,7 +44,6 @@ from handover_live.msgs import (
     PoseStamped,
     String,
     WrenchStamped,
-    clock,
 )
 from handover_live.ur import (
     BASE_FRAME,
@@ -50,7 +51,6 @@ from handover_live.ur import (
     WRENCH_FRAME,
     JointOrder,
     TrajectoryFollower,
-    read_state,
     trajectory_rejection,
 )
 
@@ -106,6 +106,13 @@ class CellWire:
             t.tool: [String],
         }
         self.order = JointOrder(UR_JOINT_NAMES, self.command_topic)
+        # The streams' layouts are fixed (the joints, the frames): packed into them, and
+        # the node's commands read at the offsets of the last one (`handover_live.cdr_fixed`).
+        self.joints_out = JointStateEncoder(UR_JOINT_NAMES)
+        self.wrench_out = SixDoublesEncoder(WRENCH_FRAME)
+        self.hand_out = SixDoublesEncoder(BASE_FRAME, pose=True)
+        self.body_out = PoseArrayEncoder(BASE_FRAME, 0)
+        self.trajectory_in = JointTrajectoryDecoder()
 
 
 @dataclass
@@ -143,7 +150,7 @@ def take_commands(
         n += 1
         answered = answered or src >= tick_ns
         if wire.trajectory:
-            stamp, names, points = decode_joint_trajectory(raw)
+            stamp, names, points = wire.trajectory_in.decode(raw)
             if 0 < stamp < t0_ns:  # stamped before this episode: the last one's
                 continue
             why = trajectory_rejection(wire.order, names, points)
@@ -195,12 +202,21 @@ def await_answer(
         wire.waitset.wait(wait_ns(min(left, 0.1) * 1e3))
 
 
+def _state(raw: bytes) -> dict[str, str]:
+    """The state message as `handover_live.ur.read_state` reads it."""
+    _, _, message, _, values = decode_diagnostic_status(raw)
+    out = dict(values)
+    out["phase"] = message
+    return out
+
+
 def take_release_state(wire: CellWire, applied: AppliedCommand, out: WireOut) -> None:
-    for s in wire.release.take(N=16):
-        if isinstance(s, Bool) and s.data:
+    # Raw takes: a Python `take` deserializes every sample in pure Python (~70 us a state).
+    for raw, _ in take_raw(wire.release, 16):
+        if Bool.deserialize(raw).data:
             applied.gripper_open = True
     # (A node that leaves disposes of its writer: an invalid sample, no state.)
-    states = [read_state(s) for s in wire.state.take(N=50) if isinstance(s, DiagnosticStatus)]
+    states = [_state(raw) for raw, _ in take_raw(wire.state, 50)]
     for st in states:
         # DONE holds for the rest of the episode: the node resets to IDLE for its next
         # handover at once, and a cell that took both states at one tick (real time, a
@@ -252,16 +268,15 @@ def publish_tick(
     person: tuple[np.ndarray, np.ndarray, int] | None,
 ) -> None:
     if wire.grasp is not None:
-        wire.grasp.write(Bool(bool(obs.object_in_hand)))
+        write_raw(wire.grasp, BOOL_TRUE if obs.object_in_hand else BOOL_FALSE)
     if wrench_ns is not None:
-        write_raw(wire.wrench, encode_wrench_stamped(wrench.tolist(), wrench_ns, WRENCH_FRAME))
+        write_raw(wire.wrench, wire.wrench_out.encode(wrench.tolist(), wrench_ns))
     if person is not None:  # (hand, body points, their frame's stamp)
         hand, body, person_ns = person
-        write_raw(wire.hand, encode_pose_stamped(hand.tolist(), person_ns, BASE_FRAME))
-        write_raw(wire.body, encode_pose_array(body.tolist(), person_ns, BASE_FRAME))
+        write_raw(wire.hand, wire.hand_out.encode([*hand.tolist(), 0.0, 0.0, 0.0, 1.0], person_ns))
+        if wire.body_out.n != len(body):
+            wire.body_out = PoseArrayEncoder(BASE_FRAME, len(body))
+        write_raw(wire.body, wire.body_out.encode(body.tolist(), person_ns))
     if wire.clock is not None:
-        wire.clock.write(clock(ns))
-    write_raw(
-        wire.joints,
-        encode_joint_state(UR_JOINT_NAMES, obs.q.tolist(), obs.qdot.tolist(), ns),
-    )
+        write_raw(wire.clock, encode_clock(ns))
+    write_raw(wire.joints, wire.joints_out.encode(obs.q.tolist(), obs.qdot.tolist(), ns))

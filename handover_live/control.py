@@ -55,12 +55,12 @@ from handover_core.errors import InputError
 from handover_core.stats import p50_p99
 from handover_core.units import NS_PER_S
 from handover_live.cdr import (
-    decode_joint_state,
     decode_pose_array,
     decode_pose_stamped,
     decode_wrench_stamped,
     encode_diagnostic_status,
 )
+from handover_live.cdr_fixed import JointStateDecoder
 from handover_live.config_control import ControlConfig
 from handover_live.control_node import PAIRING_FRAMES, TAKE_BATCH, ControlNode, Tick
 from handover_live.dds import take_raw, wait_ns, write_raw
@@ -195,6 +195,7 @@ class _ControlWire:
         self._cmd: Commander | None = None
         self.skipped = self.timeouts = 0
         self.timing: list[tuple[int, int, int]] = []  # per tick: inputs, step, publish (ns)
+        self._joint_states = JointStateDecoder()
         self._last_js = time.monotonic_ns()
         self._silent = True  # no joint state yet, or they stopped: zero was sent
         self._n_events = 0
@@ -243,7 +244,7 @@ class _ControlWire:
     def _tick(self, states: list[tuple[bytes, int]], woke_ns: int) -> None:
         """Answer the newest joint state (the older ones are skipped)."""
         self.skipped += len(states) - 1
-        stamp, names, pos, vel = decode_joint_state(states[-1][0])
+        stamp, names, pos, vel = self._joint_states.decode(states[-1][0])
         t_in = time.perf_counter_ns()
         tick = self.node.joint_state(names, pos, vel, stamp)
         t_step = time.perf_counter_ns()

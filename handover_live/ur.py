@@ -39,6 +39,7 @@ from handover_core.errors import ConfigError, InputError
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
 from handover_live.cdr import encode_float64_multi_array, encode_joint_trajectory
+from handover_live.cdr_fixed import Float64ArrayEncoder, JointTrajectoryEncoder
 from handover_live.dds import write_raw
 from handover_live.msgs import ERROR as DIAGNOSTIC_ERROR
 from handover_live.msgs import OK as DIAGNOSTIC_OK
@@ -156,6 +157,11 @@ class Commander:
         self.dt_s = dt_s
         self.last_q: list[float] | None = None
         self.last_ns = 0  # the stamp of the last joint state answered
+        # Every tick's command has one layout (six joints; the streamed trajectory's
+        # points are fixed by the period, the hold and the horizon): packed into it.
+        n_points = len(trajectory_points([0.0] * 6, [0.0] * 6, dt_s, horizon_s, hold_s))
+        self._trajectory = JointTrajectoryEncoder(UR_JOINT_NAMES, n_points)
+        self._velocity = Float64ArrayEncoder(len(UR_JOINT_NAMES))
 
     def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
         self.last_ns = stamp_ns
@@ -170,9 +176,9 @@ class Commander:
             self.last_q = q
         if self.trajectory:
             pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s, self.hold_s)
-            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, stamp_ns)
+            raw = self._trajectory.encode(pts, stamp_ns)
         else:
-            raw = encode_float64_multi_array(qdot)
+            raw = self._velocity.encode(qdot)
         # The source timestamp is the joint state's stamp: the cell pairs the command
         # with its tick by it (a ROS 2 node ignores it).
         write_raw(self.writer, raw, stamp_ns)

@@ -502,38 +502,42 @@ def test_in_real_time_a_cell_that_overruns_restarts_its_schedule(
     assert np.median(after) < 500 and np.percentile(after, 90) < 1500
 
 
-def test_the_cell_keeps_done_once_the_controller_reported_it() -> None:
+def test_the_cell_keeps_done_once_the_controller_reported_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """A late cell takes several state messages at one tick. The node reports DONE and
     resets to IDLE for its next handover at the next tick: the cell must see DONE in
     that take and keep it for the rest of the episode (else it waits out the episode
     and scores a timeout). A watchdog in any state of the take counts for the tick."""
     from types import SimpleNamespace
 
+    from handover_live import cell_wire
     from handover_live.cell_wire import AppliedCommand, WireOut, take_release_state
     from handover_live.ur import TrajectoryFollower, state_fields, state_status
 
-    def states(*spec: tuple[str, str]) -> list[object]:
-        return [state_status(state_fields(p, 0.0, 0.0, w, 1, True)) for p, w in spec]
+    def states(*spec: tuple[str, str]) -> list[tuple[bytes, int]]:
+        return [
+            (state_status(state_fields(p, 0.0, 0.0, w, 1, True)).serialize(), 0) for p, w in spec
+        ]
 
     takes = iter(
         [
             states(("retreat", ""), ("done", ""), ("idle", "")),
             states(("idle", "")),
             [],
+            # The next episode's first take (a new WireOut).
+            states(("approach", ""), ("approach", "ft_stale"), ("approach", "")),
         ]
     )
-    wire = SimpleNamespace(
-        release=SimpleNamespace(take=lambda N: []),
-        state=SimpleNamespace(take=lambda N: next(takes)),
-    )
+    # The cell takes the raw samples (`take_raw`): the release topic empty, the state's
+    # takes in turn.
+    wire = SimpleNamespace(release="release", state="state")
+    monkeypatch.setattr(cell_wire, "take_raw", lambda r, n: [] if r == "release" else next(takes))
     applied = AppliedCommand([0.0] * 6, 0.0, TrajectoryFollower(6, 1.0, None))
     out = WireOut()
     for _ in range(3):
         take_release_state(wire, applied, out)  # type: ignore[arg-type]
         assert out.phase is Phase.DONE
-    wire.state = SimpleNamespace(
-        take=lambda N: states(("approach", ""), ("approach", "ft_stale"), ("approach", ""))
-    )
     fresh = WireOut()
     take_release_state(wire, applied, fresh)  # type: ignore[arg-type]
     assert fresh.phase is Phase.APPROACH and fresh.watchdog == "ft_stale"
@@ -549,6 +553,7 @@ def test_the_cell_rejects_the_commands_the_arms_controllers_reject(
 
     from handover_live import cell_wire as sc
     from handover_live.cdr import encode_float64_multi_array, encode_joint_trajectory
+    from handover_live.cdr_fixed import JointTrajectoryDecoder
     from handover_live.ur import JointOrder, TrajectoryFollower
 
     t0_ns = 10**9
@@ -557,7 +562,11 @@ def test_the_cell_rejects_the_commands_the_arms_controllers_reject(
     inbox: list[bytes] = []
     monkeypatch.setattr(sc, "take_raw", lambda reader, n: [(r, t0_ns) for r in inbox[:n]])
     wire = SimpleNamespace(
-        command=None, trajectory=True, order=JointOrder(UR_JOINT_NAMES, "/t"), command_topic="/t"
+        command=None,
+        trajectory=True,
+        order=JointOrder(UR_JOINT_NAMES, "/t"),
+        command_topic="/t",
+        trajectory_in=JointTrajectoryDecoder(),
     )
     applied = sc.AppliedCommand([0.0] * 6, 0.0, TrajectoryFollower(6, 0.0, None))
     applied.follower.reset([0.0] * 6)
