@@ -41,6 +41,7 @@ import math
 import struct
 import threading
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,7 +195,10 @@ class _ControlWire:
         self._mcap: Any = None
         self._cmd: Commander | None = None
         self.skipped = self.timeouts = 0
-        self.timing: list[tuple[int, int, int]] = []  # per tick: inputs, step, publish (ns)
+        # Per tick: inputs, step, publish (ns), three a tick. A flat array, not a tuple a
+        # tick: the collector neither counts nor walks it (a list of tuples walked by each
+        # full collection grows by 500 a second).
+        self.timing = array("q")
         self._joint_states = JointStateDecoder()
         self._last_js = time.monotonic_ns()
         self._silent = True  # no joint state yet, or they stopped: zero was sent
@@ -250,7 +254,7 @@ class _ControlWire:
         t_step = time.perf_counter_ns()
         _publish(self._ep, self.node, tick, stamp, self._state_every)
         t_out = time.perf_counter_ns()
-        self.timing.append((t_in - woke_ns, t_step - t_in, t_out - t_step))
+        self.timing.extend((t_in - woke_ns, t_step - t_in, t_out - t_step))
         # The timeout counts from the command just sent: a tick that took long to
         # compute is not joint states that stopped.
         self._last_js, self._silent = time.monotonic_ns(), False
