@@ -208,17 +208,43 @@ def write_ticks(path: Path, ticks: array) -> Path:
     """One episode's ticks (`TICK_DOUBLES` a tick) as an MCAP file (what
     `EpisodeMcap.tick` writes live: the same bytes)."""
     with EpisodeMcap(path) as w:
-        for k in range(0, len(ticks), TICK_DOUBLES):
-            r = ticks[k : k + TICK_DOUBLES].tolist()
-            w.tick(
-                r[0],
-                r[1:7],  # type: ignore[arg-type]
-                r[7:13],  # type: ignore[arg-type]
-                r[13:19],  # type: ignore[arg-type]
-                r[19] != 0.0,
-                r[21:24] if r[20] != 0.0 else None,  # type: ignore[arg-type]
-            )
+        _write_rows(w, ticks)
     return path
+
+
+def _write_rows(w: EpisodeMcap, ticks: array) -> None:
+    for k in range(0, len(ticks), TICK_DOUBLES):
+        r = ticks[k : k + TICK_DOUBLES].tolist()
+        w.tick(
+            r[0],
+            r[1:7],  # type: ignore[arg-type]
+            r[7:13],  # type: ignore[arg-type]
+            r[13:19],  # type: ignore[arg-type]
+            r[19] != 0.0,
+            r[21:24] if r[20] != 0.0 else None,  # type: ignore[arg-type]
+        )
+
+
+def append_tick(
+    b: array,
+    t_s: float,
+    wrench: Any,
+    q: Any,
+    qdot: Any,
+    gripper_open: bool,
+    hand_pos_m: Any,
+) -> None:
+    """One tick of `EpisodeMcap.tick` as `TICK_DOUBLES` doubles at the end of `b`."""
+    b.append(float(t_s))
+    b.extend(_floats(wrench))
+    b.extend(_floats(q))
+    b.extend(_floats(qdot))
+    b.append(1.0 if gripper_open else 0.0)
+    if hand_pos_m is None:
+        b.extend(_NO_HAND)
+    else:
+        b.append(1.0)
+        b.extend(_floats(hand_pos_m))
 
 
 def _ready() -> bool:
@@ -278,17 +304,76 @@ class DeferredEpisodeMcap:
         gripper_open: bool,
         hand_pos_m: np.ndarray | None,
     ) -> None:
-        b = self._ticks
-        b.append(float(t_s))
-        b.extend(_floats(wrench))
-        b.extend(_floats(q))
-        b.extend(_floats(qdot))
-        b.append(1.0 if gripper_open else 0.0)
-        if hand_pos_m is None:
-            b.extend(_NO_HAND)
-        else:
-            b.append(1.0)
-            b.extend(_floats(hand_pos_m))
+        append_tick(self._ticks, t_s, wrench, q, qdot, gripper_open, hand_pos_m)
+
+
+def _stream_ticks(path: Path, t0_ns: int, chunks: Any) -> None:
+    """`McapStream`'s writer process: each chunk of ticks as it comes, until None."""
+    with EpisodeMcap(path, t0_ns) as w:
+        while (ticks := chunks.get()) is not None:
+            _write_rows(w, ticks)
+
+
+class McapStream:
+    """`EpisodeMcap`'s interface for a recording of any length (a live node's): the ticks
+    collected as `DeferredEpisodeMcap` collects them (~5 us a tick) and handed,
+    `chunk_ticks` at a time, to a process of its own that writes the file (the same bytes
+    as `EpisodeMcap` live, ~37 us a tick in the node's loop). `__exit__` hands it the
+    rest and waits for the file; a writer that failed is an error there."""
+
+    def __init__(self, path: Path, t0_ns: int = 1_700_000_000 * 10**9, chunk_ticks: int = 500):
+        self.path = Path(path)
+        self.t0_ns = t0_ns
+        self._chunk = chunk_ticks * TICK_DOUBLES
+        self._ticks = array("d")
+        self._queue: Any = None
+        self._proc: Any = None
+
+    def __enter__(self) -> McapStream:
+        import multiprocessing
+
+        # spawn, not fork: the parent holds torch's and the DDS threads. A Queue: `put`
+        # hands the chunk to a feeder thread, the loop does not wait for the pipe.
+        ctx = multiprocessing.get_context("spawn")
+        self._queue = ctx.Queue()
+        self._proc = ctx.Process(
+            target=_stream_ticks, args=(self.path, self.t0_ns, self._queue), daemon=True
+        )
+        self._proc.start()
+        return self
+
+    def tick(
+        self,
+        t_s: float,
+        wrench: Any,
+        q: Any,
+        qdot: Any,
+        gripper_open: bool,
+        hand_pos_m: Any,
+    ) -> None:
+        append_tick(self._ticks, t_s, wrench, q, qdot, gripper_open, hand_pos_m)
+        if len(self._ticks) >= self._chunk:
+            self._queue.put(self._ticks)
+            self._ticks = array("d")
+
+    def __exit__(self, *exc: object) -> None:
+        from handover_core.errors import HandoverError
+
+        self._queue.put(self._ticks)
+        self._queue.put(None)
+        self._queue.close()
+        self._proc.join(WRITER_WAIT_S)
+        if self._proc.exitcode is None:
+            self._proc.terminate()
+            self._proc.join(5.0)
+        if self._proc.exitcode != 0:
+            raise HandoverError(
+                f"MCAP {self.path}: its writer process ended with {self._proc.exitcode}"
+            )
+
+
+# How long `McapStream` waits for its writer at the end (a chunk takes ~20 ms to write).
+WRITER_WAIT_S = 60.0
 
 
 _NO_HAND = (0.0, 0.0, 0.0, 0.0)  # not tracked, no position
