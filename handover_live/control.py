@@ -214,9 +214,10 @@ class _ControlWire:
         self._cmd = self._ep.cmd  # for `halt`, which runs even if `open` did not get here
         self._events = events
         if self._mcap_out is not None:
-            from handover_core.mcap_log import EpisodeMcap
+            from handover_core.mcap_log import McapStream
 
-            self._mcap = EpisodeMcap(self._mcap_out, t0_ns=0).__enter__()
+            # Written by a process of its own: not ~37 us of every tick.
+            self._mcap = McapStream(self._mcap_out, t0_ns=0).__enter__()
         # Everything loaded so far (torch, the detector, the controller) stays: the
         # collector walks only what the loop makes (a full collection costs ms).
         gc.freeze()
@@ -261,9 +262,9 @@ class _ControlWire:
         if self._mcap is not None and tick.out is not None:
             self._mcap.tick(
                 stamp / NS_PER_S,  # the wire's stamps: one time line for all
-                np.array(self.node.wrench),
-                np.array(tick.q),
-                np.array(tick.qdot),
+                self.node.wrench,
+                tick.q,
+                tick.qdot,
                 tick.out.gripper_open,
                 tick.hand,
             )
