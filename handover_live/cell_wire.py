@@ -4,9 +4,13 @@ node's release and state taken, the cell's clock."""
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import math
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -241,10 +245,32 @@ def applied_velocity(
 
 def sleep_until(due: float) -> None:
     """Sleep (not spin: the DDS threads and the controller's process need the cores;
-    a sleep overshoots by ~0.1 ms, a 20th of a period)."""
+    a sleep overshoots by ~0.1 ms, a 20th of a period, ~0.06 ms in `fine_timers`)."""
     left = due - time.perf_counter()
     if left > 0:
         time.sleep(left)
+
+
+# prctl(2)'s options for the calling thread's timer slack (linux/prctl.h).
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
+
+
+@contextmanager
+def fine_timers() -> Iterator[None]:
+    """The calling thread's timer slack at 1 ns while inside (Linux; elsewhere nothing
+    changes). A normal thread's sleeps and timed waits end up to its slack late, 50 us
+    by default, which the kernel spends to group wake-ups (prctl(2), PR_SET_TIMERSLACK);
+    a cell that publishes each tick when it is due takes that from the node's period.
+    On the study's host a 2 ms sleep's median overshoot went from 119 to 60 us."""
+    libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+    old = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0) if libc is not None else -1
+    if old > 0:
+        libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(1), 0, 0, 0)  # type: ignore[union-attr]
+    try:
+        yield
+    finally:
+        if old > 0:
+            libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(old), 0, 0, 0)  # type: ignore[union-attr]
 
 
 @dataclass

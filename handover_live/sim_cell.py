@@ -45,7 +45,8 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,7 @@ from handover_live.cell_wire import (
     WireOut,
     applied_velocity,
     await_answer,
+    fine_timers,
     publish_tick,
     sleep_until,
     take_release_state,
@@ -340,7 +342,8 @@ def run_cell_episode(
     # The MCAP's ticks, written once the episode is over: not in the 2 ms loop.
     rows = McapRows(mcap_path) if mcap_path is not None else None
     try:
-        end = run_ticks(ep, source, replay_cfg, fault_cfg, rows)
+        with _collector_held():
+            end = run_ticks(ep, source, replay_cfg, fault_cfg, rows)
     finally:
         if rows is not None:
             rows.write()
@@ -350,6 +353,24 @@ def run_cell_episode(
         cclock.offset_ns = cclock.stamp(end.obs.t_s + EPISODE_GAP_S)
     base = episode_result(ep, end, seed, index, wall0, cpu0)
     return _cell_result(base, source)
+
+
+@contextmanager
+def _collector_held() -> Iterator[None]:
+    """The cyclic garbage collector off while an episode ticks, its garbage collected
+    before: the ticks make almost none (their objects go by reference counting), but
+    their allocations set the collector off in the middle of a tick, and the episode's
+    setup makes its young generations expensive to walk (measured in lockstep: a young
+    collection every ~50 ticks, ~0.15 ms; an older one every ~600 ticks, ~2 ms; a full
+    one, when the episodes' worlds have piled up, ~50 ms; the period is 2 ms)."""
+    gc.collect()
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _cell_result(base: EpisodeResult, source: _WireSource) -> CellEpisodeResult:
@@ -437,7 +458,7 @@ def sim_cell(
             _wait_for_controller(wire, cfg, stop)
             cclock = CellClock(cfg.lockstep)
             gc.freeze()  # MuJoCo, the models: the collector walks only what the loop makes
-            with progress_bar(progress) as bar:
+            with progress_bar(progress) as bar, fine_timers():
                 task = bar.add_task("sim-cell", total=episodes, status="")
                 for i in range(episodes):
                     transport.check_types(wire.expected)
