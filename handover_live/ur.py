@@ -276,7 +276,7 @@ class TrajectoryFollower:
         segs: list[_Segment] = []
         pos0, vel0, ns0 = points[0]
         t_first = start_s + ns0 / NS_PER_S
-        v0 = [float(v) for v in vel0]
+        v0 = list(map(float, vel0))
         # Before the first point: that point extrapolated back at its velocity.
         q_start = [float(p) - v * (t_first - start_s) for p, v in zip(pos0, v0, strict=True)]
         segs.append(_Segment(start_s, t_first, q_start, v0, v0))
@@ -285,15 +285,15 @@ class TrajectoryFollower:
                 _Segment(
                     start_s + na / NS_PER_S,
                     start_s + nb / NS_PER_S,
-                    [float(p) for p in pa],
-                    [float(v) for v in va],
-                    [float(v) for v in vb],
+                    list(map(float, pa)),
+                    list(map(float, va)),
+                    list(map(float, vb)),
                 )
             )
         self._segments = segs
         last = points[-1]
         self._end_s = start_s + last[2] / NS_PER_S
-        self._hold = [float(p) for p in last[0]]
+        self._hold = list(map(float, last[0]))
         self.aborted = False
 
     def ended(self, t_s: float) -> bool:
@@ -306,13 +306,14 @@ class TrajectoryFollower:
                 tau = max(t_s - s.t0_s, 0.0)
                 d = s.t1_s - s.t0_s
                 k = tau / d if d > 0 else 1.0
-                v = [a + (b - a) * k for a, b in zip(s.v0, s.v1, strict=True)]
-                # q_ref = q0 + v0 tau + (v1 - v0) tau^2 / (2 d): the ramp's integral.
-                q_ref = [
-                    q0 + a * tau + (b - a) * tau * k / 2
-                    for q0, a, b in zip(s.q0, s.v0, s.v1, strict=True)
+                kp = self.kp
+                # v + kp (q_ref - q), v = v0 + (v1 - v0) k and q_ref = q0 + v0 tau +
+                # (v1 - v0) tau^2 / (2 d) (the ramp's integral), in one pass (each term
+                # as written out: the same floats as three passes).
+                return [
+                    a + (b - a) * k + kp * (q0 + a * tau + (b - a) * tau * k / 2 - x)
+                    for q0, a, b, x in zip(s.q0, s.v0, s.v1, q, strict=True)
                 ]
-                return [vv + self.kp * (r - x) for vv, r, x in zip(v, q_ref, q, strict=True)]
         if (
             not self.aborted
             and self.cmd_timeout_s is not None
