@@ -13,7 +13,8 @@ goes through the `handover_live.cdr` decoder, with the same result.
 tests/handover_live/test_cdr_fixed.py holds each to its `handover_live.cdr` function.
 
 Measured per call (thread CPU time, `scripts/bench_wire_tick.py`): the trajectory
-command ~27 us → ~3 us, the joint state ~13 us → ~2 us to write, ~5 us → ~1.5 us to read.
+command 17.6 → 3.4 us to write, the joint state 8.8 → 1.2 us to write and 3.1 → 1.0 us
+to read, the trajectory 7.0 → 2.2 us to read.
 """
 
 from __future__ import annotations
