@@ -357,12 +357,11 @@ def run_cell_episode(
 
 @contextmanager
 def _collector_held() -> Iterator[None]:
-    """The cyclic garbage collector off while an episode ticks, its garbage collected
-    before: the ticks make almost none (their objects go by reference counting), but
-    their allocations set the collector off in the middle of a tick, and the episode's
-    setup makes its young generations expensive to walk (measured in lockstep: a young
-    collection every ~50 ticks, ~0.15 ms; an older one every ~600 ticks, ~2 ms; a full
-    one, when the episodes' worlds have piled up, ~50 ms; the period is 2 ms)."""
+    """The cyclic garbage collector off while an episode ticks, the garbage collected
+    before: the ticks make none that needs it (their objects go by reference counting;
+    a collection after an episode's ticks finds 0 objects), but their allocations set it
+    off in the middle of a tick (measured in lockstep, 2 episodes: 22 young collections
+    of ~0.15 ms and one older of ~2.2 ms, in a 2 ms period)."""
     gc.collect()
     was = gc.isenabled()
     gc.disable()
