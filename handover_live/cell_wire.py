@@ -245,7 +245,7 @@ def applied_velocity(
 
 def sleep_until(due: float) -> None:
     """Sleep (not spin: the DDS threads and the controller's process need the cores;
-    a sleep overshoots by ~0.1 ms, a 20th of a period, ~0.06 ms in `fine_timers`)."""
+    a sleep overshoots by ~0.1 ms, a 20th of a period, ~0.08 ms in `fine_timers`)."""
     left = due - time.perf_counter()
     if left > 0:
         time.sleep(left)
@@ -261,7 +261,8 @@ def fine_timers() -> Iterator[None]:
     changes). A normal thread's sleeps and timed waits end up to its slack late, 50 us
     by default, which the kernel spends to group wake-ups (prctl(2), PR_SET_TIMERSLACK);
     a cell that publishes each tick when it is due takes that from the node's period.
-    On the study's host a 2 ms sleep's median overshoot went from 119 to 60 us."""
+    On the study's host, a 2 ms sleep's overshoot at the median and p99 went from 126 and
+    881 us to 79 and 258 us (medians of 4 runs of 1500 periods each, alternated)."""
     libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
     old = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0) if libc is not None else -1
     if old > 0:
