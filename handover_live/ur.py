@@ -39,6 +39,7 @@ from handover_core.errors import ConfigError, InputError
 from handover_core.units import NS_PER_S
 from handover_core.ur import UR_JOINT_NAMES
 from handover_live.cdr import encode_float64_multi_array, encode_joint_trajectory
+from handover_live.cdr_fixed import Float64ArrayEncoder, JointTrajectoryEncoder
 from handover_live.dds import write_raw
 from handover_live.msgs import ERROR as DIAGNOSTIC_ERROR
 from handover_live.msgs import OK as DIAGNOSTIC_OK
@@ -156,6 +157,11 @@ class Commander:
         self.dt_s = dt_s
         self.last_q: list[float] | None = None
         self.last_ns = 0  # the stamp of the last joint state answered
+        # Every tick's command has one layout (six joints; the streamed trajectory's
+        # points are fixed by the period, the hold and the horizon): packed into it.
+        n_points = len(trajectory_points([0.0] * 6, [0.0] * 6, dt_s, horizon_s, hold_s))
+        self._trajectory = JointTrajectoryEncoder(UR_JOINT_NAMES, n_points)
+        self._velocity = Float64ArrayEncoder(len(UR_JOINT_NAMES))
 
     def send(self, qdot: list[float], q: list[float], stamp_ns: int) -> None:
         self.last_ns = stamp_ns
@@ -170,9 +176,9 @@ class Commander:
             self.last_q = q
         if self.trajectory:
             pts = trajectory_points(q, qdot, self.dt_s, self.horizon_s, self.hold_s)
-            raw = encode_joint_trajectory(UR_JOINT_NAMES, pts, stamp_ns)
+            raw = self._trajectory.encode(pts, stamp_ns)
         else:
-            raw = encode_float64_multi_array(qdot)
+            raw = self._velocity.encode(qdot)
         # The source timestamp is the joint state's stamp: the cell pairs the command
         # with its tick by it (a ROS 2 node ignores it).
         write_raw(self.writer, raw, stamp_ns)
@@ -270,7 +276,7 @@ class TrajectoryFollower:
         segs: list[_Segment] = []
         pos0, vel0, ns0 = points[0]
         t_first = start_s + ns0 / NS_PER_S
-        v0 = [float(v) for v in vel0]
+        v0 = list(map(float, vel0))
         # Before the first point: that point extrapolated back at its velocity.
         q_start = [float(p) - v * (t_first - start_s) for p, v in zip(pos0, v0, strict=True)]
         segs.append(_Segment(start_s, t_first, q_start, v0, v0))
@@ -279,15 +285,15 @@ class TrajectoryFollower:
                 _Segment(
                     start_s + na / NS_PER_S,
                     start_s + nb / NS_PER_S,
-                    [float(p) for p in pa],
-                    [float(v) for v in va],
-                    [float(v) for v in vb],
+                    list(map(float, pa)),
+                    list(map(float, va)),
+                    list(map(float, vb)),
                 )
             )
         self._segments = segs
         last = points[-1]
         self._end_s = start_s + last[2] / NS_PER_S
-        self._hold = [float(p) for p in last[0]]
+        self._hold = list(map(float, last[0]))
         self.aborted = False
 
     def ended(self, t_s: float) -> bool:
@@ -300,13 +306,14 @@ class TrajectoryFollower:
                 tau = max(t_s - s.t0_s, 0.0)
                 d = s.t1_s - s.t0_s
                 k = tau / d if d > 0 else 1.0
-                v = [a + (b - a) * k for a, b in zip(s.v0, s.v1, strict=True)]
-                # q_ref = q0 + v0 tau + (v1 - v0) tau^2 / (2 d): the ramp's integral.
-                q_ref = [
-                    q0 + a * tau + (b - a) * tau * k / 2
-                    for q0, a, b in zip(s.q0, s.v0, s.v1, strict=True)
+                kp = self.kp
+                # v + kp (q_ref - q), v = v0 + (v1 - v0) k and q_ref = q0 + v0 tau +
+                # (v1 - v0) tau^2 / (2 d) (the ramp's integral), in one pass (each term
+                # as written out: the same floats as three passes).
+                return [
+                    a + (b - a) * k + kp * (q0 + a * tau + (b - a) * tau * k / 2 - x)
+                    for q0, a, b, x in zip(s.q0, s.v0, s.v1, q, strict=True)
                 ]
-                return [vv + self.kp * (r - x) for vv, r, x in zip(v, q_ref, q, strict=True)]
         if (
             not self.aborted
             and self.cmd_timeout_s is not None
