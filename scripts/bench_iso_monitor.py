@@ -192,13 +192,17 @@ def bench_compile() -> dict[str, Any]:
     return out
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--out", default=None, help="write the figures to this JSON file")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     load_before = os.getloadavg()
     episodes = record(args.episodes, args.seed)

@@ -69,13 +69,17 @@ def control_s(tree: Path, cache: Path, detector: str, domain_id: int) -> float:
     return float(done.stdout.strip().splitlines()[-1])
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--detector", default="models/lstm")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--baseline", default=None, help="another tree of the project")
     ap.add_argument("--domain-id", type=int, default=77)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     detector = str(Path(args.detector).resolve())
     trees = {"this tree": Path.cwd()}

@@ -172,7 +172,9 @@ def arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--episodes", default="1,2,3")
     p.add_argument("--out", type=Path, default=None)
-    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument(
+        "--worker", action="store_true", help="time one tree in this process (the runs' child)"
+    )
     return p
 
 

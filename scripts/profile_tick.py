@@ -124,7 +124,7 @@ def _run(detector: Any, name: str, episodes: int, seed: int) -> tuple[int, float
     return ticks, float(s["wall_s"]), s
 
 
-def main() -> None:
+def arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--detector", default="models/lstm")
     ap.add_argument("--episodes", type=int, default=60, help="of the closed loop's figures")
@@ -132,7 +132,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--out", default=None)
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("handover_closed_loop").setLevel(logging.WARNING)
 
