@@ -45,6 +45,7 @@ from handover_closed_loop.episode import (
 from handover_closed_loop.faults import STOPPING_FAULTS, FaultConfig
 from handover_closed_loop.iso_monitor import WorldState
 from handover_closed_loop.stops import protective_stop_meter
+from handover_core.collector import collector_held
 from handover_core.units import seconds_to_ns, tick_time_s
 
 
@@ -301,7 +302,8 @@ def run_episode(
     source = ControllerSource(ep)
     writer = _open_mcap(mcap_path, mcap_pool)
     try:
-        end = run_ticks(ep, source, replay_cfg, fault_cfg, writer)
+        with collector_held():  # no collection in the middle of a tick
+            end = run_ticks(ep, source, replay_cfg, fault_cfg, writer)
     finally:
         if writer is not None:
             writer.__exit__(None, None, None)

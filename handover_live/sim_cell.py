@@ -45,8 +45,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -65,6 +64,7 @@ from handover_closed_loop.episode import (
 from handover_closed_loop.faults import FaultConfig
 from handover_closed_loop.loop import McapRows, Sensed, run_ticks
 from handover_closed_loop.results import ReplayRun, run_summary, write_closed_loop
+from handover_core.collector import collector_held
 from handover_core.errors import ConfigError, TransportError
 from handover_core.progress import progress_bar
 from handover_core.stats import p50_p99
@@ -342,7 +342,7 @@ def run_cell_episode(
     # The MCAP's ticks, written once the episode is over: not in the 2 ms loop.
     rows = McapRows(mcap_path) if mcap_path is not None else None
     try:
-        with _collector_held():
+        with collector_held():
             end = run_ticks(ep, source, replay_cfg, fault_cfg, rows)
     finally:
         if rows is not None:
@@ -353,23 +353,6 @@ def run_cell_episode(
         cclock.offset_ns = cclock.stamp(end.obs.t_s + EPISODE_GAP_S)
     base = episode_result(ep, end, seed, index, wall0, cpu0)
     return _cell_result(base, source)
-
-
-@contextmanager
-def _collector_held() -> Iterator[None]:
-    """The cyclic garbage collector off while an episode ticks, the garbage collected
-    before: the ticks make none that needs it (their objects go by reference counting;
-    a collection after an episode's ticks finds 0 objects), but their allocations set it
-    off in the middle of a tick (measured in lockstep, 2 episodes: 22 young collections
-    of ~0.15 ms and one older of ~2.2 ms, in a 2 ms period)."""
-    gc.collect()
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was:
-            gc.enable()
 
 
 def _cell_result(base: EpisodeResult, source: _WireSource) -> CellEpisodeResult:
