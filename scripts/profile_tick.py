@@ -209,9 +209,19 @@ def main() -> None:
     lines.append(f"| the floor: physics + detector push | | {floor:.1f} | |")
     table = "\n".join(lines)
     sys.stdout.write(table + "\n")
+    from controller.config import ControllerConfig
+
+    period_us = 1e6 * ControllerConfig().dt_s
     log.info(
-        "closed loop %.1fx real time; step p50 / p99 %.0f / %.0f us (replay's figures)",
+        "closed loop (%d episodes, 1 worker): %.1fx real time (%.0f us a tick); the floor "
+        "%.0f us a tick (%.1fx real time), the loop %.2fx the floor; step p50 / p99 "
+        "%.0f / %.0f us (replay's figures)",
+        args.episodes,
         med(plain, "realtime_factor"),
+        med(plain, "us_per_tick"),
+        floor,
+        period_us / floor,
+        med(plain, "us_per_tick") / floor,
         med(plain, "step_p50_us"),
         med(plain, "step_p99_us"),
     )
