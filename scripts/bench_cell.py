@@ -2,6 +2,7 @@
 
     python scripts/bench_cell.py --episodes 60 --impacts --seed 5 --detector models/lstm
     python scripts/bench_cell.py --episodes 60 --seed 4 --faults person_early_pull --grasp
+    python scripts/bench_cell.py --episodes 60 --impacts --seed 27 --host-floor-s 20
 
 Starts `handover-ml control` (the detector given) and `handover-ml sim-cell` (real time
 unless `--lockstep`) on a domain of their own, waits for both, and prints one markdown
@@ -137,13 +138,27 @@ def arg_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--node-priority", type=int, default=0, help="SCHED_FIFO priority of the node (chrt -f)"
     )
+    ap.add_argument(
+        "--host-floor-s",
+        type=float,
+        default=0.0,
+        help="seconds of bench_host's two loops right before and after the cell (0: none)",
+    )
     return ap
 
 
 def main() -> None:
     args = arg_parser().parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    floor = []
+    if args.host_floor_s > 0:  # the host's own floor, in the same run (bench_host.py)
+        from bench_host import one_run
+
+        floor.append(one_run(args.host_floor_s, 2.0, 2))
     row = run(args)
+    if floor:
+        floor.append(one_run(args.host_floor_s, 2.0, 2))
+        row["host_floor"] = floor
     if args.json:
         with Path(args.json).open("a") as f:
             f.write(json.dumps(row) + "\n")
@@ -168,6 +183,13 @@ def main() -> None:
         f"| {node[0]}/{node[1]}, {node[2]}/{node[3]}, {node[4]}/{node[5]} "
         f"| {'-' if steal is None else f'{100 * steal:.1f}%'} |"
     )
+    for when, fl in zip(("before", "after"), row.get("host_floor", []), strict=False):
+        print(
+            f"host floor {when} (bench_host, 2 loops): gaps over 0.5 / 1 / 2 ms per 1000 "
+            f"periods {fl['gaps_over_0.5ms_per_1000']:.2f} / {fl['gaps_over_1.0ms_per_1000']:.2f}"
+            f" / {fl['gaps_over_2.0ms_per_1000']:.2f}, longest {fl['longest_gap_ms']:.2f} ms, "
+            f"{100 * fl['time_lost_fraction']:.3f}% of the time lost"
+        )
     for f, c in row.get("by_fault", {}).items():
         print(
             f"{f}: {c['episodes']} episodes, {c['drops']} drops, "
