@@ -100,6 +100,24 @@ class HandHold:
         self._away = away
         self._vec[[ANCHOR, AWAY, PULL_DIR]] = self._anchor0_m, away, pull_dir
 
+    def warm(self) -> None:
+        """`grip_wrench` compiled (or loaded from numba's cache) now, not at the first
+        tick that holds: called on scratch copies, nothing of the grip changed."""
+        frames = tuple(np.array(a) for a in self._frames)
+        grip_wrench(
+            0.0,
+            0.0,
+            0.0,
+            self._vel.copy(),
+            self._err.copy(),
+            self._vec.copy(),
+            self._gains.copy(),
+            *frames,
+            self._handle_site,
+            self._obj_body,
+            np.empty(6),
+        )
+
     def force(self, t: float) -> np.ndarray:
         """The hand's force (3,) on the object at the handle at time t; the whole
         wrench, with the grip's torque, goes to `wrench`."""

@@ -102,6 +102,13 @@ class SensorModel:
         off = k0 - b0 * BLOCK
         return block[off : off + (k1 - k0)]
 
+    def warm(self) -> None:
+        """`sensor_step` compiled (or loaded from numba's cache) now, on scratch arrays:
+        no draw, no state changed."""
+        out = np.empty(6)
+        block = np.zeros((BLOCK, COLUMNS))
+        sensor_step(0, block, 0, np.zeros(6), self._par.copy(), self._state.copy(), out)
+
     def step(self, wrench: np.ndarray) -> np.ndarray:
         """The reading of one physical wrench (6,) -> (6,) float64."""
         k = self.k

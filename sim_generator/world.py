@@ -152,7 +152,16 @@ class HandoverWorld:
             scenario.sensor_seed,
             torque_point_m=scenario.torque_point_m,
         )
+        self._warm_kernels()
         self.reset()
+
+    def _warm_kernels(self) -> None:
+        """The world's kernels compiled (or loaded from numba's cache) at construction,
+        on scratch arrays, not on the first tick or the first that holds (the person's
+        body is placed by `reset`)."""
+        command_arm(np.zeros(6), self._qd_max, self.data.ctrl.copy())
+        self.sensor.warm()
+        self.person.hold.warm()
 
     # ---------------------------------------------------------------- set-up
     def _place(self, q: np.ndarray) -> None:

@@ -306,3 +306,50 @@ def test_the_pull_offset_moves_the_pulls_torque_by_offset_cross_force(
     np.testing.assert_allclose(
         readings["off"][3:] - pull[3:], np.cross(delta_flange, pull[:3]), atol=0.02
     )
+
+
+_FRESH_WORLD = """
+import json
+
+from controller.config import ControllerConfig
+from handover_closed_loop import loop
+from handover_closed_loop.config import ReplayConfig
+from handover_closed_loop.episode import replay_sim_config
+from handover_ml.detector import Detector
+from sim_generator import hand_hold, person_body, sensor, world
+from sim_generator.config import SimConfig
+
+kernels = (world.command_arm, sensor.sensor_step, hand_hold.grip_wrench, person_body.place_arm)
+built = []
+make = world.HandoverWorld.__init__
+
+
+def counted(self, *args):
+    make(self, *args)
+    built.append([len(k.signatures) for k in kernels])
+
+
+world.HandoverWorld.__init__ = counted
+res, _ = loop.run_episode(
+    ControllerConfig(), ReplayConfig(mcap=False, plot_episodes=0),
+    replay_sim_config(SimConfig(), False), Detector.load("force-threshold"), 3, 1,
+)
+print(json.dumps([built[0], [len(k.signatures) for k in kernels], res.outcome]))
+"""
+
+
+def test_the_worlds_kernels_are_ready_before_its_first_tick() -> None:
+    """In a fresh process: every kernel of the world's tick has its one compiled version
+    once the world is built (compiled or loaded from the cache then, not in a tick), and
+    a closed-loop handover (the hand's hold and pull among its ticks) adds none."""
+    import json
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-c", _FRESH_WORLD], capture_output=True, text=True, timeout=300
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    built, after, outcome = json.loads(run.stdout.strip().splitlines()[-1])
+    assert built == after == [1, 1, 1, 1]
+    assert outcome == "success"  # handed over: the grip's kernel ran in its ticks
