@@ -127,11 +127,7 @@ class AdmittanceState:
         if self.xdot is None:
             self.xdot = [*point_velocity(sums_tool, tcp), *sums_tool[:3]]
         q_des, qd_des, qdd_des = desired
-        x_ax, y_ax, z_ax, _ = frames[-1]
-        f_ext: Sequence[float] = (0.0,) * 6
-        if contact is not None:
-            f_base = sensor_to_base_values(contact, x_ax, y_ax, z_ax, self.tcp_m)
-            f_ext = dead_zone_values(f_base, *self.dead_zone)
+        f_ext = self._external_wrench(frames[-1], contact)
         s_now = follower.s
         if follower.path is not self.path:
             self.path = follower.path
@@ -161,6 +157,15 @@ class AdmittanceState:
             return dls_solve(jac.copy(), out[O_XDOT_ADM].copy(), eps, lambda_max).tolist(), f_ext
         return out[O_QDOT_ADM].tolist(), f_ext
 
+    def _external_wrench(self, flange: Frame, contact: list[float] | None) -> Sequence[float]:
+        """F_ext: the contact wrench (sensor frame; None: no force) in the base frame at
+        the tool point, through the dead zone (both paths' rule)."""
+        if contact is None:
+            return (0.0,) * 6
+        x_ax, y_ax, z_ax, _ = flange
+        f_base = sensor_to_base_values(contact, x_ax, y_ax, z_ax, self.tcp_m)
+        return dead_zone_values(f_base, *self.dead_zone)
+
     def command_reference(
         self,
         frames: list[Frame],
@@ -187,10 +192,7 @@ class AdmittanceState:
         xddot_des = self._desired_acceleration(follower, fr_des, tcp_des, xdot_des, qdd_des)
 
         x_ax, y_ax, z_ax, _ = frames[-1]
-        f_ext: Sequence[float] = (0.0,) * 6
-        if contact is not None:
-            f_base = sensor_to_base_values(contact, x_ax, y_ax, z_ax, self.tcp_m)
-            f_ext = dead_zone_values(f_base, *self.dead_zone)
+        f_ext = self._external_wrench(frames[-1], contact)
         err = [tcp_des[0] - tcp[0], tcp_des[1] - tcp[1], tcp_des[2] - tcp[2]]
         err += quaternion_error_values(quat_des, quaternion_from_axes(x_ax, y_ax, z_ax))
         xddot = admittance_acceleration_values(*self.gains, err, xdot, xdot_des, xddot_des, f_ext)
