@@ -96,6 +96,7 @@ def workspace(tmp_path_factory, pytestconfig, shared_data) -> Path:
     shutil.copy(root / ".gitignore", ws / ".gitignore")
     _run(ws, ["git", "init", "-q"])
     _dvc(ws, "init", "-q")
+    shutil.copy(root / ".dvcignore", ws / ".dvcignore")
     _run(ws, ["git", "add", "-A"])
     _run(ws, ["git", "commit", "-q", "-m", "workspace"])
     _dvc(ws, "repro")
@@ -131,6 +132,12 @@ def test_smoke_pipeline_produces_the_report(workspace) -> None:
 def test_second_repro_does_nothing_and_train_param_reruns_train_onwards(workspace) -> None:
     out = _dvc(workspace, "repro")
     assert "Running stage" not in out
+    # Bytecode and compiled kernels written beside a stage's code by a later run (its own
+    # or another stage's) are no change of that code (.dvcignore).
+    cache = workspace / "controller" / "__pycache__"
+    cache.mkdir(exist_ok=True)
+    (cache / "safety_kernel.scale_kernel-1.py311.nbi").write_bytes(b"a later run's kernel")
+    assert "Running stage" not in _dvc(workspace, "repro")
     params = workspace / "params.yaml"
     original = params.read_text()
     cfg = yaml.safe_load(original)
