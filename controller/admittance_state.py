@@ -124,15 +124,11 @@ class AdmittanceState:
         (`controller.admittance_kernel`): the same figures, bit for bit
         (tests/controller/test_admittance_kernel.py). `q` are the joint positions of
         `frames` (the kernel computes its own, the same)."""
-        if self.xdot is None:
-            self.xdot = [*point_velocity(sums_tool, tcp), *sums_tool[:3]]
+        self._start(sums_tool, tcp)
         q_des, qd_des, qdd_des = desired
         f_ext = self._external_wrench(frames[-1], contact)
         s_now = follower.s
-        if follower.path is not self.path:
-            self.path = follower.path
-            self.xdot_des_prev = None
-        prev = self.xdot_des_prev
+        prev = self._previous_desired(follower)
         if prev is None:
             mode, prev_s, prev_xdot = ACC_FIRST, 0.0, self.xddot_des
         elif s_now > prev[0]:
@@ -156,6 +152,20 @@ class AdmittanceState:
         if not solved:  # near a singularity: the SVD of `dls_solve` decides
             return dls_solve(jac.copy(), out[O_XDOT_ADM].copy(), eps, lambda_max).tolist(), f_ext
         return out[O_QDOT_ADM].tolist(), f_ext
+
+    def _start(self, sums_tool: Sequence[float], tcp: Vec3) -> None:
+        """At a (re)start the admittance starts at the arm's velocity: the tool's measured
+        twist from the flange link's sums (both paths' rule)."""
+        if self.xdot is None:
+            self.xdot = [*point_velocity(sums_tool, tcp), *sums_tool[:3]]
+
+    def _previous_desired(self, follower: PathFollower) -> tuple[float, list[float]] | None:
+        """The last (s, x_dot_des) along the follower's path; None on a new path (a plan,
+        a re-plan), whose first x_ddot_des is J q''_des (both paths' rule)."""
+        if follower.path is not self.path:
+            self.path = follower.path
+            self.xdot_des_prev = None
+        return self.xdot_des_prev
 
     def _external_wrench(self, flange: Frame, contact: list[float] | None) -> Sequence[float]:
         """F_ext: the contact wrench (sensor frame; None: no force) in the base frame at
@@ -184,8 +194,7 @@ class AdmittanceState:
         tool's measured twist follows; `contact` the FT reading less tare and payload
         (sensor frame; None: no force); `desired` (q_des, q'_des, q''_des) at the
         `follower`'s s; `dt_s` the time to integrate over."""
-        if self.xdot is None:  # (re)start: the admittance starts at the arm's velocity
-            self.xdot = [*point_velocity(sums_tool, tcp), *sums_tool[:3]]
+        self._start(sums_tool, tcp)
         xdot = self.xdot
         q_des, qd_des, qdd_des = desired
         fr_des, tcp_des, quat_des, xdot_des = self._desired_pose(q_des, qd_des)
@@ -234,10 +243,7 @@ class AdmittanceState:
         the first tick of a path (a plan, a re-plan) only J q''_des is known, and where s
         did not move the last value holds."""
         s_now = follower.s
-        if follower.path is not self.path:
-            self.path = follower.path
-            self.xdot_des_prev = None
-        prev = self.xdot_des_prev
+        prev = self._previous_desired(follower)
         if prev is None:
             sdd = twist_sums(fr_des, qdd_des)[self.kin.n]
             self.xddot_des = [*point_velocity(sdd, tcp_des), *sdd[:3]]

@@ -224,11 +224,7 @@ def velocity_scaling_values(
     top = min(h, hi)
     if max(lo, 0.0) <= top:
         return top, alone_ok
-    nz = np.asarray(b) != 0.0
-    alpha = _least_acceleration_excess(
-        np.asarray(b)[nz], np.asarray(qd)[nz], np.asarray(acc)[nz], h
-    )
-    return alpha, False
+    return least_excess_alpha(np.asarray(b), np.asarray(qd), np.asarray(acc), h), False
 
 
 def _per_joint(x: np.ndarray | float, n: int) -> list[float]:
@@ -239,6 +235,13 @@ def _per_joint(x: np.ndarray | float, n: int) -> list[float]:
     if arr.size != n:
         raise ValueError(f"expected {n} per-joint limits, got {arr.size}")
     return arr.ravel().tolist()
+
+
+def least_excess_alpha(b: np.ndarray, qd: np.ndarray, acc: np.ndarray, h: float) -> float:
+    """alpha of an infeasible LP: the least acceleration excess over the joints that the
+    command moves (`b` = q_dot_adm != 0), alpha in [0, h] (`_least_acceleration_excess`)."""
+    nz = b != 0.0
+    return _least_acceleration_excess(b[nz], qd[nz], acc[nz], h)
 
 
 def _least_acceleration_excess(b: np.ndarray, qd: np.ndarray, acc: np.ndarray, h: float) -> float:

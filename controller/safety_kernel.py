@@ -11,7 +11,7 @@ on arrays, in one kernel (`handover_core.jit.kernel`). The Python functions stay
 reference: `SafetyLayer.scale_reference` and the tests compare the two bit for bit.
 
 The one step left to Python is the rare infeasible LP's least-excess alpha
-(`_least_acceleration_excess`): the kernel says when it is needed.
+(`controller.safety.least_excess_alpha`): the kernel says when it is needed.
 """
 
 from __future__ import annotations
@@ -21,7 +21,12 @@ import math
 import numpy as np
 
 from handover_core.jit import kernel
-from handover_robot.kinematics_kernel import chain_into, twist_sums_into
+from handover_robot.kinematics_kernel import (
+    chain_into,
+    point_in_frame_k,
+    point_velocity_k,
+    twist_sums_into,
+)
 
 # Layout of the `params` vector (`SafetyLayer._kernel_params`).
 P_STOPPING = 0  # 0: joint_limits, 1: constant_decel
@@ -63,19 +68,9 @@ def _clip01(x: float) -> float:
 
 
 @kernel
-def _point_in_frame(frames: np.ndarray, k: int, off: np.ndarray, out: np.ndarray) -> None:
-    # o + a x + b y + c z, left to right (`point_in_frame`).
-    a, b, c = off[0], off[1], off[2]
-    for r in range(3):
-        out[r] = frames[k, 3, r] + a * frames[k, 0, r] + b * frames[k, 1, r] + c * frames[k, 2, r]
-
-
-@kernel
 def _speed_parts(tw: np.ndarray, p0: float, p1: float, p2: float) -> tuple:
     # `point_velocity` W x p - C and |W|.
-    v0 = tw[1] * p2 - tw[2] * p1 - tw[3]
-    v1 = tw[2] * p0 - tw[0] * p2 - tw[4]
-    v2 = tw[0] * p1 - tw[1] * p0 - tw[5]
+    v0, v1, v2 = point_velocity_k(tw, p0, p1, p2)
     w = math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
     return v0, v1, v2, w
 
@@ -208,13 +203,13 @@ def _pair_rows(
     params,
     floor,
     t_stop,
-    prune,
     rows,
     geo,
 ) -> int:
-    """`controller.capsules.pair_rows` with `SafetyLayer.rows`' limits: per row its
-    capsule, part and limit in `rows`, and its direction (0: contact), point and spread
-    in `geo` (7 columns); the number of rows."""
+    """`controller.capsules.pair_rows` with `SafetyLayer.rows`' limits, the pairs that
+    cannot bind left out (as `scale_reference` always has them): per row its capsule,
+    part and limit in `rows`, and its direction (0: contact), point and spread in `geo`
+    (7 columns); the number of rows."""
     nc, n_rows = cap_r.shape[0], 0
     mids = np.empty((nc, 3))
     halves = np.empty(nc)
@@ -236,18 +231,17 @@ def _pair_rows(
         )
         anywhere = _limit(params, 0.0, 2.0 * uh_max, pfl, floor, t_stop)
         for i in range(nc):
-            if prune:
-                v_b, turn_b = bounds[i, 0], bounds[i, 1]
-                if 2.0 * v_b + turn_b <= anywhere:
+            v_b, turn_b = bounds[i, 0], bounds[i, 1]
+            if 2.0 * v_b + turn_b <= anywhere:
+                continue
+            lb = _dist3(mids[i], h_mid) - halves[i] - h_half
+            if lb > 0.0:
+                radii = cap_r[i] + rp
+                sp = radii / (lb + radii)
+                if (1.0 + sp) * v_b + turn_b <= _limit(
+                    params, lb, (1.0 + sp) * uh_max, pfl, floor, t_stop
+                ):
                     continue
-                lb = _dist3(mids[i], h_mid) - halves[i] - h_half
-                if lb > 0.0:
-                    radii = cap_r[i] + rp
-                    sp = radii / (lb + radii)
-                    if (1.0 + sp) * v_b + turn_b <= _limit(
-                        params, lb, (1.0 + sp) * uh_max, pfl, floor, t_stop
-                    ):
-                        continue
             n_rows = _append_rows(
                 i,
                 j,
@@ -413,7 +407,6 @@ def scale_kernel(
     qd_max,
     accel_step,
     qdd_max,
-    prune,
     rows,
     geo,
     u_out,
@@ -428,8 +421,9 @@ def scale_kernel(
     chain_into(q, dh, frames)
     ends = np.empty((nc, 2, 3))
     for i in range(nc):
-        _point_in_frame(frames, caps_link[i], caps_ab[i, 0], ends[i, 0])
-        _point_in_frame(frames, caps_link[i], caps_ab[i, 1], ends[i, 1])
+        for e in range(2):
+            p0, p1, p2 = point_in_frame_k(frames[caps_link[i]], caps_ab[i, e])
+            ends[i, e, 0], ends[i, e, 1], ends[i, e, 2] = p0, p1, p2
     n_links = frames.shape[0]
     sums_adm = np.empty((n_links, 6))
     sums_meas = np.empty((n_links, 6))
@@ -455,7 +449,6 @@ def scale_kernel(
             params,
             floor,
             t_stop,
-            prune,
             rows,
             geo,
         )

@@ -33,8 +33,8 @@ from controller.safety import (
     ISO_TS_15066_BODY_REGIONS,
     BodyRegion,
     SafetyParams,
-    _least_acceleration_excess,
     joint_stop_time_s,
+    least_excess_alpha,
     pfl_speed_limit,
     robot_effective_mass,
     ssm_limit,
@@ -229,35 +229,13 @@ class SafetyLayer:
             pts = vel = kd.no_points
         b = np.array(qdot_adm, dtype=float)
         qd = np.array(qdot, dtype=float)
-        rows, geo, u = kd.rows, kd.geo, kd.u
-        n, alpha, feasible, fallback, h, worst, worst_i, cmd_excess = scale_kernel(
-            np.array(q, dtype=float),
-            kd.dh,
-            qd,
-            b,
-            tracked,
-            pts,
-            vel,
-            speed_floor_m_s,
-            kd.cap_link,
-            kd.cap_ab,
-            kd.cap_r,
-            kd.part_pts,
-            kd.part_r,
-            kd.part_pfl,
-            kd.params,
-            kd.qd_max,
-            kd.accel_step,
-            kd.qdd_max,
-            True,
-            rows,
-            geo,
-            u,
+        u = kd.u
+        n, alpha, feasible, fallback, h, worst, worst_i, cmd_excess = kd.call(
+            np.array(q, dtype=float), qd, b, tracked, pts, vel, speed_floor_m_s
         )
-        r = rows[:n]
+        r = kd.rows[:n]
         if fallback:
-            nz = b != 0.0
-            alpha = _least_acceleration_excess(b[nz], qd[nz], kd.accel_step[nz], h)
+            alpha = least_excess_alpha(b, qd, kd.accel_step, h)
             u = alpha * b
             r[:, R_CMD] = alpha * r[:, R_ADM]
             excess = (r[:, R_CMD] - r[:, R_VMAX]).tolist()
@@ -356,18 +334,26 @@ class _KernelData:
         self.u = np.zeros(len(layer.qd_max))
         self.no_points = np.zeros((0, 3))
 
-    def warm(self) -> None:
-        """The kernel compiled (or loaded from its cache) now, not on the first tick."""
-        z = np.zeros(len(self.u))
-        scale_kernel(
-            z,
+    def call(
+        self,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        qdot_adm: np.ndarray,
+        tracked: bool,
+        points: np.ndarray,
+        velocities: np.ndarray,
+        speed_floor_m_s: float,
+    ) -> tuple:
+        """`scale_kernel` on this layer's constants, into its buffers."""
+        return scale_kernel(
+            q,
             self.dh,
-            z,
-            z,
-            False,
-            self.no_points,
-            self.no_points,
-            0.0,
+            qdot,
+            qdot_adm,
+            tracked,
+            points,
+            velocities,
+            speed_floor_m_s,
             self.cap_link,
             self.cap_ab,
             self.cap_r,
@@ -378,8 +364,12 @@ class _KernelData:
             self.qd_max,
             self.accel_step,
             self.qdd_max,
-            True,
             self.rows,
             self.geo,
             self.u,
         )
+
+    def warm(self) -> None:
+        """The kernel compiled (or loaded from its cache) now, not on the first tick."""
+        z = np.zeros(len(self.u))
+        self.call(z, z, z, False, self.no_points, self.no_points, 0.0)
