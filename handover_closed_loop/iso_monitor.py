@@ -278,7 +278,6 @@ class IsoMonitor:
         which = 0 if object_held_by_robot else 1
         geoms = self._robot_motion(data, robot)
         worst = MonitorTick()
-        relative = self.mm.pfl_on_relative_speed
         self.pairs_measured = 0
         for j, hg in enumerate(self.person_geoms):
             ph, vh_lin, vh_ang = person[j]
@@ -291,19 +290,14 @@ class IsoMonitor:
                 # PFL whatever the direction, or its robot speed within SSM at the
                 # bounding spheres' separation (a lower bound of the geoms'), the limit
                 # growing with the separation and falling with the person's speed.
-                if self.prune:
-                    if vr_max + (vh_max if relative else 0.0) <= pfl:
-                        continue
-                    lb = math.dist(gp, ph) - rb_r - rb_h
-                    if lb > 0.0 and vr_max <= self.ssm_speed(lb, vh_max, t_s, t_at_speed):
-                        continue
+                if self.prune and self._cannot_violate(
+                    vr_max, vh_max, pfl, gp, ph, rb_r, rb_h, t_s, t_at_speed
+                ):
+                    continue
                 self.pairs_measured += 1
                 judged = self._judge(data, geom, hg, person[j], pfl, t_s, t_at_speed)
                 if judged is not None and judged[0] > worst.excess_m_s:
-                    name = self.model.geom(rg).name or (
-                        f"{self.model.body(self.geom_body[rg]).name}#{rg}"
-                    )
-                    worst = MonitorTick(*judged, f"{name}:{self.model.geom(hg).name}")
+                    worst = MonitorTick(*judged, self._pair_name(rg, hg))
         return worst
 
     def _load(self, world_data: mujoco.MjData | WorldState) -> mujoco.MjData:
@@ -556,6 +550,23 @@ class IsoMonitor:
         rb_r, rb_h = float(self._rb_r[i]), float(self._rb_h[j])
         vr_max = norm3(v0) + norm3(w) * (math.dist(gp, o) + rb_r)
         vh_max, pfl = p[K.P_VMAX], float(self._pfl_rows[which, i, j])
+        return self._cannot_violate(vr_max, vh_max, pfl, gp, ph, rb_r, rb_h, t_s, t_at_speed)
+
+    def _cannot_violate(
+        self,
+        vr_max: float,
+        vh_max: float,
+        pfl: float,
+        gp: list[float],
+        ph: list[float],
+        rb_r: float,
+        rb_h: float,
+        t_s: float,
+        t_at_speed: float,
+    ) -> bool:
+        """The pruning rule: the pair's closing speed is within PFL whatever the
+        direction, or its robot speed within SSM at the bounding spheres' separation (a
+        lower bound of the geoms': centres `gp`, `ph`, radii `rb_r`, `rb_h`)."""
         if vr_max + (vh_max if self.mm.pfl_on_relative_speed else 0.0) <= pfl:
             return True
         lb = math.dist(gp, ph) - rb_r - rb_h
