@@ -175,22 +175,6 @@ def shift_torques(
     return out
 
 
-def shift_torques_floats(
-    w: list[float], point_m: tuple[float, float, float], sign: float
-) -> list[float]:
-    """`shift_torques` of one reading, on floats (the streaming path, ~six channels a tick)."""
-    fx, fy, fz, tx, ty, tz = w
-    px, py, pz = point_m
-    return [
-        fx,
-        fy,
-        fz,
-        tx + sign * (py * fz - pz * fy),
-        ty + sign * (pz * fx - px * fz),
-        tz + sign * (px * fy - py * fx),
-    ]
-
-
 @kernel
 def sensor_step(
     k: int,

@@ -24,8 +24,25 @@ from sim_generator.hand_hold import HandHold
 from sim_generator.impacts import GRIPPER_HIT_Z_M, Impacts, half_sine
 from sim_generator.person import ABSENT_OFFSET_M, GRASP_PHASES, HELD_PHASES, Person, smoothstep
 from sim_generator.person_body import part_poses, person_points
-from sim_generator.sensor import BLOCK, SensorModel, shift_torques_floats
+from sim_generator.sensor import BLOCK, SensorModel
 from sim_generator.world import BODY_POINTS, HandoverWorld, Observation, SimulationError
+
+
+def shift_torques_floats(
+    w: list[float], point_m: tuple[float, float, float], sign: float
+) -> list[float]:
+    """`sim_generator.sensor.shift_torques` of one reading, on floats: the replaced
+    streaming step's."""
+    fx, fy, fz, tx, ty, tz = w
+    px, py, pz = point_m
+    return [
+        fx,
+        fy,
+        fz,
+        tx + sign * (py * fz - pz * fy),
+        ty + sign * (pz * fx - px * fz),
+        tz + sign * (px * fy - py * fx),
+    ]
 
 
 def shake(world: HandoverWorld, rng: np.random.Generator) -> None:
