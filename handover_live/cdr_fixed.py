@@ -27,15 +27,16 @@ from typing import Any
 
 from handover_core.units import NS_PER_S
 from handover_live.cdr import (
+    _TIME,
+    _U32,
     CDR_LE,
     _buffer,
     _string_seq,
+    _strings,
     decode_joint_state,
     decode_joint_trajectory,
 )
 
-_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
-_U32 = struct.Struct("<I")
 _CLOCK = struct.Struct("<4siI")  # the encapsulation header, then the Time
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
 # std_msgs/Bool, as `Bool(v).serialize()` writes it.
@@ -58,7 +59,7 @@ class _Template:
     def copy(self, ns: int) -> bytearray:
         """A copy with the header stamp `ns` (a std_msgs/Header first, at offset 4)."""
         m = bytearray(self._data)
-        _STAMP.pack_into(m, 4, *divmod(int(ns), NS_PER_S))
+        _TIME.pack_into(m, 4, *divmod(int(ns), NS_PER_S))
         return m
 
 
@@ -172,7 +173,7 @@ class JointTrajectoryEncoder:
         for (pos_at, vel_at, t_at), (pos, vel, t_ns) in zip(self._at, points, strict=True):
             pack(m, pos_at, *pos)
             pack(m, vel_at, *vel)
-            _STAMP.pack_into(m, t_at, *divmod(int(t_ns), NS_PER_S))
+            _TIME.pack_into(m, t_at, *divmod(int(t_ns), NS_PER_S))
         return bytes(m)
 
 
@@ -199,14 +200,7 @@ def _joint_state_layout(raw: bytes, names: list[str]) -> _JointStateLayout | Non
     if raw[:2] != CDR_LE:
         return None
     (n,) = _U32.unpack_from(raw, 12)
-    o = 16 + n  # after the frame id (its length counts the NUL)
-    o = (o + 3) & ~3
-    (count,) = _U32.unpack_from(raw, o)
-    o += 4
-    for _ in range(count):
-        o = (o + 3) & ~3
-        (n,) = _U32.unpack_from(raw, o)
-        o += 4 + n
+    _, o = _strings(raw, 16 + n)  # the names, after the frame id (its length counts the NUL)
     o = (o + 3) & ~3  # the positions' count
     (n_pos,) = _U32.unpack_from(raw, o)
     key = raw[12 : o + 4]
@@ -239,7 +233,7 @@ class JointStateDecoder:
             try:
                 same = _U32.unpack_from(raw, lay.vel_count_at)[0] == lay.n_vel
                 if same:
-                    sec, nanosec = _STAMP.unpack_from(raw, 4)
+                    sec, nanosec = _TIME.unpack_from(raw, 4)
                     pos = lay.pos.unpack_from(raw, lay.pos_at)
                     vel = lay.vel.unpack_from(raw, lay.vel_at)
                     return sec * NS_PER_S + nanosec, list(lay.names), pos, vel
@@ -267,13 +261,7 @@ def _trajectory_layout(raw: bytes, names: list[str]) -> _TrajectoryLayout | None
     if raw[:2] != CDR_LE:
         return None
     (n,) = _U32.unpack_from(raw, 12)
-    o = (16 + n + 3) & ~3
-    (count,) = _U32.unpack_from(raw, o)
-    o += 4
-    for _ in range(count):
-        o = (o + 3) & ~3
-        (n,) = _U32.unpack_from(raw, o)
-        o += 4 + n
+    _, o = _strings(raw, 16 + n)  # the joint names, after the frame id
     o = (o + 3) & ~3
     (n_points,) = _U32.unpack_from(raw, o)
     key, o = raw[12 : o + 4], o + 4
@@ -331,7 +319,7 @@ class JointTrajectoryDecoder:
             except struct.error:  # shorter than the learned layout: not that message
                 v = None
             if v is not None and lay.counts(v) == lay.expected:
-                sec, nanosec = _STAMP.unpack_from(raw, 4)
+                sec, nanosec = _TIME.unpack_from(raw, 4)
                 points = [
                     (v[a:b], v[c:d], v[s] * NS_PER_S + v[s + 1]) for a, b, c, d, s in lay.points
                 ]
