@@ -21,6 +21,7 @@ import numpy as np
 from mcap.writer import Writer
 from rosbags.typesys import Stores, get_typestore
 
+from handover_core.errors import HandoverError
 from handover_core.ur import UR_JOINT_NAMES as UR_JOINTS
 
 TOPICS = {
@@ -357,8 +358,6 @@ class McapStream:
             self._ticks = array("d")
 
     def __exit__(self, *exc: object) -> None:
-        from handover_core.errors import HandoverError
-
         self._queue.put(self._ticks)
         self._queue.put(None)
         self._queue.close()
