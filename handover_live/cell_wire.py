@@ -55,6 +55,7 @@ from handover_live.ur import (
     WRENCH_FRAME,
     JointOrder,
     TrajectoryFollower,
+    state_mapping,
     trajectory_rejection,
 )
 
@@ -207,11 +208,9 @@ def await_answer(
 
 
 def _state(raw: bytes) -> dict[str, str]:
-    """The state message as `handover_live.ur.read_state` reads it."""
+    """The state message as `handover_live.ur.read_state` reads it, from its bytes."""
     _, _, message, _, values = decode_diagnostic_status(raw)
-    out = dict(values)
-    out["phase"] = message
-    return out
+    return state_mapping(message, values)
 
 
 def take_release_state(wire: CellWire, applied: AppliedCommand, out: WireOut) -> None:

@@ -25,7 +25,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -399,6 +399,12 @@ def state_status(fields: tuple[int, str, str, str, list[tuple[str, str]]]) -> Di
 
 def read_state(msg: DiagnosticStatus) -> dict[str, str]:
     """The state message as a mapping: `phase` and each key-value."""
-    out = {kv.key: kv.value for kv in msg.values}
-    out["phase"] = msg.message
+    return state_mapping(msg.message, ((kv.key, kv.value) for kv in msg.values))
+
+
+def state_mapping(message: str, values: Iterable[tuple[str, str]]) -> dict[str, str]:
+    """The state's mapping from its message (the phase) and key-values, however they
+    were decoded (`read_state`, or the raw decoder `cdr.decode_diagnostic_status`)."""
+    out = dict(values)
+    out["phase"] = message
     return out
